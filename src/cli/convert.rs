@@ -1,0 +1,69 @@
+use super::{print_json, Ctx};
+use gtex::io::{self, Asset};
+use gtex::texture::exr::Precision;
+use gtex::Error;
+use serde_json::json;
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Input: .ply, .compressed.ply, .spz or .gtex.exr.
+    input: PathBuf,
+    /// Output, by extension: .ply (INRIA 3DGS PLY), .spz (SPZ v3, lossy 8-bit), .gtex.exr (textures only).
+    output: PathBuf,
+    /// SPZ version to write (2, 3 or 4).
+    #[arg(long, default_value_t = 3)]
+    spz_version: u32,
+    /// Write textures with half-float samples (lossy, ~half the size).
+    #[arg(long)]
+    half: bool,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
+    let _p = ctx.progress(&format!("converting {}", a.input.display()));
+    let asset = io::read(&a.input)?;
+    let out_name = a.output.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_lowercase();
+    let format_in = match &asset {
+        Asset::Splats(_, r) => serde_json::to_value(r.format).unwrap_or_default(),
+        Asset::Texture(_) => json!("gtex_exr"),
+    };
+    let count = if out_name.ends_with(".exr") {
+        let Asset::Texture(t) = &asset else {
+            return Err(Error::unsupported(&a.output, "only a texture can be written as .gtex.exr (texturize a capture instead)").into());
+        };
+        io::write_texture(&a.output, t, if a.half { Precision::F16 } else { Precision::F32 })?;
+        t.texel_count()
+    } else {
+        let splats = match asset {
+            Asset::Splats(s, r) => {
+                for w in &r.warnings {
+                    ctx.warn(&format!("{}: {w}", a.input.display()));
+                }
+                s
+            }
+            Asset::Texture(t) => t.to_splats(),
+        };
+        if out_name.ends_with(".spz") {
+            let bytes = io::spz::encode(&splats, a.spz_version).map_err(|m| Error::invalid(&a.output, m))?;
+            io::write_atomic(&a.output, |f| std::io::Write::write_all(f, &bytes).map_err(|e| Error::io(&a.output, e)))?;
+        } else {
+            io::write_splats(&a.output, &splats)?;
+        }
+        splats.len()
+    };
+    if a.json {
+        print_json(&json!({
+            "input": a.input.display().to_string(),
+            "output": a.output.display().to_string(),
+            "format_in": format_in,
+            "count": count,
+            "bytes": std::fs::metadata(&a.output).map(|m| m.len()).unwrap_or(0),
+        }));
+    } else if !ctx.quiet {
+        eprintln!("wrote {} ({count} {})", a.output.display(), if out_name.ends_with(".exr") { "texels" } else { "splats" });
+    }
+    Ok(())
+}

@@ -1,0 +1,131 @@
+use super::{print_json, Ctx};
+use gtex::io::{self, Asset};
+use serde_json::json;
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// A capture (.ply, .compressed.ply, .spz) or texture (.gtex.exr).
+    file: PathBuf,
+    /// Print one JSON object on stdout instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
+    let asset = {
+        let _p = ctx.progress(&format!("reading {}", a.file.display()));
+        io::read(&a.file)?
+    };
+    let v = describe(&a.file, &asset);
+    if let Asset::Splats(_, r) = &asset {
+        for w in &r.warnings {
+            ctx.warn(&format!("{}: {w}", a.file.display()));
+        }
+    }
+    if a.json {
+        print_json(&v);
+    } else {
+        print_text(&v);
+    }
+    Ok(())
+}
+
+/// The `gtex info --json` object. Keys: `kind` (`splats` | `texture`), `format`, `count`,
+/// `sh_degree`, `bbox_min`, `bbox_max`, opacity and scale ranges; textures add `layers`,
+/// `height`, `width`, `thickness`, `occupied`, `violations`.
+pub fn describe(path: &std::path::Path, asset: &Asset) -> serde_json::Value {
+    match asset {
+        Asset::Splats(s, r) => {
+            let st = s.stats();
+            json!({
+                "file": path.display().to_string(),
+                "kind": "splats",
+                "format": r.format,
+                "version": r.version,
+                "count": st.count,
+                "sh_degree": st.sh_degree,
+                "bbox_min": st.bbox_min,
+                "bbox_max": st.bbox_max,
+                "opacity_min": st.opacity_min,
+                "opacity_max": st.opacity_max,
+                "opacity_mean": st.opacity_mean,
+                "scale_min": st.scale_min,
+                "scale_max": st.scale_max,
+                "scale_median": st.scale_median,
+                "has_normals": s.normals.is_some(),
+                "extra_columns": st.extra_columns,
+                "clamped_opacity": r.clamped_opacity,
+                "normalized_rotations": r.normalized_rotations,
+                "warnings": r.warnings,
+            })
+        }
+        Asset::Texture(t) => {
+            let splats = t.to_splats();
+            let st = splats.stats();
+            let (violations, error) = match t.validate() {
+                Ok(v) => (serde_json::to_value(v).unwrap_or_default(), None),
+                Err(e) => (serde_json::Value::Null, Some(e)),
+            };
+            json!({
+                "file": path.display().to_string(),
+                "kind": "texture",
+                "format": "gtex_exr",
+                "count": t.texel_count(),
+                "occupied": splats.len(),
+                "layers": t.layers,
+                "height": t.height,
+                "width": t.width,
+                "thickness": t.thickness,
+                "sh_degree": t.appearance.sh_degree(),
+                "appearance": match t.appearance { gtex::texture::Appearance::Sh(_) => "sh", _ => "latent" },
+                "bbox_min": st.bbox_min,
+                "bbox_max": st.bbox_max,
+                "opacity_min": st.opacity_min,
+                "opacity_max": st.opacity_max,
+                "scale_min": st.scale_min,
+                "scale_max": st.scale_max,
+                "scale_limit": t.scale_limit(),
+                "violations": violations,
+                "invalid": error,
+                "source": t.source,
+            })
+        }
+    }
+}
+
+fn print_text(v: &serde_json::Value) {
+    let f = |k: &str| v.get(k).cloned().unwrap_or_default();
+    let arr = |k: &str| -> String {
+        f(k).as_array()
+            .map(|a| a.iter().map(|x| format!("{:.6}", x.as_f64().unwrap_or(0.0))).collect::<Vec<_>>().join(", "))
+            .unwrap_or_default()
+    };
+    println!("{}", f("file").as_str().unwrap_or(""));
+    if f("kind") == "texture" {
+        println!("  kind       texture, {} layers × {} × {} texels, thickness {}", f("layers"), f("height"), f("width"), f("thickness"));
+        println!("  texels     {} ({} occupied)", f("count"), f("occupied"));
+        println!("  appearance {} (SH degree {})", f("appearance").as_str().unwrap_or(""), f("sh_degree"));
+        match v.get("violations") {
+            Some(viol) if !viol.is_null() => println!(
+                "  invariants offset outside cube {}, scale over {} {}, non-finite {}, non-unit rotation {}, opacity out of range {}",
+                viol["offset_outside_cube"], f("scale_limit"), viol["scale_over_limit"], viol["non_finite"], viol["non_unit_rotation"],
+                viol["opacity_out_of_range"]
+            ),
+            _ => println!("  invariants not checkable: {}", f("invalid")),
+        }
+    } else {
+        let version = f("version");
+        let vs = if version.is_null() { String::new() } else { format!(" v{version}") };
+        println!("  kind       splats ({}{vs})", f("format").as_str().unwrap_or(""));
+        println!("  count      {}", f("count"));
+        println!("  SH degree  {}", f("sh_degree"));
+    }
+    println!("  bbox min   {}", arr("bbox_min"));
+    println!("  bbox max   {}", arr("bbox_max"));
+    println!("  opacity    {:.4} … {:.4}", f("opacity_min").as_f64().unwrap_or(0.0), f("opacity_max").as_f64().unwrap_or(0.0));
+    println!("  scale      {:.3e} … {:.3e}", f("scale_min").as_f64().unwrap_or(0.0), f("scale_max").as_f64().unwrap_or(0.0));
+    if let Some(ex) = v.get("extra_columns").and_then(|e| e.as_array()).filter(|e| !e.is_empty()) {
+        println!("  extra      {}", ex.iter().filter_map(|x| x.as_str()).collect::<Vec<_>>().join(" "));
+    }
+}

@@ -1,0 +1,116 @@
+//! Command-line interface: argument parsing, progress, output. No pipeline logic lives here.
+
+mod convert;
+mod demo;
+mod info;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+use std::time::Duration;
+
+#[derive(Parser)]
+#[command(
+    name = "gtex",
+    version,
+    about = "Multi-layer 3D Gaussian textures: read real splat captures, inspect and convert them",
+    long_about = "gtex turns 3D Gaussian Splatting captures of surface materials into multi-layer Gaussian \
+textures (Chen et al., \"3D Gaussian Texture for Real-time Mesoscale Appearance Synthesis and Rendering\").\n\n\
+Reads: INRIA 3DGS PLY (binary/ASCII, any property order), PlayCanvas compressed PLY, Niantic SPZ v2-v4, \
+gtex textures (.gtex.exr). Writes: INRIA PLY, SPZ, .gtex.exr.",
+    after_help = "Examples:\n  gtex info ../shared/data/splats/biker.spz\n  gtex info lawn.ply --json\n  \
+gtex convert guitar.compressed.ply guitar.ply\n  gtex demo"
+)]
+struct Cli {
+    /// No progress or warnings on stderr (errors are still printed).
+    #[arg(short, long, global = true)]
+    quiet: bool,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Describe a capture or texture: kind, count, SH degree, bounds, opacity and scale ranges.
+    #[command(after_help = "Examples:\n  gtex info capture.ply\n  gtex info texture.gtex.exr --json")]
+    Info(info::Args),
+    /// Convert between capture formats (by output extension: .ply, .spz, .gtex.exr).
+    #[command(after_help = "Examples:\n  gtex convert biker.spz biker.ply\n  gtex convert guitar.compressed.ply guitar.ply --json\n  \
+gtex convert tex.gtex.exr patch.ply   (a texture becomes its flat patch of splats)")]
+    Convert(convert::Args),
+    /// Run the demo on the project's own samples (no third-party data needed).
+    #[command(after_help = "Example:\n  cargo run --release -- demo")]
+    Demo(demo::Args),
+}
+
+/// Shared output settings.
+pub struct Ctx {
+    pub quiet: bool,
+}
+
+impl Ctx {
+    /// Prints a warning once on stderr unless quiet.
+    pub fn warn(&self, msg: &str) {
+        if !self.quiet {
+            eprintln!("gtex: warning: {msg}");
+        }
+    }
+
+    /// A spinner on stderr that appears only if the work takes longer than a second and stderr
+    /// is a terminal.
+    pub fn progress(&self, msg: &str) -> Progress {
+        Progress::start(msg, self.quiet)
+    }
+}
+
+/// See [`Ctx::progress`].
+pub struct Progress {
+    bar: indicatif::ProgressBar,
+}
+
+impl Progress {
+    fn start(msg: &str, quiet: bool) -> Progress {
+        let bar = indicatif::ProgressBar::hidden();
+        bar.set_message(msg.to_string());
+        if !quiet {
+            let b = bar.clone();
+            std::thread::spawn(move || {
+                std::thread::sleep(Duration::from_secs(1));
+                if !b.is_finished() {
+                    b.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+                    b.enable_steady_tick(Duration::from_millis(120));
+                }
+            });
+        }
+        Progress { bar }
+    }
+}
+
+impl Drop for Progress {
+    fn drop(&mut self) {
+        self.bar.finish_and_clear();
+    }
+}
+
+/// Prints `value` as one JSON object on stdout.
+pub fn print_json(value: &serde_json::Value) {
+    println!("{}", serde_json::to_string(value).unwrap_or_else(|_| "{}".into()));
+}
+
+pub fn run() -> ExitCode {
+    let cli = Cli::parse();
+    let ctx = Ctx { quiet: cli.quiet };
+    let result = match cli.command {
+        Command::Info(a) => info::run(&ctx, a),
+        Command::Convert(a) => convert::run(&ctx, a),
+        Command::Demo(a) => demo::run(&ctx, a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // One line: the library's errors already name the file and the cause.
+            let msg = format!("{e:#}").replace('\n', " ");
+            eprintln!("gtex: error: {msg}");
+            ExitCode::FAILURE
+        }
+    }
+}

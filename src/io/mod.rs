@@ -1,0 +1,231 @@
+//! Reading and writing files: captures (3DGS PLY, compressed PLY, SPZ) and textures
+//! (`.gtex.exr`), detected by content first and extension second.
+//!
+//! Parsers work on in-memory bytes and return path-less [`ParseError`]s; this module reads the
+//! file, attaches the path, and writes every output through [`write_atomic`] so that a failed
+//! run never leaves a partial file behind.
+
+pub mod compressed_ply;
+pub mod ply;
+pub mod spz;
+
+use crate::convention as cv;
+use crate::error::{Error, ParseError, Result, WithPath};
+use crate::splats::Splats;
+use crate::texture::{self, GaussianTexture};
+use std::io::Write;
+use std::path::Path;
+
+/// The file formats gtex recognises.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Format {
+    /// INRIA 3DGS PLY (also the reference code's texture-space PLY with latents).
+    InriaPly,
+    /// PlayCanvas / SuperSplat compressed PLY.
+    CompressedPly,
+    /// Niantic SPZ (versions 2–4).
+    Spz,
+    /// gtex's own `.gtex.exr` texture.
+    GtexExr,
+}
+
+impl Format {
+    /// A short human name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::InriaPly => "3DGS PLY",
+            Format::CompressedPly => "compressed PLY (PlayCanvas)",
+            Format::Spz => "SPZ",
+            Format::GtexExr => "gtex texture (OpenEXR)",
+        }
+    }
+}
+
+/// What a reader noticed and fixed on the way in; the CLI prints each warning once.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct ReadReport {
+    pub format: Option<Format>,
+    /// Format version where the format has one (SPZ).
+    pub version: Option<u32>,
+    /// Opacity logits of ±inf clamped to ±[`cv::LOGIT_LIMIT`].
+    pub clamped_opacity: usize,
+    /// Quaternions that were not unit length and were normalised.
+    pub normalized_rotations: usize,
+    pub warnings: Vec<String>,
+}
+
+impl ReadReport {
+    /// Logit → linear opacity, clamping (and counting) infinite logits.
+    pub(crate) fn opacity_from_logit(&mut self, logit: f32) -> f64 {
+        if logit.is_infinite() {
+            self.clamped_opacity += 1;
+            return cv::sigmoid(logit.clamp(-cv::LOGIT_LIMIT, cv::LOGIT_LIMIT));
+        }
+        cv::sigmoid(logit)
+    }
+
+    /// Final pass every reader runs: normalises quaternions (a zero one is an error naming its
+    /// index), and rejects non-finite values, so that what leaves a reader satisfies
+    /// [`Splats::check`].
+    pub(crate) fn finish(&mut self, s: &mut Splats) -> std::result::Result<(), ParseError> {
+        for (i, q) in s.rotations.iter_mut().enumerate() {
+            let n = cv::normalize_quat(*q).ok_or_else(|| {
+                ParseError(format!("splat {i}: rotation quaternion {:?} is zero or not finite", cv::quat_to_wxyz(*q)))
+            })?;
+            if n != *q {
+                self.normalized_rotations += 1;
+            }
+            *q = n;
+        }
+        for i in 0..s.len() {
+            if !s.positions[i].is_finite() {
+                return Err(ParseError(format!("splat {i}: position {} is not finite", s.positions[i])));
+            }
+            let sc = s.scales[i];
+            if !sc.is_finite() || sc.min_element() < 0.0 {
+                return Err(ParseError(format!("splat {i}: scale {sc} is not finite (log scale overflow?)")));
+            }
+            if !(0.0..=1.0).contains(&s.opacities[i]) {
+                return Err(ParseError(format!("splat {i}: opacity is not a number")));
+            }
+        }
+        let per = s.sh.per_splat();
+        if let Some(k) = s.sh.coeffs.iter().position(|c| !c.iter().all(|v| v.is_finite())) {
+            return Err(ParseError(format!("splat {}: SH coefficient {} is not finite", k / per, k % per)));
+        }
+        if let Some(nrm) = &s.normals {
+            if let Some(i) = nrm.iter().position(|v| !v.is_finite()) {
+                return Err(ParseError(format!("splat {i}: normal is not finite")));
+            }
+        }
+        if self.clamped_opacity > 0 {
+            self.warnings.push(format!(
+                "{} opacities are exactly 0 or 1 (logit ±inf); their logits clamp to ±{} when written",
+                self.clamped_opacity,
+                cv::LOGIT_LIMIT
+            ));
+        }
+        if self.normalized_rotations > 0 {
+            self.warnings.push(format!("{} rotation quaternions were not unit length; normalised", self.normalized_rotations));
+        }
+        Ok(())
+    }
+}
+
+/// Anything gtex can read.
+#[derive(Clone, Debug)]
+pub enum Asset {
+    Splats(Splats, ReadReport),
+    Texture(GaussianTexture),
+}
+
+fn read_bytes(path: &Path) -> Result<Vec<u8>> {
+    std::fs::read(path).map_err(|e| Error::io(path, e))
+}
+
+/// Detects the format from the file's first bytes (and, for PLY, its header), falling back to
+/// the extension only to word the error.
+pub fn detect(path: &Path, bytes: &[u8]) -> Result<Format> {
+    if texture::exr::is_exr(bytes) {
+        return Ok(Format::GtexExr);
+    }
+    if bytes.starts_with(b"ply\n") || bytes.starts_with(b"ply\r\n") {
+        let h = ply::parse_header(bytes).at(path)?;
+        return Ok(if compressed_ply::is_compressed(&h) { Format::CompressedPly } else { Format::InriaPly });
+    }
+    if spz::looks_like_spz(bytes) {
+        return Ok(Format::Spz);
+    }
+    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    let msg = match ext.as_str() {
+        "ply" => "not a PLY file (no 'ply' magic)".to_string(),
+        "spz" => "not an SPZ file (neither gzip nor 'NGSP' magic)".to_string(),
+        "exr" => "not an OpenEXR file (bad magic number)".to_string(),
+        "" => "unknown file format (no extension, and the contents match no supported format)".to_string(),
+        e => format!("unknown file format '.{e}' (supported: .ply, .compressed.ply, .spz, .gtex.exr)"),
+    };
+    Err(Error::format(path, msg))
+}
+
+/// Reads any supported file.
+pub fn read(path: &Path) -> Result<Asset> {
+    let bytes = read_bytes(path)?;
+    let format = detect(path, &bytes)?;
+    let mut report = ReadReport { format: Some(format), ..Default::default() };
+    let splats = match format {
+        Format::GtexExr => return Ok(Asset::Texture(texture::exr::read(&bytes).at(path)?)),
+        Format::InriaPly => {
+            let h = ply::parse_header(&bytes).at(path)?;
+            ply::read_inria(&bytes, &h, &mut report).at(path)?
+        }
+        Format::CompressedPly => {
+            let h = ply::parse_header(&bytes).at(path)?;
+            compressed_ply::read(&bytes, &h, &mut report).at(path)?
+        }
+        Format::Spz => spz::read(&bytes, &mut report).at(path)?,
+    };
+    Ok(Asset::Splats(splats, report))
+}
+
+/// Reads a file that must hold splats (a texture is turned into its flat-patch splats).
+pub fn read_splats(path: &Path) -> Result<(Splats, ReadReport)> {
+    match read(path)? {
+        Asset::Splats(s, r) => Ok((s, r)),
+        Asset::Texture(t) => Ok((t.to_splats(), ReadReport { format: Some(Format::GtexExr), ..Default::default() })),
+    }
+}
+
+/// Reads a `.gtex.exr` texture.
+pub fn read_texture(path: &Path) -> Result<GaussianTexture> {
+    match read(path)? {
+        Asset::Texture(t) => Ok(t),
+        Asset::Splats(..) => Err(Error::format(path, "expected a gtex texture (.gtex.exr), found a splat capture")),
+    }
+}
+
+/// Writes `path` through a temporary file in the same folder, renamed into place only when
+/// `f` succeeded: a failure leaves no file (and an existing file untouched).
+pub fn write_atomic(path: &Path, f: impl FnOnce(&mut std::fs::File) -> Result<()>) -> Result<()> {
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    let mut tmp = tempfile::Builder::new().prefix(".gtex-").suffix(".tmp").tempfile_in(dir).map_err(|e| Error::io(path, e))?;
+    f(tmp.as_file_mut())?;
+    tmp.as_file_mut().flush().map_err(|e| Error::io(path, e))?;
+    tmp.persist(path).map_err(|e| Error::io(path, e.error))?;
+    Ok(())
+}
+
+/// Output formats for splats, chosen by extension.
+pub fn write_splats(path: &Path, splats: &Splats) -> Result<()> {
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_lowercase();
+    if name.ends_with(".compressed.ply") || name.ends_with(".spz") {
+        return Err(Error::unsupported(path, "gtex writes splats as INRIA PLY (.ply); compressed PLY and SPZ are read-only"));
+    }
+    if !name.ends_with(".ply") {
+        return Err(Error::unsupported(path, "unknown output extension for splats (use .ply)"));
+    }
+    splats.check().map_err(|m| Error::invalid(path, m))?;
+    write_atomic(path, |f| {
+        let mut w = std::io::BufWriter::new(f);
+        ply::write_inria(splats, &mut w).and_then(|_| w.flush()).map_err(|e| Error::io(path, e))
+    })
+}
+
+/// Writes a texture to `.gtex.exr`.
+pub fn write_texture(path: &Path, tex: &GaussianTexture, precision: texture::exr::Precision) -> Result<()> {
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_lowercase();
+    if !name.ends_with(".exr") {
+        return Err(Error::unsupported(path, "textures are written as .gtex.exr"));
+    }
+    let v = tex.validate().map_err(|m| Error::invalid(path, m))?;
+    if v.non_finite > 0 {
+        return Err(Error::invalid(path, format!("{} texels hold non-finite values", v.non_finite)));
+    }
+    write_atomic(path, |f| {
+        let w = std::io::BufWriter::new(f);
+        texture::exr::write(tex, w, precision).map_err(|m| Error::invalid(path, m))
+    })
+}

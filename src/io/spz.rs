@@ -1,0 +1,337 @@
+//! Niantic SPZ, versions 2 and 3 (one gzip stream) and 4 (plain `NGSP` header + ZSTD streams).
+//!
+//! Legacy (v1–v3) files are one gzip stream holding a 16-byte header — magic `NGSP`
+//! (0x5053474e LE), version u32, point count u32, SH degree u8, fractional bits u8, flags u8
+//! (0x1 antialiased, 0x2 extensions), reserved u8 — followed by attribute-major sections:
+//! positions (3 × 24-bit signed fixed point), alphas, colours, scales, rotations (v2: 3 bytes
+//! x,y,z with w ≥ 0 implied; v3: 4-byte "smallest three"), SH.
+//!
+//! Version 4 starts uncompressed: a 32-byte header (the 16 above with byte 15 = stream count,
+//! then u32 table-of-contents offset, 12 reserved bytes), optional extension records up to the
+//! TOC, a TOC of (u64 compressed, u64 uncompressed) sizes, then one ZSTD frame per non-empty
+//! attribute in the legacy section order. Per-attribute encodings are those of v3.
+//!
+//! Decoding: position = int24 / 2^fractionalBits; opacity = byte / 255 (linear);
+//! f_dc = (byte / 255 − 0.5) / 0.15; log scale = byte / 16 − 10; SH = (byte − 128) / 128,
+//! coefficient-major with RGB interleaved (gtex's own layout). Smallest-three rotations index
+//! the dropped component in (x, y, z, w) order (unlike compressed PLY, which counts from w), and
+//! each kept component is sign + 9-bit magnitude scaled by 1/√2.
+//!
+//! Axes: the SPZ documentation says data is stored right-up-back, but the reference tools
+//! write PLY-frame data unchanged by default, and PlayCanvas reads it as PLY-frame. gtex does
+//! the same: values come back exactly as stored, no axis flip.
+
+use crate::convention as cv;
+use crate::error::{bad, ParseError};
+use crate::io::ReadReport;
+use crate::splats::{Sh, Splats};
+use glam::{Quat, Vec3};
+use std::io::Read;
+
+const MAGIC: u32 = 0x5053_474e;
+const COLOR_SCALE: f32 = 0.15;
+const FLAG_EXTENSIONS: u8 = 0x2;
+
+/// Whether the bytes look like an SPZ file (gzip, or the raw `NGSP` magic).
+pub fn looks_like_spz(bytes: &[u8]) -> bool {
+    bytes.starts_with(&[0x1f, 0x8b]) || bytes.starts_with(b"NGSP")
+}
+
+fn u32_at(b: &[u8], o: usize) -> Option<u32> {
+    b.get(o..o + 4).map(|s| u32::from_le_bytes([s[0], s[1], s[2], s[3]]))
+}
+
+fn u64_at(b: &[u8], o: usize) -> Option<u64> {
+    b.get(o..o + 8).map(|s| u64::from_le_bytes(s.try_into().unwrap_or([0; 8])))
+}
+
+struct SpzHeader {
+    version: u32,
+    count: usize,
+    degree: u8,
+    fractional_bits: u8,
+    flags: u8,
+}
+
+/// Bytes per point of each section, in file order.
+fn section_sizes(h: &SpzHeader) -> [usize; 6] {
+    let rest = cv::sh_coeffs(h.degree) - 1;
+    [9, 1, 3, 3, if h.version >= 3 { 4 } else { 3 }, 3 * rest].map(|b| b * h.count)
+}
+
+fn parse_common(b: &[u8], max_points: usize) -> Result<SpzHeader, ParseError> {
+    if b.len() < 16 {
+        return bad("SPZ header truncated");
+    }
+    if u32_at(b, 0) != Some(MAGIC) {
+        return bad("SPZ: bad magic (expected 'NGSP')");
+    }
+    let version = u32_at(b, 4).unwrap_or(0);
+    let count = u32_at(b, 8).unwrap_or(0) as usize;
+    let degree = b[12];
+    if degree > 3 {
+        return bad(format!("SPZ: SH degree {degree} (gtex supports 0–3)"));
+    }
+    if count > max_points {
+        return bad(format!("SPZ: header claims {count} points, more than the file can hold (truncated?)"));
+    }
+    Ok(SpzHeader { version, count, degree, fractional_bits: b[13], flags: b[14] })
+}
+
+/// Reads an SPZ file (any supported version).
+pub fn read(bytes: &[u8], report: &mut ReadReport) -> Result<Splats, ParseError> {
+    if bytes.starts_with(&[0x1f, 0x8b]) {
+        return read_legacy(bytes, report);
+    }
+    if !bytes.starts_with(b"NGSP") {
+        return bad("not an SPZ file (neither gzip nor 'NGSP' magic)");
+    }
+    let version = u32_at(bytes, 4).unwrap_or(0);
+    if version != 4 {
+        return bad(format!("SPZ: uncompressed 'NGSP' file of version {version}; only version 4 is stored uncompressed"));
+    }
+    if bytes.len() < 32 {
+        return bad("SPZ v4 header truncated");
+    }
+    // Each point takes at least 20 bytes before compression; ZSTD cannot compress beyond
+    // ~1/32000 of that. Bound the allocation by what the file could possibly hold.
+    let h = parse_common(bytes, bytes.len().saturating_mul(1 << 15) / 20)?;
+    report.version = Some(4);
+    let streams = bytes[15] as usize;
+    let toc = u32_at(bytes, 16).unwrap_or(0) as usize;
+    if toc < 32 || toc > bytes.len() {
+        return bad(format!("SPZ v4: table of contents offset {toc} is outside the file"));
+    }
+    let sizes = section_sizes(&h);
+    let expected: Vec<usize> = sizes.iter().copied().filter(|&s| s > 0).collect();
+    if streams != expected.len() {
+        return bad(format!("SPZ v4: {streams} streams, expected {} for SH degree {}", expected.len(), h.degree));
+    }
+    let mut pos = toc + 16 * streams;
+    if pos > bytes.len() {
+        return bad("SPZ v4: table of contents truncated");
+    }
+    let mut sections: Vec<Vec<u8>> = Vec::with_capacity(6);
+    for (k, &want) in expected.iter().enumerate() {
+        let comp = u64_at(bytes, toc + 16 * k).unwrap_or(u64::MAX) as usize;
+        let raw = u64_at(bytes, toc + 16 * k + 8).unwrap_or(u64::MAX) as usize;
+        if raw != want {
+            return bad(format!("SPZ v4: stream {k} decompresses to {raw} bytes, expected {want}"));
+        }
+        let end = pos.checked_add(comp).filter(|&e| e <= bytes.len()).ok_or_else(|| ParseError(format!("SPZ v4: stream {k} runs past the end of the file (truncated?)")))?;
+        let mut out = vec![0u8; want];
+        let frame = &bytes[pos..end];
+        let written = std::panic::catch_unwind(move || {
+            let mut dec = ruzstd::decoding::FrameDecoder::new();
+            dec.decode_all(frame, &mut out).map(|n| (n, out))
+        })
+        .map_err(|_| ParseError(format!("SPZ v4: ZSTD decoder failed on stream {k}")))?;
+        let (n, out) = written.map_err(|e| ParseError(format!("SPZ v4: stream {k}: ZSTD: {e}")))?;
+        if n != want {
+            return bad(format!("SPZ v4: stream {k} decompressed to {n} bytes, expected {want}"));
+        }
+        sections.push(out);
+        pos = end;
+    }
+    if pos != bytes.len() {
+        return bad(format!("SPZ v4: {} unexpected bytes after the last stream", bytes.len() - pos));
+    }
+    while sections.len() < 6 {
+        sections.push(Vec::new());
+    }
+    decode(&h, &sections, report)
+}
+
+fn read_legacy(bytes: &[u8], report: &mut ReadReport) -> Result<Splats, ParseError> {
+    let mut gz = flate2::read::GzDecoder::new(bytes);
+    let mut head = [0u8; 16];
+    gz.read_exact(&mut head).map_err(|e| ParseError(format!("SPZ: gzip stream: {e}")))?;
+    // gzip compresses at most ~1000:1; bound the point count by that before allocating.
+    let h = parse_common(&head, bytes.len().saturating_mul(1032) / 20)?;
+    if !(2..=3).contains(&h.version) {
+        return bad(format!("SPZ version {} is not supported (gtex reads 2, 3 and 4)", h.version));
+    }
+    report.version = Some(h.version);
+    let sizes = section_sizes(&h);
+    let total: usize = sizes.iter().sum();
+    let mut body = Vec::with_capacity(total);
+    // Extensions (flag 0x2) may follow; read a bounded amount past the attributes.
+    let limit = total as u64 + if h.flags & FLAG_EXTENSIONS != 0 { 1 << 20 } else { 1 };
+    gz.take(limit).read_to_end(&mut body).map_err(|e| ParseError(format!("SPZ: gzip stream: {e} (truncated?)")))?;
+    if body.len() < total {
+        return bad(format!("SPZ: data truncated ({} of {} bytes after the header)", body.len(), total));
+    }
+    if body.len() > total && h.flags & FLAG_EXTENSIONS == 0 {
+        return bad("SPZ: unexpected bytes after the attribute data");
+    }
+    // Current writers put extension records after the SH section, so the sections start
+    // right after the header.
+    let mut sections = Vec::with_capacity(6);
+    let mut off = 0;
+    for s in sizes {
+        sections.push(body[off..off + s].to_vec());
+        off += s;
+    }
+    decode(&h, &sections, report)
+}
+
+fn decode(h: &SpzHeader, sec: &[Vec<u8>], report: &mut ReadReport) -> Result<Splats, ParseError> {
+    let n = h.count;
+    let per = cv::sh_coeffs(h.degree);
+    let mut s = Splats::with_capacity(n, h.degree);
+    s.sh = Sh::zeros(h.degree, n);
+    let fixed = 1.0 / (1u64 << h.fractional_bits.min(31)) as f32;
+    let [pos, alpha, color, scale, rot, sh] = [&sec[0], &sec[1], &sec[2], &sec[3], &sec[4], &sec[5]];
+    for i in 0..n {
+        let p = &pos[9 * i..9 * i + 9];
+        let c = |k: usize| {
+            let raw = p[3 * k] as i32 | (p[3 * k + 1] as i32) << 8 | (p[3 * k + 2] as i32) << 16;
+            ((raw << 8) >> 8) as f32 * fixed // sign-extend 24 → 32 bits
+        };
+        s.positions.push(Vec3::new(c(0), c(1), c(2)));
+        let a = alpha[i];
+        if a == 0 || a == 255 {
+            report.clamped_opacity += 1;
+        }
+        s.opacities.push(a as f64 / 255.0);
+        let sc = &scale[3 * i..3 * i + 3];
+        s.scales.push(cv::exp_scales([0, 1, 2].map(|k| sc[k] as f32 / 16.0 - 10.0)));
+        s.rotations.push(if h.version >= 3 {
+            let r = &rot[4 * i..4 * i + 4];
+            unpack_smallest_three(u32::from_le_bytes([r[0], r[1], r[2], r[3]]))
+        } else {
+            let r = &rot[3 * i..3 * i + 3];
+            let [x, y, z] = [0, 1, 2].map(|k| r[k] as f32 / 127.5 - 1.0);
+            Quat::from_xyzw(x, y, z, (1.0 - (x * x + y * y + z * z)).max(0.0).sqrt())
+        });
+        let col = &color[3 * i..3 * i + 3];
+        let out = &mut s.sh.coeffs[i * per..(i + 1) * per];
+        out[0] = [0, 1, 2].map(|k| (col[k] as f32 / 255.0 - 0.5) / COLOR_SCALE);
+        let shb = &sh[3 * (per - 1) * i..3 * (per - 1) * (i + 1)];
+        for k in 1..per {
+            out[k] = [0, 1, 2].map(|ch| (shb[3 * (k - 1) + ch] as f32 - 128.0) / 128.0);
+        }
+    }
+    report.finish(&mut s)?;
+    Ok(s)
+}
+
+fn unpack_smallest_three(mut comp: u32) -> Quat {
+    let largest = (comp >> 30) as usize;
+    let mut q = [0.0f32; 4]; // x, y, z, w
+    let mut sum = 0.0;
+    for i in (0..4).rev() {
+        if i == largest {
+            continue;
+        }
+        let mag = (comp & 0x1ff) as f32 / 511.0 * std::f32::consts::FRAC_1_SQRT_2;
+        let neg = comp & 0x200 != 0;
+        comp >>= 10;
+        q[i] = if neg { -mag } else { mag };
+        sum += q[i] * q[i];
+    }
+    q[largest] = (1.0 - sum).max(0.0).sqrt();
+    Quat::from_array(q)
+}
+
+fn pack_smallest_three(q: Quat) -> u32 {
+    let q = q.normalize().to_array();
+    let largest = (0..4).fold(0, |best, i| if q[i].abs() > q[best].abs() { i } else { best });
+    let flip = q[largest] < 0.0;
+    let mut comp = largest as u32;
+    for (i, &v) in q.iter().enumerate() {
+        if i == largest {
+            continue;
+        }
+        let neg = (v < 0.0) != flip;
+        let m = ((v.abs() / std::f32::consts::FRAC_1_SQRT_2) * 511.0 + 0.5).floor().min(511.0) as u32;
+        comp = (comp << 10) | (neg as u32) << 9 | m;
+    }
+    comp
+}
+
+fn q8(v: f32) -> u8 {
+    v.round().clamp(0.0, 255.0) as u8
+}
+
+/// Encodes `s` as SPZ `version` (2, 3 or 4) with 12 fractional bits. Lossy: positions to
+/// 1/4096 units, everything else to 8 bits.
+pub fn encode(s: &Splats, version: u32) -> Result<Vec<u8>, String> {
+    if !(2..=4).contains(&version) {
+        return Err(format!("SPZ version {version} cannot be written (2, 3 or 4)"));
+    }
+    let n = s.len();
+    let h = SpzHeader { version, count: n, degree: s.sh.degree, fractional_bits: 12, flags: 0 };
+    let per = s.sh.per_splat();
+    let mut sec: [Vec<u8>; 6] = section_sizes(&h).map(Vec::with_capacity);
+    let limit = (1 << 23) - 1;
+    for i in 0..n {
+        for v in s.positions[i].to_array() {
+            let f = (v * 4096.0).round();
+            if !(f.abs() <= limit as f32) {
+                return Err(format!("splat {i}: position {v} does not fit SPZ's 24-bit fixed point"));
+            }
+            sec[0].extend_from_slice(&(f as i32).to_le_bytes()[..3]);
+        }
+        sec[1].push(q8(s.opacities[i] as f32 * 255.0));
+        let c = s.sh.of(i);
+        sec[2].extend(c[0].map(|d| q8((d * COLOR_SCALE + 0.5) * 255.0)));
+        sec[3].extend(s.scales[i].to_array().map(|v| q8((cv::log_scale(v).max(-11.0) + 10.0) * 16.0)));
+        if version >= 3 {
+            sec[4].extend_from_slice(&pack_smallest_three(s.rotations[i]).to_le_bytes());
+        } else {
+            let q = s.rotations[i].normalize();
+            let q = if q.w < 0.0 { -q } else { q };
+            sec[4].extend([q.x, q.y, q.z].map(|v| q8(v * 127.5 + 127.5)));
+        }
+        for k in 1..per {
+            sec[5].extend(c[k].map(|v| q8(v * 128.0 + 128.0)));
+        }
+    }
+    let mut header = Vec::with_capacity(32);
+    header.extend_from_slice(&MAGIC.to_le_bytes());
+    header.extend_from_slice(&version.to_le_bytes());
+    header.extend_from_slice(&(n as u32).to_le_bytes());
+    header.extend_from_slice(&[s.sh.degree, 12, 0]);
+    if version < 4 {
+        header.push(0);
+        let mut raw = header;
+        for part in &sec {
+            raw.extend_from_slice(part);
+        }
+        let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
+        std::io::Write::write_all(&mut gz, &raw).map_err(|e| e.to_string())?;
+        return gz.finish().map_err(|e| e.to_string());
+    }
+    let parts: Vec<&Vec<u8>> = sec.iter().filter(|p| !p.is_empty()).collect();
+    header.push(parts.len() as u8);
+    header.extend_from_slice(&32u32.to_le_bytes());
+    header.extend_from_slice(&[0u8; 12]);
+    let frames: Vec<Vec<u8>> =
+        parts.iter().map(|p| ruzstd::encoding::compress_to_vec(p.as_slice(), ruzstd::encoding::CompressionLevel::Fastest)).collect();
+    let mut out = header;
+    for (p, f) in parts.iter().zip(&frames) {
+        out.extend_from_slice(&(f.len() as u64).to_le_bytes());
+        out.extend_from_slice(&(p.len() as u64).to_le_bytes());
+    }
+    for f in &frames {
+        out.extend_from_slice(f);
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn smallest_three_round_trip() {
+        for k in 0..200 {
+            let q = Quat::from_euler(glam::EulerRot::XYZ, k as f32 * 0.3, k as f32 * 0.17, k as f32 * -0.41);
+            let back = unpack_smallest_three(pack_smallest_three(q));
+            assert!(back.dot(q).abs() > 0.9999, "{q:?} → {back:?}");
+        }
+        // Dropped index counts in (x, y, z, w) order: 3 is w.
+        assert_eq!(unpack_smallest_three(3 << 30), Quat::IDENTITY);
+    }
+}

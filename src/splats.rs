@@ -1,0 +1,191 @@
+//! [`Splats`]: a set of 3D Gaussians as plain struct-of-arrays data.
+//!
+//! This is the type that flows between stages: readers produce it, the bake stage produces it
+//! in world space, renderers and exporters consume it. Values are always in gtex's internal
+//! conventions ([`crate::convention`]): linear scales, linear opacity, unit `glam::Quat`,
+//! coefficient-major SH.
+
+use glam::{DVec3, Quat, Vec3};
+
+/// Spherical-harmonic colour coefficients for a set of splats.
+///
+/// Layout: splat `i`, coefficient `k` (0 = DC, then degree 1 m = −1, 0, 1, degree 2 …, the 3DGS
+/// basis order) is `coeffs[i * per_splat() + k]`, an RGB triple.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Sh {
+    pub degree: u8,
+    pub coeffs: Vec<[f32; 3]>,
+}
+
+impl Sh {
+    /// Coefficients per splat (per colour channel): (degree + 1)².
+    pub fn per_splat(&self) -> usize {
+        crate::convention::sh_coeffs(self.degree)
+    }
+    /// Number of splats described.
+    pub fn len(&self) -> usize {
+        self.coeffs.len() / self.per_splat()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.coeffs.is_empty()
+    }
+    /// The coefficients of splat `i`.
+    pub fn of(&self, i: usize) -> &[[f32; 3]] {
+        let n = self.per_splat();
+        &self.coeffs[i * n..(i + 1) * n]
+    }
+    /// Zero coefficients of `degree` for `count` splats.
+    pub fn zeros(degree: u8, count: usize) -> Sh {
+        Sh { degree, coeffs: vec![[0.0; 3]; count * crate::convention::sh_coeffs(degree)] }
+    }
+}
+
+/// A named per-splat scalar column that gtex carries through but does not interpret
+/// (e.g. the reference code's `latent_0..7`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Column {
+    pub name: String,
+    pub values: Vec<f32>,
+}
+
+/// A set of 3D Gaussians.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Splats {
+    /// Means, in the file's own frame and units.
+    pub positions: Vec<Vec3>,
+    /// Linear scales (standard deviations along the rotated axes); non-negative. f64 for the
+    /// same reason as `opacities`.
+    pub scales: Vec<DVec3>,
+    /// Unit rotations.
+    pub rotations: Vec<Quat>,
+    /// Linear opacities in [0, 1]. f64 so that file logits survive a round trip to the bit
+    /// (see [`crate::convention`]); cast to f32 where it is used.
+    pub opacities: Vec<f64>,
+    /// Colour.
+    pub sh: Sh,
+    /// Per-splat normals where the file has them (INRIA PLY `nx, ny, nz`, usually zero).
+    pub normals: Option<Vec<Vec3>>,
+    /// Further float columns from the file, kept in file order.
+    pub extra: Vec<Column>,
+}
+
+/// Summary statistics, as printed by `gtex info`.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct SplatStats {
+    pub count: usize,
+    pub sh_degree: u8,
+    pub bbox_min: [f32; 3],
+    pub bbox_max: [f32; 3],
+    pub opacity_min: f32,
+    pub opacity_max: f32,
+    pub opacity_mean: f32,
+    /// Smallest and largest linear scale over all three axes.
+    pub scale_min: f32,
+    pub scale_max: f32,
+    /// Median of each splat's largest scale.
+    pub scale_median: f32,
+    pub extra_columns: Vec<String>,
+}
+
+impl Splats {
+    /// Number of splats.
+    pub fn len(&self) -> usize {
+        self.positions.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.positions.is_empty()
+    }
+
+    /// Empty set with room for `n` splats of SH `degree`.
+    pub fn with_capacity(n: usize, degree: u8) -> Splats {
+        Splats {
+            positions: Vec::with_capacity(n),
+            scales: Vec::with_capacity(n),
+            rotations: Vec::with_capacity(n),
+            opacities: Vec::with_capacity(n),
+            sh: Sh { degree, coeffs: Vec::with_capacity(n * crate::convention::sh_coeffs(degree)) },
+            normals: None,
+            extra: Vec::new(),
+        }
+    }
+
+    /// The extra column called `name`, if present.
+    pub fn column(&self, name: &str) -> Option<&[f32]> {
+        self.extra.iter().find(|c| c.name == name).map(|c| c.values.as_slice())
+    }
+
+    /// Checks the invariants every stage relies on; returns a description of the first
+    /// violation (with the splat index) if any.
+    pub fn check(&self) -> Result<(), String> {
+        let n = self.len();
+        if self.scales.len() != n || self.rotations.len() != n || self.opacities.len() != n {
+            return Err("column lengths differ".into());
+        }
+        if self.sh.coeffs.len() != n * self.sh.per_splat() {
+            return Err("SH coefficient count does not match the splat count".into());
+        }
+        if self.normals.as_ref().is_some_and(|v| v.len() != n) || self.extra.iter().any(|c| c.values.len() != n) {
+            return Err("extra column length differs".into());
+        }
+        for i in 0..n {
+            if !self.positions[i].is_finite() {
+                return Err(format!("splat {i}: non-finite position"));
+            }
+            let s = self.scales[i];
+            if !s.is_finite() || s.min_element() < 0.0 {
+                return Err(format!("splat {i}: scale {s} is not finite and non-negative"));
+            }
+            let q = self.rotations[i];
+            if !q.is_finite() || (q.length_squared() - 1.0).abs() > 1e-4 {
+                return Err(format!("splat {i}: rotation {q} is not a unit quaternion"));
+            }
+            let o = self.opacities[i];
+            if !(0.0..=1.0).contains(&o) {
+                return Err(format!("splat {i}: opacity {o} outside [0, 1]"));
+            }
+        }
+        if let Some(k) = self.sh.coeffs.iter().position(|c| !c.iter().all(|v| v.is_finite())) {
+            return Err(format!("splat {}: non-finite SH coefficient", k / self.sh.per_splat()));
+        }
+        Ok(())
+    }
+
+    /// Summary statistics for `gtex info`.
+    pub fn stats(&self) -> SplatStats {
+        let mut lo = Vec3::splat(f32::INFINITY);
+        let mut hi = Vec3::splat(f32::NEG_INFINITY);
+        for p in &self.positions {
+            lo = lo.min(*p);
+            hi = hi.max(*p);
+        }
+        let (mut omin, mut omax, mut osum) = (f32::INFINITY, f32::NEG_INFINITY, 0.0f64);
+        for &o in &self.opacities {
+            omin = omin.min(o as f32);
+            omax = omax.max(o as f32);
+            osum += o;
+        }
+        let (mut smin, mut smax) = (f32::INFINITY, f32::NEG_INFINITY);
+        let mut largest: Vec<f32> = Vec::with_capacity(self.len());
+        for s in self.scales.iter().map(|s| s.as_vec3()) {
+            smin = smin.min(s.min_element());
+            smax = smax.max(s.max_element());
+            largest.push(s.max_element());
+        }
+        largest.sort_by(f32::total_cmp);
+        let n = self.len();
+        let finite_or_zero = |v: f32| if v.is_finite() { v } else { 0.0 };
+        SplatStats {
+            count: n,
+            sh_degree: self.sh.degree,
+            bbox_min: lo.to_array().map(finite_or_zero),
+            bbox_max: hi.to_array().map(finite_or_zero),
+            opacity_min: finite_or_zero(omin),
+            opacity_max: finite_or_zero(omax),
+            opacity_mean: if n > 0 { (osum / n as f64) as f32 } else { 0.0 },
+            scale_min: finite_or_zero(smin),
+            scale_max: finite_or_zero(smax),
+            scale_median: largest.get(n / 2).copied().unwrap_or(0.0),
+            extra_columns: self.extra.iter().map(|c| c.name.clone()).collect(),
+        }
+    }
+}

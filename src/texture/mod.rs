@@ -1,0 +1,306 @@
+//! [`GaussianTexture`]: the paper's multi-layer Gaussian texture T[N×H×W×D] (Sec. 3.1).
+//!
+//! N layers of H×W texels, exactly one Gaussian per texel. Texel (l, i, j) (layer, row,
+//! column) lives at index `(l·H + i)·W + j`.
+//!
+//! **Texture units.** x runs along the columns (j) over [0, 1], y along the rows (i) over [0, 1],
+//! so a texel is 1/W × 1/H; heights use the same unit, and layer l spans
+//! [l·L/N, (l+1)·L/N) where L is the structure thickness. A texel's cube has its centre at
+//! `((j+½)/W, (i+½)/H, (l+½)·L/N)` and size `1/W × 1/H × L/N` (the paper writes 1/H × 1/W with
+//! its own axis naming; the cube is the same). Each Gaussian is stored as its *offset* from that
+//! centre, which is what synthesis blends (Sec. 3.3).
+//!
+//! Invariants ([`GaussianTexture::validate`]):
+//! - offset inside the texel cube, |dₓ| ≤ ½/W, |d_y| ≤ ½/H, |d_z| ≤ ½·L/N (eq. 4);
+//! - every scale ≤ 3 / max(H, W, N) (eq. 5);
+//! - finite values, unit quaternions, opacity in [0, 1].
+
+pub mod exr;
+
+use crate::splats::{Sh, Splats};
+use glam::{Quat, Vec3};
+
+/// Dimension of the paper's material latent (Sec. 3.5).
+pub const LATENT_DIM: usize = 8;
+
+/// One dense layer of the material decoder: `out = W · in`, W row-major `rows × cols`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DenseLayer {
+    pub rows: usize,
+    pub cols: usize,
+    pub weights: Vec<f32>,
+}
+
+/// The paper's tiny material decoder (8 → 32 → 32 → 8, ReLU between layers, no biases, no
+/// output activation). Stored, not yet evaluated: evaluation arrives with relighting.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Decoder {
+    pub layers: Vec<DenseLayer>,
+}
+
+/// The paper's material representation: per-texel latents, the decoder, and the lighting SH of
+/// the whole texture.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LatentMaterial {
+    /// One latent per texel.
+    pub features: Vec<[f32; LATENT_DIM]>,
+    pub decoder: Decoder,
+    /// Lighting as SH (one entry: the whole texture's light).
+    pub light: Sh,
+}
+
+/// How a texel's Gaussian gets its colour.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Appearance {
+    /// 3DGS view-dependent colour, one entry per texel.
+    Sh(Sh),
+    /// Material latent + decoder + lighting (paper Sec. 3.5).
+    Latent(LatentMaterial),
+}
+
+impl Appearance {
+    /// SH degree of the colour (the light's degree for latent materials).
+    pub fn sh_degree(&self) -> u8 {
+        match self {
+            Appearance::Sh(sh) => sh.degree,
+            Appearance::Latent(m) => m.light.degree,
+        }
+    }
+}
+
+/// A multi-layer Gaussian texture. See the module docs for units and invariants.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GaussianTexture {
+    /// N.
+    pub layers: usize,
+    /// H (rows).
+    pub height: usize,
+    /// W (columns).
+    pub width: usize,
+    /// L, the structure thickness, in texture units.
+    pub thickness: f32,
+    /// Offset of each Gaussian's mean from its texel centre, texture units.
+    pub offsets: Vec<Vec3>,
+    /// Linear scales, texture units.
+    pub scales: Vec<Vec3>,
+    /// Unit rotations, in the texture frame.
+    pub rotations: Vec<Quat>,
+    /// Linear opacities; empty texels have 0.
+    pub opacities: Vec<f32>,
+    pub appearance: Appearance,
+    /// Free-text provenance (the capture it came from, the command that made it).
+    pub source: String,
+}
+
+/// What [`GaussianTexture::validate`] found.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct Violations {
+    /// Texels whose offset leaves the texel cube (eq. 4).
+    pub offset_outside_cube: usize,
+    /// Texels with a scale above 3 / max(H, W, N) (eq. 5).
+    pub scale_over_limit: usize,
+    /// Texels with a NaN or infinite value.
+    pub non_finite: usize,
+    /// Texels whose quaternion is not unit length.
+    pub non_unit_rotation: usize,
+    /// Texels whose opacity is outside [0, 1].
+    pub opacity_out_of_range: usize,
+    /// The first few violations, described with their texel.
+    pub examples: Vec<String>,
+}
+
+impl Violations {
+    pub fn is_empty(&self) -> bool {
+        self.offset_outside_cube + self.scale_over_limit + self.non_finite + self.non_unit_rotation + self.opacity_out_of_range
+            == 0
+    }
+    pub fn total(&self) -> usize {
+        self.offset_outside_cube + self.scale_over_limit + self.non_finite + self.non_unit_rotation + self.opacity_out_of_range
+    }
+}
+
+/// Relative slack on the cube and scale bounds, so values that sit exactly on a bound survive
+/// f32 rounding.
+const BOUND_SLACK: f32 = 1e-5;
+
+impl GaussianTexture {
+    /// A texture of empty (transparent, smallest allowed, identity-rotation) texels with SH
+    /// colour of `sh_degree`.
+    pub fn empty(layers: usize, height: usize, width: usize, thickness: f32, sh_degree: u8) -> GaussianTexture {
+        let n = layers * height * width;
+        let s = 0.1 * (3.0 / layers.max(height).max(width).max(1) as f32);
+        GaussianTexture {
+            layers,
+            height,
+            width,
+            thickness,
+            offsets: vec![Vec3::ZERO; n],
+            scales: vec![Vec3::splat(s); n],
+            rotations: vec![Quat::IDENTITY; n],
+            opacities: vec![0.0; n],
+            appearance: Appearance::Sh(Sh::zeros(sh_degree, n)),
+            source: String::new(),
+        }
+    }
+
+    /// Number of texels N·H·W.
+    pub fn texel_count(&self) -> usize {
+        self.layers * self.height * self.width
+    }
+
+    /// Index of texel (layer, row, column).
+    #[inline]
+    pub fn index(&self, l: usize, i: usize, j: usize) -> usize {
+        (l * self.height + i) * self.width + j
+    }
+
+    /// (layer, row, column) of an index.
+    #[inline]
+    pub fn coords(&self, idx: usize) -> (usize, usize, usize) {
+        let j = idx % self.width;
+        let i = (idx / self.width) % self.height;
+        (idx / (self.width * self.height), i, j)
+    }
+
+    /// Size of one texel cube: (1/W, 1/H, L/N).
+    pub fn texel_size(&self) -> Vec3 {
+        Vec3::new(1.0 / self.width as f32, 1.0 / self.height as f32, self.thickness / self.layers as f32)
+    }
+
+    /// Centre of texel (l, i, j)'s cube.
+    pub fn texel_center(&self, l: usize, i: usize, j: usize) -> Vec3 {
+        let t = self.texel_size();
+        Vec3::new((j as f32 + 0.5) * t.x, (i as f32 + 0.5) * t.y, (l as f32 + 0.5) * t.z)
+    }
+
+    /// Largest allowed scale, 3 / max(H, W, N) (eq. 5).
+    pub fn scale_limit(&self) -> f32 {
+        3.0 / self.layers.max(self.height).max(self.width) as f32
+    }
+
+    /// Absolute mean of texel `idx`: its centre plus its offset.
+    pub fn position(&self, idx: usize) -> Vec3 {
+        let (l, i, j) = self.coords(idx);
+        self.texel_center(l, i, j) + self.offsets[idx]
+    }
+
+    /// Checks the invariants (see module docs). Lengths that do not match the dimensions are
+    /// reported as an `Err` since nothing else can be checked then.
+    pub fn validate(&self) -> Result<Violations, String> {
+        let n = self.texel_count();
+        if self.layers == 0 || self.height == 0 || self.width == 0 {
+            return Err("texture has a zero dimension".into());
+        }
+        if !(self.thickness.is_finite() && self.thickness > 0.0) {
+            return Err(format!("thickness {} is not a positive number", self.thickness));
+        }
+        if self.offsets.len() != n || self.scales.len() != n || self.rotations.len() != n || self.opacities.len() != n {
+            return Err(format!("texture has {n} texels but its columns have other lengths"));
+        }
+        match &self.appearance {
+            Appearance::Sh(sh) if sh.coeffs.len() != n * sh.per_splat() => return Err("SH column length does not match".into()),
+            Appearance::Latent(m) if m.features.len() != n => return Err("latent column length does not match".into()),
+            _ => {}
+        }
+        let half = self.texel_size() * 0.5 * (1.0 + BOUND_SLACK);
+        let smax = self.scale_limit() * (1.0 + BOUND_SLACK);
+        let mut v = Violations::default();
+        let note = |v: &mut Violations, idx: usize, what: String| {
+            if v.examples.len() < 8 {
+                let (l, i, j) = self.coords(idx);
+                v.examples.push(format!("texel (layer {l}, row {i}, col {j}): {what}"));
+            }
+        };
+        for idx in 0..n {
+            let (d, s, q, o) = (self.offsets[idx], self.scales[idx], self.rotations[idx], self.opacities[idx]);
+            let colour_finite = match &self.appearance {
+                Appearance::Sh(sh) => sh.of(idx).iter().flatten().all(|c| c.is_finite()),
+                Appearance::Latent(m) => m.features[idx].iter().all(|c| c.is_finite()),
+            };
+            if !(d.is_finite() && s.is_finite() && q.is_finite() && o.is_finite() && colour_finite) {
+                v.non_finite += 1;
+                note(&mut v, idx, "non-finite value".into());
+                continue;
+            }
+            if d.abs().cmpgt(half).any() {
+                v.offset_outside_cube += 1;
+                note(&mut v, idx, format!("offset {d} outside the texel cube ±{half}"));
+            }
+            if s.max_element() > smax || s.min_element() < 0.0 {
+                v.scale_over_limit += 1;
+                note(&mut v, idx, format!("scale {s} outside [0, {}]", self.scale_limit()));
+            }
+            if (q.length_squared() - 1.0).abs() > 1e-4 {
+                v.non_unit_rotation += 1;
+                note(&mut v, idx, format!("rotation {q} is not unit"));
+            }
+            if !(0.0..=1.0).contains(&o) {
+                v.opacity_out_of_range += 1;
+                note(&mut v, idx, format!("opacity {o} outside [0, 1]"));
+            }
+        }
+        Ok(v)
+    }
+
+    /// The texture as splats on the flat patch [0,1]² × [0, L] (texture units, z up), one splat
+    /// per texel with non-zero opacity. Latent materials render grey until a decoder runs.
+    pub fn to_splats(&self) -> Splats {
+        let degree = self.appearance.sh_degree();
+        let per = crate::convention::sh_coeffs(degree);
+        let mut s = Splats::with_capacity(self.texel_count(), degree);
+        for idx in 0..self.texel_count() {
+            if self.opacities[idx] <= 0.0 {
+                continue;
+            }
+            s.positions.push(self.position(idx));
+            s.scales.push(self.scales[idx].as_dvec3());
+            s.rotations.push(self.rotations[idx]);
+            s.opacities.push(self.opacities[idx] as f64);
+            match &self.appearance {
+                Appearance::Sh(sh) => s.sh.coeffs.extend_from_slice(sh.of(idx)),
+                Appearance::Latent(_) => {
+                    s.sh.coeffs.push([0.0; 3]);
+                    s.sh.coeffs.extend(std::iter::repeat_n([0.0; 3], per - 1));
+                }
+            }
+        }
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn index_and_centres() {
+        let t = GaussianTexture::empty(4, 3, 5, 0.2, 0);
+        assert_eq!(t.index(1, 2, 3), (3 + 2) * 5 + 3);
+        assert_eq!(t.coords(t.index(3, 1, 4)), (3, 1, 4));
+        let c = t.texel_center(0, 0, 0);
+        assert!((c - Vec3::new(0.1, 1.0 / 6.0, 0.025)).abs().max_element() < 1e-7);
+        assert_eq!(t.scale_limit(), 3.0 / 5.0);
+    }
+
+    #[test]
+    fn validate_reports_each_kind() {
+        let mut t = GaussianTexture::empty(2, 4, 4, 0.5, 1);
+        assert!(t.validate().unwrap().is_empty());
+        t.offsets[0] = Vec3::new(0.2, 0.0, 0.0); // half texel is 0.125
+        t.scales[1] = Vec3::splat(1.0); // limit 0.75
+        t.rotations[2] = Quat::from_xyzw(0.0, 0.0, 0.0, 2.0);
+        t.opacities[3] = 1.5;
+        t.offsets[4] = Vec3::NAN;
+        let v = t.validate().unwrap();
+        assert_eq!(
+            (v.offset_outside_cube, v.scale_over_limit, v.non_unit_rotation, v.opacity_out_of_range, v.non_finite),
+            (1, 1, 1, 1, 1)
+        );
+        assert_eq!(v.total(), 5);
+        // Exactly on the bound is inside.
+        let mut t = GaussianTexture::empty(2, 4, 4, 0.5, 0);
+        t.offsets[0] = t.texel_size() * 0.5;
+        t.scales[0] = Vec3::splat(t.scale_limit());
+        assert!(t.validate().unwrap().is_empty());
+    }
+}

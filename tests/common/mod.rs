@@ -1,0 +1,45 @@
+//! Helpers shared by the integration tests.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+
+/// `../shared/data` relative to the crate root.
+pub fn data() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data")
+}
+
+pub fn splat_file(name: &str) -> PathBuf {
+    data().join("splats").join(name)
+}
+
+/// The real captures with the counts and SH degrees stated in ../shared/data/README.md.
+pub const CAPTURES: &[(&str, usize, u8)] = &[
+    ("lawn_patch_tiny_5cm.ply", 2_285, 2),
+    ("lawn_patch_A_15cm.ply", 22_633, 2),
+    ("flowers_scene_lod3_sog2ply.ply", 26_895, 2),
+    ("lod5_tile_0.ply", 111, 3),
+    ("lod4_tile_0.ply", 489, 3),
+    ("guitar.compressed.ply", 90_854, 0),
+    ("biker.spz", 152_746, 0),
+];
+
+/// The gtex binary built for this test run.
+pub fn gtex() -> std::process::Command {
+    std::process::Command::new(env!("CARGO_BIN_EXE_gtex"))
+}
+
+/// A small deterministic generator for test inputs (SplitMix64).
+pub struct Rng(pub u64);
+
+impl Rng {
+    pub fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    pub fn below(&mut self, n: usize) -> usize {
+        (self.next() % n as u64) as usize
+    }
+}

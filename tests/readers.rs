@@ -1,0 +1,277 @@
+//! Capture readers and writers on the real files in ../shared/data/splats.
+
+mod common;
+use common::*;
+use gtex::io::{self, ply};
+
+#[test]
+fn counts_and_degrees_match_the_data_readme() {
+    for &(name, count, degree) in CAPTURES {
+        let (s, _) = io::read_splats(&splat_file(name)).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(s.len(), count, "{name}");
+        assert_eq!(s.sh.degree, degree, "{name}");
+        s.check().unwrap_or_else(|e| panic!("{name}: {e}"));
+    }
+}
+
+#[test]
+fn info_json_reports_count_and_degree() {
+    for &(name, count, degree) in CAPTURES {
+        let out = gtex().args(["info", "--json"]).arg(splat_file(name)).output().unwrap();
+        assert!(out.status.success(), "{name}: {}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(v["kind"], "splats");
+        assert_eq!(v["count"], count, "{name}");
+        assert_eq!(v["sh_degree"], degree, "{name}");
+        let (lo, hi) = (v["bbox_min"].as_array().unwrap(), v["bbox_max"].as_array().unwrap());
+        for k in 0..3 {
+            assert!(lo[k].as_f64().unwrap() <= hi[k].as_f64().unwrap());
+        }
+    }
+}
+
+#[test]
+fn reader_quirks_on_real_files() {
+    // Unnormalised quaternions are normalised and counted.
+    let (s, r) = io::read_splats(&splat_file("lod5_tile_0.ply")).unwrap();
+    assert_eq!(r.normalized_rotations, 111);
+    assert!(s.rotations.iter().all(|q| (q.length() - 1.0).abs() < 1e-6));
+    // Log scales down to −20.8 (lod4) stay positive and finite.
+    let (s, _) = io::read_splats(&splat_file("lod4_tile_0.ply")).unwrap();
+    assert!(s.scales.iter().all(|v| v.min_element() > 0.0 && v.is_finite()));
+    assert!(s.stats().scale_min < 1e-9);
+    // Non-INRIA column order: read by name. The flowers scene's first f_dc must be a colour,
+    // not a rotation component.
+    let (f, _) = io::read_splats(&splat_file("flowers_scene_lod3_sog2ply.ply")).unwrap();
+    assert!(f.normals.is_none());
+    let bytes = std::fs::read(splat_file("flowers_scene_lod3_sog2ply.ply")).unwrap();
+    let h = ply::parse_header(&bytes).unwrap();
+    let t = ply::read_tables(&bytes, &h, &|n| n == "vertex").unwrap().pop().unwrap().1;
+    assert_eq!(t.scalar("f_dc_1").unwrap().get(7) as f32, f.sh.of(7)[0][1]);
+    assert_eq!(t.scalar("x").unwrap().get(7) as f32, f.positions[7].x);
+    // Compressed PLY alpha of 1.0 (logit +inf) is kept as opacity 1 and counted.
+    let (_, r) = io::read_splats(&splat_file("guitar.compressed.ply")).unwrap();
+    assert!(r.clamped_opacity > 0);
+}
+
+fn vertex_table(path: &std::path::Path) -> ply::Table {
+    let bytes = std::fs::read(path).unwrap();
+    let h = ply::parse_header(&bytes).unwrap();
+    ply::read_tables(&bytes, &h, &|n| n == "vertex").unwrap().pop().unwrap().1
+}
+
+fn f32_bits(t: &ply::Table, name: &str) -> Vec<u32> {
+    t.scalar(name).unwrap().to_f32().iter().map(|v| v.to_bits()).collect()
+}
+
+/// PLY → PLY keeps every float field bit-exact: all of them once the file is canonical (unit
+/// quaternions, finite logits) and, on the first conversion of raw trainer output, every field
+/// the reader does not have to normalise.
+#[test]
+fn ply_to_ply_is_bit_exact() {
+    let dir = tempfile::tempdir().unwrap();
+    for name in ["lawn_patch_tiny_5cm.ply", "lawn_patch_A_15cm.ply", "flowers_scene_lod3_sog2ply.ply", "lod4_tile_0.ply", "lod5_tile_0.ply"] {
+        let src = splat_file(name);
+        let a = dir.path().join("a.ply");
+        let b = dir.path().join("b.ply");
+        let (s, r) = io::read_splats(&src).unwrap();
+        io::write_splats(&a, &s).unwrap();
+        let (s2, _) = io::read_splats(&a).unwrap();
+        io::write_splats(&b, &s2).unwrap();
+        let (t0, t1, t2) = (vertex_table(&src), vertex_table(&a), vertex_table(&b));
+        for (prop, _) in &t0.scalars {
+            let first = f32_bits(&t0, prop) == f32_bits(&t1, prop);
+            let expect_first = !(prop.starts_with("rot_") && r.normalized_rotations > 0);
+            if expect_first {
+                assert!(first, "{name}: '{prop}' changed on the first PLY → PLY conversion");
+            }
+            assert_eq!(f32_bits(&t1, prop), f32_bits(&t2, prop), "{name}: '{prop}' not stable on the second conversion");
+        }
+        // Normals: INRIA PLY always carries nx, ny, nz (zeros where the input had none).
+        let (mut s, mut s2) = (s, s2);
+        if s.normals.is_none() {
+            assert!(s2.normals.as_ref().unwrap().iter().all(|n| *n == glam::Vec3::ZERO));
+            s2.normals = None;
+        }
+        s.extra.sort_by(|a, b| a.name.cmp(&b.name));
+        s2.extra.sort_by(|a, b| a.name.cmp(&b.name));
+        assert!(s == s2, "{name}: splats differ after a PLY round trip");
+    }
+}
+
+#[test]
+fn convert_compressed_and_spz_to_ply() {
+    let dir = tempfile::tempdir().unwrap();
+    for name in ["biker.spz", "guitar.compressed.ply"] {
+        let out = dir.path().join(format!("{name}.ply"));
+        let st = gtex().arg("convert").arg(splat_file(name)).arg(&out).arg("-q").status().unwrap();
+        assert!(st.success(), "{name}");
+        let (orig, _) = io::read_splats(&splat_file(name)).unwrap();
+        let (back, _) = io::read_splats(&out).unwrap();
+        assert_eq!(back.len(), orig.len());
+        back.check().unwrap();
+        assert!(back.rotations.iter().all(|q| (q.length() - 1.0).abs() < 1e-5));
+        for i in 0..orig.len() {
+            assert_eq!(back.positions[i], orig.positions[i]);
+            // Opacity 1.0 (logit +inf) comes back as sigmoid(20).
+            assert!((back.opacities[i] - orig.opacities[i]).abs() < 1e-7, "{name} {i}: {} vs {}", back.opacities[i], orig.opacities[i]);
+            assert!(((back.scales[i] - orig.scales[i]) / orig.scales[i]).abs().max_element() < 1e-5);
+            assert!(back.rotations[i].dot(orig.rotations[i]).abs() > 1.0 - 1e-6);
+            assert_eq!(back.sh.of(i), orig.sh.of(i));
+        }
+    }
+}
+
+/// Writes `t` (all scalar columns, as float) as an ASCII or big-endian PLY with its properties
+/// in reverse order, to check that readers go by name and decode every encoding the same.
+fn write_variant(t: &ply::Table, ascii: bool) -> Vec<u8> {
+    let mut out = String::from("ply\n");
+    out += if ascii { "format ascii 1.0\n" } else { "format binary_big_endian 1.0\n" };
+    out += &format!("comment test variant\nelement vertex {}\n", t.count);
+    let cols: Vec<_> = t.scalars.iter().rev().collect();
+    for (n, _) in &cols {
+        out += &format!("property float {n}\n");
+    }
+    out += "end_header\n";
+    let mut bytes = out.into_bytes();
+    for r in 0..t.count {
+        let row: Vec<f32> = cols.iter().map(|(_, c)| c.get(r) as f32).collect();
+        if ascii {
+            let line: Vec<String> = row.iter().map(|v| format!("{v:?}")).collect();
+            bytes.extend(line.join(" ").bytes());
+            bytes.push(b'\n');
+        } else {
+            for v in row {
+                bytes.extend(v.to_be_bytes());
+            }
+        }
+    }
+    bytes
+}
+
+#[test]
+fn ascii_big_endian_and_reordered_ply_decode_identically() {
+    let src = splat_file("lawn_patch_tiny_5cm.ply");
+    let (reference, _) = io::read_splats(&src).unwrap();
+    let t = vertex_table(&src);
+    let dir = tempfile::tempdir().unwrap();
+    for ascii in [true, false] {
+        let p = dir.path().join(if ascii { "ascii.ply" } else { "be.ply" });
+        std::fs::write(&p, write_variant(&t, ascii)).unwrap();
+        let (s, _) = io::read_splats(&p).unwrap();
+        assert!(s == reference, "ascii = {ascii}");
+    }
+}
+
+#[test]
+fn zero_quaternion_is_an_error_with_its_index() {
+    let src = splat_file("lawn_patch_tiny_5cm.ply");
+    let (mut s, _) = io::read_splats(&src).unwrap();
+    s.rotations[5] = glam::Quat::from_xyzw(0.0, 0.0, 0.0, 0.0);
+    let mut bytes = Vec::new();
+    ply::write_inria(&s, &mut bytes).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("zero.ply");
+    std::fs::write(&p, bytes).unwrap();
+    let err = io::read_splats(&p).unwrap_err().to_string();
+    assert!(err.contains("splat 5") && err.contains("zero.ply"), "{err}");
+}
+
+#[test]
+fn infinite_logits_clamp_and_warn() {
+    let (mut s, _) = io::read_splats(&splat_file("lod5_tile_0.ply")).unwrap();
+    s.opacities[0] = 1.0;
+    s.opacities[1] = 0.0;
+    let mut bytes = Vec::new();
+    ply::write_inria(&s, &mut bytes).unwrap();
+    // Replace the written (clamped) logits by real infinities.
+    let text_end = bytes.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+    let h = ply::parse_header(&bytes).unwrap();
+    let el = h.element("vertex").unwrap();
+    let idx = el.props.iter().position(|p| p.name == "opacity").unwrap();
+    let row = el.props.len() * 4;
+    for (r, v) in [(0usize, f32::INFINITY), (1, f32::NEG_INFINITY)] {
+        let o = text_end + r * row + idx * 4;
+        bytes[o..o + 4].copy_from_slice(&v.to_le_bytes());
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("inf.ply");
+    std::fs::write(&p, bytes).unwrap();
+    let (back, r) = io::read_splats(&p).unwrap();
+    assert_eq!(r.clamped_opacity, 2);
+    assert_eq!(r.warnings.len(), 1, "one warning for the clamp: {:?}", r.warnings);
+    assert!(back.opacities[0] > 0.999_99 && back.opacities[1] < 1e-8);
+    let out = gtex().arg("info").arg(&p).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(stderr.matches("warning").count(), 1, "warn once: {stderr}");
+}
+
+#[test]
+fn texture_space_ply_keeps_latents() {
+    // The reference code's texture-space PLY: a fixed grid in [-1, 1]³ with latent_0..7.
+    let (res, layers) = (4usize, 2usize);
+    let n = res * res * layers;
+    let mut s = gtex::Splats::with_capacity(n, 3);
+    s.sh = gtex::Sh::zeros(3, n);
+    for i in 0..res {
+        for j in 0..res {
+            for l in 0..layers {
+                let c = |k: usize, m: usize| (k as f32 + 0.5) * 2.0 / m as f32 - 1.0;
+                s.positions.push(glam::Vec3::new(c(j, res), c(i, res), c(l, layers)));
+                s.scales.push(glam::DVec3::splat(1.0 / 512.0));
+                s.rotations.push(glam::Quat::IDENTITY);
+                s.opacities.push(0.5);
+            }
+        }
+    }
+    s.normals = Some(vec![glam::Vec3::Z; n]);
+    for k in 0..8 {
+        s.extra.push(gtex::splats::Column { name: format!("latent_{k}"), values: (0..n).map(|g| (g * 8 + k) as f32).collect() });
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("point_cloud.ply");
+    io::write_splats(&p, &s).unwrap();
+    let (back, _) = io::read_splats(&p).unwrap();
+    assert_eq!(back.extra.len(), 8);
+    assert_eq!(back.column("latent_3").unwrap()[5], (5 * 8 + 3) as f32);
+    assert_eq!(back.positions, s.positions);
+    assert_eq!(back.normals, s.normals);
+    assert!(back.extra == s.extra);
+    for i in 0..n {
+        assert!(((back.scales[i] - s.scales[i]) / s.scales[i]).abs().max_element() < 1e-7);
+        assert!((back.opacities[i] - 0.5).abs() < 1e-7);
+    }
+}
+
+#[test]
+fn spz_versions_2_3_4_round_trip_within_quantisation() {
+    let (s, _) = io::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    for version in [2u32, 3, 4] {
+        let bytes = io::spz::encode(&s, version).unwrap();
+        let p = dir.path().join(format!("v{version}.spz"));
+        std::fs::write(&p, &bytes).unwrap();
+        let (back, r) = io::read_splats(&p).unwrap();
+        assert_eq!(r.version, Some(version));
+        assert_eq!(back.len(), s.len());
+        assert_eq!(back.sh.degree, 2);
+        for i in 0..s.len() {
+            assert!((back.positions[i] - s.positions[i]).abs().max_element() <= 0.5 / 4096.0 + 1e-6);
+            assert!((back.opacities[i] - s.opacities[i]).abs() <= 0.5 / 255.0 + 1e-6);
+            let _ = r.clamped_opacity;
+            // SPZ's log-scale range is [-10, 5.94]: smaller scales clamp to e^-10.
+            let want = s.scales[i].to_array().map(|v| v.ln().clamp(-10.0, 5.9375));
+            let rel: Vec<f64> = (0..3).map(|k| (back.scales[i][k].ln() - want[k]).abs()).collect();
+            assert!(rel.iter().all(|&d| d <= 1.0 / 32.0 + 1e-4), "scale {i}: {rel:?}");
+            let tol = if version == 2 { 0.02 } else { 0.005 };
+            assert!(back.rotations[i].dot(s.rotations[i]).abs() > 1.0 - tol, "rotation {i}");
+            for (a, b) in back.sh.of(i).iter().zip(s.sh.of(i)) {
+                for c in 0..3 {
+                    let dc_or_rest = if std::ptr::eq(a, &back.sh.of(i)[0]) { 0.5 / 255.0 / 0.15 } else { 0.5 / 128.0 };
+                    let clamp = b[c].clamp(-3.3, 3.3);
+                    assert!((a[c] - clamp).abs() <= dc_or_rest + 1e-5 || b[c].abs() > 0.99, "sh {i}: {a:?} vs {b:?}");
+                }
+            }
+        }
+    }
+}
