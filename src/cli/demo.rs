@@ -24,7 +24,9 @@ pub fn write_samples(dir: &Path) -> gtex::Result<()> {
 
 pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
     if !a.samples.join(PATCH).exists() || !a.samples.join(TEXTURE).exists() {
-        eprintln!("generating samples in {}", a.samples.display());
+        if !ctx.quiet {
+            eprintln!("generating samples in {}", a.samples.display());
+        }
         write_samples(&a.samples)?;
     }
     std::fs::create_dir_all(&a.out).map_err(|e| gtex::Error::io(&a.out, e))?;

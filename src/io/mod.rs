@@ -194,6 +194,12 @@ pub fn write_atomic(path: &Path, f: impl FnOnce(&mut std::fs::File) -> Result<()
     let mut tmp = tempfile::Builder::new().prefix(".gtex-").suffix(".tmp").tempfile_in(dir).map_err(|e| Error::io(path, e))?;
     f(tmp.as_file_mut())?;
     tmp.as_file_mut().flush().map_err(|e| Error::io(path, e))?;
+    // Temporary files are created private (0600); the result is an ordinary file.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(tmp.path(), std::fs::Permissions::from_mode(0o644)).map_err(|e| Error::io(path, e))?;
+    }
     tmp.persist(path).map_err(|e| Error::io(path, e.error))?;
     Ok(())
 }

@@ -331,27 +331,33 @@ fn read_binary_element(bytes: &[u8], start: usize, el: &Element, le: bool, keep:
             return Ok((Table::default(), start + need));
         }
         let body = &bytes[start..start + need];
-        let mut table = Table { count: el.count, ..Default::default() };
+        let mut columns: Vec<(usize, Scalar, &str)> = Vec::with_capacity(el.props.len());
         let mut offset = 0;
         for p in &el.props {
-            let PropKind::Scalar(s) = p.kind else { unreachable!() };
-            // Column-wise strided decode: each pass is a tight loop the compiler vectorises
-            // for the all-f32 case that dominates splat files.
-            let col = if s == Scalar::F32 {
-                let mut v = Vec::with_capacity(el.count);
-                v.extend((0..el.count).map(|r| decode_f32(&body[r * row + offset..], le)));
-                ColumnData::F32(v)
-            } else {
-                let mut c = new_column(s, el.count);
-                for r in 0..el.count {
-                    push(&mut c, decode(&body[r * row + offset..], s, le));
-                }
-                c
-            };
-            table.scalars.push((p.name.clone(), col));
-            offset += s.size();
+            if let PropKind::Scalar(s) = p.kind {
+                columns.push((offset, s, &p.name));
+                offset += s.size();
+            }
         }
-        return Ok((table, start + need));
+        // Column-wise strided decode, one column per task: each is a tight loop, and columns
+        // are independent. The order of the output does not depend on the thread count.
+        use rayon::prelude::*;
+        let scalars = columns
+            .par_iter()
+            .map(|&(offset, s, name)| {
+                let col = if s == Scalar::F32 {
+                    ColumnData::F32((0..el.count).map(|r| decode_f32(&body[r * row + offset..], le)).collect())
+                } else {
+                    let mut c = new_column(s, el.count);
+                    for r in 0..el.count {
+                        push(&mut c, decode(&body[r * row + offset..], s, le));
+                    }
+                    c
+                };
+                (name.to_string(), col)
+            })
+            .collect();
+        return Ok((Table { count: el.count, scalars, lists: Vec::new() }, start + need));
     }
     // Rows of varying size (lists): sequential decode, growing buffers only as bytes allow.
     let mut table = Table { count: el.count, ..Default::default() };
@@ -486,27 +492,84 @@ fn read_ascii_element(el: &Element, tok: &mut AsciiTokens) -> PResult<Table> {
     Ok(table)
 }
 
+/// One element's scalar properties as a row-major f32 matrix (`rows × names.len()`), the
+/// fast path for splat files: a binary body is decoded in one sequential pass.
+pub struct Matrix {
+    pub rows: usize,
+    pub names: Vec<String>,
+    pub data: Vec<f32>,
+}
+
+impl Matrix {
+    pub fn col(&self, name: &str) -> Option<usize> {
+        self.names.iter().position(|n| n == name)
+    }
+}
+
+/// Reads element `name` as a [`Matrix`] (list properties are skipped).
+pub fn read_matrix(bytes: &[u8], header: &Header, name: &str) -> PResult<Matrix> {
+    let el = header.element(name).ok_or_else(|| ParseError(format!("PLY has no '{name}' element")))?;
+    let scalar_names: Vec<String> =
+        el.props.iter().filter(|p| matches!(p.kind, PropKind::Scalar(_))).map(|p| p.name.clone()).collect();
+    let fixed = el.props.iter().all(|p| matches!(p.kind, PropKind::Scalar(_)));
+    if header.encoding == Encoding::Ascii || !fixed {
+        let tables = read_tables(bytes, header, &|n| n == name)?;
+        let t = tables.into_iter().find(|(n, _)| n == name).map(|(_, t)| t).unwrap_or_default();
+        let cols = scalar_names.len();
+        let mut data = vec![0.0f32; el.count * cols];
+        for (c, (_, col)) in t.scalars.iter().enumerate() {
+            for r in 0..el.count {
+                data[r * cols + c] = col.get(r) as f32;
+            }
+        }
+        return Ok(Matrix { rows: el.count, names: scalar_names, data });
+    }
+    // Skip the elements before this one (fixed-size rows are skipped by arithmetic).
+    let mut pos = header.body_offset;
+    let le = header.encoding == Encoding::BinaryLe;
+    for e in &header.elements {
+        if e.name == name {
+            break;
+        }
+        pos = read_binary_element(bytes, pos, e, le, false)?.1;
+    }
+    let types: Vec<Scalar> = el.props.iter().filter_map(|p| if let PropKind::Scalar(s) = p.kind { Some(s) } else { None }).collect();
+    let row: usize = types.iter().map(|s| s.size()).sum();
+    let need = row.checked_mul(el.count).filter(|&n| n <= bytes.len().saturating_sub(pos));
+    let need = need.ok_or_else(|| ParseError(format!("PLY body truncated in element '{name}' ({} rows declared)", el.count)))?;
+    let body = &bytes[pos..pos + need];
+    let data: Vec<f32> = if le && types.iter().all(|&t| t == Scalar::F32) {
+        body.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect()
+    } else {
+        let mut out = Vec::with_capacity(el.count * types.len());
+        for r in body.chunks_exact(row.max(1)).take(el.count) {
+            let mut o = 0;
+            for &t in &types {
+                out.push(decode(&r[o..], t, le) as f32);
+                o += t.size();
+            }
+        }
+        out
+    };
+    Ok(Matrix { rows: el.count, names: scalar_names, data })
+}
+
 /// Reads the `vertex` element of a 3DGS PLY (INRIA layout, any property order).
 pub fn read_inria(bytes: &[u8], header: &Header, report: &mut ReadReport) -> PResult<Splats> {
     let el = header.element("vertex").ok_or_else(|| ParseError("PLY has no 'vertex' element".into()))?;
-    let mut tables = read_tables(bytes, header, &|n| n == "vertex")?;
-    let (_, t) = tables.pop().ok_or_else(|| ParseError("PLY has no 'vertex' element".into()))?;
-    let n = el.count;
-    let col = |name: &str| -> PResult<&ColumnData> {
-        t.scalar(name).ok_or_else(|| ParseError(format!("not a 3DGS PLY: vertex property '{name}' is missing")))
+    let m = read_matrix(bytes, header, "vertex")?;
+    let n = m.rows;
+    let cols = m.names.len();
+    let col = |name: &str| -> PResult<usize> {
+        m.col(name).ok_or_else(|| ParseError(format!("not a 3DGS PLY: vertex property '{name}' is missing")))
     };
-    let f32s = |name: &str| -> PResult<Vec<f32>> { Ok(col(name)?.to_f32()) };
-    let (x, y, z) = (f32s("x")?, f32s("y")?, f32s("z")?);
-    let scale: [Vec<f32>; 3] = [f32s("scale_0")?, f32s("scale_1")?, f32s("scale_2")?];
-    let rot: [Vec<f32>; 4] = [f32s("rot_0")?, f32s("rot_1")?, f32s("rot_2")?, f32s("rot_3")?];
-    let opacity = f32s("opacity")?;
-    let dc: [Vec<f32>; 3] = if t.scalar("f_dc_0").is_some() {
-        [f32s("f_dc_0")?, f32s("f_dc_1")?, f32s("f_dc_2")?]
-    } else {
-        return bad("not a 3DGS PLY: vertex property 'f_dc_0' is missing");
-    };
-    let n_rest = (0..).take_while(|k| t.scalar(&format!("f_rest_{k}")).is_some()).count();
-    let rest_names = t.scalars.iter().filter(|(nm, _)| nm.starts_with("f_rest_")).count();
+    let pos = [col("x")?, col("y")?, col("z")?];
+    let scale = [col("scale_0")?, col("scale_1")?, col("scale_2")?];
+    let rot = [col("rot_0")?, col("rot_1")?, col("rot_2")?, col("rot_3")?];
+    let opacity = col("opacity")?;
+    let dc = [col("f_dc_0")?, col("f_dc_1")?, col("f_dc_2")?];
+    let n_rest = (0..).take_while(|k| m.col(&format!("f_rest_{k}")).is_some()).count();
+    let rest_names = m.names.iter().filter(|nm| nm.starts_with("f_rest_")).count();
     if rest_names != n_rest {
         return bad(format!("f_rest properties are not numbered 0..{} without gaps", rest_names));
     }
@@ -515,39 +578,47 @@ pub fn read_inria(bytes: &[u8], header: &Header, report: &mut ReadReport) -> PRe
     }
     let degree = cv::sh_degree_for_coeffs(n_rest / 3 + 1)
         .ok_or_else(|| ParseError(format!("{n_rest} f_rest properties do not make a complete SH degree 1..3")))?;
-    let rest: Vec<Vec<f32>> = (0..n_rest).map(|k| f32s(&format!("f_rest_{k}"))).collect::<PResult<_>>()?;
+    let rest: Vec<usize> = (0..n_rest).map(|k| col(&format!("f_rest_{k}"))).collect::<PResult<_>>()?;
+    let normals = match (m.col("nx"), m.col("ny"), m.col("nz")) {
+        (Some(a), Some(b), Some(c)) => Some([a, b, c]),
+        _ => None,
+    };
+    // Float extras travel along; integer extras (e.g. uchar red/green/blue previews) are
+    // dropped, as INRIA readers do.
+    let extras: Vec<(usize, &String)> = m
+        .names
+        .iter()
+        .enumerate()
+        .filter(|(_, nm)| !is_inria_property(nm) && el.prop(nm).is_some_and(|p| p.kind == PropKind::Scalar(Scalar::F32)))
+        .collect();
 
     let mut s = Splats::with_capacity(n, degree);
     let per = cv::sh_coeffs(degree);
     s.sh = Sh::zeros(degree, n);
     let mut rest_row = vec![0.0f32; n_rest];
+    let mut nrm = Vec::with_capacity(if normals.is_some() { n } else { 0 });
+    let mut extra: Vec<Vec<f32>> = extras.iter().map(|_| Vec::with_capacity(n)).collect();
     for i in 0..n {
-        let p = Vec3::new(x[i], y[i], z[i]);
-        s.positions.push(p);
-        s.scales.push(cv::exp_scales([scale[0][i], scale[1][i], scale[2][i]]));
-        s.rotations.push(cv::quat_from_wxyz(rot[0][i], rot[1][i], rot[2][i], rot[3][i]));
-        s.opacities.push(report.opacity_from_logit(opacity[i]));
-        for (k, r) in rest.iter().enumerate() {
-            rest_row[k] = r[i];
+        let r = &m.data[i * cols..(i + 1) * cols];
+        s.positions.push(Vec3::new(r[pos[0]], r[pos[1]], r[pos[2]]));
+        s.scales.push(cv::exp_scales(scale.map(|c| r[c])));
+        s.rotations.push(cv::quat_from_wxyz(r[rot[0]], r[rot[1]], r[rot[2]], r[rot[3]]));
+        s.opacities.push(report.opacity_from_logit(r[opacity]));
+        for (k, &c) in rest.iter().enumerate() {
+            rest_row[k] = r[c];
         }
-        cv::sh_from_ply([dc[0][i], dc[1][i], dc[2][i]], &rest_row, &mut s.sh.coeffs[i * per..(i + 1) * per]);
-    }
-    if let (Some(nx), Some(ny), Some(nz)) = (t.scalar("nx"), t.scalar("ny"), t.scalar("nz")) {
-        let (nx, ny, nz) = (nx.to_f32(), ny.to_f32(), nz.to_f32());
-        s.normals = Some((0..n).map(|i| Vec3::new(nx[i], ny[i], nz[i])).collect());
-    }
-    for (name, data) in &t.scalars {
-        if is_inria_property(name) {
-            continue;
+        cv::sh_from_ply(dc.map(|c| r[c]), &rest_row, &mut s.sh.coeffs[i * per..(i + 1) * per]);
+        if let Some(nc) = normals {
+            nrm.push(Vec3::new(r[nc[0]], r[nc[1]], r[nc[2]]));
         }
-        if let ColumnData::F32(v) = data {
-            // Only float properties travel along; integer extras (e.g. uchar red/green/blue
-            // previews) are dropped, as INRIA readers do.
-            if el.prop(name).is_some_and(|p| p.kind == PropKind::Scalar(Scalar::F32)) {
-                s.extra.push(Column { name: name.clone(), values: v.clone() });
-            }
+        for (k, &(c, _)) in extras.iter().enumerate() {
+            extra[k].push(r[c]);
         }
     }
+    if normals.is_some() {
+        s.normals = Some(nrm);
+    }
+    s.extra = extras.iter().zip(extra).map(|((_, name), values)| Column { name: (*name).clone(), values }).collect();
     report.finish(&mut s)?;
     Ok(s)
 }

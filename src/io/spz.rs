@@ -111,31 +111,42 @@ pub fn read(bytes: &[u8], report: &mut ReadReport) -> Result<Splats, ParseError>
     if pos > bytes.len() {
         return bad("SPZ v4: table of contents truncated");
     }
-    let mut sections: Vec<Vec<u8>> = Vec::with_capacity(6);
+    // Locate every frame first, then decompress them in parallel (they are independent).
+    let mut frames: Vec<(usize, &[u8])> = Vec::with_capacity(streams);
     for (k, &want) in expected.iter().enumerate() {
         let comp = u64_at(bytes, toc + 16 * k).unwrap_or(u64::MAX) as usize;
         let raw = u64_at(bytes, toc + 16 * k + 8).unwrap_or(u64::MAX) as usize;
         if raw != want {
             return bad(format!("SPZ v4: stream {k} decompresses to {raw} bytes, expected {want}"));
         }
-        let end = pos.checked_add(comp).filter(|&e| e <= bytes.len()).ok_or_else(|| ParseError(format!("SPZ v4: stream {k} runs past the end of the file (truncated?)")))?;
-        let mut out = vec![0u8; want];
-        let frame = &bytes[pos..end];
-        let written = std::panic::catch_unwind(move || {
-            let mut dec = ruzstd::decoding::FrameDecoder::new();
-            dec.decode_all(frame, &mut out).map(|n| (n, out))
-        })
-        .map_err(|_| ParseError(format!("SPZ v4: ZSTD decoder failed on stream {k}")))?;
-        let (n, out) = written.map_err(|e| ParseError(format!("SPZ v4: stream {k}: ZSTD: {e}")))?;
-        if n != want {
-            return bad(format!("SPZ v4: stream {k} decompressed to {n} bytes, expected {want}"));
-        }
-        sections.push(out);
+        let end = pos
+            .checked_add(comp)
+            .filter(|&e| e <= bytes.len())
+            .ok_or_else(|| ParseError(format!("SPZ v4: stream {k} runs past the end of the file (truncated?)")))?;
+        frames.push((want, &bytes[pos..end]));
         pos = end;
     }
     if pos != bytes.len() {
         return bad(format!("SPZ v4: {} unexpected bytes after the last stream", bytes.len() - pos));
     }
+    use rayon::prelude::*;
+    let mut sections: Vec<Vec<u8>> = frames
+        .par_iter()
+        .enumerate()
+        .map(|(k, &(want, frame))| {
+            let mut out = vec![0u8; want];
+            // ruzstd is pure Rust but not fuzz-hardened: a panic must become an error.
+            let n = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                ruzstd::decoding::FrameDecoder::new().decode_all(frame, &mut out)
+            }))
+            .map_err(|_| ParseError(format!("SPZ v4: ZSTD decoder failed on stream {k}")))?
+            .map_err(|e| ParseError(format!("SPZ v4: stream {k}: ZSTD: {e}")))?;
+            if n != want {
+                return bad(format!("SPZ v4: stream {k} decompressed to {n} bytes, expected {want}"));
+            }
+            Ok(out)
+        })
+        .collect::<Result<_, ParseError>>()?;
     while sections.len() < 6 {
         sections.push(Vec::new());
     }

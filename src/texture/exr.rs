@@ -178,6 +178,23 @@ pub fn read(bytes: &[u8]) -> Result<GaussianTexture, ParseError> {
     if !is_exr(bytes) {
         return bad("not an OpenEXR file (bad magic number)");
     }
+    // The exr crate allocates every part's pixels from the header's data window before it looks
+    // at the data: a corrupt window would abort the process on allocation. Check the headers
+    // first and refuse sizes the file could not hold (ZIP compresses at most ~1000:1).
+    let meta = exr::meta::MetaData::read_from_buffered(std::io::Cursor::new(bytes), false)
+        .map_err(|e| ParseError(format!("EXR header: {e}")))?;
+    let budget = bytes.len() as u128 * 1100 + (1 << 16);
+    for h in meta.headers.iter() {
+        let samples = h.layer_size.0 as u128 * h.layer_size.1 as u128 * h.channels.list.len() as u128;
+        if samples * 4 > budget {
+            return bad(format!(
+                "EXR part of {}×{} pixels × {} channels is larger than the file could hold (corrupt header?)",
+                h.layer_size.0,
+                h.layer_size.1,
+                h.channels.list.len()
+            ));
+        }
+    }
     // The exr crate validates headers, but its decoders have not been hardened against every
     // hostile byte pattern; a panic inside it must still become a one-line error.
     let image = std::panic::catch_unwind(|| {
