@@ -32,7 +32,7 @@ def textures(tmp_path_factory):
 def test_parts_channels_and_header(textures, which):
     path = textures[which]
     info = json.loads(gtex("info", "--json", path))
-    f = OpenEXR.File(str(path))
+    f = OpenEXR.File(str(path), separate_channels=True)
     assert len(f.parts) == info["layers"]
     expected = {"offset.x", "offset.y", "offset.z", "scale.x", "scale.y", "scale.z",
                 "rotation.w", "rotation.x", "rotation.y", "rotation.z", "opacity"}
@@ -62,13 +62,22 @@ def test_parts_channels_and_header(textures, which):
     assert occupied == info["occupied"]
 
 
-def test_values_match_gtex_bit_for_bit(textures, tmp_path):
+def test_sh_channels_group_as_rgb_images(textures):
+    # Named <layer>.R/G/B, each SH coefficient shows up as one RGB image in OpenEXR tools.
+    info = json.loads(gtex("info", "--json", textures["fresh"]))
+    part = OpenEXR.File(str(textures["fresh"])).parts[0]
+    per = (info["sh_degree"] + 1) ** 2
+    for k in range(per):
+        assert part.channels[f"sh.{k:02}"].pixels.shape == (info["height"], info["width"], 3)
+
+
+def test_opacities_match_gtex_texel_for_texel(textures, tmp_path):
     # gtex writes the texture's flat patch as PLY; its opacities (as logits) must be the sigmoid
     # inverse of what OpenEXR reads, texel for texel, in gtex's texel order.
     path = textures["fresh"]
     ply = tmp_path / "patch.ply"
     gtex("convert", path, ply, "-q")
-    f = OpenEXR.File(str(path))
+    f = OpenEXR.File(str(path), separate_channels=True)
     op = np.concatenate([p.channels["opacity"].pixels.ravel() for p in f.parts])
     occupied = op[op > 0].astype(np.float64)
     data = ply.read_bytes()
