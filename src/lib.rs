@@ -22,9 +22,12 @@
 //! - [`error`]: the one error type.
 
 pub mod convention;
+pub mod frame;
 pub mod error;
 pub mod io;
+pub mod render;
 pub mod samples;
+pub mod sh;
 pub mod splats;
 pub mod texture;
 

@@ -1,8 +1,10 @@
 //! Command-line interface: argument parsing, progress, output. No pipeline logic lives here.
 
+mod compare;
 mod convert;
 mod demo;
 mod info;
+mod render;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -37,6 +39,15 @@ enum Command {
     #[command(after_help = "Examples:\n  gtex convert biker.spz biker.ply\n  gtex convert guitar.compressed.ply guitar.ply --json\n  \
 gtex convert tex.gtex.exr patch.ply   (a texture becomes its flat patch of splats)")]
     Convert(convert::Args),
+    /// Render a capture or texture with the CPU reference renderer.
+    #[command(after_help = "Examples:\n  gtex render lawn.ply -o lawn.png --camera top\n  \
+gtex render lawn.ply -o oblique.png --camera orbit:30,45 --width 800 --height 600\n  \
+gtex render tex.gtex.exr -o tex.exr --alpha --depth\n  gtex render lawn.ply --print-camera > cam.json\n  \
+gtex render lawn.ply -o same.png --camera-json cam.json --dilation 0")]
+    Render(render::Args),
+    /// Compare two images: PSNR, SSIM and FLIP.
+    #[command(after_help = "Examples:\n  gtex compare reference.png test.png\n  gtex compare a.exr b.exr --json --diff diff.png")]
+    Compare(compare::Args),
     /// Run the demo on the project's own samples (no third-party data needed).
     #[command(after_help = "Example:\n  cargo run --release -- demo")]
     Demo(demo::Args),
@@ -103,6 +114,8 @@ pub fn run() -> ExitCode {
         Command::Info(a) => info::run(&ctx, a),
         Command::Convert(a) => convert::run(&ctx, a),
         Command::Demo(a) => demo::run(&ctx, a),
+        Command::Render(a) => render::run(&ctx, a),
+        Command::Compare(a) => compare::run(&ctx, a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
