@@ -5,6 +5,7 @@ mod convert;
 mod demo;
 mod info;
 mod render;
+mod texturize;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -48,6 +49,11 @@ gtex render lawn.ply -o same.png --camera-json cam.json --dilation 0")]
     /// Compare two images: PSNR, SSIM and FLIP.
     #[command(after_help = "Examples:\n  gtex compare reference.png test.png\n  gtex compare a.exr b.exr --json --diff diff.png")]
     Compare(compare::Args),
+    /// Turn a capture of a surface patch into a multi-layer Gaussian texture, with its error measured.
+    #[command(after_help = "Examples:\n  gtex texturize lawn.ply -o lawn.gtex.exr\n  \
+gtex texturize tile.ply -o tile.gtex.exr --res 64 --layers 4 --up z --json\n  \
+gtex texturize lawn.ply -o lawn.gtex.exr --renders out/views   (writes the evaluation renders)")]
+    Texturize(texturize::Args),
     /// Run the demo on the project's own samples (no third-party data needed).
     #[command(after_help = "Example:\n  cargo run --release -- demo")]
     Demo(demo::Args),
@@ -116,6 +122,7 @@ pub fn run() -> ExitCode {
         Command::Demo(a) => demo::run(&ctx, a),
         Command::Render(a) => render::run(&ctx, a),
         Command::Compare(a) => compare::run(&ctx, a),
+        Command::Texturize(a) => texturize::run(&ctx, a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
