@@ -90,12 +90,7 @@ pub fn normalize_quat(q: Quat) -> Option<Quat> {
         return Some(q);
     }
     let inv = 1.0 / n2.sqrt();
-    Some(Quat::from_xyzw(
-        (q.x as f64 * inv) as f32,
-        (q.y as f64 * inv) as f32,
-        (q.z as f64 * inv) as f32,
-        (q.w as f64 * inv) as f32,
-    ))
+    Some(Quat::from_xyzw((q.x as f64 * inv) as f32, (q.y as f64 * inv) as f32, (q.z as f64 * inv) as f32, (q.w as f64 * inv) as f32))
 }
 
 /// Converts one splat's SH from PLY layout (`f_dc_0..2`, then `f_rest` channel-major: all R

@@ -28,9 +28,11 @@ impl std::str::FromStr for Up {
             "z" | "+z" => Vec3::Z,
             "-z" => -Vec3::Z,
             other => {
-                let v: Vec<f32> = other.split(',').map(|t| t.trim().parse::<f32>()).collect::<Result<_, _>>().map_err(|_| {
-                    format!("'{other}' is not an up direction (auto, x, -x, y, -y, z, -z, or X,Y,Z)")
-                })?;
+                let v: Vec<f32> = other
+                    .split(',')
+                    .map(|t| t.trim().parse::<f32>())
+                    .collect::<Result<_, _>>()
+                    .map_err(|_| format!("'{other}' is not an up direction (auto, x, -x, y, -y, z, -z, or X,Y,Z)"))?;
                 if v.len() != 3 || Vec3::from_slice(&v).length() < 1e-6 {
                     return Err(format!("'{other}' is not an up direction (auto, x, -x, y, -y, z, -z, or X,Y,Z)"));
                 }

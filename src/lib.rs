@@ -22,15 +22,15 @@
 //! - [`error`]: the one error type.
 
 pub mod convention;
-pub mod frame;
 pub mod error;
+pub mod frame;
 pub mod io;
 pub mod render;
 pub mod samples;
 pub mod sh;
 pub mod splats;
-pub mod texturize;
 pub mod texture;
+pub mod texturize;
 
 pub use error::{Error, Result};
 pub use splats::{Sh, Splats};

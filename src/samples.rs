@@ -14,7 +14,7 @@ pub fn hash_u32(mut v: u32) -> u32 {
 }
 
 /// Uniform in [0, 1) from a seed and a counter.
-fn uniform(seed: u32, k: u32) -> f32 {
+pub fn uniform(seed: u32, k: u32) -> f32 {
     (hash_u32(hash_u32(seed) ^ k) >> 8) as f32 / (1u32 << 24) as f32
 }
 
@@ -51,6 +51,25 @@ pub fn grass_patch(seed: u32, blades: u32, size: f32) -> Splats {
             s.sh.coeffs.push([0.05; 3]);
             s.sh.coeffs.push([0.0; 3]);
         }
+    }
+    s
+}
+
+/// `n` random splats filling the view of a camera at the origin looking down +z with a
+/// horizontal field of view of 2·atan(aspect): depths 2–6, log-uniform scales 0.002–0.02 (about
+/// 1–10 px at 1080p), random opacity and colour. The renderer benchmark's load.
+pub fn random_splats(seed: u32, n: usize, aspect: f32) -> Splats {
+    let mut s = Splats::with_capacity(n, 0);
+    s.sh = Sh { degree: 0, coeffs: Vec::with_capacity(n) };
+    for i in 0..n as u32 {
+        let r = |k: u32| uniform(seed, i.wrapping_mul(8).wrapping_add(k));
+        let z = 2.0 + 4.0 * r(0);
+        s.positions.push(Vec3::new((2.0 * r(1) - 1.0) * z * aspect * 0.5, (2.0 * r(2) - 1.0) * z * 0.5, z));
+        let sc = 0.002 * 10f32.powf(r(3));
+        s.scales.push(glam::DVec3::new(sc as f64, (sc * (0.3 + r(4))) as f64, (sc * 0.5) as f64));
+        s.rotations.push(Quat::from_rotation_z(r(5) * 6.283) * Quat::from_rotation_x(r(6) * 3.14));
+        s.opacities.push(0.1 + 0.9 * r(7) as f64);
+        s.sh.coeffs.push([r(1), r(2), r(3)].map(|v| crate::convention::color_to_dc(v)));
     }
     s
 }

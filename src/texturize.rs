@@ -204,10 +204,13 @@ fn square_region(local: &[DVec3], weights: &[f64]) -> (f64, f64, f64, f64) {
     let mut sat = vec![0u32; (gu + 1) * (gv + 1)];
     for i in 0..gv {
         for j in 0..gu {
-            sat[(i + 1) * (gu + 1) + j + 1] = covered[i * gu + j] + sat[i * (gu + 1) + j + 1] + sat[(i + 1) * (gu + 1) + j] - sat[i * (gu + 1) + j];
+            sat[(i + 1) * (gu + 1) + j + 1] =
+                covered[i * gu + j] + sat[i * (gu + 1) + j + 1] + sat[(i + 1) * (gu + 1) + j] - sat[i * (gu + 1) + j];
         }
     }
-    let count = |i: usize, j: usize, k: usize| sat[(i + k) * (gu + 1) + j + k] + sat[i * (gu + 1) + j] - sat[i * (gu + 1) + j + k] - sat[(i + k) * (gu + 1) + j];
+    let count = |i: usize, j: usize, k: usize| {
+        sat[(i + k) * (gu + 1) + j + k] + sat[i * (gu + 1) + j] - sat[i * (gu + 1) + j + k] - sat[(i + k) * (gu + 1) + j]
+    };
     let (mut best, mut at) = (1usize, (0usize, 0usize));
     'sides: for k in (1..=gu.min(gv)).rev() {
         let mut top: Option<(u32, usize, usize)> = None;
@@ -269,7 +272,8 @@ pub fn to_texture_space(s: &Splats, tf: &TextureFrame) -> Splats {
 
 /// Only the splats whose centre lies over the unit square (texture space).
 pub fn crop_unit_square(s: &Splats) -> Splats {
-    let keep: Vec<usize> = (0..s.len()).filter(|&i| (0.0..1.0).contains(&s.positions[i].x) && (0.0..1.0).contains(&s.positions[i].y)).collect();
+    let keep: Vec<usize> =
+        (0..s.len()).filter(|&i| (0.0..1.0).contains(&s.positions[i].x) && (0.0..1.0).contains(&s.positions[i].y)).collect();
     select(s, &keep)
 }
 
@@ -285,7 +289,11 @@ pub fn select(s: &Splats, idx: &[usize]) -> Splats {
         o.sh.coeffs.extend_from_slice(&s.sh.coeffs[i * per..(i + 1) * per]);
     }
     o.normals = s.normals.as_ref().map(|n| idx.iter().map(|&i| n[i]).collect());
-    o.extra = s.extra.iter().map(|c| crate::splats::Column { name: c.name.clone(), values: idx.iter().map(|&i| c.values[i]).collect() }).collect();
+    o.extra = s
+        .extra
+        .iter()
+        .map(|c| crate::splats::Column { name: c.name.clone(), values: idx.iter().map(|&i| c.values[i]).collect() })
+        .collect();
     o
 }
 
@@ -412,7 +420,8 @@ pub fn texturize(s: &Splats, opt: &TexturizeOptions) -> Result<(GaussianTexture,
             let i = members[0] as usize;
             (ts.positions[i].as_dvec3(), ts.rotations[i], ts.scales[i], ts.opacities[i], ts.sh.of(i).to_vec())
         } else {
-            let w: Vec<f64> = members.iter().map(|&i| ts.opacities[i as usize] * ts.scales[i as usize].element_product().max(1e-300)).collect();
+            let w: Vec<f64> =
+                members.iter().map(|&i| ts.opacities[i as usize] * ts.scales[i as usize].element_product().max(1e-300)).collect();
             let sw: f64 = w.iter().sum();
             let mean = members.iter().zip(&w).fold(DVec3::ZERO, |a, (&i, &wi)| a + ts.positions[i as usize].as_dvec3() * wi) / sw;
             let mut cov = DMat3::ZERO;
@@ -509,7 +518,9 @@ mod tests {
             pts.push(DVec3::new(10.0 + k as f64, 5.0, 0.0));
         }
         let w = vec![1.0; pts.len()];
-        let (_, _, side, _) = square_region(&pts, &w);
-        assert!(side > 8.0 && side < 12.0, "side {side}");
+        let (u0, _, side, frac) = square_region(&pts, &w);
+        // The block is 10 wide; the grid's cells are ~4 wide, so the square is 2–3 cells.
+        assert!(side > 8.0 && side < 12.5, "side {side}");
+        assert!(u0 < 1.0 && u0 + side < 13.0 && frac < 0.5, "u0 {u0}, fraction {frac}");
     }
 }

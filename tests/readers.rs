@@ -70,7 +70,8 @@ fn f32_bits(t: &ply::Table, name: &str) -> Vec<u32> {
 #[test]
 fn ply_to_ply_is_bit_exact() {
     let dir = tempfile::tempdir().unwrap();
-    for name in ["lawn_patch_tiny_5cm.ply", "lawn_patch_A_15cm.ply", "flowers_scene_lod3_sog2ply.ply", "lod4_tile_0.ply", "lod5_tile_0.ply"] {
+    for name in ["lawn_patch_tiny_5cm.ply", "lawn_patch_A_15cm.ply", "flowers_scene_lod3_sog2ply.ply", "lod4_tile_0.ply", "lod5_tile_0.ply"]
+    {
         let src = splat_file(name);
         let a = dir.path().join("a.ply");
         let b = dir.path().join("b.ply");

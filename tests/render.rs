@@ -2,9 +2,9 @@
 
 mod common;
 use common::*;
+use glam::{DMat4, DVec3, Quat, Vec3};
 use gtex::render::{self, camera, Camera, RenderOptions};
 use gtex::{Sh, Splats};
-use glam::{DMat4, DVec3, Quat, Vec3};
 
 fn splats(items: &[(Vec3, f64, f64, [f32; 3])]) -> Splats {
     let mut s = Splats::with_capacity(items.len(), 0);
@@ -102,12 +102,12 @@ fn early_termination_stops_before_transmittance_falls_below_1e4() {
 fn hard_splats_are_safe() {
     let c = cam(64, 64, 80.0);
     let mut s = splats(&[
-        (Vec3::new(0.0, 0.0, 2.0), 1e-12, 1.0, [1.0; 3]),       // near-zero scale, no dilation
-        (Vec3::new(0.1, 0.0, 2.0), 1e6, 0.5, [1.0; 3]),         // huge
-        (Vec3::new(0.0, 0.0, -1.0), 0.1, 1.0, [1.0; 3]),        // behind the camera
-        (Vec3::new(0.0, 0.0, 0.0), 0.1, 1.0, [1.0; 3]),         // on the camera plane
-        (Vec3::new(1e4, 0.0, 1e-3), 0.1, 1.0, [1.0; 3]),        // grazing, far off-axis
-        (Vec3::new(0.0, 0.2, 3.0), 0.05, 1.0, [1.0; 3]),        // ordinary
+        (Vec3::new(0.0, 0.0, 2.0), 1e-12, 1.0, [1.0; 3]), // near-zero scale, no dilation
+        (Vec3::new(0.1, 0.0, 2.0), 1e6, 0.5, [1.0; 3]),   // huge
+        (Vec3::new(0.0, 0.0, -1.0), 0.1, 1.0, [1.0; 3]),  // behind the camera
+        (Vec3::new(0.0, 0.0, 0.0), 0.1, 1.0, [1.0; 3]),   // on the camera plane
+        (Vec3::new(1e4, 0.0, 1e-3), 0.1, 1.0, [1.0; 3]),  // grazing, far off-axis
+        (Vec3::new(0.0, 0.2, 3.0), 0.05, 1.0, [1.0; 3]),  // ordinary
     ]);
     // A needle: nearly singular covariance.
     s.scales[5] = glam::DVec3::new(0.05, 1e-9, 1e-9);

@@ -108,7 +108,9 @@ fn cli_fails_cleanly_and_leaves_no_output() {
 #[test]
 fn unknown_and_empty_files_are_refused() {
     let dir = tempfile::tempdir().unwrap();
-    for (name, content) in [("empty.ply", &b""[..]), ("garbage.spz", b"\x00\x01\x02garbage"), ("notes.txt", b"hello"), ("x.exr", b"v/1\x01")] {
+    for (name, content) in
+        [("empty.ply", &b""[..]), ("garbage.spz", b"\x00\x01\x02garbage"), ("notes.txt", b"hello"), ("x.exr", b"v/1\x01")]
+    {
         let p = dir.path().join(name);
         std::fs::write(&p, content).unwrap();
         let res = gtex().arg("info").arg(&p).output().unwrap();
@@ -126,7 +128,8 @@ fn header_lies_do_not_allocate_unbounded_memory() {
     // A vertex count of 10^15 must be refused by the size check, not attempted.
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("huge.ply");
-    std::fs::write(&p, b"ply\nformat binary_little_endian 1.0\nelement vertex 1000000000000000\nproperty float x\nend_header\n\0\0\0\0").unwrap();
+    std::fs::write(&p, b"ply\nformat binary_little_endian 1.0\nelement vertex 1000000000000000\nproperty float x\nend_header\n\0\0\0\0")
+        .unwrap();
     let e = io::read(&p).unwrap_err().to_string();
     assert!(e.contains("truncated"), "{e}");
     let p = dir.path().join("huge_ascii.ply");

@@ -1,5 +1,8 @@
 use super::Ctx;
+use gtex::frame::Up;
 use gtex::io;
+use gtex::render::image::{save, BitDepth};
+use gtex::texturize::{self, TexturizeOptions};
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args)]
@@ -42,9 +45,33 @@ pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
             io::Asset::Texture(t) => t.to_splats(),
         };
         io::write_splats(&out, &splats)?;
-        if !ctx.quiet {
-            println!("wrote {} ({} splats)", out.display(), splats.len());
+        println!("wrote {} ({} splats)", out.display(), splats.len());
+    }
+    // Texturize the sample patch (it is z-up by construction), with its error measured, and
+    // render the capture and the texture from the top.
+    let (patch, _) = io::read_splats(&a.samples.join(PATCH))?;
+    let opt = TexturizeOptions { up: Up::Axis(glam::Vec3::Z), ..Default::default() };
+    let (tex, rep, tf) = texturize::texturize(&patch, &opt).map_err(gtex::Error::Usage)?;
+    let tex_path = a.out.join("grass_patch.gtex.exr");
+    io::write_texture(&tex_path, &tex, Default::default())?;
+    println!("── texturize {PATCH}");
+    println!(
+        "wrote {} ({}×{}×{} texels, {} occupied, {} relocated, {} merged)",
+        tex_path.display(),
+        rep.layers,
+        rep.res,
+        rep.res,
+        rep.occupied_texels,
+        rep.relocated,
+        rep.merged
+    );
+    for (view, psnr, capture, texture) in texturize::evaluate(&patch, &tf, &tex, 256) {
+        println!("  {view:<12} PSNR {psnr:.2} dB against the capture");
+        if view == "top" {
+            save(&capture, &a.out.join("grass_patch_top.png"), BitDepth::Eight, Default::default())?;
+            save(&texture, &a.out.join("grass_texture_top.png"), BitDepth::Eight, Default::default())?;
         }
     }
+    println!("wrote {} and {}", a.out.join("grass_patch_top.png").display(), a.out.join("grass_texture_top.png").display());
     Ok(())
 }

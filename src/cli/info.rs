@@ -109,7 +109,11 @@ fn print_text(v: &serde_json::Value) {
         match v.get("violations") {
             Some(viol) if !viol.is_null() => println!(
                 "  invariants offset outside cube {}, scale over {} {}, non-finite {}, non-unit rotation {}, opacity out of range {}",
-                viol["offset_outside_cube"], f("scale_limit"), viol["scale_over_limit"], viol["non_finite"], viol["non_unit_rotation"],
+                viol["offset_outside_cube"],
+                f("scale_limit"),
+                viol["scale_over_limit"],
+                viol["non_finite"],
+                viol["non_unit_rotation"],
                 viol["opacity_out_of_range"]
             ),
             _ => println!("  invariants not checkable: {}", f("invalid")),

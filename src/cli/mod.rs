@@ -1,5 +1,6 @@
 //! Command-line interface: argument parsing, progress, output. No pipeline logic lives here.
 
+mod bench;
 mod compare;
 mod convert;
 mod demo;
@@ -54,6 +55,9 @@ gtex render lawn.ply -o same.png --camera-json cam.json --dilation 0")]
 gtex texturize tile.ply -o tile.gtex.exr --res 64 --layers 4 --up z --json\n  \
 gtex texturize lawn.ply -o lawn.gtex.exr --renders out/views   (writes the evaluation renders)")]
     Texturize(texturize::Args),
+    /// Benchmarks: speed against error, measured in one run.
+    #[command(subcommand)]
+    Bench(bench::Bench),
     /// Run the demo on the project's own samples (no third-party data needed).
     #[command(after_help = "Example:\n  cargo run --release -- demo")]
     Demo(demo::Args),
@@ -123,6 +127,7 @@ pub fn run() -> ExitCode {
         Command::Render(a) => render::run(&ctx, a),
         Command::Compare(a) => compare::run(&ctx, a),
         Command::Texturize(a) => texturize::run(&ctx, a),
+        Command::Bench(b) => bench::run(&ctx, b),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

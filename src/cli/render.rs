@@ -77,7 +77,8 @@ pub fn camera_for(splats: &gtex::Splats, spec: &str, up: Up, width: u32, height:
         return Ok(camera::top(&fr, &b, width, height));
     }
     if let Some(rest) = spec.strip_prefix("orbit:") {
-        let v: Vec<f64> = rest.split(',').map(|t| t.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|_| format!("bad orbit camera '{spec}'"))?;
+        let v: Vec<f64> =
+            rest.split(',').map(|t| t.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|_| format!("bad orbit camera '{spec}'"))?;
         return match v.as_slice() {
             [az, el] => Ok(camera::orbit(&fr, &b, *az, *el, None, width, height)),
             [az, el, d] if *d > 0.0 => Ok(camera::orbit(&fr, &b, *az, *el, Some(*d), width, height)),

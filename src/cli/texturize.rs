@@ -1,6 +1,6 @@
 use super::{print_json, Ctx};
 use gtex::frame::Up;
-use gtex::texturize::{self, Size, Thickness, TexturizeOptions};
+use gtex::texturize::{self, Size, TexturizeOptions, Thickness};
 use gtex::{io, Error};
 use serde_json::json;
 use std::path::PathBuf;

@@ -81,11 +81,8 @@ pub fn read(bytes: &[u8], header: &Header, report: &mut ReadReport) -> Result<Sp
     let pmax = v3("max_", ["x", "y", "z"])?;
     let smin = v3("min_scale_", ["x", "y", "z"])?;
     let smax = v3("max_scale_", ["x", "y", "z"])?;
-    let colour_bounds = if chunk.scalar("min_r").is_some() {
-        Some((v3("min_", ["r", "g", "b"])?, v3("max_", ["r", "g", "b"])?))
-    } else {
-        None
-    };
+    let colour_bounds =
+        if chunk.scalar("min_r").is_some() { Some((v3("min_", ["r", "g", "b"])?, v3("max_", ["r", "g", "b"])?)) } else { None };
     let packed = |name: &str| -> Result<Vec<u32>, ParseError> {
         let c = vertex.scalar(name).ok_or_else(|| ParseError(format!("compressed PLY: vertex property '{name}' is missing")))?;
         Ok((0..n).map(|i| c.get(i) as u32).collect())
@@ -103,7 +100,9 @@ pub fn read(bytes: &[u8], header: &Header, report: &mut ReadReport) -> Result<Sp
                 .filter(|_| k % 3 == 0 && k > 0)
                 .ok_or_else(|| ParseError(format!("compressed PLY: {k} SH bytes per vertex is not 9, 24 or 45")))?;
             let cols: Vec<&ColumnData> = (0..k)
-                .map(|j| sh.scalar(&format!("f_rest_{j}")).ok_or_else(|| ParseError(format!("compressed PLY: sh property 'f_rest_{j}' missing"))))
+                .map(|j| {
+                    sh.scalar(&format!("f_rest_{j}")).ok_or_else(|| ParseError(format!("compressed PLY: sh property 'f_rest_{j}' missing")))
+                })
                 .collect::<Result<_, _>>()?;
             (degree, cols)
         }

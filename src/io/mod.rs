@@ -70,9 +70,8 @@ impl ReadReport {
     /// [`Splats::check`].
     pub(crate) fn finish(&mut self, s: &mut Splats) -> std::result::Result<(), ParseError> {
         for (i, q) in s.rotations.iter_mut().enumerate() {
-            let n = cv::normalize_quat(*q).ok_or_else(|| {
-                ParseError(format!("splat {i}: rotation quaternion {:?} is zero or not finite", cv::quat_to_wxyz(*q)))
-            })?;
+            let n = cv::normalize_quat(*q)
+                .ok_or_else(|| ParseError(format!("splat {i}: rotation quaternion {:?} is zero or not finite", cv::quat_to_wxyz(*q))))?;
             if n != *q {
                 self.normalized_rotations += 1;
             }

@@ -509,8 +509,7 @@ impl Matrix {
 /// Reads element `name` as a [`Matrix`] (list properties are skipped).
 pub fn read_matrix(bytes: &[u8], header: &Header, name: &str) -> PResult<Matrix> {
     let el = header.element(name).ok_or_else(|| ParseError(format!("PLY has no '{name}' element")))?;
-    let scalar_names: Vec<String> =
-        el.props.iter().filter(|p| matches!(p.kind, PropKind::Scalar(_))).map(|p| p.name.clone()).collect();
+    let scalar_names: Vec<String> = el.props.iter().filter(|p| matches!(p.kind, PropKind::Scalar(_))).map(|p| p.name.clone()).collect();
     let fixed = el.props.iter().all(|p| matches!(p.kind, PropKind::Scalar(_)));
     if header.encoding == Encoding::Ascii || !fixed {
         let tables = read_tables(bytes, header, &|n| n == name)?;

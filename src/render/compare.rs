@@ -56,7 +56,11 @@ pub fn compare(a: &RgbImage, b: &RgbImage) -> Result<(Scores, nv_flip::FlipImage
             .map_err(|e| e.to_string())?,
         _ => return Err("image buffers do not match their dimensions".into()),
     };
-    let map = nv_flip::flip(nv_flip::FlipImageRgb8::with_data(w, h, &a8), nv_flip::FlipImageRgb8::with_data(w, h, &b8), nv_flip::DEFAULT_PIXELS_PER_DEGREE);
+    let map = nv_flip::flip(
+        nv_flip::FlipImageRgb8::with_data(w, h, &a8),
+        nv_flip::FlipImageRgb8::with_data(w, h, &b8),
+        nv_flip::DEFAULT_PIXELS_PER_DEGREE,
+    );
     let flip = nv_flip::FlipPool::from_image(&map).mean() as f64;
     Ok((Scores { psnr: psnr(&a.data, &b.data), ssim, flip }, map))
 }

@@ -64,13 +64,22 @@ pub(crate) struct Projected {
     pub conic: [f32; 3],
     pub color: [f32; 3],
     pub opacity: f32,
+    /// ln(1 / (255 o)): below this exponent α < 1/255.
+    pub min_power: f32,
     pub depth: f32,
     /// Pixel box of the footprint, clamped to the image: x0, y0, x1, y1 (exclusive).
     pub rect: [u32; 4],
 }
 
 /// Projects one splat, or `None` if it cannot contribute to any pixel.
-pub(crate) fn project(s: &Splats, i: usize, cam: &Camera, opt: &RenderOptions, centre: DVec3, buf: &mut Vec<[f32; 3]>) -> Option<Projected> {
+pub(crate) fn project(
+    s: &Splats,
+    i: usize,
+    cam: &Camera,
+    opt: &RenderOptions,
+    centre: DVec3,
+    buf: &mut Vec<[f32; 3]>,
+) -> Option<Projected> {
     let o = s.opacities[i] as f32;
     if !(o * 255.0 > 1.0) {
         return None;
@@ -133,6 +142,7 @@ pub(crate) fn project(s: &Splats, i: usize, cam: &Camera, opt: &RenderOptions, c
         conic: conic.map(|v| v as f32),
         color,
         opacity: o,
+        min_power: -(k as f32) / 2.0,
         depth: z as f32,
         rect: [x0 as u32, y0 as u32, x1 as u32, y1 as u32],
     })
@@ -142,15 +152,18 @@ pub(crate) fn project(s: &Splats, i: usize, cam: &Camera, opt: &RenderOptions, c
 pub fn render(s: &Splats, cam: &Camera, opt: &RenderOptions) -> Frame {
     let (w, h) = (cam.width as usize, cam.height as usize);
     let centre = cam.center();
-    // Visible splats, in splat order (so a position in `vis` orders like the splat index).
-    let vis: Vec<Projected> = (0..s.len())
-        .into_par_iter()
-        .map_init(Vec::new, |buf, i| project(s, i, cam, opt, centre, buf))
-        .flatten()
-        .collect();
-    let mut order: Vec<(u32, u32)> = vis.iter().enumerate().map(|(i, p)| (p.depth.to_bits(), i as u32)).collect();
+    // Project in parallel; an indexed collect keeps splat order, so the stable filter below and
+    // the (depth, index) sort key give a total order independent of the thread count.
+    let projected: Vec<Option<Projected>> =
+        (0..s.len()).into_par_iter().map_init(Vec::new, |buf, i| project(s, i, cam, opt, centre, buf)).collect();
+    let mut order: Vec<(u32, u32)> =
+        projected.iter().enumerate().filter_map(|(i, p)| p.as_ref().map(|p| (p.depth.to_bits(), i as u32))).collect();
     // Depths are positive floats, so their bit patterns sort like the values; the index breaks ties.
     order.par_sort_unstable();
+    // The visible splats in compositing order: binning and rasterization then read them mostly
+    // sequentially.
+    let vis: Vec<Projected> = order.par_iter().filter_map(|&(_, i)| projected[i as usize]).collect();
+    drop(projected);
     let (tx, ty) = (w.div_ceil(TILE), h.div_ceil(TILE));
     let tile_range = |p: &Projected| {
         let r = p.rect;
@@ -158,8 +171,8 @@ pub fn render(s: &Splats, cam: &Camera, opt: &RenderOptions) -> Frame {
     };
     // Counting sort into per-tile lists; scattering in depth order keeps each list sorted.
     let mut counts = vec![0u32; tx * ty + 1];
-    for &(_, i) in &order {
-        let (a, b, c, d) = tile_range(&vis[i as usize]);
+    for p in &vis {
+        let (a, b, c, d) = tile_range(p);
         for yy in c..=d {
             for xx in a..=b {
                 counts[yy * tx + xx + 1] += 1;
@@ -171,102 +184,126 @@ pub fn render(s: &Splats, cam: &Camera, opt: &RenderOptions) -> Frame {
     }
     let mut cursor = counts.clone();
     let mut lists = vec![0u32; counts[tx * ty] as usize];
-    for &(_, i) in &order {
-        let (a, b, c, d) = tile_range(&vis[i as usize]);
+    for (i, p) in vis.iter().enumerate() {
+        let (a, b, c, d) = tile_range(p);
         for yy in c..=d {
             for xx in a..=b {
                 let t = yy * tx + xx;
-                lists[cursor[t] as usize] = i;
+                lists[cursor[t] as usize] = i as u32;
                 cursor[t] += 1;
             }
         }
     }
-    let tiles: Vec<TileOut> = (0..tx * ty)
-        .into_par_iter()
-        .map(|t| {
-            let list = &lists[counts[t] as usize..counts[t + 1] as usize];
-            raster_tile(t % tx, t / tx, w, h, list, &vis, opt)
-        })
-        .collect();
+    // Each strip of 16 rows is one task writing straight into its slice of the frame.
     let mut f = Frame { width: w, height: h, rgb: vec![[0.0; 3]; w * h], alpha: vec![0.0; w * h], depth: vec![0.0; w * h] };
-    for (t, tile) in tiles.iter().enumerate() {
-        let (bx, by) = ((t % tx) * TILE, (t / tx) * TILE);
-        for ly in 0..TILE.min(h - by) {
-            for lx in 0..TILE.min(w - bx) {
-                let (src, dst) = (ly * TILE + lx, (by + ly) * w + bx + lx);
-                f.rgb[dst] = tile.rgb[src];
-                f.alpha[dst] = tile.alpha[src];
-                f.depth[dst] = tile.depth[src];
+    f.rgb.par_chunks_mut(w * TILE).zip(f.alpha.par_chunks_mut(w * TILE)).zip(f.depth.par_chunks_mut(w * TILE)).enumerate().for_each(
+        |(row, ((rgb, alpha), depth))| {
+            let mut tile = Tile::new();
+            for col in 0..tx {
+                let t = row * tx + col;
+                let list = &lists[counts[t] as usize..counts[t + 1] as usize];
+                tile.raster(col, row, w, h, list, &vis);
+                let (bx, by) = (col * TILE, row * TILE);
+                for ly in 0..TILE.min(h - by) {
+                    for lx in 0..TILE.min(w - bx) {
+                        let (src, dst) = (ly * TILE + lx, ly * w + bx + lx);
+                        let tr = tile.trans[src];
+                        let a = 1.0 - tr;
+                        rgb[dst] = [0, 1, 2].map(|c| tile.rgb[src][c] + tr * opt.background[c]);
+                        alpha[dst] = a;
+                        depth[dst] = if a > 0.0 { tile.depth[src] / a } else { 0.0 };
+                    }
+                }
             }
-        }
-    }
+        },
+    );
     f
 }
 
-struct TileOut {
+/// Per-tile accumulators, reused across the tiles of a strip.
+struct Tile {
+    trans: [f32; TILE * TILE],
     rgb: [[f32; 3]; TILE * TILE],
-    alpha: [f32; TILE * TILE],
     depth: [f32; TILE * TILE],
+    /// One bit per pixel, per tile row: the pixel has stopped (T would fall below 1e-4).
+    done: [u16; TILE],
 }
 
-fn raster_tile(tx: usize, ty: usize, w: usize, h: usize, list: &[u32], proj: &[Projected], opt: &RenderOptions) -> TileOut {
-    let mut trans = [1.0f32; TILE * TILE];
-    let mut rgb = [[0.0f32; 3]; TILE * TILE];
-    let mut dep = [0.0f32; TILE * TILE];
-    let mut done = [false; TILE * TILE];
-    let (x_lo, y_lo) = (tx * TILE, ty * TILE);
-    let (x_hi, y_hi) = ((x_lo + TILE).min(w), (y_lo + TILE).min(h));
-    let mut remaining = (x_hi - x_lo) * (y_hi - y_lo);
-    for &k in list {
-        if remaining == 0 {
-            break;
-        }
-        let g = &proj[k as usize];
-        let min_power = (1.0 / (255.0 * g.opacity)).ln();
-        let (xa, xb) = (g.rect[0].max(x_lo as u32) as usize, g.rect[2].min(x_hi as u32) as usize);
-        let (ya, yb) = (g.rect[1].max(y_lo as u32) as usize, g.rect[3].min(y_hi as u32) as usize);
-        for py in ya..yb {
-            let dy = py as f32 + 0.5 - g.mean[1];
-            let row = (py - y_lo) * TILE;
-            for px in xa..xb {
-                let li = row + px - x_lo;
-                if done[li] {
+impl Tile {
+    fn new() -> Tile {
+        Tile { trans: [1.0; TILE * TILE], rgb: [[0.0; 3]; TILE * TILE], depth: [0.0; TILE * TILE], done: [0; TILE] }
+    }
+
+    /// Composites `list` (front to back) over tile (tx, ty).
+    fn raster(&mut self, tx: usize, ty: usize, w: usize, h: usize, list: &[u32], proj: &[Projected]) {
+        self.trans = [1.0; TILE * TILE];
+        self.rgb = [[0.0; 3]; TILE * TILE];
+        self.depth = [0.0; TILE * TILE];
+        self.done = [0; TILE];
+        let (trans, rgb, dep, done) = (&mut self.trans, &mut self.rgb, &mut self.depth, &mut self.done);
+        let (x_lo, y_lo) = (tx * TILE, ty * TILE);
+        let (x_hi, y_hi) = ((x_lo + TILE).min(w), (y_lo + TILE).min(h));
+        let mut remaining = (x_hi - x_lo) * (y_hi - y_lo);
+        // Columns past the image edge count as done, so a row's mask fills up.
+        let outside = if x_hi - x_lo == TILE { 0 } else { !((1u16 << (x_hi - x_lo)) - 1) };
+        *done = [outside; TILE];
+        for &k in list {
+            if remaining == 0 {
+                break;
+            }
+            let g = &proj[k as usize];
+            let min_power = g.min_power;
+            // Inside the footprint q = a dx² + 2 b dx dy + c dy² ≤ k; per row, the span of dx where
+            // that holds is solved exactly, so no pixel outside the ellipse is evaluated.
+            let [ca, cb, cc] = g.conic;
+            let k = -2.0 * min_power;
+            let (xa, xb) = (g.rect[0].max(x_lo as u32) as usize, g.rect[2].min(x_hi as u32) as usize);
+            let (ya, yb) = (g.rect[1].max(y_lo as u32) as usize, g.rect[3].min(y_hi as u32) as usize);
+            for py in ya..yb {
+                let dy = py as f32 + 0.5 - g.mean[1];
+                let disc = (cb * dy) * (cb * dy) - ca * (cc * dy * dy - k);
+                if disc < 0.0 {
                     continue;
                 }
-                let dx = px as f32 + 0.5 - g.mean[0];
-                let power = -0.5 * (g.conic[0] * dx * dx + g.conic[2] * dy * dy) - g.conic[1] * dx * dy;
-                if power > 0.0 || power < min_power {
+                let inv_a = 1.0 / ca;
+                let (xc, half) = (g.mean[0] - cb * dy * inv_a, disc.sqrt() * inv_a + 0.01);
+                let lo = ((xc - half - 0.5).ceil().max(xa as f32)) as usize;
+                let hi = ((xc + half - 0.5).floor() + 1.0).min(xb as f32).max(0.0) as usize;
+                let ly = py - y_lo;
+                if done[ly] == u16::MAX {
                     continue;
                 }
-                let alpha = (g.opacity * power.exp()).min(0.99);
-                if alpha < 1.0 / 255.0 {
-                    continue;
+                let row = ly * TILE;
+                for px in lo..hi {
+                    let bit = 1u16 << (px - x_lo);
+                    if done[ly] & bit != 0 {
+                        continue;
+                    }
+                    let li = row + px - x_lo;
+                    let dx = px as f32 + 0.5 - g.mean[0];
+                    let power = -0.5 * (ca * dx * dx + cc * dy * dy) - cb * dx * dy;
+                    if power > 0.0 || power < min_power {
+                        continue;
+                    }
+                    let alpha = (g.opacity * power.exp()).min(0.99);
+                    if alpha < 1.0 / 255.0 {
+                        continue;
+                    }
+                    let t = trans[li];
+                    let next = t * (1.0 - alpha);
+                    if next < 1e-4 {
+                        done[ly] |= bit;
+                        remaining -= 1;
+                        continue;
+                    }
+                    let wgt = alpha * t;
+                    for c in 0..3 {
+                        rgb[li][c] += g.color[c] * wgt;
+                    }
+                    dep[li] += g.depth * wgt;
+                    trans[li] = next;
                 }
-                let t = trans[li];
-                let next = t * (1.0 - alpha);
-                if next < 1e-4 {
-                    done[li] = true;
-                    remaining -= 1;
-                    continue;
-                }
-                let wgt = alpha * t;
-                for c in 0..3 {
-                    rgb[li][c] += g.color[c] * wgt;
-                }
-                dep[li] += g.depth * wgt;
-                trans[li] = next;
             }
         }
     }
-    let mut out = TileOut { rgb, alpha: [0.0; TILE * TILE], depth: [0.0; TILE * TILE] };
-    for li in 0..TILE * TILE {
-        let t = trans[li];
-        let a = 1.0 - t;
-        for c in 0..3 {
-            out.rgb[li][c] += t * opt.background[c];
-        }
-        out.alpha[li] = a;
-        out.depth[li] = if a > 0.0 { dep[li] / a } else { 0.0 };
-    }
-    out
 }

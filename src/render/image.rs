@@ -52,7 +52,8 @@ pub fn save(f: &Frame, path: &Path, bits: BitDepth, extras: Extras) -> Result<()
                 )
                 .map(Into::into),
                 (BitDepth::Sixteen, false) => {
-                    image::ImageBuffer::<image::Rgb<u16>, _>::from_raw(w, h, f.rgb.iter().flat_map(|c| c.map(q16)).collect()).map(Into::into)
+                    image::ImageBuffer::<image::Rgb<u16>, _>::from_raw(w, h, f.rgb.iter().flat_map(|c| c.map(q16)).collect())
+                        .map(Into::into)
                 }
                 (BitDepth::Sixteen, true) => image::ImageBuffer::<image::Rgba<u16>, _>::from_raw(
                     w,
@@ -80,10 +81,17 @@ pub fn save(f: &Frame, path: &Path, bits: BitDepth, extras: Extras) -> Result<()
             if extras.depth {
                 channels.push(AnyChannel::new("Z", FlatSamples::F32(f.depth.clone())));
             }
-            let layer = Layer::new((f.width, f.height), LayerAttributes::named("render"), Encoding::SMALL_LOSSLESS, AnyChannels::sort(channels.into()));
+            let layer = Layer::new(
+                (f.width, f.height),
+                LayerAttributes::named("render"),
+                Encoding::SMALL_LOSSLESS,
+                AnyChannels::sort(channels.into()),
+            );
             let img = Image::from_layer(layer);
             crate::io::write_atomic(path, |file| {
-                img.write().to_buffered(std::io::BufWriter::new(file)).map_err(|e| Error::invalid(path, format!("EXR encoding failed: {e}")))
+                img.write()
+                    .to_buffered(std::io::BufWriter::new(file))
+                    .map_err(|e| Error::invalid(path, format!("EXR encoding failed: {e}")))
             })
         }
         _ => Err(Error::unsupported(path, "images are written as .png or .exr")),

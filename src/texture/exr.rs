@@ -24,11 +24,14 @@
 //! Samples are f32 and ZIP-compressed (lossless) by default, so a write and read is
 //! bit-identical; [`Precision::F16`] halves the size at ~1e-3 relative error.
 
-use super::{Appearance, DenseLayer, Decoder, GaussianTexture, LatentMaterial, LATENT_DIM};
+use super::{Appearance, Decoder, DenseLayer, GaussianTexture, LatentMaterial, LATENT_DIM};
 use crate::convention::sh_coeffs;
 use crate::error::{bad, ParseError};
 use crate::splats::Sh;
-use exr::prelude::{f16, AnyChannel, AnyChannels, AttributeValue, Encoding, FlatSamples, Image, ImageAttributes, IntegerBounds, Layer, LayerAttributes, ReadChannels, ReadLayers, Text, Vec2, WritableImage};
+use exr::prelude::{
+    f16, AnyChannel, AnyChannels, AttributeValue, Encoding, FlatSamples, Image, ImageAttributes, IntegerBounds, Layer, LayerAttributes,
+    ReadChannels, ReadLayers, Text, Vec2, WritableImage,
+};
 type Result<T, E> = std::result::Result<T, E>;
 use glam::{Quat, Vec3};
 use std::collections::HashMap;
@@ -109,10 +112,7 @@ pub fn write(tex: &GaussianTexture, out: impl Write + Seek, precision: Precision
         o.insert(text("gtex.sh_degree"), AttributeValue::I32(tex.appearance.sh_degree() as i32));
         o.insert(text("gtex.units"), AttributeValue::Text(text(UNITS)));
         o.insert(text("gtex.source"), AttributeValue::Text(text(&tex.source)));
-        o.insert(
-            text("gtex.precision"),
-            AttributeValue::Text(text(if precision == Precision::F16 { "f16" } else { "f32" })),
-        );
+        o.insert(text("gtex.precision"), AttributeValue::Text(text(if precision == Precision::F16 { "f16" } else { "f32" })));
         match &tex.appearance {
             Appearance::Sh(_) => {
                 o.insert(text("gtex.appearance"), AttributeValue::Text(text("sh")));
@@ -181,8 +181,8 @@ pub fn read(bytes: &[u8]) -> Result<GaussianTexture, ParseError> {
     // The exr crate allocates every part's pixels from the header's data window before it looks
     // at the data: a corrupt window would abort the process on allocation. Check the headers
     // first and refuse sizes the file could not hold (ZIP compresses at most ~1000:1).
-    let meta = exr::meta::MetaData::read_from_buffered(std::io::Cursor::new(bytes), false)
-        .map_err(|e| ParseError(format!("EXR header: {e}")))?;
+    let meta =
+        exr::meta::MetaData::read_from_buffered(std::io::Cursor::new(bytes), false).map_err(|e| ParseError(format!("EXR header: {e}")))?;
     let budget = bytes.len() as u128 * 1100 + (1 << 16);
     for h in meta.headers.iter() {
         let samples = h.layer_size.0 as u128 * h.layer_size.1 as u128 * h.channels.list.len() as u128;

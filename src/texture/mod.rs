@@ -111,8 +111,7 @@ pub struct Violations {
 
 impl Violations {
     pub fn is_empty(&self) -> bool {
-        self.offset_outside_cube + self.scale_over_limit + self.non_finite + self.non_unit_rotation + self.opacity_out_of_range
-            == 0
+        self.offset_outside_cube + self.scale_over_limit + self.non_finite + self.non_unit_rotation + self.opacity_out_of_range == 0
     }
     pub fn total(&self) -> usize {
         self.offset_outside_cube + self.scale_over_limit + self.non_finite + self.non_unit_rotation + self.opacity_out_of_range
@@ -292,10 +291,7 @@ mod tests {
         t.opacities[3] = 1.5;
         t.offsets[4] = Vec3::NAN;
         let v = t.validate().unwrap();
-        assert_eq!(
-            (v.offset_outside_cube, v.scale_over_limit, v.non_unit_rotation, v.opacity_out_of_range, v.non_finite),
-            (1, 1, 1, 1, 1)
-        );
+        assert_eq!((v.offset_outside_cube, v.scale_over_limit, v.non_unit_rotation, v.opacity_out_of_range, v.non_finite), (1, 1, 1, 1, 1));
         assert_eq!(v.total(), 5);
         // Exactly on the bound is inside.
         let mut t = GaussianTexture::empty(2, 4, 4, 0.5, 0);

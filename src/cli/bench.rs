@@ -1,0 +1,233 @@
+//! `gtex bench`: measured speed against error, printed as tables of ratios from one run.
+
+use super::{print_json, Ctx};
+use glam::DMat4;
+use gtex::render::{self, image as img, Camera, RenderOptions};
+use gtex::texturize::{self, Size, TexturizeOptions};
+use gtex::{io, Error};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(clap::Subcommand)]
+pub enum Bench {
+    /// CPU renderer frame time: 1M random splats at 1920×1080 and each real capture.
+    #[command(after_help = "Example:\n  gtex bench render --splats 1000000 --captures ../shared/data/splats/*")]
+    Render(RenderArgs),
+    /// Texturize sweep: time, texture bytes and PSNR per --res × --layers, and a contact sheet.
+    #[command(after_help = "Example:\n  gtex bench texturize --sheet out/sweep.png\n  \
+gtex bench texturize ../shared/data/splats/lawn_patch_A_15cm.ply --res 64,128 --layers 4,16 --json")]
+    Texturize(TexturizeArgs),
+}
+
+#[derive(clap::Args)]
+pub struct RenderArgs {
+    /// Number of random splats.
+    #[arg(long, default_value_t = 1_000_000)]
+    splats: usize,
+    #[arg(long, default_value_t = 1920)]
+    width: u32,
+    #[arg(long, default_value_t = 1080)]
+    height: u32,
+    /// Frames per measurement (the best is reported).
+    #[arg(long, default_value_t = 3)]
+    frames: usize,
+    /// Real captures to time too (top camera at the same size).
+    #[arg(long, num_args = 0..)]
+    captures: Vec<PathBuf>,
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(clap::Args)]
+pub struct TexturizeArgs {
+    /// Captures to sweep (default: the lawn and the sunflower tile in ../shared/data/splats).
+    captures: Vec<PathBuf>,
+    /// Comma-separated resolutions; `auto` is always added.
+    #[arg(long, default_value = "32,64,128,256", value_delimiter = ',')]
+    res: Vec<usize>,
+    /// Comma-separated layer counts; `auto` is always added.
+    #[arg(long, default_value = "1,2,4,8", value_delimiter = ',')]
+    layers: Vec<usize>,
+    /// Size of the evaluation renders.
+    #[arg(long, default_value_t = 128)]
+    eval_size: u32,
+    /// Contact sheet of the top-view renders (PNG).
+    #[arg(long, default_value = "out/texturize_sweep.png")]
+    sheet: PathBuf,
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(ctx: &Ctx, b: Bench) -> anyhow::Result<()> {
+    match b {
+        Bench::Render(a) => render_bench(ctx, a),
+        Bench::Texturize(a) => texturize_bench(ctx, a),
+    }
+}
+
+fn best_ms(frames: usize, mut f: impl FnMut()) -> f64 {
+    (0..frames.max(1))
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+fn render_bench(_ctx: &Ctx, a: RenderArgs) -> anyhow::Result<()> {
+    let opt = RenderOptions::default();
+    let mut rows = Vec::new();
+    let aspect = a.width as f32 / a.height as f32;
+    let s = gtex::samples::random_splats(7, a.splats, aspect);
+    let f = a.width as f64 / aspect as f64; // horizontal half-fov atan(aspect/2·…) matching the splat box
+    let cam = Camera {
+        width: a.width,
+        height: a.height,
+        fx: f,
+        fy: f,
+        cx: a.width as f64 / 2.0,
+        cy: a.height as f64 / 2.0,
+        world_to_camera: DMat4::IDENTITY,
+    };
+    let ms = best_ms(a.frames, || {
+        render::render(&s, &cam, &opt);
+    });
+    rows.push(
+        json!({"scene": format!("{} random splats", a.splats), "splats": a.splats, "ms": ms, "splats_per_s": a.splats as f64 / ms * 1e3}),
+    );
+    for p in &a.captures {
+        let (s, _) = io::read_splats(p)?;
+        let cam = super::render::camera_for(&s, "top", gtex::frame::Up::Auto, a.width, a.height).map_err(Error::Usage)?;
+        let ms = best_ms(a.frames, || {
+            render::render(&s, &cam, &opt);
+        });
+        rows.push(json!({"scene": p.display().to_string(), "splats": s.len(), "ms": ms, "splats_per_s": s.len() as f64 / ms * 1e3}));
+    }
+    let threads = rayon::current_num_threads();
+    if a.json {
+        print_json(&json!({"width": a.width, "height": a.height, "threads": threads, "rows": rows}));
+    } else {
+        println!("CPU renderer, {}×{}, {threads} threads, best of {} frames", a.width, a.height, a.frames);
+        println!("{:<60} {:>9} {:>10} {:>12}", "scene", "splats", "ms/frame", "Msplats/s");
+        for r in &rows {
+            println!(
+                "{:<60} {:>9} {:>10.1} {:>12.2}",
+                r["scene"].as_str().unwrap_or(""),
+                r["splats"],
+                r["ms"].as_f64().unwrap_or(0.0),
+                r["splats_per_s"].as_f64().unwrap_or(0.0) / 1e6
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Places `tiles` (all `tile`×`tile` RGB frames) into a grid of `cols` columns.
+fn contact_sheet(tiles: &[Option<render::Frame>], cols: usize, tile: usize) -> render::Frame {
+    let rows = tiles.len().div_ceil(cols);
+    let gap = 4;
+    let (w, h) = (cols * (tile + gap) + gap, rows * (tile + gap) + gap);
+    let mut out = render::Frame { width: w, height: h, rgb: vec![[0.25; 3]; w * h], alpha: vec![1.0; w * h], depth: vec![0.0; w * h] };
+    for (k, t) in tiles.iter().enumerate() {
+        let Some(t) = t else { continue };
+        let (ox, oy) = (gap + (k % cols) * (tile + gap), gap + (k / cols) * (tile + gap));
+        for y in 0..tile.min(t.height) {
+            for x in 0..tile.min(t.width) {
+                out.rgb[(oy + y) * w + ox + x] = t.rgb[y * t.width + x];
+            }
+        }
+    }
+    out
+}
+
+fn texturize_bench(ctx: &Ctx, a: TexturizeArgs) -> anyhow::Result<()> {
+    let captures = if a.captures.is_empty() {
+        let d = Path::new("../shared/data/splats");
+        vec![d.join("lawn_patch_A_15cm.ply"), d.join("lod4_tile_0.ply")]
+    } else {
+        a.captures.clone()
+    };
+    let mut res: Vec<Size> = a.res.iter().map(|&r| Size::Fixed(r)).collect();
+    res.push(Size::Auto);
+    let mut layers: Vec<Size> = a.layers.iter().map(|&n| Size::Fixed(n)).collect();
+    layers.push(Size::Auto);
+    let tmp = tempfile::tempdir()?;
+    let mut rows = Vec::new();
+    let mut tiles: Vec<Option<render::Frame>> = Vec::new();
+    let cols = layers.len() + 1;
+    let name = |s: Size| match s {
+        Size::Auto => "auto".to_string(),
+        Size::Fixed(v) => v.to_string(),
+    };
+    if !a.json {
+        println!(
+            "{:<28} {:>5} {:>6} {:>9} {:>11} {:>7} {:>7} {:>7} {:>7} {:>7}",
+            "capture", "res", "layers", "ms", "bytes", "top", "obl0", "obl120", "obl240", "min"
+        );
+    }
+    for cap in &captures {
+        let (s, _) = io::read_splats(cap)?;
+        let short = cap.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        for &r in &res {
+            let mut reference_tile = None;
+            let mut row_tiles = Vec::new();
+            for &l in &layers {
+                let opt = TexturizeOptions { res: r, layers: l, ..Default::default() };
+                let t0 = Instant::now();
+                let (tex, rep, tf) = texturize::texturize(&s, &opt).map_err(|m| Error::invalid(cap, m))?;
+                let ms = t0.elapsed().as_secs_f64() * 1e3;
+                let path = tmp.path().join("t.gtex.exr");
+                io::write_texture(&path, &tex, Default::default())?;
+                let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+                let ev = texturize::evaluate(&s, &tf, &tex, a.eval_size);
+                let psnr: Vec<f64> = ev.iter().map(|e| e.1).collect();
+                let min = psnr.iter().copied().fold(f64::INFINITY, f64::min);
+                if reference_tile.is_none() {
+                    reference_tile = Some(ev[0].2.clone());
+                }
+                row_tiles.push(Some(ev[0].3.clone()));
+                if !a.json {
+                    println!(
+                        "{:<28} {:>5} {:>6} {:>9.1} {:>11} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2}",
+                        short,
+                        format!("{}{}", rep.res, if r == Size::Auto { "*" } else { "" }),
+                        format!("{}{}", rep.layers, if l == Size::Auto { "*" } else { "" }),
+                        ms,
+                        bytes,
+                        psnr[0],
+                        psnr[1],
+                        psnr[2],
+                        psnr[3],
+                        min
+                    );
+                }
+                rows.push(json!({
+                    "capture": cap.display().to_string(), "res": rep.res, "layers": rep.layers,
+                    "res_setting": name(r), "layers_setting": name(l), "ms": ms, "bytes": bytes,
+                    "psnr": ev.iter().map(|e| (e.0.clone(), json!(e.1))).collect::<serde_json::Map<_, _>>(), "psnr_min": min,
+                }));
+            }
+            tiles.push(reference_tile);
+            tiles.extend(row_tiles);
+        }
+    }
+    if let Some(dir) = a.sheet.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    }
+    let sheet = contact_sheet(&tiles, cols, a.eval_size as usize);
+    img::save(&sheet, &a.sheet, img::BitDepth::Eight, Default::default())?;
+    if a.json {
+        print_json(&json!({"rows": rows, "sheet": a.sheet.display().to_string()}));
+    } else if !ctx.quiet {
+        println!("(* = chosen by auto; PSNR in dB against the capture, {}² renders)", a.eval_size);
+        println!(
+            "contact sheet {}: per capture, one row per res ({}), first column the capture, then layers {}; top views",
+            a.sheet.display(),
+            res.iter().map(|&r| name(r)).collect::<Vec<_>>().join(", "),
+            layers.iter().map(|&l| name(l)).collect::<Vec<_>>().join(", ")
+        );
+    }
+    Ok(())
+}
