@@ -29,6 +29,7 @@ pub mod render;
 pub mod samples;
 pub mod sh;
 pub mod splats;
+pub mod synth;
 pub mod texture;
 pub mod texturize;
 

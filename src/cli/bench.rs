@@ -14,6 +14,9 @@ pub enum Bench {
     /// CPU renderer frame time: 1M random splats at 1920×1080 and each real capture.
     #[command(after_help = "Example:\n  gtex bench render --splats 1000000 --captures ../shared/data/splats/*")]
     Render(RenderArgs),
+    /// Synthesis speed: `full` against `repeat` on a 2048² × 4 texture, same run.
+    #[command(after_help = "Example:\n  gtex bench synth ../shared/data/splats/lawn_patch_A_15cm.ply --size 2048")]
+    Synth(SynthArgs),
     /// Texturize sweep: time, texture bytes and PSNR per --res × --layers, and a contact sheet.
     #[command(after_help = "Example:\n  gtex bench texturize --sheet out/sweep.png\n  \
 gtex bench texturize ../shared/data/splats/lawn_patch_A_15cm.ply --res 64,128 --layers 4,16 --json")]
@@ -35,6 +38,21 @@ pub struct RenderArgs {
     /// Real captures to time too (top camera at the same size).
     #[arg(long, num_args = 0..)]
     captures: Vec<PathBuf>,
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(clap::Args)]
+pub struct SynthArgs {
+    /// A capture (texturized with the default resolution and --layers) or a texture.
+    #[arg(default_value = "../shared/data/splats/lawn_patch_A_15cm.ply")]
+    input: PathBuf,
+    /// Output side in texels.
+    #[arg(long, default_value_t = 2048)]
+    size: usize,
+    /// Layers of the exemplar made from a capture.
+    #[arg(long, default_value_t = 4)]
+    layers: usize,
     #[arg(long)]
     json: bool,
 }
@@ -63,6 +81,7 @@ pub fn run(ctx: &Ctx, b: Bench) -> anyhow::Result<()> {
     match b {
         Bench::Render(a) => render_bench(ctx, a),
         Bench::Texturize(a) => texturize_bench(ctx, a),
+        Bench::Synth(a) => synth_bench(ctx, a),
     }
 }
 
@@ -124,8 +143,46 @@ fn render_bench(_ctx: &Ctx, a: RenderArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn synth_bench(_ctx: &Ctx, a: SynthArgs) -> anyhow::Result<()> {
+    use gtex::synth::{Method, SynthParams, Synthesizer};
+    let ex = match io::read(&a.input)? {
+        io::Asset::Texture(t) => t,
+        io::Asset::Splats(s, _) => {
+            let opt = TexturizeOptions { layers: Size::Fixed(a.layers), ..Default::default() };
+            texturize::texturize(&s, &opt).map_err(|m| Error::invalid(&a.input, m))?.0
+        }
+    };
+    let mut rows = Vec::new();
+    for method in [Method::Repeat, Method::Full] {
+        let syn = Synthesizer::new(&ex, SynthParams { method, ..Default::default() }, a.size).map_err(Error::Usage)?;
+        let t0 = Instant::now();
+        let out = syn.synthesize();
+        let s = t0.elapsed().as_secs_f64();
+        rows.push((method, s, out.texel_count() as f64 / s));
+    }
+    let ratio = rows[1].1 / rows[0].1;
+    let threads = rayon::current_num_threads();
+    if a.json {
+        print_json(&json!({"size": a.size, "layers": ex.layers, "sh_degree": ex.appearance.sh_degree(), "threads": threads,
+            "repeat_s": rows[0].1, "full_s": rows[1].1, "full_over_repeat": ratio, "full_texel_layers_per_s": rows[1].2}));
+    } else {
+        println!(
+            "synthesis of {0}×{0}×{1} from a {2}×{2} exemplar (SH degree {3}), {threads} threads",
+            a.size,
+            ex.layers,
+            ex.width,
+            ex.appearance.sh_degree()
+        );
+        for (m, s, r) in &rows {
+            println!("{:<8} {:>8.2} s {:>10.1} M texel-layers/s", format!("{m:?}"), s, r / 1e6);
+        }
+        println!("full / repeat = {ratio:.2}×");
+    }
+    Ok(())
+}
+
 /// Places `tiles` (all `tile`×`tile` RGB frames) into a grid of `cols` columns.
-fn contact_sheet(tiles: &[Option<render::Frame>], cols: usize, tile: usize) -> render::Frame {
+pub fn contact_sheet(tiles: &[Option<render::Frame>], cols: usize, tile: usize) -> render::Frame {
     let rows = tiles.len().div_ceil(cols);
     let gap = 4;
     let (w, h) = (cols * (tile + gap) + gap, rows * (tile + gap) + gap);

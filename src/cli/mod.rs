@@ -6,6 +6,7 @@ mod convert;
 mod demo;
 mod info;
 mod render;
+mod synth;
 mod texturize;
 
 use clap::{Parser, Subcommand};
@@ -55,6 +56,17 @@ gtex render lawn.ply -o same.png --camera-json cam.json --dilation 0")]
 gtex texturize tile.ply -o tile.gtex.exr --res 64 --layers 4 --up z --json\n  \
 gtex texturize lawn.ply -o lawn.gtex.exr --renders out/views   (writes the evaluation renders)")]
     Texturize(texturize::Args),
+    /// Synthesize a texture of any size from an exemplar texture (paper Sec. 3.3).
+    #[command(after_help = "Examples:\n  gtex synth lawn.gtex.exr -o big.gtex.exr --size 1024x1024\n  \
+gtex synth lawn.gtex.exr -o tiled.gtex.exr --size 512 --method repeat --metrics --json")]
+    Synth(synth::SynthArgs),
+    /// Weight-free quality measures of a synthesized texture against its exemplar.
+    #[command(after_help = "Example:\n  gtex metrics lawn.gtex.exr big.gtex.exr --json")]
+    Metrics(synth::MetricsArgs),
+    /// Reproduce the paper's synthesis ablations (Fig. 7-8): contact sheet and metrics table.
+    #[command(after_help = "Examples:\n  gtex ablation ../shared/data/splats/lawn_patch_A_15cm.ply -o out/ablation_lawn\n  \
+gtex ablation lawn.gtex.exr --capture lawn.ply -o out/ablation")]
+    Ablation(synth::AblationArgs),
     /// Benchmarks: speed against error, measured in one run.
     #[command(subcommand)]
     Bench(bench::Bench),
@@ -128,6 +140,9 @@ pub fn run() -> ExitCode {
         Command::Compare(a) => compare::run(&ctx, a),
         Command::Texturize(a) => texturize::run(&ctx, a),
         Command::Bench(b) => bench::run(&ctx, b),
+        Command::Synth(a) => synth::synth(&ctx, a),
+        Command::Metrics(a) => synth::metrics_cmd(&ctx, a),
+        Command::Ablation(a) => synth::ablation(&ctx, a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

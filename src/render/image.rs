@@ -90,6 +90,7 @@ pub fn save(f: &Frame, path: &Path, bits: BitDepth, extras: Extras) -> Result<()
             let img = Image::from_layer(layer);
             crate::io::write_atomic(path, |file| {
                 img.write()
+                    .non_parallel()
                     .to_buffered(std::io::BufWriter::new(file))
                     .map_err(|e| Error::invalid(path, format!("EXR encoding failed: {e}")))
             })

@@ -132,7 +132,58 @@ pub fn write(tex: &GaussianTexture, out: impl Write + Seek, precision: Precision
         parts.push(Layer::new((w, h), attrs, Encoding::SMALL_LOSSLESS, AnyChannels::sort(channels.into())));
     }
     let image = Image::from_layers(ImageAttributes::new(IntegerBounds::from_dimensions((w, h))), parts);
-    image.write().to_buffered(out).map_err(|e| format!("EXR write failed: {e}"))
+    // The exr crate keeps custom attributes in a HashMap and writes them in its (randomly
+    // seeded) iteration order: encode in memory, then put every header's attributes in name
+    // order, so equal textures give equal bytes. Sequential compression keeps chunk order fixed.
+    let mut buf = std::io::Cursor::new(Vec::new());
+    image.write().non_parallel().to_buffered(&mut buf).map_err(|e| format!("EXR write failed: {e}"))?;
+    let mut bytes = buf.into_inner();
+    sort_header_attributes(&mut bytes)?;
+    let mut out = out;
+    out.write_all(&bytes).map_err(|e| format!("EXR write failed: {e}"))
+}
+
+/// Reorders the attributes of every header of an EXR file by name, in place. Each header keeps
+/// its byte length, so the chunk offset tables stay valid.
+fn sort_header_attributes(bytes: &mut [u8]) -> Result<(), String> {
+    let err = || "EXR header layout not understood while canonicalising it".to_string();
+    if bytes.len() < 8 {
+        return Err(err());
+    }
+    let multipart = u32::from_le_bytes([bytes[4], bytes[5], bytes[6], bytes[7]]) & 0x1000 != 0;
+    let cstr_end = |b: &[u8], at: usize| b[at..].iter().position(|&c| c == 0).map(|p| at + p);
+    let mut pos = 8;
+    loop {
+        let start = pos;
+        let mut attrs: Vec<(Vec<u8>, std::ops::Range<usize>)> = Vec::new();
+        loop {
+            let name_end = cstr_end(bytes, pos).ok_or_else(err)?;
+            if name_end == pos {
+                break; // end of this header
+            }
+            let type_end = cstr_end(bytes, name_end + 1).ok_or_else(err)?;
+            let size_at = type_end + 1;
+            let size = bytes.get(size_at..size_at + 4).map(|s| i32::from_le_bytes([s[0], s[1], s[2], s[3]])).ok_or_else(err)?;
+            let end = size_at + 4 + usize::try_from(size).map_err(|_| err())?;
+            if end > bytes.len() {
+                return Err(err());
+            }
+            attrs.push((bytes[pos..name_end].to_vec(), pos..end));
+            pos = end;
+        }
+        if attrs.is_empty() {
+            break; // the empty header that ends a multi-part list
+        }
+        let mut sorted = attrs.clone();
+        sorted.sort_by(|a, b| a.0.cmp(&b.0));
+        let canonical: Vec<u8> = sorted.iter().flat_map(|(_, r)| bytes[r.clone()].to_vec()).collect();
+        bytes[start..pos].copy_from_slice(&canonical);
+        pos += 1;
+        if !multipart {
+            break;
+        }
+    }
+    Ok(())
 }
 
 type Attrs = HashMap<Text, AttributeValue>;

@@ -1,0 +1,223 @@
+//! `gtex synth`, `gtex metrics`, `gtex ablation`.
+
+use super::{print_json, Ctx};
+use gtex::render::{self, image as img, RenderOptions};
+use gtex::synth::{metrics, Method, SynthParams, Synthesizer};
+use gtex::texturize::{self, Size, TexturizeOptions};
+use gtex::{io, Error, GaussianTexture};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+fn parse_size(s: &str) -> Result<usize, String> {
+    let parts: Vec<&str> = s.split('x').collect();
+    let nums: Vec<usize> = parts
+        .iter()
+        .map(|p| p.trim().parse::<usize>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("'{s}' is not a size (e.g. 1024 or 1024x1024)"))?;
+    match nums.as_slice() {
+        [n] | [n, _] if nums.iter().all(|v| v == n) && *n > 0 => Ok(*n),
+        [_, _] => Err(format!("'{s}': synthesis makes square textures (square texels, square exemplar), e.g. 1024x1024")),
+        _ => Err(format!("'{s}' is not a size (e.g. 1024 or 1024x1024)")),
+    }
+}
+
+#[derive(clap::Args, Clone)]
+pub struct Knobs {
+    /// Synthesis method.
+    #[arg(long, value_enum, default_value_t = Method::Full)]
+    method: Method,
+    #[arg(long, default_value_t = 1)]
+    seed: u32,
+    /// Triangle edge of the blending grid, in texels (0 = a third of the exemplar).
+    #[arg(long, default_value_t = 0.0)]
+    patch_size: f32,
+    /// Weight sharpening exponent.
+    #[arg(long, default_value_t = 4.0)]
+    sharpness: f32,
+    /// Share of grid vertices that draw a uniform offset instead of an autocovariance lag.
+    #[arg(long, default_value_t = 0.2)]
+    randomness: f32,
+    /// o_m of the paper's opacity-aware weights (eq. 1); negative disables them.
+    #[arg(long, default_value_t = 0.1, allow_negative_numbers = true)]
+    opacity_threshold: f32,
+}
+
+impl Knobs {
+    fn params(&self) -> SynthParams {
+        SynthParams {
+            method: self.method,
+            seed: self.seed,
+            patch_size: self.patch_size,
+            sharpness: self.sharpness,
+            randomness: self.randomness,
+            opacity_threshold: self.opacity_threshold,
+        }
+    }
+}
+
+#[derive(clap::Args)]
+pub struct SynthArgs {
+    /// Exemplar texture (.gtex.exr).
+    texture: PathBuf,
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Output size in texels: N or NxN.
+    #[arg(long, value_parser = parse_size)]
+    size: usize,
+    #[command(flatten)]
+    knobs: Knobs,
+    /// Also print the metrics against the exemplar.
+    #[arg(long)]
+    metrics: bool,
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn synth(ctx: &Ctx, a: SynthArgs) -> anyhow::Result<()> {
+    let ex = io::read_texture(&a.texture)?;
+    let syn = Synthesizer::new(&ex, a.knobs.params(), a.size).map_err(|m| Error::invalid(&a.texture, m))?;
+    let t0 = Instant::now();
+    let out = {
+        let _p = ctx.progress("synthesizing");
+        syn.synthesize()
+    };
+    let ms = t0.elapsed().as_secs_f64() * 1e3;
+    let v = out.validate().map_err(|m| Error::invalid(&a.output, m))?;
+    io::write_texture(&a.output, &out, Default::default())?;
+    let m = if a.metrics { Some(metrics::measure(&ex, &out).map_err(Error::Usage)?) } else { None };
+    let report = json!({
+        "output": a.output.display().to_string(), "size": a.size, "layers": out.layers, "method": a.knobs.method,
+        "seed": a.knobs.seed, "patch_size": syn.patch_size(), "ms": ms,
+        "texel_layers_per_s": (out.texel_count() as f64) / (ms / 1e3), "violations": v.total(), "metrics": m,
+    });
+    if a.json {
+        print_json(&report);
+    } else if !ctx.quiet {
+        eprintln!("wrote {} ({}×{}×{} texels, {:?}, {ms:.0} ms)", a.output.display(), out.layers, a.size, a.size, a.knobs.method);
+        if let Some(m) = m {
+            eprintln!("autocov_distance {:.4}  wasserstein {:.4}  repetition {:.4}", m.autocov_distance, m.wasserstein, m.repetition);
+        }
+    }
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct MetricsArgs {
+    /// The exemplar (.gtex.exr).
+    exemplar: PathBuf,
+    /// The synthesized texture (.gtex.exr), same layer count.
+    synth: PathBuf,
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn metrics_cmd(_ctx: &Ctx, a: MetricsArgs) -> anyhow::Result<()> {
+    let (ex, out) = (io::read_texture(&a.exemplar)?, io::read_texture(&a.synth)?);
+    let m = metrics::measure(&ex, &out).map_err(|e| Error::invalid(&a.synth, e))?;
+    if a.json {
+        print_json(&json!({"autocov_distance": m.autocov_distance, "wasserstein": m.wasserstein, "repetition": m.repetition}));
+    } else {
+        println!("autocov_distance {:.4}  wasserstein {:.4}  repetition {:.4}", m.autocov_distance, m.wasserstein, m.repetition);
+    }
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct AblationArgs {
+    /// An exemplar texture (.gtex.exr) or a capture to texturize with the defaults.
+    input: PathBuf,
+    /// Output folder: contact sheet, Markdown table, JSON, textures.
+    #[arg(short, long)]
+    output: PathBuf,
+    /// The capture, for the single- vs multi-layer comparison when INPUT is a texture.
+    #[arg(long)]
+    capture: Option<PathBuf>,
+    /// Output size (default: 3 × the exemplar, within 64..=384).
+    #[arg(long)]
+    size: Option<usize>,
+    /// Size of the top-view renders.
+    #[arg(long, default_value_t = 256)]
+    render_size: u32,
+    #[command(flatten)]
+    knobs: Knobs,
+}
+
+fn top_view(t: &GaussianTexture, size: u32) -> render::Frame {
+    let cams = texturize::evaluation_cameras(t.thickness, size);
+    render::render(&t.to_splats(), &cams[0].1, &RenderOptions::default())
+}
+
+pub fn ablation(ctx: &Ctx, a: AblationArgs) -> anyhow::Result<()> {
+    std::fs::create_dir_all(&a.output).map_err(|e| Error::io(&a.output, e))?;
+    let (multi, capture) = match io::read(&a.input)? {
+        io::Asset::Texture(t) => (
+            t,
+            match &a.capture {
+                Some(c) => Some(io::read_splats(c)?.0),
+                None => None,
+            },
+        ),
+        io::Asset::Splats(s, _) => {
+            let (t, _, _) = texturize::texturize(&s, &TexturizeOptions::default()).map_err(|m| Error::invalid(&a.input, m))?;
+            (t, Some(s))
+        }
+    };
+    let single = match &capture {
+        Some(s) => {
+            let opt = TexturizeOptions { res: Size::Fixed(multi.width), layers: Size::Fixed(1), ..Default::default() };
+            Some(texturize::texturize(s, &opt).map_err(|m| Error::invalid(&a.input, m))?.0)
+        }
+        None => None,
+    };
+    let size = a.size.unwrap_or((3 * multi.width).clamp(64, 384));
+    let base = a.knobs.params();
+    let mut runs: Vec<(String, &GaussianTexture, SynthParams)> =
+        Method::all().into_iter().map(|m| (format!("{m:?}").to_lowercase(), &multi, SynthParams { method: m, ..base.clone() })).collect();
+    runs.push(("full, no opacity-aware weights".into(), &multi, SynthParams { opacity_threshold: -1.0, ..base.clone() }));
+    if let Some(s) = &single {
+        runs.push(("full, single layer".into(), s, base.clone()));
+    }
+    let mut tiles = vec![Some(top_view(&multi, a.render_size))];
+    let mut table = String::from("| run | exemplar | autocov_distance | wasserstein | repetition | ms |\n|---|---|---|---|---|---|\n");
+    let mut rows = Vec::new();
+    for (name, ex, p) in &runs {
+        let _pr = ctx.progress(&format!("ablation: {name}"));
+        let syn = Synthesizer::new(ex, p.clone(), size).map_err(|m| Error::invalid(&a.input, m))?;
+        let t0 = Instant::now();
+        let out = syn.synthesize();
+        let ms = t0.elapsed().as_secs_f64() * 1e3;
+        let m = metrics::measure(ex, &out).map_err(Error::Usage)?;
+        let exdesc = format!("{}×{}×{}", ex.layers, ex.height, ex.width);
+        table += &format!("| {name} | {exdesc} | {:.4} | {:.4} | {:.4} | {ms:.0} |\n", m.autocov_distance, m.wasserstein, m.repetition);
+        rows.push(json!({"run": name, "exemplar": exdesc, "autocov_distance": m.autocov_distance, "wasserstein": m.wasserstein, "repetition": m.repetition, "ms": ms}));
+        let file = a.output.join(format!("{}.gtex.exr", name.replace([',', ' '], "_").replace("__", "_")));
+        io::write_texture(&file, &out, Default::default())?;
+        tiles.push(Some(top_view(&out, a.render_size)));
+    }
+    let sheet = super::bench::contact_sheet(&tiles, tiles.len(), a.render_size as usize);
+    img::save(&sheet, &a.output.join("ablation.png"), img::BitDepth::Eight, Default::default())?;
+    let names: Vec<String> = std::iter::once("exemplar".to_string()).chain(runs.iter().map(|r| r.0.clone())).collect();
+    let md = format!(
+        "# Synthesis ablation: {}\n\nExemplar {}×{}×{}, output {size}², seed {}, patch size {} texels.\n\n{table}\n\
+Contact sheet `ablation.png`, top views left to right: {}.\n",
+        a.input.display(),
+        multi.layers,
+        multi.height,
+        multi.width,
+        base.seed,
+        if base.patch_size > 0.0 { base.patch_size } else { (multi.width as f32 / 3.0).max(2.0) },
+        names.join(", ")
+    );
+    write_text(&a.output.join("ablation.md"), &md)?;
+    write_text(&a.output.join("ablation.json"), &serde_json::to_string_pretty(&json!({"size": size, "rows": rows}))?)?;
+    if !ctx.quiet {
+        println!("{md}");
+    }
+    Ok(())
+}
+
+fn write_text(path: &Path, text: &str) -> gtex::Result<()> {
+    io::write_atomic(path, |f| std::io::Write::write_all(f, text.as_bytes()).map_err(|e| Error::io(path, e)))
+}

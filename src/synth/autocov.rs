@@ -1,0 +1,159 @@
+//! Autocovariance of texture feature maps by FFT, and the lag distribution that the
+//! autocovariance-preserving patch selection draws from.
+//!
+//! For a map x of H × W texels, zero-padded to 2H × 2W so that lags do not wrap around,
+//! `C(δ) = IFFT(|FFT(x − mean)|²)(δ) / n(δ)` where n(δ) is the number of texel pairs at lag δ
+//! (the overlap), i.e. the unbiased sample autocovariance of a non-periodic map.
+
+use rustfft::num_complex::Complex;
+use rustfft::FftPlanner;
+
+/// A map's autocovariance for lags |δx| < W, |δy| < H, stored at `c[(dy mod 2H) * 2W + (dx mod 2W)]`.
+pub struct Autocov {
+    pub width: usize,
+    pub height: usize,
+    c: Vec<f64>,
+}
+
+impl Autocov {
+    /// C(δ); lags outside the map give 0.
+    pub fn at(&self, dx: i64, dy: i64) -> f64 {
+        if dx.unsigned_abs() as usize >= self.width || dy.unsigned_abs() as usize >= self.height {
+            return 0.0;
+        }
+        let (w2, h2) = (2 * self.width as i64, 2 * self.height as i64);
+        self.c[(dy.rem_euclid(h2) * w2 + dx.rem_euclid(w2)) as usize]
+    }
+    /// The variance, C(0).
+    pub fn var(&self) -> f64 {
+        self.at(0, 0)
+    }
+}
+
+fn fft2(data: &mut [Complex<f64>], w: usize, h: usize, inverse: bool) {
+    let mut planner = FftPlanner::new();
+    let (fr, fc) = if inverse {
+        (planner.plan_fft_inverse(w), planner.plan_fft_inverse(h))
+    } else {
+        (planner.plan_fft_forward(w), planner.plan_fft_forward(h))
+    };
+    for row in data.chunks_exact_mut(w) {
+        fr.process(row);
+    }
+    let mut col = vec![Complex::new(0.0, 0.0); h];
+    for x in 0..w {
+        for y in 0..h {
+            col[y] = data[y * w + x];
+        }
+        fc.process(&mut col);
+        for y in 0..h {
+            data[y * w + x] = col[y];
+        }
+    }
+}
+
+/// Autocovariance of `map` (row-major `height × width`).
+pub fn autocov(map: &[f32], width: usize, height: usize) -> Autocov {
+    let (w2, h2) = (2 * width, 2 * height);
+    let n = (width * height).max(1) as f64;
+    let mean = map.iter().map(|&v| v as f64).sum::<f64>() / n;
+    let mut a = vec![Complex::new(0.0, 0.0); w2 * h2];
+    for y in 0..height {
+        for x in 0..width {
+            a[y * w2 + x] = Complex::new(map[y * width + x] as f64 - mean, 0.0);
+        }
+    }
+    fft2(&mut a, w2, h2, false);
+    for v in a.iter_mut() {
+        *v = Complex::new(v.norm_sqr(), 0.0);
+    }
+    fft2(&mut a, w2, h2, true);
+    // The inverse FFT is unnormalised (× 2W·2H); the overlap at lag δ is (W − |δx|)(H − |δy|).
+    let scale = (w2 * h2) as f64;
+    let c = (0..w2 * h2)
+        .map(|k| {
+            let (x, y) = ((k % w2) as i64, (k / w2) as i64);
+            let dx = if x >= width as i64 { x - w2 as i64 } else { x };
+            let dy = if y >= height as i64 { y - h2 as i64 } else { y };
+            let overlap = (width as i64 - dx.abs()) * (height as i64 - dy.abs());
+            if overlap > 0 {
+                a[k].re / scale / overlap as f64
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    Autocov { width, height, c }
+}
+
+/// A discrete distribution over lags, sampled by inverse CDF from a 32-bit uniform word.
+#[derive(Clone, Debug)]
+pub struct LagSampler {
+    lags: Vec<[i32; 2]>,
+    cdf: Vec<f64>,
+}
+
+impl LagSampler {
+    /// `p(δ) ∝ max(ρ(δ), 0)` over lags |δ| ≤ `radius`, with ρ the mean over `maps` of their
+    /// autocorrelations C(δ)/C(0) (maps of zero variance are skipped).
+    pub fn from_maps(maps: &[Vec<f32>], width: usize, height: usize, radius: usize) -> LagSampler {
+        let acs: Vec<Autocov> = maps.iter().map(|m| autocov(m, width, height)).filter(|a| a.var() > 1e-12).collect();
+        let r = radius as i64;
+        let mut lags = Vec::new();
+        let mut cdf = Vec::new();
+        let mut acc = 0.0;
+        for dy in -r..=r {
+            for dx in -r..=r {
+                let rho = if acs.is_empty() { 0.0 } else { acs.iter().map(|a| a.at(dx, dy) / a.var()).sum::<f64>() / acs.len() as f64 };
+                if rho > 0.0 {
+                    acc += rho;
+                    lags.push([dx as i32, dy as i32]);
+                    cdf.push(acc);
+                }
+            }
+        }
+        if lags.is_empty() {
+            lags.push([0, 0]);
+            cdf.push(1.0);
+        }
+        LagSampler { lags, cdf }
+    }
+
+    /// The lag for uniform word `u`.
+    pub fn sample(&self, u: u32) -> [i32; 2] {
+        let total = *self.cdf.last().unwrap_or(&1.0);
+        let t = (u as f64 + 0.5) / 4_294_967_296.0 * total;
+        let k = self.cdf.partition_point(|&c| c < t).min(self.lags.len() - 1);
+        self.lags[k]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn autocovariance_of_a_periodic_stripe_peaks_at_its_period() {
+        let (w, h) = (32, 16);
+        let map: Vec<f32> = (0..w * h).map(|i| if (i % w) % 8 < 4 { 1.0 } else { 0.0 }).collect();
+        let a = autocov(&map, w, h);
+        assert!((a.var() - 0.25).abs() < 1e-9);
+        assert!((a.at(8, 0) - 0.25).abs() < 1e-9, "period 8: {}", a.at(8, 0));
+        assert!((a.at(4, 0) + 0.25).abs() < 1e-9, "half period anti-correlated: {}", a.at(4, 0));
+        assert!((a.at(0, 5) - 0.25).abs() < 1e-9, "constant along y");
+    }
+
+    #[test]
+    fn sampler_draws_only_positively_correlated_lags() {
+        let (w, h) = (32, 16);
+        let map: Vec<f32> = (0..w * h).map(|i| if (i % w) % 8 < 4 { 1.0 } else { 0.0 }).collect();
+        let s = LagSampler::from_maps(&[map], w, h, 6);
+        for k in 0..1000u32 {
+            let [dx, _] = s.sample(k.wrapping_mul(2_654_435_761));
+            // The stripe's autocorrelation is a triangle wave: negative at lags ≡ 3, 4, 5 (mod 8),
+            // about zero at ±2 (finite-sample noise), positive at 0 and ±1.
+            let m = dx.rem_euclid(8);
+            assert!(!matches!(m, 3 | 4 | 5), "lag {dx} is anti-correlated");
+        }
+    }
+}

@@ -1,0 +1,405 @@
+//! By-example synthesis of Gaussian textures (paper Sec. 3.3): a texture of any size from an
+//! exemplar, one texel at a time.
+//!
+//! [`Synthesizer::texel`] is a pure function of (exemplar, parameters, seed, layer, row,
+//! column): a later stage can synthesize only the texels a mesh needs, in any order, in
+//! parallel, and a GPU port computes the same thing (integer hash, see [`grid`]).
+//!
+//! **Blending.** The output plane is covered by the triangle grid of [`grid::triangle`] with
+//! edges `patch_size` texels long; each grid vertex picks an offset into the exemplar, and an
+//! output texel blends the three exemplar texels that its triangle's vertices map it to (the same
+//! offsets for every layer, as the paper requires). The barycentric weights are sharpened,
+//! `wᵢ ∝ wᵢ^γ`. Then the paper's rules for Gaussians:
+//! - **opacity-aware weights** (eq. 1): with `sum_w = Σ wᵢ [oᵢ ≥ o_m]`, only the opaque batch is
+//!   blended if `sum_w ≥ 0.5`, else only the transparent one, renormalised;
+//! - **offsets, not positions**: the blended quantity is the offset from the texel centre, so
+//!   every output Gaussian stays in its own texel cube;
+//! - rotations are blended as sign-aligned unit quaternions (normalised weighted sum), scales in
+//!   log space, opacity and colour (SH coefficients or latents) linearly;
+//! - **variance-preserving** (`variance`, `full`): `x* = Σ wᵢ (xᵢ − m) / √(Σ wᵢ²) + m` for colour,
+//!   opacity and log-scale, with m the exemplar layer's mean over the same batch (opaque or
+//!   transparent), so blending does not wash out the statistics. Offsets blend linearly.
+//! Every output texel is clamped into its cube and the scale limit, so `validate()` holds.
+//!
+//! **Autocovariance-preserving patch selection** (`autocov`, `full`). Where the patches of two
+//! neighbouring grid vertices meet, the output mixes exemplar content displaced by the
+//! *difference* δ of their offsets. If the exemplar is strongly correlated with itself at lag δ
+//! (its autocovariance C(δ) is high), the two patches agree there and the exemplar's structure
+//! runs on across the seam; if C(δ) is low or negative, structures collide (ghosting). So the
+//! offset differences between neighbours are drawn from `p(δ) ∝ max(ρ(δ), 0)`, ρ = C/C(0) the
+//! exemplar's autocorrelation (averaged over layers, opacity and colour), over lags within a
+//! quarter of the exemplar. To keep each vertex a pure function of its id, vertices are grouped
+//! in 2×2 blocks of the lattice: the block's anchor vertex takes a uniform random offset, and
+//! each other vertex of the block takes the anchor's offset plus a lag δ ~ p. Neighbours within
+//! a block are therefore displaced by structure-preserving lags (δ, or a difference of two),
+//! while blocks stay independent, so nothing repeats. With probability `randomness` a vertex
+//! draws a uniform offset instead, the knob between structure and variety.
+
+pub mod autocov;
+pub mod grid;
+pub mod metrics;
+
+use crate::convention::sh_coeffs;
+use crate::splats::Sh;
+use crate::texture::{Appearance, GaussianTexture, LatentMaterial, LATENT_DIM};
+use autocov::LagSampler;
+use glam::{Quat, Vec3, Vec4};
+use rayon::prelude::*;
+
+/// Synthesis methods, from plain tiling to the paper's method.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// Plain tiling: the exemplar repeated.
+    Repeat,
+    /// Triangle-grid blending with uniform random patch offsets.
+    Random,
+    /// `random` + variance-preserving blending.
+    Variance,
+    /// Triangle-grid blending with autocovariance-preserving patch selection.
+    Autocov,
+    /// `autocov` + variance-preserving blending: the paper's method.
+    Full,
+}
+
+impl Method {
+    pub fn all() -> [Method; 5] {
+        [Method::Repeat, Method::Random, Method::Variance, Method::Autocov, Method::Full]
+    }
+    fn variance_preserving(self) -> bool {
+        matches!(self, Method::Variance | Method::Full)
+    }
+    fn autocov(self) -> bool {
+        matches!(self, Method::Autocov | Method::Full)
+    }
+}
+
+/// Synthesis parameters.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct SynthParams {
+    pub method: Method,
+    pub seed: u32,
+    /// Triangle edge in texels; 0 = a third of the exemplar's side.
+    pub patch_size: f32,
+    /// Weight sharpening exponent γ.
+    pub sharpness: f32,
+    /// Probability that a vertex ignores the autocovariance and draws a uniform offset.
+    pub randomness: f32,
+    /// o_m of eq. 1; a negative value disables opacity-aware weights.
+    pub opacity_threshold: f32,
+}
+
+impl Default for SynthParams {
+    fn default() -> Self {
+        SynthParams { method: Method::Full, seed: 1, patch_size: 0.0, sharpness: 4.0, randomness: 0.2, opacity_threshold: 0.1 }
+    }
+}
+
+/// Per layer and batch (0 = transparent, 1 = opaque): mean opacity, log-scale and colour.
+#[derive(Clone, Debug, Default)]
+struct Means {
+    opacity: f32,
+    log_scale: Vec3,
+    colour: Vec<[f32; 3]>,
+    latent: [f32; LATENT_DIM],
+}
+
+/// One synthesized texel.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Texel {
+    pub offset: Vec3,
+    pub scale: Vec3,
+    pub rotation: Quat,
+    pub opacity: f32,
+    /// SH coefficients (SH appearance): the first `(degree + 1)²` entries are used.
+    pub colour: [[f32; 3]; 16],
+    /// Latent features (latent appearance).
+    pub latent: [f32; LATENT_DIM],
+}
+
+/// Answers texel queries for one exemplar, parameters and output size.
+pub struct Synthesizer<'a> {
+    ex: &'a GaussianTexture,
+    params: SynthParams,
+    patch: f32,
+    lags: Option<LagSampler>,
+    means: Vec<[Means; 2]>,
+    /// Output side in texels, and the factor from exemplar to output texture units.
+    out_size: usize,
+    unit: f32,
+    out_thickness: f32,
+    per: usize,
+    /// ln of the exemplar's scales, computed once.
+    log_scales: Vec<Vec3>,
+}
+
+impl<'a> Synthesizer<'a> {
+    /// Prepares synthesis of a `size`² texture from `ex` (precomputes the exemplar's means and,
+    /// for the autocovariance methods, its lag distribution).
+    pub fn new(ex: &'a GaussianTexture, params: SynthParams, size: usize) -> Result<Synthesizer<'a>, String> {
+        if ex.width != ex.height {
+            return Err(format!("the exemplar is {}×{}: synthesis needs square texels and a square exemplar", ex.width, ex.height));
+        }
+        if size == 0 || size > 1 << 15 {
+            return Err(format!("output size {size} is not in 1..=32768"));
+        }
+        if !(params.sharpness > 0.0 && params.sharpness.is_finite()) || !(0.0..=1.0).contains(&params.randomness) {
+            return Err("sharpness must be positive and randomness in [0, 1]".into());
+        }
+        let patch = if params.patch_size > 0.0 { params.patch_size } else { (ex.width as f32 / 3.0).max(2.0) };
+        let per = sh_coeffs(ex.appearance.sh_degree());
+        let lags = params.method.autocov().then(|| {
+            let maps: Vec<Vec<f32>> = metrics::feature_maps(ex).into_iter().flatten().collect();
+            LagSampler::from_maps(&maps, ex.width, ex.height, (ex.width / 4).max(1))
+        });
+        let om = params.opacity_threshold;
+        let per_layer = ex.width * ex.height;
+        let means = (0..ex.layers)
+            .map(|l| {
+                let mut m: [Means; 2] = [
+                    Means { colour: vec![[0.0; 3]; per], ..Default::default() },
+                    Means { colour: vec![[0.0; 3]; per], ..Default::default() },
+                ];
+                let mut n = [0usize; 2];
+                for t in l * per_layer..(l + 1) * per_layer {
+                    let b = (ex.opacities[t] >= om) as usize;
+                    n[b] += 1;
+                    m[b].opacity += ex.opacities[t];
+                    m[b].log_scale += log3(ex.scales[t]);
+                    match &ex.appearance {
+                        Appearance::Sh(sh) => {
+                            for (k, c) in sh.of(t).iter().enumerate() {
+                                for ch in 0..3 {
+                                    m[b].colour[k][ch] += c[ch];
+                                }
+                            }
+                        }
+                        Appearance::Latent(lm) => {
+                            for k in 0..LATENT_DIM {
+                                m[b].latent[k] += lm.features[t][k];
+                            }
+                        }
+                    }
+                }
+                for b in 0..2 {
+                    let inv = 1.0 / n[b].max(1) as f32;
+                    m[b].opacity *= inv;
+                    m[b].log_scale *= inv;
+                    m[b].colour.iter_mut().flatten().for_each(|v| *v *= inv);
+                    m[b].latent.iter_mut().for_each(|v| *v *= inv);
+                }
+                m
+            })
+            .collect();
+        let unit = ex.width as f32 / size as f32;
+        let log_scales = ex.scales.iter().map(|&v| log3(v)).collect();
+        Ok(Synthesizer { ex, params, patch, lags, means, out_size: size, unit, out_thickness: ex.thickness * unit, per, log_scales })
+    }
+
+    /// The effective patch size in texels.
+    pub fn patch_size(&self) -> f32 {
+        self.patch
+    }
+
+    /// Patch offset (in exemplar texels) of lattice vertex `v`.
+    fn vertex_offset(&self, v: [i32; 2]) -> [i32; 2] {
+        let (w, h) = (self.ex.width as u32, self.ex.height as u32);
+        let uniform = |vv: [i32; 2], k: u32| {
+            let (a, b) = grid::vertex_hash(vv, self.params.seed, k);
+            [(a % w) as i32, (b % h) as i32]
+        };
+        match &self.lags {
+            None => uniform(v, 0),
+            Some(lags) => {
+                let anchor = [v[0] - v[0].rem_euclid(2), v[1] - v[1].rem_euclid(2)];
+                let base = uniform(anchor, 0);
+                if anchor == v {
+                    return base;
+                }
+                let (a, b) = grid::vertex_hash(v, self.params.seed, 1);
+                if (a as f64 / 4_294_967_296.0) < self.params.randomness as f64 {
+                    return uniform(v, 2);
+                }
+                let d = lags.sample(b);
+                [base[0] + d[0], base[1] + d[1]]
+            }
+        }
+    }
+
+    /// The exemplar texel index that output texel (l, i, j) reads through offset `o`.
+    fn source(&self, l: usize, i: usize, j: usize, o: [i32; 2]) -> usize {
+        let (w, h) = (self.ex.width as i64, self.ex.height as i64);
+        let si = (i as i64 + o[1] as i64).rem_euclid(h) as usize;
+        let sj = (j as i64 + o[0] as i64).rem_euclid(w) as usize;
+        self.ex.index(l, si, sj)
+    }
+
+    /// The output texel (layer, row, column), with its offset and scale in *output* texture
+    /// units.
+    pub fn texel(&self, l: usize, i: usize, j: usize) -> Texel {
+        let mut colour = [[0.0f32; 3]; 16];
+        let mut latent = [0.0f32; LATENT_DIM];
+        let (offset, scale, rotation, opacity) = self.texel_into(l, i, j, &mut colour[..self.per], &mut latent);
+        Texel { offset, scale, rotation, opacity, colour, latent }
+    }
+
+    /// [`Self::texel`], writing colour (`per` SH coefficients, SH appearance) or the latent
+    /// (latent appearance) in place and returning the geometry.
+    pub fn texel_into(
+        &self,
+        l: usize,
+        i: usize,
+        j: usize,
+        colour: &mut [[f32; 3]],
+        latent: &mut [f32; LATENT_DIM],
+    ) -> (Vec3, Vec3, Quat, f32) {
+        let ex = self.ex;
+        // Sources and weights.
+        let (src, mut w, n): ([usize; 3], [f32; 3], usize) = if self.params.method == Method::Repeat {
+            ([self.source(l, i, j, [0, 0]), 0, 0], [1.0, 0.0, 0.0], 1)
+        } else {
+            let (bw, verts) = grid::triangle((j as f32 + 0.5) / self.patch, (i as f32 + 0.5) / self.patch);
+            let src = verts.map(|v| self.source(l, i, j, self.vertex_offset(v)));
+            let mut w = bw.map(|x| x.max(0.0).powf(self.params.sharpness));
+            let s: f32 = w.iter().sum();
+            if s > 0.0 {
+                w.iter_mut().for_each(|x| *x /= s);
+            } else {
+                w = [1.0, 0.0, 0.0];
+            }
+            (src, w, 3)
+        };
+        // Opacity-aware weights (eq. 1).
+        let om = self.params.opacity_threshold;
+        let mut batch = 1usize;
+        if om >= 0.0 && n > 1 {
+            let sum_w: f32 = (0..n).filter(|&k| ex.opacities[src[k]] >= om).map(|k| w[k]).sum();
+            let keep_opaque = sum_w >= 0.5;
+            batch = keep_opaque as usize;
+            let norm = if keep_opaque { sum_w } else { 1.0 - sum_w };
+            for k in 0..n {
+                let opaque = ex.opacities[src[k]] >= om;
+                w[k] = if opaque == keep_opaque && norm > 0.0 { w[k] / norm } else { 0.0 };
+            }
+        } else if n == 1 {
+            batch = (ex.opacities[src[0]] >= om.max(0.0)) as usize;
+        }
+        let vp = self.params.method.variance_preserving() && n > 1;
+        let norm2: f32 = (0..n).map(|k| w[k] * w[k]).sum::<f32>().sqrt().max(1e-6);
+        let m = &self.means[l][batch];
+        // x* = Σ wᵢ (xᵢ − m) / √(Σ wᵢ²) + m, or Σ wᵢ xᵢ.
+        #[inline(always)]
+        fn blend(vp: bool, w: &[f32; 3], n: usize, norm2: f32, x: [f32; 3], mean: f32) -> f32 {
+            if vp {
+                (0..n).map(|k| w[k] * (x[k] - mean)).sum::<f32>() / norm2 + mean
+            } else {
+                (0..n).map(|k| w[k] * x[k]).sum::<f32>()
+            }
+        }
+        let pick = |f: &dyn Fn(usize) -> f32| [f(src[0]), f(src[1]), f(src[2])];
+        let offset = (0..n).fold(Vec3::ZERO, |a, k| a + ex.offsets[src[k]] * w[k]) * self.unit;
+        let lsv = [self.log_scales[src[0]], self.log_scales[src[1]], self.log_scales[src[2]]];
+        let ls = Vec3::new(
+            blend(vp, &w, n, norm2, lsv.map(|v| v.x), m.log_scale.x),
+            blend(vp, &w, n, norm2, lsv.map(|v| v.y), m.log_scale.y),
+            blend(vp, &w, n, norm2, lsv.map(|v| v.z), m.log_scale.z),
+        );
+        let q0 = Vec4::from(ex.rotations[src[0]]);
+        let qsum = (0..n).fold(Vec4::ZERO, |a, k| {
+            let q = Vec4::from(ex.rotations[src[k]]);
+            a + if q.dot(q0) < 0.0 { -q } else { q } * w[k]
+        });
+        let heaviest = (0..n).fold(0, |b, k| if w[k] > w[b] { k } else { b });
+        let rotation = if qsum.length() > 1e-6 { Quat::from_vec4(qsum.normalize()) } else { ex.rotations[src[heaviest]] };
+        let opacity = blend(vp, &w, n, norm2, pick(&|t| ex.opacities[t]), m.opacity).clamp(0.0, 1.0);
+        match &ex.appearance {
+            Appearance::Sh(sh) => {
+                let per = self.per;
+                let c3 = [
+                    &sh.coeffs[src[0] * per..src[0] * per + per],
+                    &sh.coeffs[src[1] * per..src[1] * per + per],
+                    &sh.coeffs[src[2] * per..src[2] * per + per],
+                ];
+                for (k, c) in colour.iter_mut().enumerate().take(per) {
+                    for ch in 0..3 {
+                        c[ch] = blend(vp, &w, n, norm2, [c3[0][k][ch], c3[1][k][ch], c3[2][k][ch]], m.colour[k][ch]);
+                    }
+                }
+            }
+            Appearance::Latent(lm) => {
+                let f3 = [&lm.features[src[0]], &lm.features[src[1]], &lm.features[src[2]]];
+                for (k, v) in latent.iter_mut().enumerate() {
+                    *v = blend(vp, &w, n, norm2, [f3[0][k], f3[1][k], f3[2][k]], m.latent[k]);
+                }
+            }
+        }
+        // Keep the texel valid in the output texture.
+        let size = self.out_size as f32;
+        let half = Vec3::new(0.5 / size, 0.5 / size, 0.5 * self.out_thickness / ex.layers as f32);
+        let limit = 3.0 / (self.out_size.max(ex.layers) as f32);
+        let scale = (Vec3::new(ls.x.exp(), ls.y.exp(), ls.z.exp()) * self.unit).clamp(Vec3::splat(0.0), Vec3::splat(limit));
+        (offset.clamp(-half, half), scale, rotation, opacity)
+    }
+
+    /// The whole `size`² output texture, rows in parallel, written in place (deterministic:
+    /// each texel is a pure function of its coordinates).
+    pub fn synthesize(&self) -> GaussianTexture {
+        let (n, s, per) = (self.ex.layers, self.out_size, self.per);
+        let total = n * s * s;
+        let latent = matches!(self.ex.appearance, Appearance::Latent(_));
+        let (mut offsets, mut scales) = (vec![Vec3::ZERO; total], vec![Vec3::ZERO; total]);
+        let (mut rotations, mut opacities) = (vec![Quat::IDENTITY; total], vec![0.0f32; total]);
+        let mut coeffs = vec![[0.0f32; 3]; if latent { 0 } else { total * per }];
+        let mut feats = vec![[0.0f32; LATENT_DIM]; if latent { total } else { 0 }];
+        let rows =
+            offsets.par_chunks_mut(s).zip(scales.par_chunks_mut(s)).zip(rotations.par_chunks_mut(s)).zip(opacities.par_chunks_mut(s));
+        let fill = |r: usize,
+                    off: &mut [Vec3],
+                    sc: &mut [Vec3],
+                    rot: &mut [Quat],
+                    op: &mut [f32],
+                    colour: &mut [[f32; 3]],
+                    lat: &mut [[f32; LATENT_DIM]]| {
+            let mut spare = [0.0f32; LATENT_DIM];
+            for j in 0..s {
+                let c = if colour.is_empty() { &mut [][..] } else { &mut colour[j * per..(j + 1) * per] };
+                let f = if lat.is_empty() { &mut spare } else { &mut lat[j] };
+                (off[j], sc[j], rot[j], op[j]) = self.texel_into(r / s, r % s, j, c, f);
+            }
+        };
+        if latent {
+            rows.zip(feats.par_chunks_mut(s))
+                .enumerate()
+                .for_each(|(r, ((((off, sc), rot), op), f))| fill(r, off, sc, rot, op, &mut [], f));
+        } else {
+            rows.zip(coeffs.par_chunks_mut(s * per))
+                .enumerate()
+                .for_each(|(r, ((((off, sc), rot), op), c))| fill(r, off, sc, rot, op, c, &mut []));
+        }
+        let appearance = match &self.ex.appearance {
+            Appearance::Sh(sh) => Appearance::Sh(Sh { degree: sh.degree, coeffs }),
+            Appearance::Latent(lm) => {
+                Appearance::Latent(LatentMaterial { features: feats, decoder: lm.decoder.clone(), light: lm.light.clone() })
+            }
+        };
+        GaussianTexture {
+            layers: n,
+            height: s,
+            width: s,
+            thickness: self.out_thickness,
+            offsets,
+            scales,
+            rotations,
+            opacities,
+            appearance,
+            source: format!(
+                "gtex synth {:?} seed {} from {}×{}×{} ({})",
+                self.params.method, self.params.seed, self.ex.layers, self.ex.height, self.ex.width, self.ex.source
+            ),
+        }
+    }
+}
+
+fn log3(v: Vec3) -> Vec3 {
+    Vec3::new(v.x.max(1e-30).ln(), v.y.max(1e-30).ln(), v.z.max(1e-30).ln())
+}

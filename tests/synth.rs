@@ -1,0 +1,135 @@
+//! Synthesis on textures made from the real captures: determinism, validity, and the paper's
+//! ablation ordering measured by the weight-free metrics.
+
+mod common;
+use common::*;
+use gtex::synth::{metrics, Method, SynthParams, Synthesizer};
+use gtex::texturize::{self, TexturizeOptions};
+use gtex::{io, GaussianTexture};
+use std::sync::OnceLock;
+
+fn exemplar(name: &str) -> GaussianTexture {
+    let (s, _) = io::read_splats(&splat_file(name)).unwrap();
+    texturize::texturize(&s, &TexturizeOptions::default()).unwrap().0
+}
+
+fn lawn() -> &'static GaussianTexture {
+    static T: OnceLock<GaussianTexture> = OnceLock::new();
+    T.get_or_init(|| exemplar("lawn_patch_A_15cm.ply"))
+}
+
+fn sunflower() -> &'static GaussianTexture {
+    static T: OnceLock<GaussianTexture> = OnceLock::new();
+    T.get_or_init(|| exemplar("lod4_tile_0.ply"))
+}
+
+fn run(ex: &GaussianTexture, method: Method, size: usize) -> (GaussianTexture, metrics::Metrics) {
+    let syn = Synthesizer::new(ex, SynthParams { method, ..Default::default() }, size).unwrap();
+    let out = syn.synthesize();
+    let m = metrics::measure(ex, &out).unwrap();
+    (out, m)
+}
+
+fn check_ordering(ex: &GaussianTexture, size: usize, what: &str) {
+    let m: Vec<metrics::Metrics> = [Method::Repeat, Method::Random, Method::Autocov, Method::Full]
+        .into_iter()
+        .map(|method| {
+            let (out, m) = run(ex, method, size);
+            let v = out.validate().unwrap();
+            assert!(v.is_empty(), "{what} {method:?}: {v:?}");
+            m
+        })
+        .collect();
+    let (repeat, random, autocov, full) = (m[0], m[1], m[2], m[3]);
+    assert!(full.repetition < repeat.repetition, "{what}: repetition full {} vs repeat {}", full.repetition, repeat.repetition);
+    assert!(repeat.repetition > 0.9, "{what}: tiling must read as repetition ({})", repeat.repetition);
+    assert!(
+        autocov.autocov_distance < random.autocov_distance,
+        "{what}: autocov {} vs random {}",
+        autocov.autocov_distance,
+        random.autocov_distance
+    );
+    assert!(
+        full.autocov_distance < random.autocov_distance,
+        "{what}: full {} vs random {}",
+        full.autocov_distance,
+        random.autocov_distance
+    );
+    assert!(full.wasserstein <= random.wasserstein, "{what}: wasserstein full {} vs random {}", full.wasserstein, random.wasserstein);
+}
+
+#[test]
+fn lawn_ablation_ordering() {
+    check_ordering(lawn(), 256, "lawn");
+}
+
+#[test]
+fn sunflower_ablation_ordering() {
+    check_ordering(sunflower(), 64, "sunflower");
+}
+
+#[test]
+fn every_method_gives_valid_texels_and_texel_is_pure() {
+    let ex = sunflower();
+    for method in Method::all() {
+        for threshold in [0.1, -1.0] {
+            let p = SynthParams { method, opacity_threshold: threshold, seed: 9, ..Default::default() };
+            let syn = Synthesizer::new(ex, p, 48).unwrap();
+            let out = syn.synthesize();
+            assert!(out.validate().unwrap().is_empty(), "{method:?}");
+            // Any texel, asked alone and in any order, is what the whole synthesis produced.
+            for (l, i, j) in [(0, 0, 0), (3, 47, 1), (7, 20, 33), (1, 5, 5)] {
+                let t = syn.texel(l, i, j);
+                let idx = out.index(l, i, j);
+                assert_eq!(t.offset, out.offsets[idx]);
+                assert_eq!(t.rotation, out.rotations[idx]);
+                assert_eq!(t.opacity, out.opacities[idx]);
+            }
+        }
+    }
+    // Repeat at the exemplar's own size is the exemplar (up to the unit factor of 1).
+    let syn = Synthesizer::new(ex, SynthParams { method: Method::Repeat, ..Default::default() }, ex.width).unwrap();
+    let out = syn.synthesize();
+    assert_eq!(out.offsets, ex.offsets);
+    assert_eq!(out.opacities, ex.opacities);
+}
+
+#[test]
+fn same_seed_same_bytes_with_one_and_two_threads() {
+    let dir = tempfile::tempdir().unwrap();
+    let tex = dir.path().join("sun.gtex.exr");
+    io::write_texture(&tex, sunflower(), Default::default()).unwrap();
+    let mut outputs = Vec::new();
+    for threads in ["1", "2"] {
+        let out = dir.path().join(format!("out{threads}.gtex.exr"));
+        let res = gtex()
+            .env("RAYON_NUM_THREADS", threads)
+            .arg("synth")
+            .arg(&tex)
+            .arg("-o")
+            .arg(&out)
+            .args(["--size", "96x96", "--seed", "5", "--json"])
+            .output()
+            .unwrap();
+        assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&res.stdout).unwrap();
+        assert_eq!(v["violations"], 0);
+        outputs.push(std::fs::read(&out).unwrap());
+    }
+    assert!(outputs[0] == outputs[1], "1 and 2 threads wrote different bytes");
+    // A different seed gives a different texture.
+    let other = dir.path().join("seed6.gtex.exr");
+    assert!(gtex().arg("synth").arg(&tex).arg("-o").arg(&other).args(["--size", "96", "--seed", "6", "-q"]).status().unwrap().success());
+    assert!(std::fs::read(&other).unwrap() != outputs[0]);
+    // metrics JSON keys.
+    let res = gtex().arg("metrics").arg(&tex).arg(&other).arg("--json").output().unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&res.stdout).unwrap();
+    for k in ["autocov_distance", "wasserstein", "repetition"] {
+        assert!(v[k].is_number(), "metrics lacks {k}");
+    }
+    // Non-square output is refused with one line and no file.
+    let bad = dir.path().join("bad.gtex.exr");
+    let res = gtex().arg("synth").arg(&tex).arg("-o").arg(&bad).args(["--size", "64x32"]).output().unwrap();
+    assert_ne!(res.status.code(), Some(0));
+    assert!(!bad.exists());
+}
