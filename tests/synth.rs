@@ -127,6 +127,23 @@ fn same_seed_same_bytes_with_one_and_two_threads() {
     for k in ["autocov_distance", "wasserstein", "repetition"] {
         assert!(v[k].is_number(), "metrics lacks {k}");
     }
+    assert!(v["flip"].is_null(), "96² output is not aligned with the 16² exemplar");
+    // Aligned: repeat at the exemplar's own size renders identically.
+    let same = dir.path().join("same.gtex.exr");
+    let n = sunflower().width.to_string();
+    assert!(gtex()
+        .arg("synth")
+        .arg(&tex)
+        .arg("-o")
+        .arg(&same)
+        .args(["--size", &n, "--method", "repeat", "-q"])
+        .status()
+        .unwrap()
+        .success());
+    let res = gtex().arg("metrics").arg(&tex).arg(&same).args(["--json", "--render-size", "64"]).output().unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&res.stdout).unwrap();
+    assert_eq!(v["flip"].as_f64(), Some(0.0), "{v}");
+    assert_eq!(v["ssim"].as_f64(), Some(1.0));
     // Non-square output is refused with one line and no file.
     let bad = dir.path().join("bad.gtex.exr");
     let res = gtex().arg("synth").arg(&tex).arg("-o").arg(&bad).args(["--size", "64x32"]).output().unwrap();

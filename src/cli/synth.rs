@@ -109,6 +109,9 @@ pub struct MetricsArgs {
     exemplar: PathBuf,
     /// The synthesized texture (.gtex.exr), same layer count.
     synth: PathBuf,
+    /// Size of the top-view renders compared with FLIP/SSIM when the textures are aligned.
+    #[arg(long, default_value_t = 256)]
+    render_size: u32,
     #[arg(long)]
     json: bool,
 }
@@ -116,10 +119,25 @@ pub struct MetricsArgs {
 pub fn metrics_cmd(_ctx: &Ctx, a: MetricsArgs) -> anyhow::Result<()> {
     let (ex, out) = (io::read_texture(&a.exemplar)?, io::read_texture(&a.synth)?);
     let m = metrics::measure(&ex, &out).map_err(|e| Error::invalid(&a.synth, e))?;
+    // Image scores only make sense where the two textures are aligned texel for texel.
+    let images = if (ex.width, ex.height, ex.layers) == (out.width, out.height, out.layers) {
+        let (x, y) = (top_view(&ex, a.render_size), top_view(&out, a.render_size));
+        let to = |f: &render::Frame| img::RgbImage { width: f.width, height: f.height, data: f.rgb.clone() };
+        Some(render::compare::compare(&to(&x), &to(&y)).map_err(Error::Usage)?.0)
+    } else {
+        None
+    };
     if a.json {
-        print_json(&json!({"autocov_distance": m.autocov_distance, "wasserstein": m.wasserstein, "repetition": m.repetition}));
+        print_json(&json!({
+            "autocov_distance": m.autocov_distance, "wasserstein": m.wasserstein, "repetition": m.repetition,
+            "flip": images.map(|s| s.flip), "ssim": images.map(|s| s.ssim), "psnr": images.map(|s| s.psnr),
+        }));
     } else {
         println!("autocov_distance {:.4}  wasserstein {:.4}  repetition {:.4}", m.autocov_distance, m.wasserstein, m.repetition);
+        match images {
+            Some(s) => println!("top views: FLIP {:.4}  SSIM {:.4}  PSNR {:.2} dB", s.flip, s.ssim, s.psnr),
+            None => println!("top views: not compared (the textures are not aligned: different sizes)"),
+        }
     }
     Ok(())
 }

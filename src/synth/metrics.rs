@@ -11,6 +11,9 @@
 //! - `repetition`: the highest normalised autocorrelation of the output at lags of at least the
 //!   exemplar's size along x or y (with at least a quarter of the output overlapping): 1 for
 //!   plain tiling, near 0 for no visible repetition.
+//!
+//! `gtex metrics` adds FLIP and SSIM of top-view renders when the two textures are aligned
+//! (same size), e.g. a `repeat` or seed comparison at the exemplar's size.
 
 use super::autocov::{autocov, Autocov};
 use crate::convention::dc_to_color;
