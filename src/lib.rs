@@ -21,10 +21,12 @@
 //! - [`samples`]: procedural assets the demo runs on.
 //! - [`error`]: the one error type.
 
+pub mod bake;
 pub mod convention;
 pub mod error;
 pub mod frame;
 pub mod io;
+pub mod mesh;
 pub mod render;
 pub mod samples;
 pub mod sh;

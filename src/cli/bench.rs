@@ -17,6 +17,9 @@ pub enum Bench {
     /// Synthesis speed: `full` against `repeat` on a 2048² × 4 texture, same run.
     #[command(after_help = "Example:\n  gtex bench synth ../shared/data/splats/lawn_patch_A_15cm.ply --size 2048")]
     Synth(SynthArgs),
+    /// Unwrap time for UV spheres of 1k–100k triangles, and bake throughput on spot.obj.
+    #[command(after_help = "Example:\n  gtex bench unwrap --triangles 1000,10000,100000")]
+    Unwrap(UnwrapArgs),
     /// Texturize sweep: time, texture bytes and PSNR per --res × --layers, and a contact sheet.
     #[command(after_help = "Example:\n  gtex bench texturize --sheet out/sweep.png\n  \
 gtex bench texturize ../shared/data/splats/lawn_patch_A_15cm.ply --res 64,128 --layers 4,16 --json")]
@@ -58,6 +61,88 @@ pub struct SynthArgs {
 }
 
 #[derive(clap::Args)]
+pub struct UnwrapArgs {
+    /// Approximate triangle counts of the spheres to unwrap.
+    #[arg(long, default_value = "1000,4000,16000,65000,100000", value_delimiter = ',')]
+    triangles: Vec<usize>,
+    /// The texture baked for the throughput figure (a capture is texturized with the defaults).
+    #[arg(long, default_value = "../shared/data/splats/lawn_patch_A_15cm.ply")]
+    texture: PathBuf,
+    #[arg(long, default_value = "../shared/data/meshes/spot.obj")]
+    mesh: PathBuf,
+    #[arg(long)]
+    json: bool,
+}
+
+/// A UV sphere of about `tris` triangles (no UVs).
+fn sphere(tris: usize) -> gtex::mesh::Mesh {
+    let rings = ((tris as f64 / 2.0).sqrt().round() as usize).max(3);
+    let segs = rings;
+    let mut m = gtex::mesh::Mesh::default();
+    for r in 0..=rings {
+        let th = std::f64::consts::PI * r as f64 / rings as f64;
+        for k in 0..segs {
+            let ph = std::f64::consts::TAU * k as f64 / segs as f64;
+            m.positions.push(glam::DVec3::new(th.sin() * ph.cos(), th.cos(), th.sin() * ph.sin()));
+        }
+    }
+    for r in 0..rings {
+        for k in 0..segs {
+            let (a, b) = ((r * segs + k) as u32, (r * segs + (k + 1) % segs) as u32);
+            let (c, d) = (a + segs as u32, b + segs as u32);
+            m.triangles.push([a, c, b]);
+            m.triangles.push([b, c, d]);
+        }
+    }
+    let mut rep = gtex::mesh::CleanReport::default();
+    m.clean(&mut rep);
+    m
+}
+
+fn unwrap_bench(_ctx: &Ctx, a: UnwrapArgs) -> anyhow::Result<()> {
+    let mut rows = Vec::new();
+    for &n in &a.triangles {
+        let mut m = sphere(n);
+        let t = m.triangles.len();
+        let r = gtex::mesh::unwrap::unwrap(&mut m, Default::default(), Default::default()).map_err(Error::Usage)?;
+        rows.push(json!({"triangles": t, "seconds": r.seconds, "charts": r.charts, "area_distortion": r.area_distortion, "phase_seconds": r.phase_seconds}));
+    }
+    let tex = match io::read(&a.texture)? {
+        io::Asset::Texture(t) => t,
+        io::Asset::Splats(s, _) => texturize::texturize(&s, &TexturizeOptions::default()).map_err(|m| Error::invalid(&a.texture, m))?.0,
+    };
+    let (m, _) = gtex::mesh::load::load(&a.mesh)?;
+    let (_, rep) = gtex::bake::bake(&m, &tex, &Default::default()).map_err(Error::Usage)?;
+    let rate = rep.gaussians as f64 / rep.seconds;
+    if a.json {
+        print_json(
+            &json!({"unwrap": rows, "bake": {"mesh": a.mesh.display().to_string(), "gaussians": rep.gaussians, "texel_layers": rep.texel_layers, "seconds": rep.seconds, "gaussians_per_s": rate}}),
+        );
+    } else {
+        println!("xatlas unwrap (UV spheres, 1 chart iteration, 32 pack attempts), {} threads", rayon::current_num_threads());
+        for r in &rows {
+            println!(
+                "{:>8} triangles {:>8.2} s {:>6} charts  area distortion {:.3}  (charts/parameterize/pack s: {})",
+                r["triangles"],
+                r["seconds"].as_f64().unwrap_or(0.0),
+                r["charts"],
+                r["area_distortion"].as_f64().unwrap_or(0.0),
+                r["phase_seconds"]
+            );
+        }
+        println!(
+            "bake {}: {} Gaussians ({} texel-layers synthesized) in {:.2} s = {:.2} M Gaussians/s",
+            a.mesh.display(),
+            rep.gaussians,
+            rep.texel_layers,
+            rep.seconds,
+            rate / 1e6
+        );
+    }
+    Ok(())
+}
+
+#[derive(clap::Args)]
 pub struct TexturizeArgs {
     /// Captures to sweep (default: the lawn and the sunflower tile in ../shared/data/splats).
     captures: Vec<PathBuf>,
@@ -82,6 +167,7 @@ pub fn run(ctx: &Ctx, b: Bench) -> anyhow::Result<()> {
         Bench::Render(a) => render_bench(ctx, a),
         Bench::Texturize(a) => texturize_bench(ctx, a),
         Bench::Synth(a) => synth_bench(ctx, a),
+        Bench::Unwrap(a) => unwrap_bench(ctx, a),
     }
 }
 

@@ -5,6 +5,7 @@ mod compare;
 mod convert;
 mod demo;
 mod info;
+mod mesh;
 mod render;
 mod synth;
 mod texturize;
@@ -67,6 +68,15 @@ gtex synth lawn.gtex.exr -o tiled.gtex.exr --size 512 --method repeat --metrics 
     #[command(after_help = "Examples:\n  gtex ablation ../shared/data/splats/lawn_patch_A_15cm.ply -o out/ablation_lawn\n  \
 gtex ablation lawn.gtex.exr --capture lawn.ply -o out/ablation")]
     Ablation(synth::AblationArgs),
+    /// Give a mesh a UV atlas with xatlas (or check and keep its own UVs).
+    #[command(
+        after_help = "Examples:\n  gtex unwrap ../shared/data/meshes/bunny_2k.ply -o bunny.obj --json\n  gtex unwrap spot.obj -o spot_uv.obj --uv keep"
+    )]
+    Unwrap(mesh::UnwrapArgs),
+    /// Bake a Gaussian texture onto a mesh (paper Sec. 3.4): world-space Gaussians.
+    #[command(after_help = "Examples:\n  gtex bake --texture lawn.gtex.exr --mesh spot.obj -o spot_grass.ply --json\n  \
+gtex bake --texture lawn.ply --mesh Duck.glb -o duck.ply --texel-size 0.5 --seed 3")]
+    Bake(mesh::BakeArgs),
     /// Benchmarks: speed against error, measured in one run.
     #[command(subcommand)]
     Bench(bench::Bench),
@@ -141,6 +151,8 @@ pub fn run() -> ExitCode {
         Command::Texturize(a) => texturize::run(&ctx, a),
         Command::Bench(b) => bench::run(&ctx, b),
         Command::Synth(a) => synth::synth(&ctx, a),
+        Command::Unwrap(a) => mesh::unwrap_cmd(&ctx, a),
+        Command::Bake(a) => mesh::bake_cmd(&ctx, a),
         Command::Metrics(a) => synth::metrics_cmd(&ctx, a),
         Command::Ablation(a) => synth::ablation(&ctx, a),
     };

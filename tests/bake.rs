@@ -1,0 +1,186 @@
+//! Meshes, unwrapping and baking on every mesh in ../shared/data/meshes.
+
+mod common;
+use common::*;
+use glam::DVec3;
+use gtex::bake::{self, BakeOptions};
+use gtex::mesh::{load, unwrap, Mesh};
+use gtex::texturize::{self, TexturizeOptions};
+use gtex::{io, GaussianTexture};
+use std::sync::OnceLock;
+
+fn mesh_file(name: &str) -> std::path::PathBuf {
+    data().join("meshes").join(name)
+}
+
+const MESHES: &[&str] = &[
+    "spot.obj",
+    "suzanne.obj",
+    "bunny_2k.ply",
+    "Duck.glb",
+    "BoxTextured.glb",
+    "fuze.obj",
+    "capsule.obj",
+    "joined_tetrahedra.obj",
+    "negative_indices.obj",
+    "polygonfaces.obj",
+    "wallhole.obj",
+    "tube.obj",
+    "SphereMidPoly.obj",
+];
+
+/// A small grass texture (the 5 cm lawn), so that baking every mesh stays fast.
+fn grass() -> &'static GaussianTexture {
+    static T: OnceLock<GaussianTexture> = OnceLock::new();
+    T.get_or_init(|| {
+        let (s, _) = io::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
+        texturize::texturize(&s, &TexturizeOptions::default()).unwrap().0
+    })
+}
+
+fn prepared(name: &str) -> Mesh {
+    let (mut m, _) = load::load(&mesh_file(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+    if gtex::mesh::uvs_usable(&m).is_err() {
+        unwrap::unwrap(&mut m, Default::default(), Default::default()).unwrap_or_else(|e| panic!("{name}: {e}"));
+    }
+    m
+}
+
+fn point_triangle_distance(p: DVec3, a: DVec3, b: DVec3, c: DVec3) -> f64 {
+    // Closest point on a triangle (Ericson, Real-Time Collision Detection 5.1.5).
+    let (ab, ac, ap) = (b - a, c - a, p - a);
+    let (d1, d2) = (ab.dot(ap), ac.dot(ap));
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return (p - a).length();
+    }
+    let bp = p - b;
+    let (d3, d4) = (ab.dot(bp), ac.dot(bp));
+    if d3 >= 0.0 && d4 <= d3 {
+        return (p - b).length();
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        return (p - (a + ab * (d1 / (d1 - d3)))).length();
+    }
+    let cp = p - c;
+    let (d5, d6) = (ab.dot(cp), ac.dot(cp));
+    if d6 >= 0.0 && d5 <= d6 {
+        return (p - c).length();
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        return (p - (a + ac * (d2 / (d2 - d6)))).length();
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        return (p - (b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6))))).length();
+    }
+    let denom = 1.0 / (va + vb + vc);
+    (p - (a + ab * (vb * denom) + ac * (vc * denom))).length()
+}
+
+#[test]
+fn every_mesh_loads_unwraps_and_bakes_without_nan() {
+    for name in MESHES {
+        let m = prepared(name);
+        assert!(m.uv_triangles.is_some(), "{name}");
+        let opt = BakeOptions { texel_size: Some((m.area().sqrt() / 64.0).max(1e-9)), ..Default::default() };
+        let (s, rep) = bake::bake(&m, grass(), &opt).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(rep.gaussians > 0, "{name}: nothing baked");
+        s.check().unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(rep.max_anisotropy.is_finite());
+    }
+}
+
+#[test]
+fn baked_centres_lie_within_the_height_bound_of_the_surface() {
+    for name in ["BoxTextured.glb", "tube.obj", "fuze.obj"] {
+        let m = prepared(name);
+        let opt = BakeOptions { texel_size: Some(m.area().sqrt() / 48.0), ..Default::default() };
+        let (s, rep) = bake::bake(&m, grass(), &opt).unwrap();
+        let tris: Vec<[DVec3; 3]> = m.triangles.iter().map(|t| t.map(|i| m.positions[i as usize])).collect();
+        let mut worst: f64 = 0.0;
+        for p in s.positions.iter().step_by(7) {
+            let p = p.as_dvec3();
+            let d = tris.iter().map(|t| point_triangle_distance(p, t[0], t[1], t[2])).fold(f64::INFINITY, f64::min);
+            worst = worst.max(d);
+        }
+        let tol = 1e-5 * m.area().sqrt();
+        assert!(worst <= rep.max_height + tol, "{name}: a centre is {worst} from the surface, bound {}", rep.max_height);
+    }
+}
+
+#[test]
+fn far_from_the_origin_bakes_the_same_shape() {
+    let m = prepared("spot.obj");
+    let mut far = m.clone();
+    let offset = DVec3::new(1e5, -2e5, 3e5);
+    far.positions.iter_mut().for_each(|p| *p += offset);
+    let opt = BakeOptions { texel_size: Some(0.02), ..Default::default() };
+    let (a, ra) = bake::bake(&m, grass(), &opt).unwrap();
+    let (b, rb) = bake::bake(&far, grass(), &opt).unwrap();
+    assert_eq!(ra.gaussians, rb.gaussians);
+    // f32 positions at 3e5 have ~0.03 resolution; the shapes agree to that.
+    let worst = a.positions.iter().zip(&b.positions).map(|(x, y)| (y.as_dvec3() - offset - x.as_dvec3()).length()).fold(0.0, f64::max);
+    assert!(worst < 0.05, "{worst}");
+    // Scales come from edge lengths computed in f64: equal to ~1e-9 relative.
+    let worst_scale = a.scales.iter().zip(&b.scales).map(|(x, y)| ((*x - *y) / *x).abs().max_element()).fold(0.0, f64::max);
+    assert!(worst_scale < 1e-6, "{worst_scale}");
+}
+
+#[test]
+fn tiling_uvs_and_determinism() {
+    // BoxTextured's UVs reach 6.0: they read further into the infinite synthesized texture.
+    let m = prepared("BoxTextured.glb");
+    assert!(m.uvs.iter().any(|u| u.x > 1.5 || u.y > 1.5));
+    let opt = BakeOptions { texel_size: Some(0.05), ..Default::default() };
+    let (a, _) = bake::bake(&m, grass(), &opt).unwrap();
+    let (b, _) = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(|| bake::bake(&m, grass(), &opt).unwrap());
+    assert!(a == b, "bake must not depend on the thread count");
+}
+
+#[test]
+fn cli_bake_reports_the_documented_keys() {
+    let dir = tempfile::tempdir().unwrap();
+    let tex = dir.path().join("grass.gtex.exr");
+    io::write_texture(&tex, grass(), Default::default()).unwrap();
+    let out = dir.path().join("bunny.ply");
+    let res = gtex()
+        .arg("bake")
+        .arg("--texture")
+        .arg(&tex)
+        .arg("--mesh")
+        .arg(mesh_file("bunny_2k.ply"))
+        .arg("-o")
+        .arg(&out)
+        .arg("--json")
+        .output()
+        .unwrap();
+    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&res.stdout).unwrap();
+    for k in ["triangles", "texels_covered", "gaussians", "dropped_transparent", "max_anisotropy", "seconds"] {
+        assert!(v[k].is_number(), "bake JSON lacks {k}: {v}");
+    }
+    assert!(!v["unwrap"].is_null(), "the bunny has no UVs: xatlas must have run");
+    let (s, _) = io::read_splats(&out).unwrap();
+    assert_eq!(s.len() as u64, v["gaussians"].as_u64().unwrap());
+    // unwrap verb.
+    let obj = dir.path().join("bunny.obj");
+    let res = gtex().arg("unwrap").arg(mesh_file("bunny_2k.ply")).arg("-o").arg(&obj).arg("--json").output().unwrap();
+    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&res.stdout).unwrap();
+    assert!(v["charts"].as_u64().unwrap() > 1);
+    let (back, _) = load::load(&obj).unwrap();
+    assert!(back.uv_triangles.is_some() && back.triangles.len() == 1999);
+    // --uv keep on a mesh without UVs is a clear error.
+    let res = gtex()
+        .arg("unwrap")
+        .arg(mesh_file("bunny_2k.ply"))
+        .arg("-o")
+        .arg(dir.path().join("x.obj"))
+        .args(["--uv", "keep"])
+        .output()
+        .unwrap();
+    assert_eq!(res.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&res.stderr).contains("no UVs"));
+}
