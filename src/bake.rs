@@ -78,7 +78,7 @@ pub struct BakeReport {
 }
 
 /// Texel centres (i = row along v, j = column along u) inside UV triangle `t` (in texel units).
-fn raster(t: [DVec2; 3], out: &mut Vec<(i64, i64)>) {
+pub(crate) fn raster(t: [DVec2; 3], out: &mut Vec<(i64, i64)>) {
     let [a, mut b, mut c] = t;
     if (b - a).perp_dot(c - a) < 0.0 {
         std::mem::swap(&mut b, &mut c);

@@ -172,6 +172,29 @@ fn cli_bake_reports_the_documented_keys() {
     assert!(v["charts"].as_u64().unwrap() > 1);
     let (back, _) = load::load(&obj).unwrap();
     assert!(back.uv_triangles.is_some() && back.triangles.len() == 1999);
+    // GLB output reads back (with the gltf crate, through gtex's loader) with its UVs.
+    let glb = dir.path().join("bunny.glb");
+    assert!(gtex().arg("unwrap").arg(mesh_file("bunny_2k.ply")).arg("-o").arg(&glb).arg("-q").status().unwrap().success());
+    let (g, _) = load::load(&glb).unwrap();
+    assert_eq!(g.triangles.len(), 1999);
+    assert!(g.uv_triangles.is_some());
+    // The reference code's sphere has a valid atlas and keeps it; BoxTextured's UVs tile beyond
+    // [0, 1] and the Duck's mirrored halves overlap: both are refused for --uv keep.
+    let sphere = dir.path().join("sphere.obj");
+    assert!(gtex()
+        .arg("unwrap")
+        .arg(mesh_file("SphereMidPoly.obj"))
+        .arg("-o")
+        .arg(&sphere)
+        .args(["--uv", "keep", "-q"])
+        .status()
+        .unwrap()
+        .success());
+    for (m, why) in [("BoxTextured.glb", "leave [0, 1]"), ("Duck.glb", "overlap")] {
+        let res = gtex().arg("unwrap").arg(mesh_file(m)).arg("-o").arg(dir.path().join("x.obj")).args(["--uv", "keep"]).output().unwrap();
+        assert_eq!(res.status.code(), Some(1), "{m}");
+        assert!(String::from_utf8_lossy(&res.stderr).contains(why), "{m}");
+    }
     // --uv keep on a mesh without UVs is a clear error.
     let res = gtex()
         .arg("unwrap")
@@ -183,4 +206,18 @@ fn cli_bake_reports_the_documented_keys() {
         .unwrap();
     assert_eq!(res.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&res.stderr).contains("no UVs"));
+}
+
+#[test]
+fn non_finite_meshes_are_refused_with_the_file_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("nan.obj");
+    std::fs::write(&p, "v 0 0 0\nv 1 0 0\nv nan 1 0\nf 1 2 3\n").unwrap();
+    let e = load::load(&p).unwrap_err().to_string();
+    assert!(e.contains("nan.obj") && e.contains("not finite") || e.contains("non-finite"), "{e}");
+    let out = dir.path().join("out.ply");
+    let res =
+        gtex().arg("bake").arg("--texture").arg(splat_file("lod5_tile_0.ply")).arg("--mesh").arg(&p).arg("-o").arg(&out).output().unwrap();
+    assert_eq!(res.status.code(), Some(1));
+    assert!(!out.exists());
 }

@@ -136,3 +136,21 @@ fn header_lies_do_not_allocate_unbounded_memory() {
     std::fs::write(&p, b"ply\nformat ascii 1.0\nelement vertex 1000000000000000\nproperty float x\nend_header\n1 2 3\n").unwrap();
     assert!(io::read(&p).is_err());
 }
+
+#[test]
+fn mesh_loaders_never_panic_on_corrupt_input() {
+    let dir = tempfile::tempdir().unwrap();
+    for name in ["spot.obj", "bunny_2k.ply", "Duck.glb", "BoxTextured.glb", "wallhole.obj"] {
+        let src = data().join("meshes").join(name);
+        let bytes = std::fs::read(&src).unwrap();
+        for (k, (what, data)) in mutations(&bytes, 41).into_iter().enumerate() {
+            let p = dir.path().join(format!("m{k}-{name}"));
+            std::fs::write(&p, &data).unwrap();
+            match std::panic::catch_unwind(|| gtex::mesh::load::load(&p)) {
+                Err(_) => panic!("{name}, {what}: mesh loader panicked"),
+                Ok(Ok((m, _))) => m.check_finite().unwrap_or_else(|e| panic!("{name}, {what}: {e}")),
+                Ok(Err(e)) => assert!(e.to_string().contains(name) && !e.to_string().contains('\n'), "{name}, {what}: {e}"),
+            }
+        }
+    }
+}

@@ -23,9 +23,10 @@ pub enum UvMode {
 pub struct UnwrapArgs {
     /// Mesh: .obj, .ply, .glb or .gltf.
     mesh: PathBuf,
-    /// Output mesh with UVs (.obj).
+    /// Output mesh with UVs (.obj or .glb).
     #[arg(short, long)]
     output: PathBuf,
+    /// `keep` requires the mesh's own UVs to be a valid atlas (in [0, 1], not overlapping).
     #[arg(long, value_enum, default_value_t = UvMode::Xatlas)]
     uv: UvMode,
     /// xatlas packing attempts (its own default, 4096, is very slow on large meshes).
@@ -40,7 +41,7 @@ fn prepare_uvs(m: &mut mesh::Mesh, mode: UvMode, attempts: i32, path: &std::path
     let use_xatlas = match mode {
         UvMode::Xatlas => true,
         UvMode::Keep => {
-            usable.map_err(|e| Error::invalid(path, format!("{e}; use --uv xatlas")))?;
+            mesh::uvs_valid_atlas(m).map_err(|e| Error::invalid(path, format!("{e}; use --uv xatlas")))?;
             false
         }
         UvMode::Auto => usable.is_err(),
@@ -56,12 +57,14 @@ pub fn unwrap_cmd(ctx: &Ctx, a: UnwrapArgs) -> anyhow::Result<()> {
     let (mut m, clean) = load::load(&a.mesh)?;
     let rep = prepare_uvs(&mut m, a.uv, a.pack_attempts, &a.mesh)?;
     let name = a.output.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_lowercase();
-    if !name.ends_with(".obj") {
-        return Err(Error::unsupported(&a.output, "unwrapped meshes are written as .obj (glTF output comes with the export stage)").into());
+    let glb = name.ends_with(".glb");
+    if !glb && !name.ends_with(".obj") {
+        return Err(Error::unsupported(&a.output, "unwrapped meshes are written as .obj or .glb").into());
     }
     io::write_atomic(&a.output, |f| {
         let mut w = std::io::BufWriter::new(f);
-        mesh::write_obj(&m, &mut w).and_then(|_| std::io::Write::flush(&mut w)).map_err(|e| Error::io(&a.output, e))
+        let r = if glb { mesh::write_glb(&m, &mut w) } else { mesh::write_obj(&m, &mut w) };
+        r.and_then(|_| std::io::Write::flush(&mut w)).map_err(|e| Error::io(&a.output, e))
     })?;
     let distortion = unwrap::area_distortion(&m);
     let v = json!({"output": a.output.display().to_string(), "clean": clean, "unwrap": rep, "area_distortion": distortion,

@@ -264,3 +264,112 @@ pub fn uvs_usable(mesh: &Mesh) -> Result<(), String> {
     }
     Ok(())
 }
+
+/// Writes `mesh` as a binary glTF (GLB) with one triangle primitive: POSITION (f32, relative to
+/// nothing: the mesh's own frame), TEXCOORD_0 when the mesh has UVs (as stored, no V flip), and
+/// u32 indices. Vertices are split where a position carries several UVs (glTF attributes are
+/// per vertex).
+pub fn write_glb(mesh: &Mesh, w: &mut dyn std::io::Write) -> std::io::Result<()> {
+    let mut key_to_vertex: HashMap<(u32, u32), u32> = HashMap::new();
+    let (mut pos, mut uv, mut idx): (Vec<[f32; 3]>, Vec<[f32; 2]>, Vec<u32>) = (Vec::new(), Vec::new(), Vec::new());
+    for (t, tri) in mesh.triangles.iter().enumerate() {
+        for k in 0..3 {
+            let uvi = mesh.uv_triangles.as_ref().map_or(u32::MAX, |u| u[t][k]);
+            let v = *key_to_vertex.entry((tri[k], uvi)).or_insert_with(|| {
+                pos.push(mesh.positions[tri[k] as usize].as_vec3().to_array());
+                if uvi != u32::MAX {
+                    uv.push(mesh.uvs[uvi as usize].as_vec2().to_array());
+                }
+                (pos.len() - 1) as u32
+            });
+            idx.push(v);
+        }
+    }
+    let mut bin: Vec<u8> = Vec::new();
+    let mut views = Vec::new();
+    let mut push_view = |bytes: Vec<u8>, target: u32| {
+        while bin.len() % 4 != 0 {
+            bin.push(0);
+        }
+        views.push(serde_json::json!({"buffer": 0, "byteOffset": bin.len(), "byteLength": bytes.len(), "target": target}));
+        bin.extend(bytes);
+    };
+    push_view(pos.iter().flatten().flat_map(|v| v.to_le_bytes()).collect(), 34962);
+    let has_uv = !uv.is_empty();
+    if has_uv {
+        push_view(uv.iter().flatten().flat_map(|v| v.to_le_bytes()).collect(), 34962);
+    }
+    push_view(idx.iter().flat_map(|v| v.to_le_bytes()).collect(), 34963);
+    let (lo, hi) = pos.iter().fold(([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]), |(mut a, mut b), p| {
+        for k in 0..3 {
+            a[k] = a[k].min(p[k]);
+            b[k] = b[k].max(p[k]);
+        }
+        (a, b)
+    });
+    let mut accessors =
+        vec![serde_json::json!({"bufferView": 0, "componentType": 5126, "count": pos.len(), "type": "VEC3", "min": lo, "max": hi})];
+    let mut attributes = serde_json::json!({"POSITION": 0});
+    if has_uv {
+        accessors.push(serde_json::json!({"bufferView": 1, "componentType": 5126, "count": uv.len(), "type": "VEC2"}));
+        attributes["TEXCOORD_0"] = serde_json::json!(1);
+    }
+    accessors.push(serde_json::json!({"bufferView": views.len() - 1, "componentType": 5125, "count": idx.len(), "type": "SCALAR"}));
+    while bin.len() % 4 != 0 {
+        bin.push(0);
+    }
+    let doc = serde_json::json!({
+        "asset": {"version": "2.0", "generator": "gtex"},
+        "scene": 0,
+        "scenes": [{"nodes": [0]}],
+        "nodes": [{"mesh": 0}],
+        "meshes": [{"primitives": [{"attributes": attributes, "indices": accessors.len() - 1, "mode": 4}]}],
+        "accessors": accessors,
+        "bufferViews": views,
+        "buffers": [{"byteLength": bin.len()}],
+    });
+    let mut json = serde_json::to_vec(&doc).map_err(std::io::Error::other)?;
+    while json.len() % 4 != 0 {
+        json.push(b' ');
+    }
+    let total = 12 + 8 + json.len() + 8 + bin.len();
+    w.write_all(b"glTF")?;
+    w.write_all(&2u32.to_le_bytes())?;
+    w.write_all(&(total as u32).to_le_bytes())?;
+    w.write_all(&(json.len() as u32).to_le_bytes())?;
+    w.write_all(b"JSON")?;
+    w.write_all(&json)?;
+    w.write_all(&(bin.len() as u32).to_le_bytes())?;
+    w.write_all(b"BIN\0")?;
+    w.write_all(&bin)
+}
+
+/// Whether the mesh's own UVs qualify for `--uv keep`: usable ([`uvs_usable`]), inside [0, 1]²,
+/// and not overlapping (rasterized at 512² texels, at most 1 % of covered texels claimed twice,
+/// which leaves room for rounding along chart borders).
+pub fn uvs_valid_atlas(mesh: &Mesh) -> Result<(), String> {
+    uvs_usable(mesh)?;
+    let uvt = mesh.uv_triangles.as_ref().ok_or("the mesh has no UVs")?;
+    if mesh.uvs.iter().any(|p| p.x < -1e-6 || p.y < -1e-6 || p.x > 1.0 + 1e-6 || p.y > 1.0 + 1e-6) {
+        return Err("the mesh's UVs leave [0, 1] (tiling)".into());
+    }
+    let n = 512usize;
+    let mut count = vec![0u8; n * n];
+    let mut cells = Vec::new();
+    for t in uvt {
+        cells.clear();
+        crate::bake::raster(t.map(|i| mesh.uvs[i as usize] * n as f64), &mut cells);
+        for &(i, j) in &cells {
+            if (0..n as i64).contains(&i) && (0..n as i64).contains(&j) {
+                let c = &mut count[i as usize * n + j as usize];
+                *c = c.saturating_add(1);
+            }
+        }
+    }
+    let covered = count.iter().filter(|&&c| c > 0).count();
+    let twice = count.iter().filter(|&&c| c > 1).count();
+    if covered > 0 && twice * 100 > covered {
+        return Err(format!("the mesh's UV charts overlap ({:.1} % of covered texels)", 100.0 * twice as f64 / covered as f64));
+    }
+    Ok(())
+}
