@@ -114,22 +114,21 @@ pub(crate) fn project(
         return None;
     }
     let conic = [c / det, -b / det, a / det];
-    let mid = 0.5 * (a + c);
-    let lambda = mid + (mid * mid - det).max(0.0).sqrt();
-    // Opacity-aware footprint: α ≥ 1/255 inside dᵀΣ⁻¹d ≤ 2 ln(255 o).
+    // Opacity-aware footprint: α ≥ 1/255 inside dᵀΣ⁻¹d ≤ k = 2 ln(255 o), an ellipse whose
+    // half-extents are exactly √(k Σxx) and √(k Σyy) (tighter than a circle of the major axis).
     let k = 2.0 * ((255.0 * o) as f64).ln();
-    let radius = (k * lambda).sqrt();
+    let (rx, ry) = ((k * a).sqrt(), (k * c).sqrt());
     let mx = fx * t.x / z + cam.cx;
     let my = fy * t.y / z + cam.cy;
-    if !(radius.is_finite() && mx.is_finite() && my.is_finite()) {
+    if !(rx.is_finite() && ry.is_finite() && mx.is_finite() && my.is_finite()) {
         return None;
     }
-    // Pixels whose centre (px + 0.5) lies within [m - r, m + r].
+    // Pixels whose centre (px + 0.5) lies within the ellipse's bounding box.
     let (wf, hf) = (cam.width as f64, cam.height as f64);
-    let x0 = (mx - radius - 0.5).ceil().clamp(0.0, wf);
-    let x1 = (mx + radius - 0.5).floor().clamp(-1.0, wf - 1.0) + 1.0;
-    let y0 = (my - radius - 0.5).ceil().clamp(0.0, hf);
-    let y1 = (my + radius - 0.5).floor().clamp(-1.0, hf - 1.0) + 1.0;
+    let x0 = (mx - rx - 0.5).ceil().clamp(0.0, wf);
+    let x1 = (mx + rx - 0.5).floor().clamp(-1.0, wf - 1.0) + 1.0;
+    let y0 = (my - ry - 0.5).ceil().clamp(0.0, hf);
+    let y1 = (my + ry - 0.5).floor().clamp(-1.0, hf - 1.0) + 1.0;
     if x1 <= x0 || y1 <= y0 {
         return None;
     }
