@@ -212,12 +212,14 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
                 if i < 0 || j < 0 {
                     continue;
                 }
+                let patch = syn.patch(i as usize, j as usize);
                 for l in 0..layers {
-                    let (off, sc, rot, op) = syn.texel_into(l, i as usize, j as usize, &mut colour[..per], &mut latent);
-                    if op < opt.min_opacity {
+                    let Some((off, sc, rot, op)) =
+                        syn.texel_with_patch(&patch, l, i as usize, j as usize, opt.min_opacity, &mut colour[..per], &mut latent)
+                    else {
                         part.dropped += 1;
                         continue;
-                    }
+                    };
                     let uv = DVec2::new((j as f64 + 0.5) / rf + off.x as f64, (i as f64 + 0.5) / rf + off.y as f64);
                     // Barycentrics of uv in the UV triangle.
                     let b1 = (uv - t[0]).perp_dot(t[2] - t[0]) * inv;

@@ -104,6 +104,15 @@ struct Means {
     latent: [f32; LATENT_DIM],
 }
 
+/// The layer-independent part of a texel: patch offsets (exemplar texels) and blend weights.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Patch {
+    pub offsets: [[i32; 2]; 3],
+    pub weights: [f32; 3],
+    /// How many of the three are used (1 for `repeat`).
+    pub n: usize,
+}
+
 /// One synthesized texel.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Texel {
@@ -253,22 +262,60 @@ impl<'a> Synthesizer<'a> {
         colour: &mut [[f32; 3]],
         latent: &mut [f32; LATENT_DIM],
     ) -> (Vec3, Vec3, Quat, f32) {
-        let ex = self.ex;
-        // Sources and weights.
-        let (src, mut w, n): ([usize; 3], [f32; 3], usize) = if self.params.method == Method::Repeat {
-            ([self.source(l, i, j, [0, 0]), 0, 0], [1.0, 0.0, 0.0], 1)
+        let t = self.texel_if_visible(l, i, j, f32::NEG_INFINITY, colour, latent);
+        t.unwrap_or((Vec3::ZERO, Vec3::ZERO, Quat::IDENTITY, 0.0))
+    }
+
+    /// [`Self::texel_into`], but `None` as soon as the texel's opacity is known to be below
+    /// `min_opacity`, before its geometry and colour are blended: what a bake skips costs only its
+    /// weights.
+    pub fn texel_if_visible(
+        &self,
+        l: usize,
+        i: usize,
+        j: usize,
+        min_opacity: f32,
+        colour: &mut [[f32; 3]],
+        latent: &mut [f32; LATENT_DIM],
+    ) -> Option<(Vec3, Vec3, Quat, f32)> {
+        self.texel_with_patch(&self.patch(i, j), l, i, j, min_opacity, colour, latent)
+    }
+
+    /// The layer-independent part of texel (·, i, j): the three patch offsets and the sharpened
+    /// weights. Every layer uses the same ones (paper Sec. 3.3), so a caller that visits all the
+    /// layers of a texel computes this once.
+    pub fn patch(&self, i: usize, j: usize) -> Patch {
+        if self.params.method == Method::Repeat {
+            return Patch { offsets: [[0, 0]; 3], weights: [1.0, 0.0, 0.0], n: 1 };
+        }
+        let (bw, verts) = grid::triangle((j as f32 + 0.5) / self.patch, (i as f32 + 0.5) / self.patch);
+        let offsets = verts.map(|v| self.vertex_offset(v));
+        let mut w = bw.map(|x| x.max(0.0).powf(self.params.sharpness));
+        let s: f32 = w.iter().sum();
+        if s > 0.0 {
+            w.iter_mut().for_each(|x| *x /= s);
         } else {
-            let (bw, verts) = grid::triangle((j as f32 + 0.5) / self.patch, (i as f32 + 0.5) / self.patch);
-            let src = verts.map(|v| self.source(l, i, j, self.vertex_offset(v)));
-            let mut w = bw.map(|x| x.max(0.0).powf(self.params.sharpness));
-            let s: f32 = w.iter().sum();
-            if s > 0.0 {
-                w.iter_mut().for_each(|x| *x /= s);
-            } else {
-                w = [1.0, 0.0, 0.0];
-            }
-            (src, w, 3)
-        };
+            w = [1.0, 0.0, 0.0];
+        }
+        Patch { offsets, weights: w, n: 3 }
+    }
+
+    /// [`Self::texel_if_visible`] with the texel's [`Patch`] already computed.
+    #[allow(clippy::too_many_arguments)]
+    pub fn texel_with_patch(
+        &self,
+        p: &Patch,
+        l: usize,
+        i: usize,
+        j: usize,
+        min_opacity: f32,
+        colour: &mut [[f32; 3]],
+        latent: &mut [f32; LATENT_DIM],
+    ) -> Option<(Vec3, Vec3, Quat, f32)> {
+        let ex = self.ex;
+        let n = p.n;
+        let mut w = p.weights;
+        let src: [usize; 3] = std::array::from_fn(|k| if k < n { self.source(l, i, j, p.offsets[k]) } else { 0 });
         // Opacity-aware weights (eq. 1).
         let om = self.params.opacity_threshold;
         let mut batch = 1usize;
@@ -297,6 +344,10 @@ impl<'a> Synthesizer<'a> {
             }
         }
         let pick = |f: &dyn Fn(usize) -> f32| [f(src[0]), f(src[1]), f(src[2])];
+        let opacity = blend(vp, &w, n, norm2, pick(&|t| ex.opacities[t]), m.opacity).clamp(0.0, 1.0);
+        if opacity < min_opacity {
+            return None;
+        }
         let offset = (0..n).fold(Vec3::ZERO, |a, k| a + ex.offsets[src[k]] * w[k]) * self.unit;
         let lsv = [self.log_scales[src[0]], self.log_scales[src[1]], self.log_scales[src[2]]];
         let ls = Vec3::new(
@@ -311,7 +362,6 @@ impl<'a> Synthesizer<'a> {
         });
         let heaviest = (0..n).fold(0, |b, k| if w[k] > w[b] { k } else { b });
         let rotation = if qsum.length() > 1e-6 { Quat::from_vec4(qsum.normalize()) } else { ex.rotations[src[heaviest]] };
-        let opacity = blend(vp, &w, n, norm2, pick(&|t| ex.opacities[t]), m.opacity).clamp(0.0, 1.0);
         match &ex.appearance {
             Appearance::Sh(sh) => {
                 let per = self.per;
@@ -338,7 +388,7 @@ impl<'a> Synthesizer<'a> {
         let half = Vec3::new(0.5 / size, 0.5 / size, 0.5 * self.out_thickness / ex.layers as f32);
         let limit = 3.0 / (self.out_size.max(ex.layers) as f32);
         let scale = (Vec3::new(ls.x.exp(), ls.y.exp(), ls.z.exp()) * self.unit).clamp(Vec3::splat(0.0), Vec3::splat(limit));
-        (offset.clamp(-half, half), scale, rotation, opacity)
+        Some((offset.clamp(-half, half), scale, rotation, opacity))
     }
 
     /// The whole `size`² output texture, rows in parallel, written in place (deterministic:
