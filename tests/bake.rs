@@ -221,3 +221,20 @@ fn non_finite_meshes_are_refused_with_the_file_named() {
     assert_eq!(res.status.code(), Some(1));
     assert!(!out.exists());
 }
+
+#[test]
+fn huge_and_tiny_meshes_bake_alike() {
+    let m = prepared("fuze.obj");
+    let base_texel = m.area().sqrt() / 40.0;
+    let (a, _) = bake::bake(&m, grass(), &BakeOptions { texel_size: Some(base_texel), ..Default::default() }).unwrap();
+    for scale in [1e-4, 1e4] {
+        let mut s = m.clone();
+        s.positions.iter_mut().for_each(|p| *p *= scale);
+        let (b, rb) = bake::bake(&s, grass(), &BakeOptions { texel_size: Some(base_texel * scale), ..Default::default() }).unwrap();
+        assert_eq!(a.len(), b.len(), "scale {scale}");
+        b.check().unwrap();
+        let worst = a.positions.iter().zip(&b.positions).map(|(x, y)| (y.as_dvec3() / scale - x.as_dvec3()).length()).fold(0.0, f64::max);
+        assert!(worst < 1e-4 * m.area().sqrt(), "scale {scale}: {worst}");
+        assert!(rb.max_height > 0.0 && rb.max_height.is_finite());
+    }
+}

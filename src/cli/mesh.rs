@@ -32,11 +32,20 @@ pub struct UnwrapArgs {
     /// xatlas packing attempts (its own default, 4096, is very slow on large meshes).
     #[arg(long, default_value_t = 32)]
     pack_attempts: i32,
+    /// Largest chart, in triangles' worth of area (xatlas slows down superlinearly with chart size).
+    #[arg(long, default_value_t = unwrap::CHART_TRIANGLES)]
+    chart_triangles: usize,
     #[arg(long)]
     json: bool,
 }
 
-fn prepare_uvs(m: &mut mesh::Mesh, mode: UvMode, attempts: i32, path: &std::path::Path) -> anyhow::Result<Option<unwrap::UnwrapReport>> {
+fn prepare_uvs(
+    m: &mut mesh::Mesh,
+    mode: UvMode,
+    attempts: i32,
+    chart_triangles: usize,
+    path: &std::path::Path,
+) -> anyhow::Result<Option<unwrap::UnwrapReport>> {
     let usable = mesh::uvs_usable(m);
     let use_xatlas = match mode {
         UvMode::Xatlas => true,
@@ -50,12 +59,16 @@ fn prepare_uvs(m: &mut mesh::Mesh, mode: UvMode, attempts: i32, path: &std::path
         return Ok(None);
     }
     let pack = unwrap::PackOptions { attempts, ..Default::default() };
-    Ok(Some(unwrap::unwrap(m, Default::default(), pack).map_err(|e| Error::invalid(path, e))?))
+    let mut charts = unwrap::ChartOptions::default();
+    if chart_triangles > 0 && m.triangles.len() > 2 * chart_triangles {
+        charts.max_chart_area = (m.area() * chart_triangles as f64 / m.triangles.len() as f64) as f32;
+    }
+    Ok(Some(unwrap::unwrap(m, charts, pack).map_err(|e| Error::invalid(path, e))?))
 }
 
 pub fn unwrap_cmd(ctx: &Ctx, a: UnwrapArgs) -> anyhow::Result<()> {
     let (mut m, clean) = load::load(&a.mesh)?;
-    let rep = prepare_uvs(&mut m, a.uv, a.pack_attempts, &a.mesh)?;
+    let rep = prepare_uvs(&mut m, a.uv, a.pack_attempts, a.chart_triangles, &a.mesh)?;
     let name = a.output.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_lowercase();
     let glb = name.ends_with(".glb");
     if !glb && !name.ends_with(".obj") {
@@ -116,6 +129,8 @@ pub struct BakeArgs {
     min_opacity: f32,
     #[arg(long, default_value_t = 32)]
     pack_attempts: i32,
+    #[arg(long, default_value_t = unwrap::CHART_TRIANGLES)]
+    chart_triangles: usize,
     #[arg(long)]
     json: bool,
 }
@@ -126,7 +141,7 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> anyhow::Result<()> {
         io::Asset::Splats(s, _) => texturize::texturize(&s, &TexturizeOptions::default()).map_err(|m| Error::invalid(&a.texture, m))?.0,
     };
     let (mut m, _clean) = load::load(&a.mesh)?;
-    let unwrap_rep = prepare_uvs(&mut m, a.uv, a.pack_attempts, &a.mesh)?;
+    let unwrap_rep = prepare_uvs(&mut m, a.uv, a.pack_attempts, a.chart_triangles, &a.mesh)?;
     let opt = BakeOptions {
         texel_size: a.texel_size,
         synth: SynthParams { method: a.method, seed: a.seed, ..Default::default() },

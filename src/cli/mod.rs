@@ -70,7 +70,7 @@ gtex ablation lawn.gtex.exr --capture lawn.ply -o out/ablation")]
     Ablation(synth::AblationArgs),
     /// Give a mesh a UV atlas with xatlas (or check and keep its own UVs).
     #[command(
-        after_help = "Examples:\n  gtex unwrap ../shared/data/meshes/bunny_2k.ply -o bunny.obj --json\n  gtex unwrap spot.obj -o spot_uv.obj --uv keep"
+        after_help = "Examples:\n  gtex unwrap ../shared/data/meshes/bunny_2k.ply -o bunny.obj --json\n  gtex unwrap SphereMidPoly.obj -o sphere.glb --uv keep"
     )]
     Unwrap(mesh::UnwrapArgs),
     /// Bake a Gaussian texture onto a mesh (paper Sec. 3.4): world-space Gaussians.
