@@ -24,6 +24,7 @@
 pub mod bake;
 pub mod convention;
 pub mod error;
+pub mod export;
 pub mod frame;
 pub mod io;
 pub mod mesh;

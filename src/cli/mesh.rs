@@ -76,7 +76,7 @@ pub fn unwrap_cmd(ctx: &Ctx, a: UnwrapArgs) -> anyhow::Result<()> {
     }
     io::write_atomic(&a.output, |f| {
         let mut w = std::io::BufWriter::new(f);
-        let r = if glb { mesh::write_glb(&m, &mut w) } else { mesh::write_obj(&m, &mut w) };
+        let r = if glb { gtex::export::gltf::write_mesh_glb(&m, &mut w) } else { mesh::write_obj(&m, &mut w) };
         r.and_then(|_| std::io::Write::flush(&mut w)).map_err(|e| Error::io(&a.output, e))
     })?;
     let distortion = unwrap::area_distortion(&m);
@@ -112,7 +112,7 @@ pub struct BakeArgs {
     /// The mesh: .obj, .ply, .glb or .gltf.
     #[arg(long)]
     mesh: PathBuf,
-    /// World-space Gaussians (.ply).
+    /// World-space Gaussians: .ply, or .glb (KHR_gaussian_splatting, with the base mesh).
     #[arg(short, long)]
     output: PathBuf,
     /// World size of one texel (default √(surface area) / 256).
@@ -151,7 +151,20 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> anyhow::Result<()> {
         let _p = ctx.progress("baking");
         bake::bake(&m, &tex, &opt).map_err(|e| Error::invalid(&a.mesh, e))?
     };
-    io::write_splats(&a.output, &splats)?;
+    let name = a.output.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_lowercase();
+    if name.ends_with(".glb") {
+        // The bake is in the mesh's own frame: written as is, with the base mesh beside the splats.
+        splats.check().map_err(|m| Error::invalid(&a.output, m))?;
+        io::write_atomic(&a.output, |f| {
+            let mut w = std::io::BufWriter::new(f);
+            gtex::export::gltf::write_glb(&splats, Some(&m), &Default::default(), &mut w)
+                .and_then(|_| std::io::Write::flush(&mut w).map(|_| ()))
+                .map(|_| ())
+                .map_err(|e| Error::io(&a.output, e))
+        })?;
+    } else {
+        io::write_splats(&a.output, &splats)?;
+    }
     let mut v = serde_json::to_value(&rep)?;
     if let Some(o) = v.as_object_mut() {
         o.insert("output".into(), json!(a.output.display().to_string()));

@@ -28,6 +28,8 @@ pub enum Format {
     Spz,
     /// gtex's own `.gtex.exr` texture.
     GtexExr,
+    /// glTF binary with `KHR_gaussian_splatting`.
+    Glb,
 }
 
 impl Format {
@@ -38,6 +40,7 @@ impl Format {
             Format::CompressedPly => "compressed PLY (PlayCanvas)",
             Format::Spz => "SPZ",
             Format::GtexExr => "gtex texture (OpenEXR)",
+            Format::Glb => "glTF (KHR_gaussian_splatting)",
         }
     }
 }
@@ -136,11 +139,16 @@ pub fn detect(path: &Path, bytes: &[u8]) -> Result<Format> {
     if spz::looks_like_spz(bytes) {
         return Ok(Format::Spz);
     }
+    if bytes.starts_with(b"glTF") {
+        return Ok(Format::Glb);
+    }
     let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
     let msg = match ext.as_str() {
         "ply" => "not a PLY file (no 'ply' magic)".to_string(),
         "spz" => "not an SPZ file (neither gzip nor 'NGSP' magic)".to_string(),
         "exr" => "not an OpenEXR file (bad magic number)".to_string(),
+        "glb" => "not a GLB file (no 'glTF' magic)".to_string(),
+        "gltf" => "JSON .gltf files are not read yet; convert it to .glb".to_string(),
         "" => "unknown file format (no extension, and the contents match no supported format)".to_string(),
         e => format!("unknown file format '.{e}' (supported: .ply, .compressed.ply, .spz, .gtex.exr)"),
     };
@@ -163,6 +171,11 @@ pub fn read(path: &Path) -> Result<Asset> {
             compressed_ply::read(&bytes, &h, &mut report).at(path)?
         }
         Format::Spz => spz::read(&bytes, &mut report).at(path)?,
+        Format::Glb => {
+            let mut s = crate::export::gltf::read_glb(&bytes).map_err(|m| Error::format(path, m))?;
+            report.finish(&mut s).at(path)?;
+            s
+        }
     };
     Ok(Asset::Splats(splats, report))
 }
@@ -209,10 +222,18 @@ pub fn write_splats(path: &Path, splats: &Splats) -> Result<()> {
     if name.ends_with(".compressed.ply") || name.ends_with(".spz") {
         return Err(Error::unsupported(path, "gtex writes splats as INRIA PLY (.ply); compressed PLY and SPZ are read-only"));
     }
-    if !name.ends_with(".ply") {
-        return Err(Error::unsupported(path, "unknown output extension for splats (use .ply)"));
-    }
     splats.check().map_err(|m| Error::invalid(path, m))?;
+    if name.ends_with(".glb") {
+        return write_atomic(path, |f| {
+            let mut w = std::io::BufWriter::new(f);
+            // Every SH band is kept: a float export reads back bit-exactly.
+            let opt = crate::export::gltf::ExportOptions { sh_degree: Some(splats.sh.degree), ..Default::default() };
+            crate::export::gltf::write_glb(splats, None, &opt, &mut w).and_then(|_| w.flush()).map_err(|e| Error::io(path, e))
+        });
+    }
+    if !name.ends_with(".ply") {
+        return Err(Error::unsupported(path, "unknown output extension for splats (use .ply or .glb)"));
+    }
     write_atomic(path, |f| {
         let mut w = std::io::BufWriter::new(f);
         ply::write_inria(splats, &mut w).and_then(|_| w.flush()).map_err(|e| Error::io(path, e))

@@ -135,7 +135,15 @@ fn load_ply(path: &Path, report: &mut CleanReport) -> Result<Mesh> {
 }
 
 fn load_gltf(path: &Path, report: &mut CleanReport) -> Result<Mesh> {
-    let g = gltf::Gltf::open(path).map_err(|e| Error::format(path, format!("glTF: {e}")))?;
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    // The gltf crate rejects KHR_gaussian_splatting's colon attribute names: hide them (their
+    // primitives are POINTS, which a mesh load skips anyway).
+    let bytes = if bytes.starts_with(b"glTF") && bytes.windows(23).any(|w| w == b"KHR_gaussian_splatting:") {
+        crate::export::glb::rewrite_json(&bytes, crate::export::glb::strip_splat_attributes).map_err(|m| Error::format(path, m))?
+    } else {
+        bytes
+    };
+    let g = gltf::Gltf::from_slice(&bytes).map_err(|e| Error::format(path, format!("glTF: {e}")))?;
     let buffers =
         gltf::import_buffers(&g.document, path.parent(), g.blob.clone()).map_err(|e| Error::format(path, format!("glTF buffers: {e}")))?;
     let mut mesh = Mesh { uv_triangles: Some(Vec::new()), ..Default::default() };

@@ -1,0 +1,151 @@
+//! The GLB container: a JSON chunk and a BIN chunk, and a builder for buffer views and accessors.
+
+use serde_json::{json, Value};
+
+/// Collects binary data into one buffer, 4-byte aligned views, and the accessors that read them.
+#[derive(Default)]
+pub struct Builder {
+    pub bin: Vec<u8>,
+    pub views: Vec<Value>,
+    pub accessors: Vec<Value>,
+}
+
+/// Accessor component types.
+pub const FLOAT: u32 = 5126;
+pub const UNSIGNED_INT: u32 = 5125;
+/// Buffer view targets.
+pub const ARRAY_BUFFER: u32 = 34962;
+pub const ELEMENT_ARRAY_BUFFER: u32 = 34963;
+
+impl Builder {
+    /// Adds a view of `bytes`; returns its index.
+    pub fn view(&mut self, bytes: &[u8], target: Option<u32>) -> usize {
+        while self.bin.len() % 4 != 0 {
+            self.bin.push(0);
+        }
+        let mut v = json!({"buffer": 0, "byteOffset": self.bin.len(), "byteLength": bytes.len()});
+        if let Some(t) = target {
+            v["target"] = json!(t);
+        }
+        self.bin.extend_from_slice(bytes);
+        self.views.push(v);
+        self.views.len() - 1
+    }
+
+    /// Adds a float accessor of `n`-component elements (`kind` = "SCALAR", "VEC3", …) over
+    /// `values`; `bounds` adds min/max (required for POSITION).
+    pub fn floats(&mut self, values: &[f32], n: usize, kind: &str, bounds: bool) -> usize {
+        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let view = self.view(&bytes, Some(ARRAY_BUFFER));
+        let count = values.len() / n;
+        let mut a = json!({"bufferView": view, "componentType": FLOAT, "count": count, "type": kind});
+        if bounds && count > 0 {
+            let mut lo = vec![f32::INFINITY; n];
+            let mut hi = vec![f32::NEG_INFINITY; n];
+            for e in values.chunks_exact(n) {
+                for k in 0..n {
+                    lo[k] = lo[k].min(e[k]);
+                    hi[k] = hi[k].max(e[k]);
+                }
+            }
+            a["min"] = json!(lo);
+            a["max"] = json!(hi);
+        }
+        self.accessors.push(a);
+        self.accessors.len() - 1
+    }
+
+    /// Adds a u32 index accessor.
+    pub fn indices(&mut self, idx: &[u32]) -> usize {
+        let bytes: Vec<u8> = idx.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let view = self.view(&bytes, Some(ELEMENT_ARRAY_BUFFER));
+        self.accessors.push(json!({"bufferView": view, "componentType": UNSIGNED_INT, "count": idx.len(), "type": "SCALAR"}));
+        self.accessors.len() - 1
+    }
+
+    /// Writes the GLB: `doc` gets the accessors, views and the buffer.
+    pub fn finish(mut self, mut doc: Value, w: &mut dyn std::io::Write) -> std::io::Result<()> {
+        while self.bin.len() % 4 != 0 {
+            self.bin.push(0);
+        }
+        doc["accessors"] = Value::Array(self.accessors);
+        doc["bufferViews"] = Value::Array(self.views);
+        doc["buffers"] = json!([{"byteLength": self.bin.len()}]);
+        let mut js = serde_json::to_vec(&doc).map_err(std::io::Error::other)?;
+        while js.len() % 4 != 0 {
+            js.push(b' ');
+        }
+        let total = 12 + 8 + js.len() + 8 + self.bin.len();
+        w.write_all(b"glTF")?;
+        w.write_all(&2u32.to_le_bytes())?;
+        w.write_all(&(total as u32).to_le_bytes())?;
+        w.write_all(&(js.len() as u32).to_le_bytes())?;
+        w.write_all(b"JSON")?;
+        w.write_all(&js)?;
+        w.write_all(&(self.bin.len() as u32).to_le_bytes())?;
+        w.write_all(b"BIN\0")?;
+        w.write_all(&self.bin)
+    }
+}
+
+/// Splits a GLB into its JSON document and BIN chunk.
+pub fn parse(bytes: &[u8]) -> Result<(Value, Vec<u8>), String> {
+    let u32_at = |o: usize| bytes.get(o..o + 4).map(|s| u32::from_le_bytes([s[0], s[1], s[2], s[3]]));
+    if bytes.get(0..4) != Some(b"glTF") {
+        return Err("not a GLB file (no 'glTF' magic)".into());
+    }
+    if u32_at(4) != Some(2) {
+        return Err("GLB version is not 2".into());
+    }
+    let mut pos = 12;
+    let (mut doc, mut bin) = (None, Vec::new());
+    while pos + 8 <= bytes.len() {
+        let len = u32_at(pos).unwrap_or(0) as usize;
+        let kind = &bytes[pos + 4..pos + 8];
+        let data = bytes.get(pos + 8..pos + 8 + len).ok_or("GLB chunk runs past the end of the file (truncated?)")?;
+        match kind {
+            b"JSON" => doc = Some(serde_json::from_slice::<Value>(data).map_err(|e| format!("GLB JSON: {e}"))?),
+            b"BIN\0" => bin = data.to_vec(),
+            _ => {}
+        }
+        pos += 8 + len;
+    }
+    Ok((doc.ok_or("GLB has no JSON chunk")?, bin))
+}
+
+/// Re-emits a GLB with its JSON transformed by `f` (the BIN chunk is kept byte for byte).
+pub fn rewrite_json(bytes: &[u8], f: impl FnOnce(&mut Value)) -> Result<Vec<u8>, String> {
+    let (mut doc, bin) = parse(bytes)?;
+    f(&mut doc);
+    let mut js = serde_json::to_vec(&doc).map_err(|e| e.to_string())?;
+    while js.len() % 4 != 0 {
+        js.push(b' ');
+    }
+    let mut out = Vec::with_capacity(bytes.len());
+    let total = 12 + 8 + js.len() + if bin.is_empty() { 0 } else { 8 + bin.len() };
+    out.extend_from_slice(b"glTF");
+    out.extend_from_slice(&2u32.to_le_bytes());
+    out.extend_from_slice(&(total as u32).to_le_bytes());
+    out.extend_from_slice(&(js.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"JSON");
+    out.extend_from_slice(&js);
+    if !bin.is_empty() {
+        out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
+        out.extend_from_slice(b"BIN\0");
+        out.extend_from_slice(&bin);
+    }
+    Ok(out)
+}
+
+/// Replaces the attributes of every `KHR_gaussian_splatting` primitive by its POSITION alone, so
+/// that readers which reject colon attribute names (the `gltf` crate) still read the rest.
+pub fn strip_splat_attributes(doc: &mut Value) {
+    for m in doc["meshes"].as_array_mut().into_iter().flatten() {
+        for p in m["primitives"].as_array_mut().into_iter().flatten() {
+            if p["extensions"].get("KHR_gaussian_splatting").is_some() {
+                let pos = p["attributes"]["POSITION"].clone();
+                p["attributes"] = serde_json::json!({"POSITION": pos});
+            }
+        }
+    }
+}

@@ -1,0 +1,82 @@
+//! glTF export with KHR_gaussian_splatting, read back by gtex's own reader.
+
+mod common;
+use common::*;
+use gtex::io;
+
+#[test]
+fn float_glb_round_trip_is_bit_exact_on_every_capture() {
+    let dir = tempfile::tempdir().unwrap();
+    for &(name, count, degree) in CAPTURES {
+        let (s, _) = io::read_splats(&splat_file(name)).unwrap();
+        let p = dir.path().join(format!("{name}.glb"));
+        io::write_splats(&p, &s).unwrap();
+        let (back, r) = io::read_splats(&p).unwrap();
+        assert_eq!(r.format, Some(io::Format::Glb));
+        assert_eq!((back.len(), back.sh.degree), (count, degree), "{name}");
+        assert_eq!(back.positions, s.positions, "{name}");
+        assert_eq!(back.rotations, s.rotations, "{name}");
+        assert!(back.sh == s.sh, "{name}: SH differ");
+        for i in 0..s.len() {
+            assert_eq!(back.scales[i].as_vec3(), s.scales[i].as_vec3(), "{name} {i}");
+            assert_eq!(back.opacities[i] as f32, s.opacities[i] as f32, "{name} {i}");
+        }
+    }
+}
+
+#[test]
+fn glb_structure_follows_the_extension() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("lawn.glb");
+    let res = gtex().arg("convert").arg(splat_file("lod4_tile_0.ply")).arg(&p).arg("-q").status().unwrap();
+    assert!(res.success());
+    let bytes = std::fs::read(&p).unwrap();
+    let (doc, bin) = gtex::export::glb::parse(&bytes).unwrap();
+    assert_eq!(doc["extensionsUsed"][0], "KHR_gaussian_splatting");
+    assert!(doc.get("extensionsRequired").is_none());
+    let prim = &doc["meshes"][0]["primitives"][0];
+    assert_eq!(prim["mode"], 0);
+    assert_eq!(prim["extensions"]["KHR_gaussian_splatting"]["kernel"], "ellipse");
+    assert_eq!(prim["extensions"]["KHR_gaussian_splatting"]["colorSpace"], "srgb_rec709_display");
+    let a = &prim["attributes"];
+    for k in ["POSITION", "COLOR_0", "KHR_gaussian_splatting:ROTATION", "KHR_gaussian_splatting:SCALE", "KHR_gaussian_splatting:OPACITY"] {
+        assert!(a[k].is_u64(), "missing {k}");
+    }
+    for l in 0..=3 {
+        for m in 0..(2 * l + 1) {
+            assert!(a[format!("KHR_gaussian_splatting:SH_DEGREE_{l}_COEF_{m}")].is_u64(), "degree {l} coef {m}");
+        }
+    }
+    let pos = &doc["accessors"][a["POSITION"].as_u64().unwrap() as usize];
+    assert!(pos["min"].is_array() && pos["max"].is_array());
+    assert_eq!(pos["count"], 489);
+    assert_eq!(bin.len() % 4, 0);
+    // Truncated GLBs are refused with one line.
+    let cut = dir.path().join("cut.glb");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let e = io::read(&cut).unwrap_err().to_string();
+    assert!(e.contains("cut.glb") && !e.contains('\n'), "{e}");
+}
+
+#[test]
+fn bake_to_glb_carries_the_base_mesh() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("box.glb");
+    let res = gtex()
+        .arg("bake")
+        .arg("--texture")
+        .arg(splat_file("lod5_tile_0.ply"))
+        .arg("--mesh")
+        .arg(data().join("meshes/BoxTextured.glb"))
+        .arg("-o")
+        .arg(&out)
+        .args(["--texel-size", "0.1", "--json"])
+        .output()
+        .unwrap();
+    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&res.stdout).unwrap();
+    let (s, _) = io::read_splats(&out).unwrap();
+    assert_eq!(s.len() as u64, v["gaussians"].as_u64().unwrap());
+    let (m, _) = gtex::mesh::load::load(&out).unwrap();
+    assert_eq!(m.triangles.len(), 12, "the base mesh is in the GLB beside the splats");
+}
