@@ -12,6 +12,9 @@ fn inputs(dir: &Path) -> Vec<PathBuf> {
     let tex = dir.join("sample.gtex.exr");
     io::write_texture(&tex, &gtex::samples::grass_texture(3, 32), Default::default()).unwrap();
     v.push(tex);
+    let glb = dir.join("sample.glb");
+    io::write_splats(&glb, &io::read_splats(&splat_file("lod4_tile_0.ply")).unwrap().0).unwrap();
+    v.push(glb);
     v
 }
 
