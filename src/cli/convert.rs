@@ -9,7 +9,7 @@ use std::path::PathBuf;
 pub struct Args {
     /// Input: .ply, .compressed.ply, .spz or .gtex.exr.
     input: PathBuf,
-    /// Output, by extension: .ply (INRIA 3DGS PLY), .spz (SPZ v3, lossy 8-bit), .gtex.exr (textures only).
+    /// Output, by extension: .ply (INRIA 3DGS PLY), .spz (SPZ v3, lossy 8-bit), .glb (KHR_gaussian_splatting, float), .gtex.exr (textures only).
     output: PathBuf,
     /// SPZ version to write (2, 3 or 4).
     #[arg(long, default_value_t = 3)]

@@ -18,13 +18,16 @@ use std::time::Duration;
 #[command(
     name = "gtex",
     version,
-    about = "Multi-layer 3D Gaussian textures: read real splat captures, inspect and convert them",
+    about = "Multi-layer 3D Gaussian textures: texturize splat captures, synthesize, bake onto meshes, render, export glTF",
     long_about = "gtex turns 3D Gaussian Splatting captures of surface materials into multi-layer Gaussian \
 textures (Chen et al., \"3D Gaussian Texture for Real-time Mesoscale Appearance Synthesis and Rendering\").\n\n\
 Reads: INRIA 3DGS PLY (binary/ASCII, any property order), PlayCanvas compressed PLY, Niantic SPZ v2-v4, \
-gtex textures (.gtex.exr). Writes: INRIA PLY, SPZ, .gtex.exr.",
+glTF binary with KHR_gaussian_splatting, gtex textures (.gtex.exr); meshes from OBJ, PLY, glTF/GLB. \
+Writes: INRIA PLY, SPZ, GLB (KHR_gaussian_splatting), .gtex.exr.",
     after_help = "Examples:\n  gtex info ../shared/data/splats/biker.spz\n  gtex info lawn.ply --json\n  \
-gtex convert guitar.compressed.ply guitar.ply\n  gtex demo"
+gtex convert guitar.compressed.ply guitar.glb\n  gtex texturize lawn.ply -o lawn.gtex.exr\n  \
+gtex synth lawn.gtex.exr -o big.gtex.exr --size 1024\n  gtex bake --texture lawn.gtex.exr --mesh spot.obj -o spot.glb\n  \
+gtex render spot.glb -o spot.png --camera orbit:30,20 --up y\n  gtex demo"
 )]
 struct Cli {
     /// No progress or warnings on stderr (errors are still printed).
@@ -39,7 +42,7 @@ enum Command {
     /// Describe a capture or texture: kind, count, SH degree, bounds, opacity and scale ranges.
     #[command(after_help = "Examples:\n  gtex info capture.ply\n  gtex info texture.gtex.exr --json")]
     Info(info::Args),
-    /// Convert between capture formats (by output extension: .ply, .spz, .gtex.exr).
+    /// Convert between capture formats (by output extension: .ply, .spz, .glb, .gtex.exr).
     #[command(after_help = "Examples:\n  gtex convert biker.spz biker.ply\n  gtex convert guitar.compressed.ply guitar.ply --json\n  \
 gtex convert tex.gtex.exr patch.ply   (a texture becomes its flat patch of splats)")]
     Convert(convert::Args),
