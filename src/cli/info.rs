@@ -55,6 +55,7 @@ pub fn describe(path: &std::path::Path, asset: &Asset) -> serde_json::Value {
                 "scale_median": st.scale_median,
                 "has_normals": s.normals.is_some(),
                 "extra_columns": st.extra_columns,
+                "first_splat": first_splat(s),
                 "clamped_opacity": r.clamped_opacity,
                 "normalized_rotations": r.normalized_rotations,
                 "warnings": r.warnings,
@@ -92,6 +93,27 @@ pub fn describe(path: &std::path::Path, asset: &Asset) -> serde_json::Value {
             })
         }
     }
+}
+
+/// The first splat, for cross-checks by other readers: its parameters, its 3-D covariance
+/// (upper triangle xx, xy, xz, yy, yz, zz: R·diag(s²)·Rᵀ) and its DC colour as RGBA bytes.
+fn first_splat(s: &gtex::Splats) -> serde_json::Value {
+    if s.is_empty() {
+        return serde_json::Value::Null;
+    }
+    let r = glam::DMat3::from_quat(s.rotations[0].as_dquat());
+    let m = r * glam::DMat3::from_diagonal(s.scales[0]);
+    let c = m * m.transpose();
+    let dc = s.sh.of(0)[0];
+    let byte = |v: f32| (v.clamp(0.0, 1.0) * 255.0).round();
+    json!({
+        "position": s.positions[0].to_array(),
+        "scale": s.scales[0].to_array(),
+        "rotation_xyzw": s.rotations[0].to_array(),
+        "opacity": s.opacities[0],
+        "covariance": [c.x_axis.x, c.y_axis.x, c.z_axis.x, c.y_axis.y, c.z_axis.y, c.z_axis.z],
+        "color_rgba8": [byte(gtex::convention::dc_to_color(dc[0])), byte(gtex::convention::dc_to_color(dc[1])), byte(gtex::convention::dc_to_color(dc[2])), byte(s.opacities[0] as f32)],
+    })
 }
 
 fn print_text(v: &serde_json::Value) {
