@@ -80,3 +80,60 @@ fn bake_to_glb_carries_the_base_mesh() {
     let (m, _) = gtex::mesh::load::load(&out).unwrap();
     assert_eq!(m.triangles.len(), 12, "the base mesh is in the GLB beside the splats");
 }
+
+#[test]
+fn renders_of_the_glb_and_its_source_agree() {
+    // The float path is bit-exact, so the same camera gives the same image (PSNR reported as 100).
+    let dir = tempfile::tempdir().unwrap();
+    for name in ["lawn_patch_tiny_5cm.ply", "guitar.compressed.ply"] {
+        let glb = dir.path().join("x.glb");
+        assert!(gtex().arg("convert").arg(splat_file(name)).arg(&glb).arg("-q").status().unwrap().success());
+        let (cam, a, b) = (dir.path().join("cam.json"), dir.path().join("a.png"), dir.path().join("b.png"));
+        let out = gtex()
+            .arg("render")
+            .arg(splat_file(name))
+            .arg("-o")
+            .arg(&a)
+            .args(["--width", "96", "--camera", "orbit:40,30", "--print-camera"])
+            .output()
+            .unwrap();
+        std::fs::write(&cam, &out.stdout).unwrap();
+        assert!(gtex().arg("render").arg(&glb).arg("-o").arg(&b).arg("--camera-json").arg(&cam).arg("-q").status().unwrap().success());
+        let s: serde_json::Value =
+            serde_json::from_slice(&gtex().arg("compare").arg(&a).arg(&b).arg("--json").output().unwrap().stdout).unwrap();
+        assert!(s["psnr"].as_f64().unwrap() >= 50.0, "{name}: {s}");
+    }
+}
+
+#[test]
+fn sh_degree_and_axes_options() {
+    let dir = tempfile::tempdir().unwrap();
+    let (g0, gz) = (dir.path().join("d0.glb"), dir.path().join("z.glb"));
+    assert!(gtex().arg("convert").arg(splat_file("lod5_tile_0.ply")).arg(&g0).args(["--sh-degree", "0", "-q"]).status().unwrap().success());
+    let (s0, _) = io::read_splats(&g0).unwrap();
+    assert_eq!(s0.sh.degree, 0);
+    assert!(gtex()
+        .arg("convert")
+        .arg(splat_file("lod5_tile_0.ply"))
+        .arg(&gz)
+        .args(["--axes", "rdf-to-gltf", "-q"])
+        .status()
+        .unwrap()
+        .success());
+    let (orig, _) = io::read_splats(&splat_file("lod5_tile_0.ply")).unwrap();
+    let (z, _) = io::read_splats(&gz).unwrap();
+    // 180° about Z: (x, y, z) → (−x, −y, z).
+    for i in 0..orig.len() {
+        let (p, q) = (orig.positions[i], z.positions[i]);
+        assert!((q - glam::Vec3::new(-p.x, -p.y, p.z)).abs().max_element() < 1e-5);
+    }
+    let res = gtex()
+        .arg("convert")
+        .arg(splat_file("lod5_tile_0.ply"))
+        .arg(dir.path().join("bad.glb"))
+        .args(["--sh-degree", "7"])
+        .output()
+        .unwrap();
+    assert_eq!(res.status.code(), Some(1));
+    assert!(!dir.path().join("bad.glb").exists());
+}

@@ -20,6 +20,9 @@ pub enum Bench {
     /// Unwrap time for UV spheres of 1k–100k triangles, and bake throughput on spot.obj.
     #[command(after_help = "Example:\n  gtex bench unwrap --triangles 1000,10000,100000")]
     Unwrap(UnwrapArgs),
+    /// GLB export and import time for random splats (SH degree 3), bytes per splat.
+    #[command(after_help = "Example:\n  gtex bench export --splats 1000000")]
+    Export(ExportArgs),
     /// Texturize sweep: time, texture bytes and PSNR per --res × --layers, and a contact sheet.
     #[command(after_help = "Example:\n  gtex bench texturize --sheet out/sweep.png\n  \
 gtex bench texturize ../shared/data/splats/lawn_patch_A_15cm.ply --res 64,128 --layers 4,16 --json")]
@@ -58,6 +61,49 @@ pub struct SynthArgs {
     layers: usize,
     #[arg(long)]
     json: bool,
+}
+
+#[derive(clap::Args)]
+pub struct ExportArgs {
+    #[arg(long, default_value_t = 1_000_000)]
+    splats: usize,
+    #[arg(long)]
+    json: bool,
+}
+
+fn export_bench(_ctx: &Ctx, a: ExportArgs) -> anyhow::Result<()> {
+    let mut s = gtex::samples::random_splats(3, a.splats, 1.0);
+    // Degree 3, as real captures have.
+    let mut sh = gtex::Sh::zeros(3, s.len());
+    for i in 0..s.len() {
+        sh.coeffs[i * 16] = s.sh.coeffs[i];
+        for k in 1..16 {
+            sh.coeffs[i * 16 + k] = [0.01 * k as f32; 3];
+        }
+    }
+    s.sh = sh;
+    let mut buf = Vec::new();
+    let opt = gtex::export::gltf::ExportOptions { sh_degree: Some(3), ..Default::default() };
+    let t0 = Instant::now();
+    gtex::export::gltf::write_glb(&s, None, &opt, &mut buf)?;
+    let w = t0.elapsed().as_secs_f64();
+    let t1 = Instant::now();
+    let back = gtex::export::gltf::read_glb(&buf).map_err(Error::Usage)?;
+    let r = t1.elapsed().as_secs_f64();
+    let per = buf.len() as f64 / s.len() as f64;
+    if a.json {
+        print_json(&json!({"splats": s.len(), "export_s": w, "import_s": r, "bytes": buf.len(), "bytes_per_splat": per}));
+    } else {
+        println!(
+            "GLB (float, SH degree 3), {} splats: export {:.2} s, import {:.2} s, {:.0} bytes/splat ({} read back)",
+            s.len(),
+            w,
+            r,
+            per,
+            back.len()
+        );
+    }
+    Ok(())
 }
 
 #[derive(clap::Args)]
@@ -168,6 +214,7 @@ pub fn run(ctx: &Ctx, b: Bench) -> anyhow::Result<()> {
         Bench::Texturize(a) => texturize_bench(ctx, a),
         Bench::Synth(a) => synth_bench(ctx, a),
         Bench::Unwrap(a) => unwrap_bench(ctx, a),
+        Bench::Export(a) => export_bench(ctx, a),
     }
 }
 

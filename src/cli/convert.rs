@@ -14,6 +14,12 @@ pub struct Args {
     /// SPZ version to write (2, 3 or 4).
     #[arg(long, default_value_t = 3)]
     spz_version: u32,
+    /// GLB: SH degree to write, auto (drop bands holding < 1e-4 of the energy) or 0..3.
+    #[arg(long, default_value = "3")]
+    sh_degree: String,
+    /// GLB: frame conversion (as-is, or rdf-to-gltf for right-down-forward captures → glTF's +Y up).
+    #[arg(long, value_enum, default_value_t = gtex::export::gltf::Axes::AsIs)]
+    axes: gtex::export::gltf::Axes,
     /// Write textures with half-float samples (lossy, ~half the size).
     #[arg(long)]
     half: bool,
@@ -49,6 +55,24 @@ pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
         if out_name.ends_with(".spz") {
             let bytes = io::spz::encode(&splats, a.spz_version).map_err(|m| Error::invalid(&a.output, m))?;
             io::write_atomic(&a.output, |f| std::io::Write::write_all(f, &bytes).map_err(|e| Error::io(&a.output, e)))?;
+        } else if out_name.ends_with(".glb") {
+            splats.check().map_err(|m| Error::invalid(&a.output, m))?;
+            let sh_degree = match a.sh_degree.as_str() {
+                "auto" => None,
+                d => Some(
+                    d.parse::<u8>().ok().filter(|&d| d <= 3).ok_or_else(|| Error::Usage(format!("--sh-degree '{d}': use auto or 0..3")))?,
+                ),
+            };
+            let opt = gtex::export::gltf::ExportOptions { axes: a.axes, sh_degree };
+            let mut rep = None;
+            io::write_atomic(&a.output, |f| {
+                let mut w = std::io::BufWriter::new(f);
+                rep = Some(gtex::export::gltf::write_glb(&splats, None, &opt, &mut w).map_err(|e| Error::io(&a.output, e))?);
+                std::io::Write::flush(&mut w).map_err(|e| Error::io(&a.output, e))
+            })?;
+            if let Some(r) = rep.filter(|r| r.sh_degree < splats.sh.degree) {
+                ctx.warn(&format!("SH degree {} → {} dropped {:.2e} of the SH energy", splats.sh.degree, r.sh_degree, r.dropped_sh_energy));
+            }
         } else {
             io::write_splats(&a.output, &splats)?;
         }
