@@ -103,6 +103,38 @@ pub fn grass_texture(seed: u32, res: usize) -> GaussianTexture {
     t
 }
 
+/// A torus (major radius 1, minor radius `r`) with a seamless-per-chart UV map: u around the
+/// ring (tiled `tiles`× so texels stay roughly square), v around the tube. Y up.
+pub fn torus(r: f64, rings: usize, sides: usize) -> crate::mesh::Mesh {
+    use glam::{DVec2, DVec3};
+    let mut m = crate::mesh::Mesh::default();
+    let tiles = (1.0 / r).round().max(1.0);
+    for a in 0..=rings {
+        for b in 0..=sides {
+            let (u, v) = (a as f64 / rings as f64, b as f64 / sides as f64);
+            let (th, ph) = (u * std::f64::consts::TAU, v * std::f64::consts::TAU);
+            if a < rings && b < sides {
+                let c = 1.0 + r * ph.cos();
+                m.positions.push(DVec3::new(c * th.cos(), r * ph.sin(), c * th.sin()));
+            }
+            m.uvs.push(DVec2::new(u * tiles, v));
+        }
+    }
+    let pid = |a: usize, b: usize| ((a % rings) * sides + b % sides) as u32;
+    let tid = |a: usize, b: usize| (a * (sides + 1) + b) as u32;
+    let mut uvt = Vec::with_capacity(2 * rings * sides);
+    for a in 0..rings {
+        for b in 0..sides {
+            m.triangles.push([pid(a, b), pid(a, b + 1), pid(a + 1, b)]);
+            uvt.push([tid(a, b), tid(a, b + 1), tid(a + 1, b)]);
+            m.triangles.push([pid(a + 1, b), pid(a, b + 1), pid(a + 1, b + 1)]);
+            uvt.push([tid(a + 1, b), tid(a, b + 1), tid(a + 1, b + 1)]);
+        }
+    }
+    m.uv_triangles = Some(uvt);
+    m
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -116,5 +148,11 @@ mod tests {
         let t = grass_texture(7, 32);
         assert!(t.validate().unwrap().is_empty());
         assert_eq!(t, grass_texture(7, 32));
+        let m = torus(0.35, 48, 24);
+        assert_eq!((m.positions.len(), m.triangles.len()), (48 * 24, 2 * 48 * 24));
+        let mut rep = crate::mesh::CleanReport::default();
+        let mut c = m.clone();
+        c.clean(&mut rep);
+        assert_eq!((rep.non_manifold_edges, rep.boundary_edges, rep.zero_area_triangles_dropped), (0, 0, 0));
     }
 }

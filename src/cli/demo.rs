@@ -73,5 +73,37 @@ pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
         }
     }
     println!("wrote {} and {}", a.out.join("grass_patch_top.png").display(), a.out.join("grass_texture_top.png").display());
+
+    // Synthesize and bake the texture onto a generated torus, export glTF, render previews.
+    let ring = gtex::samples::torus(0.35, 96, 48);
+    let opt = gtex::bake::BakeOptions { texel_size: Some(0.01), ..Default::default() };
+    let (splats, brep) = gtex::bake::bake(&ring, &tex, &opt).map_err(gtex::Error::Usage)?;
+    let glb = a.out.join("grass_torus.glb");
+    io::write_atomic(&glb, |f| {
+        let mut w = std::io::BufWriter::new(f);
+        gtex::export::gltf::write_glb(&splats, Some(&ring), &Default::default(), &mut w)
+            .map(|_| ())
+            .and_then(|_| std::io::Write::flush(&mut w))
+            .map_err(|e| gtex::Error::io(&glb, e))
+    })?;
+    println!("── bake onto a torus");
+    println!(
+        "wrote {} ({} Gaussians on {} triangles, {} texels × {} layers synthesized, {:.2} s)",
+        glb.display(),
+        brep.gaussians,
+        brep.triangles,
+        brep.texels_covered,
+        brep.layers,
+        brep.seconds
+    );
+    let (back, _) = io::read_splats(&glb)?;
+    let fr = gtex::frame::fit(&back, Up::Axis(glam::Vec3::Y));
+    let b = gtex::render::camera::local_bounds(&fr, &back.positions);
+    for (name, az, el) in [("grass_torus_side.png", 30.0, 20.0), ("grass_torus_top.png", 0.0, 70.0)] {
+        let cam = gtex::render::camera::orbit(&fr, &b, az, el, None, 384, 384);
+        let frame = gtex::render::render(&back, &cam, &Default::default());
+        save(&frame, &a.out.join(name), BitDepth::Eight, Default::default())?;
+        println!("wrote {}", a.out.join(name).display());
+    }
     Ok(())
 }
