@@ -137,3 +137,43 @@ fn sh_degree_and_axes_options() {
     assert_eq!(res.status.code(), Some(1));
     assert!(!dir.path().join("bad.glb").exists());
 }
+
+#[test]
+fn bake_glb_carries_the_unbaked_texture_in_gtex_gaussian_texture() {
+    let dir = tempfile::tempdir().unwrap();
+    let (s, _) = io::read_splats(&splat_file("lod4_tile_0.ply")).unwrap();
+    let (tex, _, _) = gtex::texturize::texturize(&s, &Default::default()).unwrap();
+    let texp = dir.path().join("sun.gtex.exr");
+    io::write_texture(&texp, &tex, Default::default()).unwrap();
+    let out = dir.path().join("box.glb");
+    let res = gtex()
+        .arg("bake")
+        .arg("--texture")
+        .arg(&texp)
+        .arg("--mesh")
+        .arg(data().join("meshes/BoxTextured.glb"))
+        .arg("-o")
+        .arg(&out)
+        .args(["--texel-size", "0.1", "--seed", "9", "--method", "autocov", "--json"])
+        .output()
+        .unwrap();
+    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&res.stdout).unwrap();
+    let bytes = std::fs::read(&out).unwrap();
+    let (doc, _) = gtex::export::glb::parse(&bytes).unwrap();
+    let used: Vec<&str> = doc["extensionsUsed"].as_array().unwrap().iter().filter_map(|x| x.as_str()).collect();
+    assert!(used.contains(&"GTEX_gaussian_texture") && doc.get("extensionsRequired").is_none());
+    let (back, params, res_uv, texel) = gtex::export::gltf::read_texture_extension(&bytes).unwrap().unwrap();
+    assert!(back.offsets == tex.offsets && back.scales == tex.scales && back.rotations == tex.rotations && back.opacities == tex.opacities);
+    assert!(back.appearance == tex.appearance);
+    assert_eq!((params.method, params.seed), (gtex::synth::Method::Autocov, 9));
+    assert_eq!(res_uv as u64, v["resolution"].as_u64().unwrap());
+    assert!((texel - 0.1).abs() < 1e-12);
+    // Re-synthesizing from the extension reproduces the bake exactly.
+    let (m, _) = gtex::mesh::load::load(&out).unwrap();
+    let (again, _) =
+        gtex::bake::bake(&m, &back, &gtex::bake::BakeOptions { texel_size: Some(texel), synth: params, ..Default::default() }).unwrap();
+    let (baked, _) = io::read_splats(&out).unwrap();
+    assert_eq!(again.len(), baked.len());
+    assert_eq!(again.positions, baked.positions);
+}

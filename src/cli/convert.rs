@@ -63,7 +63,7 @@ pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
                     d.parse::<u8>().ok().filter(|&d| d <= 3).ok_or_else(|| Error::Usage(format!("--sh-degree '{d}': use auto or 0..3")))?,
                 ),
             };
-            let opt = gtex::export::gltf::ExportOptions { axes: a.axes, sh_degree };
+            let opt = gtex::export::gltf::ExportOptions { axes: a.axes, sh_degree, texture: None };
             let mut rep = None;
             io::write_atomic(&a.output, |f| {
                 let mut w = std::io::BufWriter::new(f);

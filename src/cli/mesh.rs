@@ -157,7 +157,16 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> anyhow::Result<()> {
         splats.check().map_err(|m| Error::invalid(&a.output, m))?;
         io::write_atomic(&a.output, |f| {
             let mut w = std::io::BufWriter::new(f);
-            gtex::export::gltf::write_glb(&splats, Some(&m), &Default::default(), &mut w)
+            // The unbaked texture travels along (GTEX_gaussian_texture), so an engine can
+            // synthesize at run time; the base mesh's TEXCOORD_0 is the atlas the bake used.
+            let ext = gtex::export::gltf::TextureExtension {
+                texture: &tex,
+                synthesis: opt.synth.clone(),
+                resolution: rep.resolution,
+                texel_size: rep.texel_size,
+            };
+            let eo = gtex::export::gltf::ExportOptions { texture: Some(ext), ..Default::default() };
+            gtex::export::gltf::write_glb(&splats, Some(&m), &eo, &mut w)
                 .and_then(|_| std::io::Write::flush(&mut w).map(|_| ()))
                 .map(|_| ())
                 .map_err(|e| Error::io(&a.output, e))

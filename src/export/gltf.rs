@@ -43,10 +43,27 @@ impl Axes {
 
 /// Export settings.
 #[derive(Clone, Debug, Default)]
-pub struct ExportOptions {
+pub struct ExportOptions<'a> {
     pub axes: Axes,
     /// SH degree to write: `None` = automatic (drop bands with negligible energy).
     pub sh_degree: Option<u8>,
+    /// The unbaked texture behind a bake, written as the `GTEX_gaussian_texture` extension.
+    pub texture: Option<TextureExtension<'a>>,
+}
+
+/// Name of gtex's own extension (see docs/GTEX_gaussian_texture.md).
+pub const GTEX_EXT: &str = "GTEX_gaussian_texture";
+
+/// What `GTEX_gaussian_texture` carries: the exemplar, how to synthesize from it, and at what
+/// density the base mesh's UVs (its TEXCOORD_0, the atlas the bake used) read it.
+#[derive(Clone, Debug)]
+pub struct TextureExtension<'a> {
+    pub texture: &'a crate::texture::GaussianTexture,
+    pub synthesis: crate::synth::SynthParams,
+    /// Texels per UV unit of the synthesized texture.
+    pub resolution: usize,
+    /// World size of one texel.
+    pub texel_size: f64,
 }
 
 /// What the export wrote.
@@ -156,7 +173,7 @@ pub fn write_glb(splats: &Splats, mesh: Option<&Mesh>, opt: &ExportOptions, w: &
         nodes.push(json!({"name": "base mesh", "mesh": 1}));
         triangles = m.triangles.len();
     }
-    let doc = json!({
+    let mut doc = json!({
         "asset": {"version": "2.0", "generator": concat!("gtex ", env!("CARGO_PKG_VERSION"))},
         "extensionsUsed": [EXT],
         "scene": 0,
@@ -164,6 +181,10 @@ pub fn write_glb(splats: &Splats, mesh: Option<&Mesh>, opt: &ExportOptions, w: &
         "nodes": nodes,
         "meshes": meshes,
     });
+    if let (Some(t), true) = (&opt.texture, mesh.is_some()) {
+        doc["extensions"] = json!({GTEX_EXT: texture_extension(t, &mut b)});
+        doc["extensionsUsed"] = json!([EXT, GTEX_EXT]);
+    }
     let mut out = Vec::new();
     b.finish(doc, &mut out)?;
     w.write_all(&out)?;
@@ -174,6 +195,114 @@ pub fn write_glb(splats: &Splats, mesh: Option<&Mesh>, opt: &ExportOptions, w: &
         triangles,
         bytes: out.len(),
     })
+}
+
+/// The `GTEX_gaussian_texture` object: exemplar texel data as accessors (layer-major, row-major
+/// within a layer, texture units), synthesis parameters, density, and the base mesh (node 1,
+/// TEXCOORD_0).
+fn texture_extension(t: &TextureExtension, b: &mut Builder) -> Value {
+    use crate::texture::Appearance;
+    let tex = t.texture;
+    let flat3 = |v: &[Vec3]| v.iter().flat_map(|x| x.to_array()).collect::<Vec<f32>>();
+    let offsets = b.floats(&flat3(&tex.offsets), 3, "VEC3", false);
+    let scales = b.floats(&flat3(&tex.scales), 3, "VEC3", false);
+    let rot: Vec<f32> = tex.rotations.iter().flat_map(|q| q.to_array()).collect();
+    let rotations = b.floats(&rot, 4, "VEC4", false);
+    let opacities = b.floats(&tex.opacities, 1, "SCALAR", false);
+    let appearance = match &tex.appearance {
+        Appearance::Sh(sh) => {
+            let per = sh.per_splat();
+            let coeffs: Vec<usize> = (0..per)
+                .map(|k| {
+                    let v: Vec<f32> = (0..tex.texel_count()).flat_map(|i| sh.coeffs[i * per + k]).collect();
+                    b.floats(&v, 3, "VEC3", false)
+                })
+                .collect();
+            json!({"kind": "sh", "shDegree": sh.degree, "shCoefficients": coeffs})
+        }
+        Appearance::Latent(m) => {
+            let f: Vec<f32> = m.features.iter().flatten().copied().collect();
+            let feats = b.floats(&f, 1, "SCALAR", false);
+            let dec: Vec<Value> = m.decoder.layers.iter().map(|d| json!({"rows": d.rows, "cols": d.cols, "weights": d.weights})).collect();
+            json!({"kind": "latent", "latentDim": crate::texture::LATENT_DIM, "latents": feats, "decoder": dec,
+                "lightShDegree": m.light.degree, "light": m.light.coeffs.iter().flatten().collect::<Vec<_>>()})
+        }
+    };
+    let p = &t.synthesis;
+    json!({
+        "exemplar": {
+            "layers": tex.layers, "height": tex.height, "width": tex.width, "thickness": tex.thickness,
+            "offsets": offsets, "scales": scales, "rotations": rotations, "opacities": opacities,
+            "appearance": appearance,
+        },
+        "synthesis": {
+            "method": p.method, "seed": p.seed, "patchSize": p.patch_size, "sharpness": p.sharpness,
+            "randomness": p.randomness, "opacityThreshold": p.opacity_threshold,
+        },
+        "resolution": t.resolution,
+        "texelSize": t.texel_size,
+        "node": 1,
+        "texCoord": 0,
+    })
+}
+
+/// Reads `GTEX_gaussian_texture` back: the exemplar and the synthesis parameters, if present.
+pub fn read_texture_extension(
+    bytes: &[u8],
+) -> Result<Option<(crate::texture::GaussianTexture, crate::synth::SynthParams, usize, f64)>, String> {
+    use crate::texture::{Appearance, GaussianTexture};
+    let (doc, bin) = glb::parse(bytes)?;
+    let Some(e) = doc["extensions"].get(GTEX_EXT) else { return Ok(None) };
+    let x = &e["exemplar"];
+    let dim = |k: &str| x[k].as_u64().map(|v| v as usize).filter(|&v| v > 0 && v <= 1 << 16).ok_or(format!("{GTEX_EXT}: bad '{k}'"));
+    let (layers, height, width) = (dim("layers")?, dim("height")?, dim("width")?);
+    let thickness = x["thickness"].as_f64().ok_or(format!("{GTEX_EXT}: bad 'thickness'"))? as f32;
+    let n = layers * height * width;
+    let get = |v: &Value, c: usize| -> Result<Vec<f32>, String> {
+        let d = accessor_f32(&doc, &bin, v, c)?;
+        if d.len() != n * c {
+            return Err(format!("{GTEX_EXT}: accessor has {} values, expected {}", d.len(), n * c));
+        }
+        Ok(d)
+    };
+    let a = &x["appearance"];
+    let degree = a["shDegree"].as_u64().unwrap_or(0).min(3) as u8;
+    let mut tex = GaussianTexture::empty(layers, height, width, thickness, degree);
+    let (o, s, r, op) = (get(&x["offsets"], 3)?, get(&x["scales"], 3)?, get(&x["rotations"], 4)?, get(&x["opacities"], 1)?);
+    for i in 0..n {
+        tex.offsets[i] = Vec3::new(o[3 * i], o[3 * i + 1], o[3 * i + 2]);
+        tex.scales[i] = Vec3::new(s[3 * i], s[3 * i + 1], s[3 * i + 2]);
+        tex.rotations[i] = Quat::from_xyzw(r[4 * i], r[4 * i + 1], r[4 * i + 2], r[4 * i + 3]);
+        tex.opacities[i] = op[i];
+    }
+    if a["kind"] != "sh" {
+        return Err(format!("{GTEX_EXT}: only SH appearance is read back so far"));
+    }
+    let per = sh_coeffs(degree);
+    let acc = a["shCoefficients"].as_array().ok_or(format!("{GTEX_EXT}: no shCoefficients"))?;
+    if acc.len() != per {
+        return Err(format!("{GTEX_EXT}: {} SH coefficient accessors for degree {degree}", acc.len()));
+    }
+    let mut coeffs = vec![[0.0f32; 3]; n * per];
+    for (k, v) in acc.iter().enumerate() {
+        let d = get(v, 3)?;
+        for i in 0..n {
+            coeffs[i * per + k] = [d[3 * i], d[3 * i + 1], d[3 * i + 2]];
+        }
+    }
+    tex.appearance = Appearance::Sh(Sh { degree, coeffs });
+    let sp = &e["synthesis"];
+    let method: crate::synth::Method = serde_json::from_value(sp["method"].clone()).map_err(|e| format!("{GTEX_EXT}: method: {e}"))?;
+    let f = |k: &str| sp[k].as_f64().map(|v| v as f32).ok_or(format!("{GTEX_EXT}: synthesis '{k}' missing"));
+    let params = crate::synth::SynthParams {
+        method,
+        seed: sp["seed"].as_u64().unwrap_or(0) as u32,
+        patch_size: f("patchSize")?,
+        sharpness: f("sharpness")?,
+        randomness: f("randomness")?,
+        opacity_threshold: f("opacityThreshold")?,
+    };
+    Ok(Some((tex, params, e["resolution"].as_u64().unwrap_or(0) as usize, e["texelSize"].as_f64().unwrap_or(0.0))))
 }
 
 /// Adds `m` as a triangle mesh (vertices split where a position carries several UVs).

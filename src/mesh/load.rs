@@ -161,6 +161,10 @@ fn load_gltf(path: &Path, report: &mut CleanReport) -> Result<Mesh> {
         }
         let Some(m) = node.mesh() else { continue };
         for prim in m.primitives() {
+            // Points and lines (splat primitives among them) are not surface.
+            if !matches!(prim.mode(), gltf::mesh::Mode::Triangles | gltf::mesh::Mode::TriangleStrip | gltf::mesh::Mode::TriangleFan) {
+                continue;
+            }
             let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
             let Some(positions) = reader.read_positions() else { continue };
             let base = mesh.positions.len() as u32;

@@ -47,7 +47,7 @@ use glam::{Quat, Vec3, Vec4};
 use rayon::prelude::*;
 
 /// Synthesis methods, from plain tiling to the paper's method.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Method {
     /// Plain tiling: the exemplar repeated.
