@@ -177,3 +177,21 @@ fn bake_glb_carries_the_unbaked_texture_in_gtex_gaussian_texture() {
     assert_eq!(again.len(), baked.len());
     assert_eq!(again.positions, baked.positions);
 }
+
+#[test]
+fn gltf_with_external_bin_round_trips() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("lawn.gltf");
+    let (s, _) = io::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
+    io::write_splats(&p, &s).unwrap();
+    assert!(dir.path().join("lawn.bin").exists());
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
+    assert_eq!(doc["buffers"][0]["uri"], "lawn.bin");
+    let (back, _) = io::read_splats(&p).unwrap();
+    assert_eq!(back.positions, s.positions);
+    assert!(back.sh == s.sh);
+    // A missing .bin is a one-line error naming it.
+    std::fs::remove_file(dir.path().join("lawn.bin")).unwrap();
+    let e = io::read(&p).unwrap_err().to_string();
+    assert!(e.contains("lawn.bin") && !e.contains('\n'), "{e}");
+}

@@ -88,6 +88,21 @@ impl Builder {
     }
 }
 
+impl Builder {
+    /// Writes JSON glTF to `json` with the buffer in a separate file named `bin_name` (written by
+    /// the caller from the returned bytes, beside the JSON).
+    pub fn finish_gltf(mut self, mut doc: Value, bin_name: &str, json: &mut dyn std::io::Write) -> std::io::Result<Vec<u8>> {
+        while self.bin.len() % 4 != 0 {
+            self.bin.push(0);
+        }
+        doc["accessors"] = Value::Array(self.accessors);
+        doc["bufferViews"] = Value::Array(self.views);
+        doc["buffers"] = json!([{"byteLength": self.bin.len(), "uri": bin_name}]);
+        json.write_all(&serde_json::to_vec_pretty(&doc).map_err(std::io::Error::other)?)?;
+        Ok(self.bin)
+    }
+}
+
 /// Splits a GLB into its JSON document and BIN chunk.
 pub fn parse(bytes: &[u8]) -> Result<(Value, Vec<u8>), String> {
     let u32_at = |o: usize| bytes.get(o..o + 4).map(|s| u32::from_le_bytes([s[0], s[1], s[2], s[3]]));

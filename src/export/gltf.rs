@@ -105,6 +105,30 @@ pub fn auto_sh_degree(sh: &Sh) -> u8 {
 
 /// Writes `splats` (and an optional base mesh) as GLB.
 pub fn write_glb(splats: &Splats, mesh: Option<&Mesh>, opt: &ExportOptions, w: &mut dyn std::io::Write) -> std::io::Result<ExportReport> {
+    let (b, doc, mut rep) = build(splats, mesh, opt);
+    let mut out = Vec::new();
+    b.finish(doc, &mut out)?;
+    w.write_all(&out)?;
+    rep.bytes = out.len();
+    Ok(rep)
+}
+
+/// Writes `splats` (and an optional base mesh) as JSON glTF to `json`, returning the bytes of the
+/// external buffer `bin_name` that the caller writes beside it.
+pub fn write_gltf(
+    splats: &Splats,
+    mesh: Option<&Mesh>,
+    opt: &ExportOptions,
+    bin_name: &str,
+    json: &mut dyn std::io::Write,
+) -> std::io::Result<(ExportReport, Vec<u8>)> {
+    let (b, doc, mut rep) = build(splats, mesh, opt);
+    let bin = b.finish_gltf(doc, bin_name, json)?;
+    rep.bytes = bin.len();
+    Ok((rep, bin))
+}
+
+fn build(splats: &Splats, mesh: Option<&Mesh>, opt: &ExportOptions) -> (Builder, Value, ExportReport) {
     let n = splats.len();
     let per_in = splats.sh.per_splat();
     let degree = opt.sh_degree.unwrap_or_else(|| auto_sh_degree(&splats.sh)).min(splats.sh.degree);
@@ -185,16 +209,14 @@ pub fn write_glb(splats: &Splats, mesh: Option<&Mesh>, opt: &ExportOptions, w: &
         doc["extensions"] = json!({GTEX_EXT: texture_extension(t, &mut b)});
         doc["extensionsUsed"] = json!([EXT, GTEX_EXT]);
     }
-    let mut out = Vec::new();
-    b.finish(doc, &mut out)?;
-    w.write_all(&out)?;
-    Ok(ExportReport {
+    let rep = ExportReport {
         splats: n,
         sh_degree: degree,
         dropped_sh_energy: if all_e > 0.0 { 1.0 - kept_e / all_e } else { 0.0 },
         triangles,
-        bytes: out.len(),
-    })
+        bytes: 0,
+    };
+    (b, doc, rep)
 }
 
 /// The `GTEX_gaussian_texture` object: exemplar texel data as accessors (layer-major, row-major
@@ -409,6 +431,25 @@ fn node_matrix(n: &Value) -> DMat4 {
 /// scale must be uniform to be applied to the Gaussians' scales).
 pub fn read_glb(bytes: &[u8]) -> Result<Splats, String> {
     let (doc, bin) = glb::parse(bytes)?;
+    read_doc(&doc, &bin)
+}
+
+/// Reads a JSON `.gltf` whose one buffer is an external file next to it (`uri`).
+pub fn read_gltf(path: &std::path::Path) -> Result<Splats, String> {
+    let text = std::fs::read(path).map_err(|e| e.to_string())?;
+    let doc: Value = serde_json::from_slice(&text).map_err(|e| format!("glTF JSON: {e}"))?;
+    let uri = doc["buffers"][0]["uri"].as_str().ok_or("the glTF has no external buffer (embedded data: URIs are not read)")?;
+    if uri.starts_with("data:") || uri.contains("..") || uri.contains('/') && uri.starts_with('/') {
+        return Err(format!("buffer uri '{uri}' is not a file beside the .gltf"));
+    }
+    let bin_path = path.parent().unwrap_or(std::path::Path::new(".")).join(uri);
+    let bin = std::fs::read(&bin_path).map_err(|e| format!("{}: {e}", bin_path.display()))?;
+    read_doc(&doc, &bin)
+}
+
+fn read_doc(doc: &Value, bin: &[u8]) -> Result<Splats, String> {
+    let doc = doc.clone();
+    let bin = bin.to_vec();
     let mut parts: Vec<(usize, DMat4)> = Vec::new();
     let nodes = doc["nodes"].as_array().cloned().unwrap_or_default();
     let scene = doc["scene"].as_u64().unwrap_or(0) as usize;

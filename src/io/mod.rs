@@ -148,7 +148,7 @@ pub fn detect(path: &Path, bytes: &[u8]) -> Result<Format> {
         "spz" => "not an SPZ file (neither gzip nor 'NGSP' magic)".to_string(),
         "exr" => "not an OpenEXR file (bad magic number)".to_string(),
         "glb" => "not a GLB file (no 'glTF' magic)".to_string(),
-        "gltf" => "JSON .gltf files are not read yet; convert it to .glb".to_string(),
+
         "" => "unknown file format (no extension, and the contents match no supported format)".to_string(),
         e => format!("unknown file format '.{e}' (supported: .ply, .compressed.ply, .spz, .gtex.exr)"),
     };
@@ -157,6 +157,13 @@ pub fn detect(path: &Path, bytes: &[u8]) -> Result<Format> {
 
 /// Reads any supported file.
 pub fn read(path: &Path) -> Result<Asset> {
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_lowercase();
+    if name.ends_with(".gltf") {
+        let mut s = crate::export::gltf::read_gltf(path).map_err(|m| Error::format(path, m))?;
+        let mut report = ReadReport { format: Some(Format::Glb), ..Default::default() };
+        report.finish(&mut s).at(path)?;
+        return Ok(Asset::Splats(s, report));
+    }
     let bytes = read_bytes(path)?;
     let format = detect(path, &bytes)?;
     let mut report = ReadReport { format: Some(format), ..Default::default() };
@@ -223,6 +230,17 @@ pub fn write_splats(path: &Path, splats: &Splats) -> Result<()> {
         return Err(Error::unsupported(path, "gtex writes splats as INRIA PLY (.ply); compressed PLY and SPZ are read-only"));
     }
     splats.check().map_err(|m| Error::invalid(path, m))?;
+    if name.ends_with(".gltf") {
+        // JSON + a .bin beside it: the buffer is written first, then the JSON that names it.
+        let opt = crate::export::gltf::ExportOptions { sh_degree: Some(splats.sh.degree), ..Default::default() };
+        let stem = path.file_stem().and_then(|n| n.to_str()).unwrap_or("splats");
+        let bin_name = format!("{stem}.bin");
+        let mut json = Vec::new();
+        let (_, bin) = crate::export::gltf::write_gltf(splats, None, &opt, &bin_name, &mut json).map_err(|e| Error::io(path, e))?;
+        let bin_path = path.with_file_name(&bin_name);
+        write_atomic(&bin_path, |f| f.write_all(&bin).map_err(|e| Error::io(&bin_path, e)))?;
+        return write_atomic(path, |f| f.write_all(&json).map_err(|e| Error::io(path, e)));
+    }
     if name.ends_with(".glb") {
         return write_atomic(path, |f| {
             let mut w = std::io::BufWriter::new(f);
@@ -232,7 +250,7 @@ pub fn write_splats(path: &Path, splats: &Splats) -> Result<()> {
         });
     }
     if !name.ends_with(".ply") {
-        return Err(Error::unsupported(path, "unknown output extension for splats (use .ply or .glb)"));
+        return Err(Error::unsupported(path, "unknown output extension for splats (use .ply, .glb or .gltf)"));
     }
     write_atomic(path, |f| {
         let mut w = std::io::BufWriter::new(f);
