@@ -195,3 +195,20 @@ fn gltf_with_external_bin_round_trips() {
     let e = io::read(&p).unwrap_err().to_string();
     assert!(e.contains("lawn.bin") && !e.contains('\n'), "{e}");
 }
+
+#[test]
+fn quantized_export_is_smaller_and_renders_close_to_float() {
+    let dir = tempfile::tempdir().unwrap();
+    let (f, q) = (dir.path().join("f.glb"), dir.path().join("q.glb"));
+    let src = splat_file("lawn_patch_tiny_5cm.ply");
+    assert!(gtex().arg("convert").arg(&src).arg(&f).arg("-q").status().unwrap().success());
+    assert!(gtex().arg("convert").arg(&src).arg(&q).args(["--quantize", "-q"]).status().unwrap().success());
+    assert!(std::fs::metadata(&q).unwrap().len() < std::fs::metadata(&f).unwrap().len());
+    let (cam, a, b) = (dir.path().join("cam.json"), dir.path().join("a.png"), dir.path().join("b.png"));
+    let out = gtex().arg("render").arg(&f).arg("-o").arg(&a).args(["--width", "128", "--print-camera"]).output().unwrap();
+    std::fs::write(&cam, &out.stdout).unwrap();
+    assert!(gtex().arg("render").arg(&q).arg("-o").arg(&b).arg("--camera-json").arg(&cam).arg("-q").status().unwrap().success());
+    let s: serde_json::Value =
+        serde_json::from_slice(&gtex().arg("compare").arg(&a).arg(&b).arg("--json").output().unwrap().stdout).unwrap();
+    assert!(s["psnr"].as_f64().unwrap() > 40.0, "{s}");
+}

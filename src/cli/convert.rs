@@ -20,6 +20,9 @@ pub struct Args {
     /// GLB: frame conversion (as-is, or rdf-to-gltf for right-down-forward captures → glTF's +Y up).
     #[arg(long, value_enum, default_value_t = gtex::export::gltf::Axes::AsIs)]
     axes: gtex::export::gltf::Axes,
+    /// GLB: rotation as normalized 16-bit integers and opacity as normalized 16-bit (lossy).
+    #[arg(long)]
+    quantize: bool,
     /// Write textures with half-float samples (lossy, ~half the size).
     #[arg(long)]
     half: bool,
@@ -63,7 +66,7 @@ pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
                     d.parse::<u8>().ok().filter(|&d| d <= 3).ok_or_else(|| Error::Usage(format!("--sh-degree '{d}': use auto or 0..3")))?,
                 ),
             };
-            let opt = gtex::export::gltf::ExportOptions { axes: a.axes, sh_degree, texture: None };
+            let opt = gtex::export::gltf::ExportOptions { axes: a.axes, sh_degree, texture: None, quantize: a.quantize };
             let mut rep = None;
             io::write_atomic(&a.output, |f| {
                 let mut w = std::io::BufWriter::new(f);

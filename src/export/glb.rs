@@ -55,6 +55,30 @@ impl Builder {
         self.accessors.len() - 1
     }
 
+    /// Adds a normalized integer accessor: `signed` → i16 (values in [−1, 1]), else u16 ([0, 1]).
+    pub fn normalized(&mut self, values: &[f32], n: usize, kind: &str, signed: bool) -> usize {
+        let bytes: Vec<u8> = if signed {
+            values.iter().flat_map(|v| ((v.clamp(-1.0, 1.0) * 32767.0).round() as i16).to_le_bytes()).collect()
+        } else {
+            values.iter().flat_map(|v| ((v.clamp(0.0, 1.0) * 65535.0).round() as u16).to_le_bytes()).collect()
+        };
+        // Vertex attributes must be 4-byte aligned per element: VEC4 i16 and SCALAR u16 need a stride.
+        let (elem, stride) = (2 * n, (2 * n).div_ceil(4) * 4);
+        let bytes = if stride == elem {
+            bytes
+        } else {
+            bytes.chunks_exact(elem).flat_map(|c| c.iter().copied().chain(std::iter::repeat_n(0, stride - elem))).collect()
+        };
+        let view = self.view(&bytes, Some(ARRAY_BUFFER));
+        if stride != elem {
+            self.views[view]["byteStride"] = json!(stride);
+        }
+        let ctype = if signed { 5122 } else { 5123 };
+        self.accessors
+            .push(json!({"bufferView": view, "componentType": ctype, "normalized": true, "count": values.len() / n, "type": kind}));
+        self.accessors.len() - 1
+    }
+
     /// Adds a u32 index accessor.
     pub fn indices(&mut self, idx: &[u32]) -> usize {
         let bytes: Vec<u8> = idx.iter().flat_map(|v| v.to_le_bytes()).collect();

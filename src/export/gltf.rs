@@ -49,6 +49,8 @@ pub struct ExportOptions<'a> {
     pub sh_degree: Option<u8>,
     /// The unbaked texture behind a bake, written as the `GTEX_gaussian_texture` extension.
     pub texture: Option<TextureExtension<'a>>,
+    /// Rotation as normalized i16 and opacity as normalized u16 instead of f32.
+    pub quantize: bool,
 }
 
 /// Name of gtex's own extension (see docs/GTEX_gaussian_texture.md).
@@ -175,9 +177,17 @@ fn build(splats: &Splats, mesh: Option<&Mesh>, opt: &ExportOptions) -> (Builder,
     let mut b = Builder::default();
     let mut attrs = serde_json::Map::new();
     attrs.insert("POSITION".into(), json!(b.floats(&pos, 3, "VEC3", true)));
-    attrs.insert(format!("{EXT}:ROTATION"), json!(b.floats(&quat, 4, "VEC4", false)));
+    if opt.quantize {
+        attrs.insert(format!("{EXT}:ROTATION"), json!(b.normalized(&quat, 4, "VEC4", true)));
+    } else {
+        attrs.insert(format!("{EXT}:ROTATION"), json!(b.floats(&quat, 4, "VEC4", false)));
+    }
     attrs.insert(format!("{EXT}:SCALE"), json!(b.floats(&scale, 3, "VEC3", false)));
-    attrs.insert(format!("{EXT}:OPACITY"), json!(b.floats(&opac, 1, "SCALAR", false)));
+    if opt.quantize {
+        attrs.insert(format!("{EXT}:OPACITY"), json!(b.normalized(&opac, 1, "SCALAR", false)));
+    } else {
+        attrs.insert(format!("{EXT}:OPACITY"), json!(b.floats(&opac, 1, "SCALAR", false)));
+    }
     for l in 0..=degree as usize {
         for m in 0..(2 * l + 1) {
             let k = l * l + m;
