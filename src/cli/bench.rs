@@ -91,9 +91,16 @@ fn export_bench(_ctx: &Ctx, a: ExportArgs) -> anyhow::Result<()> {
     let back = gtex::export::gltf::read_glb(&buf).map_err(Error::Usage)?;
     let r = t1.elapsed().as_secs_f64();
     let per = buf.len() as f64 / s.len() as f64;
+    let mut qbuf = Vec::new();
+    let qopt = gtex::export::gltf::ExportOptions { quantize: true, ..opt.clone() };
+    gtex::export::gltf::write_glb(&s, None, &qopt, &mut qbuf)?;
+    let qper = qbuf.len() as f64 / s.len() as f64;
     if a.json {
-        print_json(&json!({"splats": s.len(), "export_s": w, "import_s": r, "bytes": buf.len(), "bytes_per_splat": per}));
+        print_json(
+            &json!({"splats": s.len(), "export_s": w, "import_s": r, "bytes": buf.len(), "bytes_per_splat": per, "quantized_bytes_per_splat": qper}),
+        );
     } else {
+        println!("--quantize (rotation i16, opacity u16): {qper:.0} bytes/splat");
         println!(
             "GLB (float, SH degree 3), {} splats: export {:.2} s, import {:.2} s, {:.0} bytes/splat ({} read back)",
             s.len(),
