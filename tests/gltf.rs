@@ -212,3 +212,41 @@ fn quantized_export_is_smaller_and_renders_close_to_float() {
         serde_json::from_slice(&gtex().arg("compare").arg(&a).arg(&b).arg("--json").output().unwrap().stdout).unwrap();
     assert!(s["psnr"].as_f64().unwrap() > 40.0, "{s}");
 }
+
+#[test]
+fn a_bake_renders_the_same_from_glb_and_ply() {
+    let dir = tempfile::tempdir().unwrap();
+    let (ply, glb) = (dir.path().join("b.ply"), dir.path().join("b.glb"));
+    for out in [&ply, &glb] {
+        let st = gtex()
+            .arg("bake")
+            .arg("--texture")
+            .arg(splat_file("lawn_patch_tiny_5cm.ply"))
+            .arg("--mesh")
+            .arg(data().join("meshes/tube.obj"))
+            .arg("-o")
+            .arg(out)
+            .args(["--texel-size", "0.05", "-q"])
+            .status()
+            .unwrap();
+        assert!(st.success());
+    }
+    let (cam, a, b) = (dir.path().join("cam.json"), dir.path().join("a.png"), dir.path().join("b.png"));
+    let out = gtex()
+        .arg("render")
+        .arg(&ply)
+        .arg("-o")
+        .arg(&a)
+        .args(["--width", "96", "--camera", "orbit:20,30", "--print-camera"])
+        .output()
+        .unwrap();
+    std::fs::write(&cam, &out.stdout).unwrap();
+    assert!(gtex().arg("render").arg(&glb).arg("-o").arg(&b).arg("--camera-json").arg(&cam).arg("-q").status().unwrap().success());
+    let s: serde_json::Value =
+        serde_json::from_slice(&gtex().arg("compare").arg(&a).arg(&b).arg("--json").output().unwrap().stdout).unwrap();
+    assert!(s["psnr"].as_f64().unwrap() >= 50.0, "{s}");
+    // The base mesh carries normals and UVs.
+    let (doc, _) = gtex::export::glb::parse(&std::fs::read(&glb).unwrap()).unwrap();
+    let attrs = &doc["meshes"][1]["primitives"][0]["attributes"];
+    assert!(attrs["NORMAL"].is_u64() && attrs["TEXCOORD_0"].is_u64(), "{attrs}");
+}

@@ -354,8 +354,22 @@ fn base_mesh(m: &Mesh, b: &mut Builder) -> Value {
             idx.push(v);
         }
     }
+    // Smooth normals: area-weighted face normals summed per position (so UV seams stay smooth).
+    let mut acc = vec![DVec3::ZERO; m.positions.len()];
+    for (t, tri) in m.triangles.iter().enumerate() {
+        let c = m.cross(t);
+        for &v in tri {
+            acc[v as usize] += c;
+        }
+    }
+    let mut normals = vec![0.0f32; pos.len()];
+    for (&(p, _), &v) in &key {
+        let n = acc[p as usize].normalize_or(DVec3::Y).as_vec3();
+        normals[3 * v as usize..3 * v as usize + 3].copy_from_slice(&n.to_array());
+    }
     let mut attrs = serde_json::Map::new();
     attrs.insert("POSITION".into(), json!(b.floats(&pos, 3, "VEC3", true)));
+    attrs.insert("NORMAL".into(), json!(b.floats(&normals, 3, "VEC3", false)));
     if !uv.is_empty() {
         attrs.insert("TEXCOORD_0".into(), json!(b.floats(&uv, 2, "VEC2", false)));
     }
