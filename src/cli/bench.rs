@@ -292,13 +292,19 @@ fn synth_bench(_ctx: &Ctx, a: SynthArgs) -> anyhow::Result<()> {
             texturize::texturize(&s, &opt).map_err(|m| Error::invalid(&a.input, m))?.0
         }
     };
-    let mut rows = Vec::new();
-    for method in [Method::Repeat, Method::Full] {
-        let syn = Synthesizer::new(&ex, SynthParams { method, ..Default::default() }, a.size).map_err(Error::Usage)?;
-        let t0 = Instant::now();
-        let out = syn.synthesize();
-        let s = t0.elapsed().as_secs_f64();
-        rows.push((method, s, out.texel_count() as f64 / s));
+    // Best of two interleaved runs each: the first touch of a multi-GB output pays page faults
+    // that would otherwise land on whichever method runs first.
+    let mut rows: Vec<(Method, f64, f64)> = vec![(Method::Repeat, f64::INFINITY, 0.0), (Method::Full, f64::INFINITY, 0.0)];
+    for _ in 0..2 {
+        for row in rows.iter_mut() {
+            let syn = Synthesizer::new(&ex, SynthParams { method: row.0, ..Default::default() }, a.size).map_err(Error::Usage)?;
+            let t0 = Instant::now();
+            let out = syn.synthesize();
+            let s = t0.elapsed().as_secs_f64();
+            if s < row.1 {
+                *row = (row.0, s, out.texel_count() as f64 / s);
+            }
+        }
     }
     let ratio = rows[1].1 / rows[0].1;
     let threads = rayon::current_num_threads();

@@ -401,6 +401,9 @@ impl<'a> Synthesizer<'a> {
         let (mut rotations, mut opacities) = (vec![Quat::IDENTITY; total], vec![0.0f32; total]);
         let mut coeffs = vec![[0.0f32; 3]; if latent { 0 } else { total * per }];
         let mut feats = vec![[0.0f32; LATENT_DIM]; if latent { total } else { 0 }];
+        // The patch (offsets and weights) of a texel is the same in every layer: compute the s²
+        // patches once, not once per layer.
+        let patches: Vec<Patch> = (0..s * s).into_par_iter().map(|t| self.patch(t / s, t % s)).collect();
         let rows =
             offsets.par_chunks_mut(s).zip(scales.par_chunks_mut(s)).zip(rotations.par_chunks_mut(s)).zip(opacities.par_chunks_mut(s));
         let fill = |r: usize,
@@ -414,7 +417,9 @@ impl<'a> Synthesizer<'a> {
             for j in 0..s {
                 let c = if colour.is_empty() { &mut [][..] } else { &mut colour[j * per..(j + 1) * per] };
                 let f = if lat.is_empty() { &mut spare } else { &mut lat[j] };
-                (off[j], sc[j], rot[j], op[j]) = self.texel_into(r / s, r % s, j, c, f);
+                let (l, i) = (r / s, r % s);
+                let t = self.texel_with_patch(&patches[i * s + j], l, i, j, f32::NEG_INFINITY, c, f);
+                (off[j], sc[j], rot[j], op[j]) = t.unwrap_or((Vec3::ZERO, Vec3::ZERO, Quat::IDENTITY, 0.0));
             }
         };
         if latent {
