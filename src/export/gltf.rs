@@ -472,8 +472,6 @@ pub fn read_gltf(path: &std::path::Path) -> Result<Splats, String> {
 }
 
 fn read_doc(doc: &Value, bin: &[u8]) -> Result<Splats, String> {
-    let doc = doc.clone();
-    let bin = bin.to_vec();
     let mut parts: Vec<(usize, DMat4)> = Vec::new();
     let nodes = doc["nodes"].as_array().cloned().unwrap_or_default();
     let scene = doc["scene"].as_u64().unwrap_or(0) as usize;
