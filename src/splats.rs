@@ -69,6 +69,12 @@ pub struct Splats {
     pub extra: Vec<Column>,
 }
 
+/// A Gaussian's 3-D covariance Σ = R S Sᵀ Rᵀ (R from the unit rotation, S = diag(scale)), in f64.
+pub fn covariance(rotation: Quat, scale: DVec3) -> glam::DMat3 {
+    let m = glam::DMat3::from_quat(rotation.as_dquat()) * glam::DMat3::from_diagonal(scale);
+    m * m.transpose()
+}
+
 /// Summary statistics, as printed by `gtex info`.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct SplatStats {

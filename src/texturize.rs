@@ -45,7 +45,7 @@ use crate::convention::sh_coeffs;
 use crate::frame::{self, PatchFrame, Up};
 use crate::render::{self, camera, Camera, RenderOptions};
 use crate::sh::ShRotation;
-use crate::splats::{Sh, Splats};
+use crate::splats::{covariance, Sh, Splats};
 use crate::texture::{Appearance, GaussianTexture};
 use glam::{DMat3, DQuat, DVec3, Quat, Vec3};
 use serde::Serialize;
@@ -295,11 +295,6 @@ pub fn select(s: &Splats, idx: &[usize]) -> Splats {
         .map(|c| crate::splats::Column { name: c.name.clone(), values: idx.iter().map(|&i| c.values[i]).collect() })
         .collect();
     o
-}
-
-fn covariance(q: Quat, s: DVec3) -> DMat3 {
-    let m = DMat3::from_quat(q.as_dquat()) * DMat3::from_diagonal(s);
-    m * m.transpose()
 }
 
 /// Rotation and scales of a covariance (scales = √eigenvalues, a proper rotation).

@@ -101,9 +101,7 @@ fn first_splat(s: &gtex::Splats) -> serde_json::Value {
     if s.is_empty() {
         return serde_json::Value::Null;
     }
-    let r = glam::DMat3::from_quat(s.rotations[0].as_dquat());
-    let m = r * glam::DMat3::from_diagonal(s.scales[0]);
-    let c = m * m.transpose();
+    let c = gtex::splats::covariance(s.rotations[0], s.scales[0]);
     let dc = s.sh.of(0)[0];
     let byte = |v: f32| (v.clamp(0.0, 1.0) * 255.0).round();
     json!({

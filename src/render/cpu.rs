@@ -90,11 +90,7 @@ pub(crate) fn project(
     if !(t.z > opt.near) || !t.is_finite() {
         return None;
     }
-    let q = s.rotations[i].as_dquat();
-    let r = DMat3::from_quat(q);
-    let sc = s.scales[i];
-    let m = r * DMat3::from_diagonal(sc);
-    let sigma = m * m.transpose();
+    let sigma = crate::splats::covariance(s.rotations[i], s.scales[i]);
     let w = DMat3::from_mat4(w2c);
     let sc_cam = w * sigma * w.transpose();
     let (fx, fy) = (cam.fx, cam.fy);
