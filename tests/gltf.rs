@@ -88,19 +88,7 @@ fn renders_of_the_glb_and_its_source_agree() {
     for name in ["lawn_patch_tiny_5cm.ply", "guitar.compressed.ply"] {
         let glb = dir.path().join("x.glb");
         assert!(gtex().arg("convert").arg(splat_file(name)).arg(&glb).arg("-q").status().unwrap().success());
-        let (cam, a, b) = (dir.path().join("cam.json"), dir.path().join("a.png"), dir.path().join("b.png"));
-        let out = gtex()
-            .arg("render")
-            .arg(splat_file(name))
-            .arg("-o")
-            .arg(&a)
-            .args(["--width", "96", "--camera", "orbit:40,30", "--print-camera"])
-            .output()
-            .unwrap();
-        std::fs::write(&cam, &out.stdout).unwrap();
-        assert!(gtex().arg("render").arg(&glb).arg("-o").arg(&b).arg("--camera-json").arg(&cam).arg("-q").status().unwrap().success());
-        let s: serde_json::Value =
-            serde_json::from_slice(&gtex().arg("compare").arg(&a).arg(&b).arg("--json").output().unwrap().stdout).unwrap();
+        let s = compare_renders(&splat_file(name), &glb, &["--width", "96", "--camera", "orbit:40,30"], dir.path());
         assert!(s["psnr"].as_f64().unwrap() >= 50.0, "{name}: {s}");
     }
 }
@@ -204,12 +192,7 @@ fn quantized_export_is_smaller_and_renders_close_to_float() {
     assert!(gtex().arg("convert").arg(&src).arg(&f).arg("-q").status().unwrap().success());
     assert!(gtex().arg("convert").arg(&src).arg(&q).args(["--quantize", "-q"]).status().unwrap().success());
     assert!(std::fs::metadata(&q).unwrap().len() < std::fs::metadata(&f).unwrap().len());
-    let (cam, a, b) = (dir.path().join("cam.json"), dir.path().join("a.png"), dir.path().join("b.png"));
-    let out = gtex().arg("render").arg(&f).arg("-o").arg(&a).args(["--width", "128", "--print-camera"]).output().unwrap();
-    std::fs::write(&cam, &out.stdout).unwrap();
-    assert!(gtex().arg("render").arg(&q).arg("-o").arg(&b).arg("--camera-json").arg(&cam).arg("-q").status().unwrap().success());
-    let s: serde_json::Value =
-        serde_json::from_slice(&gtex().arg("compare").arg(&a).arg(&b).arg("--json").output().unwrap().stdout).unwrap();
+    let s = compare_renders(&f, &q, &["--width", "128"], dir.path());
     assert!(s["psnr"].as_f64().unwrap() > 40.0, "{s}");
 }
 
@@ -231,19 +214,7 @@ fn a_bake_renders_the_same_from_glb_and_ply() {
             .unwrap();
         assert!(st.success());
     }
-    let (cam, a, b) = (dir.path().join("cam.json"), dir.path().join("a.png"), dir.path().join("b.png"));
-    let out = gtex()
-        .arg("render")
-        .arg(&ply)
-        .arg("-o")
-        .arg(&a)
-        .args(["--width", "96", "--camera", "orbit:20,30", "--print-camera"])
-        .output()
-        .unwrap();
-    std::fs::write(&cam, &out.stdout).unwrap();
-    assert!(gtex().arg("render").arg(&glb).arg("-o").arg(&b).arg("--camera-json").arg(&cam).arg("-q").status().unwrap().success());
-    let s: serde_json::Value =
-        serde_json::from_slice(&gtex().arg("compare").arg(&a).arg(&b).arg("--json").output().unwrap().stdout).unwrap();
+    let s = compare_renders(&ply, &glb, &["--width", "96", "--camera", "orbit:20,30"], dir.path());
     assert!(s["psnr"].as_f64().unwrap() >= 50.0, "{s}");
     // The base mesh carries normals and UVs.
     let (doc, _) = gtex::export::glb::parse(&std::fs::read(&glb).unwrap()).unwrap();

@@ -43,3 +43,14 @@ impl Rng {
         (self.next() % n as u64) as usize
     }
 }
+
+/// Renders `a` with `args` (which choose the camera), renders `b` through the camera `a` used
+/// (`--print-camera` → `--camera-json`), and returns `gtex compare --json` of the two images.
+pub fn compare_renders(a: &std::path::Path, b: &std::path::Path, args: &[&str], dir: &std::path::Path) -> serde_json::Value {
+    let (cam, ia, ib) = (dir.join("cam.json"), dir.join("a.png"), dir.join("b.png"));
+    let out = gtex().arg("render").arg(a).arg("-o").arg(&ia).args(args).arg("--print-camera").output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    std::fs::write(&cam, &out.stdout).unwrap();
+    assert!(gtex().arg("render").arg(b).arg("-o").arg(&ib).arg("--camera-json").arg(&cam).arg("-q").status().unwrap().success());
+    serde_json::from_slice(&gtex().arg("compare").arg(&ia).arg(&ib).arg("--json").output().unwrap().stdout).unwrap()
+}
