@@ -59,7 +59,6 @@ pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
             let bytes = io::spz::encode(&splats, a.spz_version).map_err(|m| Error::invalid(&a.output, m))?;
             io::write_atomic(&a.output, |f| std::io::Write::write_all(f, &bytes).map_err(|e| Error::io(&a.output, e)))?;
         } else if out_name.ends_with(".glb") {
-            splats.check().map_err(|m| Error::invalid(&a.output, m))?;
             let sh_degree = match a.sh_degree.as_str() {
                 "auto" => None,
                 d => Some(
@@ -67,13 +66,8 @@ pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
                 ),
             };
             let opt = gtex::export::gltf::ExportOptions { axes: a.axes, sh_degree, texture: None, quantize: a.quantize };
-            let mut rep = None;
-            io::write_atomic(&a.output, |f| {
-                let mut w = std::io::BufWriter::new(f);
-                rep = Some(gtex::export::gltf::write_glb(&splats, None, &opt, &mut w).map_err(|e| Error::io(&a.output, e))?);
-                std::io::Write::flush(&mut w).map_err(|e| Error::io(&a.output, e))
-            })?;
-            if let Some(r) = rep.filter(|r| r.sh_degree < splats.sh.degree) {
+            let r = io::write_glb(&a.output, &splats, None, &opt)?;
+            if r.sh_degree < splats.sh.degree {
                 ctx.warn(&format!("SH degree {} → {} dropped {:.2e} of the SH energy", splats.sh.degree, r.sh_degree, r.dropped_sh_energy));
             }
         } else {

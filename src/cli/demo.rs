@@ -79,13 +79,7 @@ pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
     let opt = gtex::bake::BakeOptions { texel_size: Some(0.01), ..Default::default() };
     let (splats, brep) = gtex::bake::bake(&ring, &tex, &opt).map_err(gtex::Error::Usage)?;
     let glb = a.out.join("grass_torus.glb");
-    io::write_atomic(&glb, |f| {
-        let mut w = std::io::BufWriter::new(f);
-        gtex::export::gltf::write_glb(&splats, Some(&ring), &Default::default(), &mut w)
-            .map(|_| ())
-            .and_then(|_| std::io::Write::flush(&mut w))
-            .map_err(|e| gtex::Error::io(&glb, e))
-    })?;
+    io::write_glb(&glb, &splats, Some(&ring), &Default::default())?;
     println!("── bake onto a torus");
     println!(
         "wrote {} ({} Gaussians on {} triangles, {} texels × {} layers synthesized, {:.2} s)",

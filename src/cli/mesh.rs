@@ -29,23 +29,24 @@ pub struct UnwrapArgs {
     /// `keep` requires the mesh's own UVs to be a valid atlas (in [0, 1], not overlapping).
     #[arg(long, value_enum, default_value_t = UvMode::Xatlas)]
     uv: UvMode,
+    #[command(flatten)]
+    xatlas: XatlasArgs,
+    #[arg(long)]
+    json: bool,
+}
+
+/// xatlas settings shared by `unwrap` and `bake`.
+#[derive(clap::Args)]
+pub struct XatlasArgs {
     /// xatlas packing attempts (its own default, 4096, is very slow on large meshes).
     #[arg(long, default_value_t = 32)]
     pack_attempts: i32,
     /// Largest chart, in triangles' worth of area (xatlas slows down superlinearly with chart size).
     #[arg(long, default_value_t = unwrap::CHART_TRIANGLES)]
     chart_triangles: usize,
-    #[arg(long)]
-    json: bool,
 }
 
-fn prepare_uvs(
-    m: &mut mesh::Mesh,
-    mode: UvMode,
-    attempts: i32,
-    chart_triangles: usize,
-    path: &std::path::Path,
-) -> anyhow::Result<Option<unwrap::UnwrapReport>> {
+fn prepare_uvs(m: &mut mesh::Mesh, mode: UvMode, x: &XatlasArgs, path: &std::path::Path) -> anyhow::Result<Option<unwrap::UnwrapReport>> {
     let usable = mesh::uvs_usable(m);
     let use_xatlas = match mode {
         UvMode::Xatlas => true,
@@ -58,17 +59,17 @@ fn prepare_uvs(
     if !use_xatlas {
         return Ok(None);
     }
-    let pack = unwrap::PackOptions { attempts, ..Default::default() };
+    let pack = unwrap::PackOptions { attempts: x.pack_attempts, ..Default::default() };
     let mut charts = unwrap::ChartOptions::default();
-    if chart_triangles > 0 && m.triangles.len() > 2 * chart_triangles {
-        charts.max_chart_area = (m.area() * chart_triangles as f64 / m.triangles.len() as f64) as f32;
+    if x.chart_triangles > 0 && m.triangles.len() > 2 * x.chart_triangles {
+        charts.max_chart_area = (m.area() * x.chart_triangles as f64 / m.triangles.len() as f64) as f32;
     }
     Ok(Some(unwrap::unwrap(m, charts, pack).map_err(|e| Error::invalid(path, e))?))
 }
 
 pub fn unwrap_cmd(ctx: &Ctx, a: UnwrapArgs) -> anyhow::Result<()> {
     let (mut m, clean) = load::load(&a.mesh)?;
-    let rep = prepare_uvs(&mut m, a.uv, a.pack_attempts, a.chart_triangles, &a.mesh)?;
+    let rep = prepare_uvs(&mut m, a.uv, &a.xatlas, &a.mesh)?;
     let name = a.output.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_lowercase();
     let glb = name.ends_with(".glb");
     if !glb && !name.ends_with(".obj") {
@@ -127,10 +128,8 @@ pub struct BakeArgs {
     /// Drop Gaussians below this opacity.
     #[arg(long, default_value_t = 1.0 / 255.0)]
     min_opacity: f32,
-    #[arg(long, default_value_t = 32)]
-    pack_attempts: i32,
-    #[arg(long, default_value_t = unwrap::CHART_TRIANGLES)]
-    chart_triangles: usize,
+    #[command(flatten)]
+    xatlas: XatlasArgs,
     #[arg(long)]
     json: bool,
 }
@@ -141,7 +140,7 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> anyhow::Result<()> {
         io::Asset::Splats(s, _) => texturize::texturize(&s, &TexturizeOptions::default()).map_err(|m| Error::invalid(&a.texture, m))?.0,
     };
     let (mut m, _clean) = load::load(&a.mesh)?;
-    let unwrap_rep = prepare_uvs(&mut m, a.uv, a.pack_attempts, a.chart_triangles, &a.mesh)?;
+    let unwrap_rep = prepare_uvs(&mut m, a.uv, &a.xatlas, &a.mesh)?;
     let opt = BakeOptions {
         texel_size: a.texel_size,
         synth: SynthParams { method: a.method, seed: a.seed, ..Default::default() },
@@ -154,23 +153,16 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> anyhow::Result<()> {
     let name = a.output.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_lowercase();
     if name.ends_with(".glb") {
         // The bake is in the mesh's own frame: written as is, with the base mesh beside the splats.
-        splats.check().map_err(|m| Error::invalid(&a.output, m))?;
-        io::write_atomic(&a.output, |f| {
-            let mut w = std::io::BufWriter::new(f);
-            // The unbaked texture travels along (GTEX_gaussian_texture), so an engine can
-            // synthesize at run time; the base mesh's TEXCOORD_0 is the atlas the bake used.
-            let ext = gtex::export::gltf::TextureExtension {
-                texture: &tex,
-                synthesis: opt.synth.clone(),
-                resolution: rep.resolution,
-                texel_size: rep.texel_size,
-            };
-            let eo = gtex::export::gltf::ExportOptions { texture: Some(ext), ..Default::default() };
-            gtex::export::gltf::write_glb(&splats, Some(&m), &eo, &mut w)
-                .and_then(|_| std::io::Write::flush(&mut w).map(|_| ()))
-                .map(|_| ())
-                .map_err(|e| Error::io(&a.output, e))
-        })?;
+        // The unbaked texture travels along (GTEX_gaussian_texture), so an engine can synthesize at
+        // run time; the base mesh's TEXCOORD_0 is the atlas the bake used.
+        let ext = gtex::export::gltf::TextureExtension {
+            texture: &tex,
+            synthesis: opt.synth.clone(),
+            resolution: rep.resolution,
+            texel_size: rep.texel_size,
+        };
+        let eo = gtex::export::gltf::ExportOptions { texture: Some(ext), ..Default::default() };
+        io::write_glb(&a.output, &splats, Some(&m), &eo)?;
     } else {
         io::write_splats(&a.output, &splats)?;
     }

@@ -242,12 +242,9 @@ pub fn write_splats(path: &Path, splats: &Splats) -> Result<()> {
         return write_atomic(path, |f| f.write_all(&json).map_err(|e| Error::io(path, e)));
     }
     if name.ends_with(".glb") {
-        return write_atomic(path, |f| {
-            let mut w = std::io::BufWriter::new(f);
-            // Every SH band is kept: a float export reads back bit-exactly.
-            let opt = crate::export::gltf::ExportOptions { sh_degree: Some(splats.sh.degree), ..Default::default() };
-            crate::export::gltf::write_glb(splats, None, &opt, &mut w).and_then(|_| w.flush()).map_err(|e| Error::io(path, e))
-        });
+        // Every SH band is kept: a float export reads back bit-exactly.
+        let opt = crate::export::gltf::ExportOptions { sh_degree: Some(splats.sh.degree), ..Default::default() };
+        return write_glb(path, splats, None, &opt).map(|_| ());
     }
     if !name.ends_with(".ply") {
         return Err(Error::unsupported(path, "unknown output extension for splats (use .ply, .glb or .gltf)"));
@@ -256,6 +253,23 @@ pub fn write_splats(path: &Path, splats: &Splats) -> Result<()> {
         let mut w = std::io::BufWriter::new(f);
         ply::write_inria(splats, &mut w).and_then(|_| w.flush()).map_err(|e| Error::io(path, e))
     })
+}
+
+/// Writes `splats` (and an optional base mesh) as GLB, atomically, after checking their invariants.
+pub fn write_glb(
+    path: &Path,
+    splats: &Splats,
+    mesh: Option<&crate::mesh::Mesh>,
+    opt: &crate::export::gltf::ExportOptions,
+) -> Result<crate::export::gltf::ExportReport> {
+    splats.check().map_err(|m| Error::invalid(path, m))?;
+    let mut rep = None;
+    write_atomic(path, |f| {
+        let mut w = std::io::BufWriter::new(f);
+        rep = Some(crate::export::gltf::write_glb(splats, mesh, opt, &mut w).map_err(|e| Error::io(path, e))?);
+        w.flush().map_err(|e| Error::io(path, e))
+    })?;
+    rep.ok_or_else(|| Error::invalid(path, "GLB export produced no report"))
 }
 
 /// Writes a texture to `.gtex.exr`.
