@@ -1,7 +1,8 @@
 use super::{print_json, Ctx};
 use anyhow::Context;
 use gtex::frame::{self, Up};
-use gtex::render::{self, camera, image as img, Camera, RenderOptions};
+use gtex::render::gpu::{self, GpuMode};
+use gtex::render::{camera, image as img, Camera, RenderOptions};
 use gtex::{io, Error};
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -49,6 +50,10 @@ pub struct Args {
     /// Write the alpha-weighted view depth (EXR only, channel Z).
     #[arg(long)]
     depth: bool,
+    /// Render on the GPU (wgpu: Vulkan, Metal or DX12). `--gpu` alone requires an adapter and
+    /// fails without one; `--gpu auto` falls back to the CPU reference renderer.
+    #[arg(long, value_enum, num_args = 0..=1, default_missing_value = "on", default_value = "off")]
+    gpu: GpuMode,
     #[arg(long)]
     json: bool,
 }
@@ -121,9 +126,9 @@ pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
     let Some(out) = &a.output else { return Ok(()) };
     let opt = RenderOptions { dilation: a.dilation, background: a.background, near: a.near };
     let t0 = std::time::Instant::now();
-    let frame = {
+    let (frame, renderer) = {
         let _p = ctx.progress(&format!("rendering {} splats", splats.len()));
-        render::render(&splats, &cam, &opt)
+        gpu::render_with(a.gpu, &splats, &cam, &opt)?
     };
     let ms = t0.elapsed().as_secs_f64() * 1e3;
     let bits = if a.bits == 16 { img::BitDepth::Sixteen } else { img::BitDepth::Eight };
@@ -136,10 +141,11 @@ pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
             "height": cam.height,
             "splats": splats.len(),
             "ms": ms,
+            "renderer": renderer,
             "camera": cam,
         }));
     } else if !ctx.quiet {
-        eprintln!("wrote {} ({}×{}, {} splats, {ms:.0} ms)", out.display(), cam.width, cam.height, splats.len());
+        eprintln!("wrote {} ({}×{}, {} splats, {ms:.0} ms, {renderer})", out.display(), cam.width, cam.height, splats.len());
     }
     Ok(())
 }

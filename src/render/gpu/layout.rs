@@ -1,0 +1,81 @@
+//! Rust twins of the structs in `shaders/common.wgsl` and `shaders/blit.wgsl`: the one
+//! description of what the host uploads. `#[repr(C)]` with only 4-byte scalars and 16-byte
+//! aligned groups, so the C layout equals WGSL's uniform/storage layout; the test
+//! `wgsl_layouts_match` parses the shaders with naga and compares every member offset and size.
+
+use bytemuck::{Pod, Zeroable};
+
+/// Per-frame camera and image settings (`Frame` in WGSL).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct FrameUniform {
+    /// World (shifted by the scene origin) → OpenCV camera, column-major.
+    pub view: [[f32; 4]; 4],
+    pub centre: [f32; 4],
+    /// fx, fy, cx, cy.
+    pub focal: [f32; 4],
+    pub width: u32,
+    pub height: u32,
+    pub tiles_x: u32,
+    pub tiles_y: u32,
+    pub count: u32,
+    pub sh_dim: u32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+    pub lim_x: f32,
+    pub lim_y: f32,
+    pub near: f32,
+    pub dilation: f32,
+    pub background: [f32; 4],
+}
+
+/// A projected splat (`Projected` in WGSL; the GPU twin of `render::cpu::Projected`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct ProjectedGpu {
+    pub mean: [f32; 2],
+    pub opacity: f32,
+    pub min_power: f32,
+    pub conic_depth: [f32; 4],
+    pub color: [f32; 4],
+    pub rect: [u32; 4],
+}
+
+/// Parameters of one scan or sort dispatch (`Pass` in WGSL).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct PassUniform {
+    pub n: u32,
+    pub shift: u32,
+    pub blocks: u32,
+    pub _pad: u32,
+}
+
+/// The viewer's presentation settings (`Blit` in WGSL).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct BlitUniform {
+    pub width: u32,
+    pub height: u32,
+    pub srgb_surface: u32,
+    pub _pad: u32,
+}
+
+/// (WGSL struct name, size, [(member name, offset)]) of every shared struct, for the layout test.
+pub fn described() -> Vec<(&'static str, usize, Vec<(&'static str, usize)>)> {
+    use std::mem::{offset_of, size_of};
+    macro_rules! members {
+        ($t:ty; $($f:ident),*) => { vec![$((stringify!($f), offset_of!($t, $f))),*] };
+    }
+    vec![
+        (
+            "Frame",
+            size_of::<FrameUniform>(),
+            members!(FrameUniform; view, centre, focal, width, height, tiles_x, tiles_y, count, sh_dim, _pad0, _pad1,
+                lim_x, lim_y, near, dilation, background),
+        ),
+        ("Projected", size_of::<ProjectedGpu>(), members!(ProjectedGpu; mean, opacity, min_power, conic_depth, color, rect)),
+        ("Pass", size_of::<PassUniform>(), members!(PassUniform; n, shift, blocks, _pad)),
+        ("Blit", size_of::<BlitUniform>(), members!(BlitUniform; width, height, srgb_surface, _pad)),
+    ]
+}
