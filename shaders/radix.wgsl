@@ -1,9 +1,15 @@
 // One pass of a stable least-significant-digit radix sort of (key, value) pairs on the 4-bit
-// digit at `pass_.shift`. `count` builds per-block digit histograms, laid out digit-major
-// (`hist[d * blocks + b]`) so that their exclusive scan (scan.wgsl) is each block's first output
-// slot per digit; `scatter` then ranks each element among the equal digits before it in its
-// block. Stability across passes makes the final order (key, original position): with the
-// original position the splat index, ties in depth are broken by index, as on the CPU.
+// digit at `pass_.shift`. Each workgroup owns a block of RADIX_BLOCK consecutive elements, each
+// thread RADIX_PER_THREAD consecutive elements of it. `count` builds per-block digit
+// histograms, laid out digit-major (`hist[d * blocks + b]`) so that their exclusive scan
+// (scan.wgsl) is each block's first output slot per digit; `scatter` ranks each element among
+// the equal digits before it in its block: its thread's earlier elements (counted serially) plus
+// all earlier threads' (one workgroup scan of packed per-digit counters). Stability across
+// passes makes the final order (key, original position): with the original position the splat
+// index, ties in depth are broken by index, as on the CPU.
+
+const RADIX_PER_THREAD: u32 = 16u;
+const RADIX_BLOCK: u32 = 4096u; // WG * RADIX_PER_THREAD
 
 @group(0) @binding(0) var<uniform> pass_: Pass;
 @group(0) @binding(1) var<storage, read> keys_in: array<u32>;
@@ -13,7 +19,8 @@
 @group(0) @binding(5) var<storage, read_write> values_out: array<u32>;
 
 var<workgroup> counts: array<atomic<u32>, 16>;
-// Per-digit 16-bit counters packed two to a word: word w holds digits 2w (low) and 2w+1 (high).
+// Per-digit 16-bit counters packed two to a word (word w: digit 2w low, 2w + 1 high); a block
+// holds at most 4096 elements, so no counter overflows.
 var<workgroup> packed: array<array<u32, WG>, 8>;
 var<workgroup> base: array<u32, 16>;
 
@@ -24,10 +31,18 @@ fn count(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) 
         atomicStore(&counts[lid], 0u);
     }
     workgroupBarrier();
-    for (var j = 0u; j < PER_THREAD; j++) {
-        let e = b * BLOCK + j * WG + lid;
+    var local_counts: array<u32, 8>;
+    for (var j = 0u; j < RADIX_PER_THREAD; j++) {
+        let e = b * RADIX_BLOCK + lid * RADIX_PER_THREAD + j;
         if e < pass_.n {
-            atomicAdd(&counts[(keys_in[e] >> pass_.shift) & 15u], 1u);
+            let d = (keys_in[e] >> pass_.shift) & 15u;
+            local_counts[d >> 1u] += 1u << ((d & 1u) * 16u);
+        }
+    }
+    for (var d = 0u; d < 16u; d++) {
+        let c = (local_counts[d >> 1u] >> ((d & 1u) * 16u)) & 0xffffu;
+        if c > 0u {
+            atomicAdd(&counts[d], c);
         }
     }
     workgroupBarrier();
@@ -42,49 +57,50 @@ fn scatter(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index
     if lid < 16u && b < pass_.blocks {
         base[lid] = hist[lid * pass_.blocks + b];
     }
-    workgroupBarrier();
-    // Chunks of WG consecutive elements in order; within a chunk, by thread index: the element
-    // order of the block.
-    for (var j = 0u; j < PER_THREAD; j++) {
-        let e = b * BLOCK + j * WG + lid;
-        let valid = e < pass_.n;
-        var key = 0u;
-        var digit = 16u;
-        if valid {
-            key = keys_in[e];
-            digit = (key >> pass_.shift) & 15u;
+    let first = b * RADIX_BLOCK + lid * RADIX_PER_THREAD;
+    var mine: array<u32, 8>;
+    for (var j = 0u; j < RADIX_PER_THREAD; j++) {
+        let e = first + j;
+        if e < pass_.n {
+            let d = (keys_in[e] >> pass_.shift) & 15u;
+            mine[d >> 1u] += 1u << ((d & 1u) * 16u);
         }
-        let word = digit >> 1u;
-        let bit = (digit & 1u) * 16u;
+    }
+    for (var w = 0u; w < 8u; w++) {
+        packed[w][lid] = mine[w];
+    }
+    workgroupBarrier();
+    // Inclusive Hillis–Steele scan over the threads, all 16 digits at once.
+    for (var off = 1u; off < WG; off <<= 1u) {
+        var add: array<u32, 8>;
         for (var w = 0u; w < 8u; w++) {
-            packed[w][lid] = select(0u, 1u << bit, valid && word == w);
+            add[w] = 0u;
+            if lid >= off {
+                add[w] = packed[w][lid - off];
+            }
         }
         workgroupBarrier();
-        for (var off = 1u; off < WG; off <<= 1u) {
-            var add: array<u32, 8>;
-            for (var w = 0u; w < 8u; w++) {
-                add[w] = 0u;
-                if lid >= off {
-                    add[w] = packed[w][lid - off];
-                }
-            }
-            workgroupBarrier();
-            for (var w = 0u; w < 8u; w++) {
-                packed[w][lid] += add[w];
-            }
-            workgroupBarrier();
+        for (var w = 0u; w < 8u; w++) {
+            packed[w][lid] += add[w];
         }
-        if valid {
-            let rank = ((packed[word][lid] >> bit) & 0xffffu) - 1u;
-            let dst = base[digit] + rank;
+        workgroupBarrier();
+    }
+    // Exclusive prefix (earlier threads), then this thread's own elements in order.
+    var next: array<u32, 8>;
+    for (var w = 0u; w < 8u; w++) {
+        next[w] = packed[w][lid] - mine[w];
+    }
+    for (var j = 0u; j < RADIX_PER_THREAD; j++) {
+        let e = first + j;
+        if e < pass_.n {
+            let key = keys_in[e];
+            let d = (key >> pass_.shift) & 15u;
+            let sh = (d & 1u) * 16u;
+            let rank = (next[d >> 1u] >> sh) & 0xffffu;
+            next[d >> 1u] += 1u << sh;
+            let dst = base[d] + rank;
             keys_out[dst] = key;
             values_out[dst] = values_in[e];
         }
-        workgroupBarrier();
-        // The chunk's totals (inclusive scan at the last thread) move each digit's base on.
-        if lid < 16u {
-            base[lid] += (packed[lid >> 1u][WG - 1u] >> ((lid & 1u) * 16u)) & 0xffffu;
-        }
-        workgroupBarrier();
     }
 }

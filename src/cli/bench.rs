@@ -27,6 +27,29 @@ pub enum Bench {
     #[command(after_help = "Example:\n  gtex bench texturize --sheet out/sweep.png\n  \
 gtex bench texturize ../shared/data/splats/lawn_patch_A_15cm.ply --res 64,128 --layers 4,16 --json")]
     Texturize(TexturizeArgs),
+    /// GPU (wgpu) against CPU frame time on random splats, same run, with their PSNR.
+    #[command(after_help = "Examples:\n  gtex bench gpu\n  gtex bench gpu --splats 1000000 --width 1920 --height 1080 --no-cpu")]
+    Gpu(GpuArgs),
+}
+
+#[derive(clap::Args)]
+pub struct GpuArgs {
+    /// Random splat counts, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "100000,1000000")]
+    splats: Vec<usize>,
+    #[arg(long, default_value_t = 1280)]
+    width: u32,
+    #[arg(long, default_value_t = 720)]
+    height: u32,
+    /// Frames per measurement (the best is reported; the first GPU frame, which allocates, is
+    /// not counted).
+    #[arg(long, default_value_t = 5)]
+    frames: usize,
+    /// Skip the CPU renderer (and the PSNR).
+    #[arg(long)]
+    no_cpu: bool,
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(clap::Args)]
@@ -222,6 +245,7 @@ pub fn run(ctx: &Ctx, b: Bench) -> anyhow::Result<()> {
         Bench::Synth(a) => synth_bench(ctx, a),
         Bench::Unwrap(a) => unwrap_bench(ctx, a),
         Bench::Export(a) => export_bench(ctx, a),
+        Bench::Gpu(a) => gpu_bench(ctx, a),
     }
 }
 
@@ -235,21 +259,77 @@ fn best_ms(frames: usize, mut f: impl FnMut()) -> f64 {
         .fold(f64::INFINITY, f64::min)
 }
 
+/// The render benchmark's scene: random splats filling the view of an identity camera.
+fn random_scene(n: usize, width: u32, height: u32) -> (gtex::Splats, Camera) {
+    let aspect = width as f32 / height as f32;
+    let s = gtex::samples::random_splats(7, n, aspect);
+    let f = width as f64 / aspect as f64;
+    let cam = Camera { width, height, fx: f, fy: f, cx: width as f64 / 2.0, cy: height as f64 / 2.0, world_to_camera: DMat4::IDENTITY };
+    (s, cam)
+}
+
+fn gpu_bench(_ctx: &Ctx, a: GpuArgs) -> anyhow::Result<()> {
+    let opt = RenderOptions::default();
+    let mut gpu = render::gpu::Gpu::new()?;
+    let mut rows = Vec::new();
+    for &n in &a.splats {
+        let (s, cam) = random_scene(n, a.width, a.height);
+        let scene = gpu.upload(&s)?;
+        let reference = gpu.render(&scene, &cam, &opt)?; // warm-up: allocates the scratch buffers
+        let mut err = None;
+        let gpu_ms = best_ms(a.frames, || {
+            if let Err(e) = gpu.draw(&scene, &cam, &opt) {
+                err.get_or_insert(e);
+            }
+        });
+        let readback_ms = best_ms(a.frames, || {
+            if let Err(e) = gpu.render(&scene, &cam, &opt) {
+                err.get_or_insert(e);
+            }
+        });
+        if let Some(e) = err {
+            return Err(e.into());
+        }
+        let (cpu_ms, psnr) = if a.no_cpu {
+            (None, None)
+        } else {
+            let mut frame = None;
+            let ms = best_ms(a.frames.min(3), || frame = Some(render::render(&s, &cam, &opt)));
+            let f = frame.expect("at least one frame");
+            (Some(ms), Some(render::compare::psnr(&f.rgb, &reference.rgb)))
+        };
+        rows.push(json!({
+            "splats": n, "gpu_ms": gpu_ms, "gpu_fps": 1e3 / gpu_ms, "gpu_with_readback_ms": readback_ms,
+            "cpu_ms": cpu_ms, "cpu_over_gpu": cpu_ms.map(|c| c / gpu_ms), "psnr_gpu_vs_cpu": psnr,
+        }));
+    }
+    let adapter = gpu.adapter_name();
+    if a.json {
+        print_json(&json!({"adapter": adapter, "width": a.width, "height": a.height, "threads": rayon::current_num_threads(), "rows": rows}));
+        return Ok(());
+    }
+    println!("GPU: {adapter}; CPU: {} threads; {}×{}, best of {} frames", rayon::current_num_threads(), a.width, a.height, a.frames);
+    println!("{:>9} {:>10} {:>8} {:>14} {:>10} {:>9} {:>9}", "splats", "gpu ms", "gpu fps", "+readback ms", "cpu ms", "cpu/gpu", "PSNR dB");
+    for r in &rows {
+        let opt = |k: &str| r[k].as_f64().map(|v| format!("{v:.2}")).unwrap_or_else(|| "-".into());
+        println!(
+            "{:>9} {:>10.2} {:>8.1} {:>14.2} {:>10} {:>9} {:>9}",
+            r["splats"],
+            r["gpu_ms"].as_f64().unwrap_or(0.0),
+            r["gpu_fps"].as_f64().unwrap_or(0.0),
+            r["gpu_with_readback_ms"].as_f64().unwrap_or(0.0),
+            opt("cpu_ms"),
+            opt("cpu_over_gpu"),
+            opt("psnr_gpu_vs_cpu"),
+        );
+    }
+    Ok(())
+}
+
 fn render_bench(_ctx: &Ctx, a: RenderArgs) -> anyhow::Result<()> {
     let opt = RenderOptions::default();
     let mut rows = Vec::new();
-    let aspect = a.width as f32 / a.height as f32;
-    let s = gtex::samples::random_splats(7, a.splats, aspect);
-    let f = a.width as f64 / aspect as f64; // horizontal half-fov atan(aspect/2·…) matching the splat box
-    let cam = Camera {
-        width: a.width,
-        height: a.height,
-        fx: f,
-        fy: f,
-        cx: a.width as f64 / 2.0,
-        cy: a.height as f64 / 2.0,
-        world_to_camera: DMat4::IDENTITY,
-    };
+    let (s, cam) = random_scene(a.splats, a.width, a.height);
     let ms = best_ms(a.frames, || {
         render::render(&s, &cam, &opt);
     });

@@ -5,8 +5,9 @@
 //!    formulas and constants of [`crate::render::cpu`], in f32 on positions shifted to the
 //!    scene's bounding-box centre (so large world offsets cost no precision). Writes a depth key
 //!    (the float's bits; culled splats get `u32::MAX`) and the number of tiles touched.
-//! 2. A stable 4-bit LSD radix sort of (depth key, splat index), 8 passes (`radix`, with
-//!    digit histograms prefix-summed by `scan`). Stable and started from index order, so depth
+//! 2. A stable 4-bit LSD radix sort of (depth key, splat index), 8 passes (`radix`: blocks of
+//!    4096, one workgroup scan of packed digit counters per block, digit histograms
+//!    prefix-summed by `scan`). Stable and started from index order, so depth
 //!    ties are broken by index, as on the CPU.
 //! 3. Binning (`tiles`): tile counts gathered in depth order and prefix-summed; the host reads
 //!    the total back (one small synchronisation per frame) to size the entry list; every visible
@@ -61,6 +62,8 @@ pub enum GpuError {
 /// Threads per 1-D workgroup and elements per scan/sort block (`WG`, `BLOCK` in common.wgsl).
 const WG: u32 = 256;
 const BLOCK: u32 = 1024;
+/// Elements per radix-sort block (`RADIX_BLOCK` in radix.wgsl).
+const RADIX_BLOCK: u32 = 4096;
 /// Workgroups per row of a folded 2-D dispatch (`GROUPS_X` in common.wgsl).
 const GROUPS_X: u32 = 65535;
 
@@ -88,6 +91,9 @@ pub struct Gpu {
     scratch: HashMap<&'static str, wgpu::Buffer>,
     /// Errors wgpu reported outside any error scope (it would otherwise panic).
     uncaptured: Arc<Mutex<Option<String>>>,
+    /// With `GTEX_GPU_TIMINGS=1`: each stage is submitted and waited for on its own and its
+    /// wall time printed on stderr (slower overall; for finding where a frame's time goes).
+    timings: Option<std::time::Instant>,
 }
 
 /// Splats resident on the GPU.
@@ -203,7 +209,8 @@ impl Gpu {
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(GpuError::Wgpu(format!("shader compilation on '{}': {e}", info.name)));
         }
-        Ok(Gpu { device, queue, instance, adapter, info, pipes, scratch: HashMap::new(), uncaptured })
+        let timings = std::env::var_os("GTEX_GPU_TIMINGS").filter(|v| v != "0").map(|_| std::time::Instant::now());
+        Ok(Gpu { device, queue, instance, adapter, info, pipes, scratch: HashMap::new(), uncaptured, timings })
     }
 
     /// "name (backend, device type)" of the adapter in use.
@@ -326,7 +333,7 @@ impl Gpu {
         if n <= 1 {
             return 0;
         }
-        let blocks = n.div_ceil(BLOCK);
+        let blocks = n.div_ceil(RADIX_BLOCK);
         let hist = self.scratch("radix histogram", 16 * blocks as u64 * 4, storage_usage());
         for pass in 0..passes {
             let (src, dst) = ((pass % 2) as usize, 1 - (pass % 2) as usize);
@@ -341,6 +348,16 @@ impl Gpu {
             );
         }
         (passes % 2) as usize
+    }
+
+    /// Profiling only (see `timings`): runs what `enc` holds and prints how long it took.
+    fn checkpoint(&mut self, enc: &mut wgpu::CommandEncoder, stage: &str) {
+        let Some(t0) = self.timings else { return };
+        let done = std::mem::replace(enc, self.device.create_command_encoder(&Default::default()));
+        self.queue.submit([done.finish()]);
+        let _ = self.device.poll(wgpu::PollType::wait_indefinitely());
+        eprintln!("gpu stage {stage:<12} {:8.2} ms", t0.elapsed().as_secs_f64() * 1e3);
+        self.timings = Some(std::time::Instant::now());
     }
 
     /// Blocks until the queue is idle; reports errors wgpu raised outside a scope.
@@ -386,6 +403,13 @@ impl Gpu {
             alpha: color.iter().map(|c| c[3]).collect(),
             depth: depth.to_vec(),
         })
+    }
+
+    /// Renders and waits for the GPU to finish, leaving the frame on the GPU (what an
+    /// interactive frame costs; [`Gpu::render`] adds the read-back).
+    pub fn draw(&mut self, scene: &GpuScene, cam: &Camera, opt: &RenderOptions) -> Result<(), GpuError> {
+        self.render_to_gpu(scene, cam, opt)?;
+        self.wait()
     }
 
     /// Renders into the scratch colour and depth buffers without reading them back.
@@ -464,7 +488,9 @@ impl Gpu {
                 ],
                 grid(n.div_ceil(WG)),
             );
+            self.checkpoint(&mut enc, "preprocess");
             sorted = self.sort(&mut enc, [&keys[0], &keys[1]], [&vals[0], &vals[1]], n, 32);
+            self.checkpoint(&mut enc, "depth sort");
             let p = self.uniform(&PassUniform { n, shift: 0, blocks: 0, _pad: 0 });
             let sv = &vals[sorted];
             self.dispatch(&mut enc, &self.pipes.gather, &[(1, &p), (3, sv), (4, &touched), (5, &offsets)], grid(n.div_ceil(WG)));
@@ -473,6 +499,10 @@ impl Gpu {
             self.queue.submit([enc.finish()]);
             let back = self.read_back(&total, 4, "readback total")?;
             entries = u32::from_le_bytes([back[0], back[1], back[2], back[3]]);
+            if self.timings.is_some() {
+                eprintln!("gpu stage {:<12} {:8.2} ms ({entries} entries)", "count tiles", self.timings.map_or(0.0, |t| t.elapsed().as_secs_f64() * 1e3));
+                self.timings = Some(std::time::Instant::now());
+            }
         }
         let limit = self.device.limits().max_storage_buffer_binding_size as u64;
         if entries as u64 * 4 > limit {
@@ -495,8 +525,10 @@ impl Gpu {
                 &[(0, &fu), (1, &p), (2, &projected), (3, sv), (4, &touched), (5, &offsets), (6, &tkeys[0]), (7, &tvals[0])],
                 grid(n.div_ceil(WG)),
             );
+            self.checkpoint(&mut enc, "emit");
             let bits = 32 - (n_tiles.max(2) - 1).leading_zeros();
             tile_sorted = self.sort(&mut enc, [&tkeys[0], &tkeys[1]], [&tvals[0], &tvals[1]], entries, bits);
+            self.checkpoint(&mut enc, "tile sort");
             let pe = self.uniform(&PassUniform { n: entries, shift: 0, blocks: 0, _pad: 0 });
             self.dispatch(&mut enc, &self.pipes.ranges, &[(0, &pe), (1, &tkeys[tile_sorted]), (2, &ranges)], grid(entries.div_ceil(WG)));
         }
@@ -506,6 +538,7 @@ impl Gpu {
             &[(0, &fu), (1, &projected), (2, &tvals[tile_sorted]), (3, &ranges), (4, &color), (5, &depth)],
             (tiles_x, tiles_y),
         );
+        self.checkpoint(&mut enc, "raster");
         self.queue.submit([enc.finish()]);
         Ok(GpuImage { color, width: w, height: h })
     }

@@ -1,0 +1,223 @@
+//! The wgpu renderer against the CPU reference. These tests need a wgpu adapter and fail (never
+//! skip) without one: `./scripts/test` installs Mesa's lavapipe, a Vulkan driver that runs on the
+//! CPU, so they run in CI.
+
+mod common;
+use common::*;
+use glam::{DMat4, DVec3, Quat, Vec3};
+use gtex::frame::Up;
+use gtex::mesh::{load, unwrap};
+use gtex::render::gpu::Gpu;
+use gtex::render::{self, camera, compare::psnr, Camera, Frame, RenderOptions};
+use gtex::texturize::{self, TexturizeOptions};
+use gtex::{bake, io, Sh, Splats};
+use std::sync::{Mutex, MutexGuard, OnceLock};
+
+fn gpu() -> MutexGuard<'static, Gpu> {
+    static GPU: OnceLock<Mutex<Gpu>> = OnceLock::new();
+    GPU.get_or_init(|| {
+        let g = Gpu::new().unwrap_or_else(|e| {
+            panic!(
+                "the GPU tests need a wgpu adapter and found none: {e}\n\
+                 run ./scripts/test (it installs mesa-vulkan-drivers), or install a Vulkan driver"
+            )
+        });
+        eprintln!("GPU tests on {}", g.adapter_name());
+        Mutex::new(g)
+    })
+    .lock()
+    .unwrap_or_else(|p| p.into_inner())
+}
+
+fn both(s: &Splats, cam: &Camera, opt: &RenderOptions) -> (Frame, Frame) {
+    let cpu = render::render(s, cam, opt);
+    let mut g = gpu();
+    let scene = g.upload(s).unwrap();
+    let gpu = g.render(&scene, cam, opt).unwrap();
+    (cpu, gpu)
+}
+
+/// PSNR of the colours (capped at 100 dB), and the largest colour or alpha difference.
+fn scores(a: &Frame, b: &Frame) -> (f64, f32) {
+    let da = a.alpha.iter().zip(&b.alpha).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max);
+    let dc = a.rgb.iter().zip(&b.rgb).flat_map(|(x, y)| (0..3).map(move |c| (x[c] - y[c]).abs())).fold(0.0, f32::max);
+    (psnr(&a.rgb, &b.rgb), da.max(dc))
+}
+
+fn coverage(f: &Frame) -> f64 {
+    f.alpha.iter().filter(|&&a| a > 0.5).count() as f64 / f.alpha.len() as f64
+}
+
+fn view(s: &Splats, spec: &str, w: u32, h: u32) -> Camera {
+    let fr = gtex::frame::fit(s, Up::Auto);
+    let b = camera::local_bounds(&fr, &s.positions);
+    match spec {
+        "top" => camera::top(&fr, &b, w, h),
+        _ => camera::orbit(&fr, &b, 30.0, 45.0, None, w, h),
+    }
+}
+
+#[test]
+fn every_capture_matches_the_cpu_renderer() {
+    let opt = RenderOptions::default();
+    for &(name, count, _) in CAPTURES {
+        let (s, _) = io::read_splats(&splat_file(name)).unwrap();
+        assert_eq!(s.len(), count);
+        for spec in ["top", "orbit"] {
+            let cam = view(&s, spec, 320, 240);
+            let (c, g) = both(&s, &cam, &opt);
+            let (p, da) = scores(&c, &g);
+            eprintln!("{name} {spec}: PSNR {p:.2} dB, max |Δ| {da:.2e}, coverage {:.2}", coverage(&c));
+            assert!(coverage(&c) > 0.01, "{name} {spec}: the view shows nothing");
+            assert!(p >= 45.0, "{name} {spec}: GPU vs CPU PSNR {p:.2} dB < 45");
+            assert!(da < 0.05, "{name} {spec}: alpha differs by {da}");
+        }
+    }
+}
+
+#[test]
+fn without_dilation_too() {
+    let (s, _) = io::read_splats(&splat_file("lawn_patch_A_15cm.ply")).unwrap();
+    let cam = view(&s, "orbit", 400, 300);
+    let opt = RenderOptions { dilation: 0.0, background: [0.2, 0.3, 0.4], near: 0.01 };
+    let (c, g) = both(&s, &cam, &opt);
+    let (p, da) = scores(&c, &g);
+    eprintln!("lawn, dilation 0, grey-blue background: PSNR {p:.2} dB, max |Δ| {da:.2e}");
+    assert!(p >= 45.0, "PSNR {p:.2}");
+    // Depth: alpha-weighted mean view depth agrees where the pixel is well covered.
+    let worst = c.depth.iter().zip(&g.depth).zip(&c.alpha).filter(|(_, &a)| a > 0.5).map(|((x, y), _)| ((x - y) / x).abs()).fold(0.0, f32::max);
+    assert!(worst < 1e-3, "relative depth difference {worst}");
+}
+
+#[test]
+fn a_bake_on_spot_matches_the_cpu_renderer() {
+    let (lawn, _) = io::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
+    let (tex, _, _) = texturize::texturize(&lawn, &TexturizeOptions::default()).unwrap();
+    let (mut m, _) = load::load(&data().join("meshes/spot.obj")).unwrap();
+    unwrap::unwrap(&mut m, Default::default(), Default::default()).unwrap();
+    let opt = bake::BakeOptions { texel_size: Some(0.02), ..Default::default() };
+    let (s, _) = bake::bake(&m, &tex, &opt).unwrap();
+    assert!(s.len() > 10_000, "{} splats", s.len());
+    let centre = m.positions.iter().fold(DVec3::ZERO, |a, p| a + *p) / m.positions.len() as f64;
+    let cam = Camera::look_at(centre + DVec3::new(1.2, 0.9, 2.2), centre, DVec3::Y, 420.0, 320, 320);
+    let (c, g) = both(&s, &cam, &RenderOptions::default());
+    let (p, da) = scores(&c, &g);
+    eprintln!("spot bake ({} splats): PSNR {p:.2} dB, max |Δ| {da:.2e}, coverage {:.2}", s.len(), coverage(&c));
+    assert!(coverage(&c) > 0.05);
+    assert!(p >= 45.0, "PSNR {p:.2}");
+}
+
+#[test]
+fn output_is_deterministic() {
+    let (s, _) = io::read_splats(&splat_file("flowers_scene_lod3_sog2ply.ply")).unwrap();
+    let cam = view(&s, "orbit", 256, 192);
+    let mut g = gpu();
+    let a = { let sc = g.upload(&s).unwrap(); g.render(&sc, &cam, &RenderOptions::default()).unwrap() };
+    let b = { let sc = g.upload(&s).unwrap(); g.render(&sc, &cam, &RenderOptions::default()).unwrap() };
+    assert!(a == b, "two GPU renders of the same input differ");
+}
+
+/// Splats at exactly the same depth: the one with the lower index is in front, on both.
+#[test]
+fn depth_ties_are_broken_by_index() {
+    let mut s = Splats::with_capacity(3, 0);
+    s.sh = Sh { degree: 0, coeffs: Vec::new() };
+    for (x, rgb) in [(0.0f32, [1.0, 0.0, 0.0]), (0.05, [0.0, 1.0, 0.0]), (-0.05, [0.0, 0.0, 1.0])] {
+        s.positions.push(Vec3::new(x, 0.0, 2.0));
+        s.scales.push(DVec3::splat(0.2));
+        s.rotations.push(Quat::IDENTITY);
+        s.opacities.push(0.95);
+        s.sh.coeffs.push(rgb.map(gtex::convention::color_to_dc));
+    }
+    let cam = Camera { width: 64, height: 64, fx: 60.0, fy: 60.0, cx: 32.0, cy: 32.0, world_to_camera: DMat4::IDENTITY };
+    let (c, g) = both(&s, &cam, &RenderOptions::default());
+    let centre = 32 * 64 + 32;
+    assert!(g.rgb[centre][0] > 0.8, "splat 0 should be in front: {:?}", g.rgb[centre]);
+    let (p, _) = scores(&c, &g);
+    assert!(p >= 60.0, "PSNR {p:.2}");
+}
+
+/// A capture 10⁵ units from the origin renders as it does at the origin: the upload shifts
+/// positions to the scene's centre before converting to f32.
+#[test]
+fn far_from_the_origin() {
+    let (mut s, _) = io::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
+    let cam0 = view(&s, "orbit", 256, 256);
+    let off = Vec3::new(1e5, -2e5, 5e4);
+    for p in &mut s.positions {
+        *p += off;
+    }
+    let cam = Camera { world_to_camera: cam0.world_to_camera * DMat4::from_translation(-off.as_dvec3()), ..cam0 };
+    let (c, g) = both(&s, &cam, &RenderOptions::default());
+    let (p, _) = scores(&c, &g);
+    eprintln!("lawn tiny at 1e5: PSNR {p:.2} dB, coverage {:.2}", coverage(&c));
+    assert!(coverage(&c) > 0.01);
+    assert!(p >= 45.0, "PSNR {p:.2}");
+}
+
+#[test]
+fn many_splats_exercise_multi_level_scans() {
+    // 300k splats: 74 sort blocks of 4096, a 1184-entry digit histogram (two scan levels).
+    let s = gtex::samples::random_splats(7, 300_000, 4.0 / 3.0);
+    let cam = Camera::look_at(DVec3::new(0.0, 0.0, -2.5), DVec3::ZERO, DVec3::Y, 500.0, 640, 480);
+    let (c, g) = both(&s, &cam, &RenderOptions::default());
+    let (p, da) = scores(&c, &g);
+    eprintln!("300k random: PSNR {p:.2} dB, max |Δ| {da:.2e}, coverage {:.2}", coverage(&c));
+    assert!(coverage(&c) > 0.2);
+    assert!(p >= 45.0, "PSNR {p:.2}");
+}
+
+#[test]
+fn empty_and_fully_culled_scenes_show_the_background() {
+    let opt = RenderOptions { background: [0.25, 0.5, 0.75], ..Default::default() };
+    let cam = Camera { width: 40, height: 30, fx: 40.0, fy: 40.0, cx: 20.0, cy: 15.0, world_to_camera: DMat4::IDENTITY };
+    let mut behind = gtex::samples::random_splats(1, 100, 1.0);
+    for p in &mut behind.positions {
+        p.z = -p.z.abs() - 1.0;
+    }
+    for s in [Splats::with_capacity(0, 0), behind] {
+        let (c, g) = both(&s, &cam, &opt);
+        assert!(g.rgb.iter().all(|p| *p == [0.25, 0.5, 0.75]), "background only");
+        assert!(g.alpha.iter().all(|&a| a == 0.0));
+        assert_eq!(scores(&c, &g).0, 100.0);
+    }
+}
+
+#[test]
+fn cli_gpu_flag_renders_and_reports_the_adapter() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = splat_file("lawn_patch_tiny_5cm.ply");
+    let (a, b) = (dir.path().join("cpu.exr"), dir.path().join("gpu.exr"));
+    for (out, extra) in [(&a, None), (&b, Some("--gpu"))] {
+        let mut cmd = gtex();
+        cmd.arg("render").arg(&input).arg("-o").arg(out).args(["--camera", "orbit:20,50", "--width", "200", "--json", "-q"]);
+        cmd.args(extra);
+        let o = cmd.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(v["renderer"] == "cpu", extra.is_none(), "{v}");
+    }
+    let o = gtex().arg("compare").arg(&a).arg(&b).arg("--json").output().unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(v["psnr"].as_f64().unwrap() >= 45.0, "{v}");
+}
+
+/// With no adapter (no backend enabled), `--gpu` fails with one line and writes nothing;
+/// `--gpu auto` renders on the CPU.
+#[test]
+fn cli_without_an_adapter() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = splat_file("lawn_patch_tiny_5cm.ply");
+    let out = dir.path().join("x.png");
+    let o = gtex().env("WGPU_BACKEND", "noop").arg("render").arg(&input).arg("-o").arg(&out).arg("--gpu").output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("no GPU adapter") && err.contains("--gpu auto"), "{err}");
+    assert!(!out.exists());
+    let o = gtex().env("WGPU_BACKEND", "noop").arg("render").arg(&input).arg("-o").arg(&out).args(["--gpu", "auto", "--json", "-q"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["renderer"], "cpu");
+    assert!(out.exists());
+}
