@@ -50,8 +50,13 @@ gtex convert tex.gtex.exr patch.ply   (a texture becomes its flat patch of splat
     #[command(after_help = "Examples:\n  gtex render lawn.ply -o lawn.png --camera top\n  \
 gtex render lawn.ply -o oblique.png --camera orbit:30,45 --width 800 --height 600\n  \
 gtex render tex.gtex.exr -o tex.exr --alpha --depth\n  gtex render lawn.ply --print-camera > cam.json\n  \
-gtex render lawn.ply -o same.png --camera-json cam.json --dilation 0")]
+gtex render lawn.ply -o same.png --camera-json cam.json --dilation 0\n  \
+gtex render biker.spz -o biker.png --gpu      (wgpu; fails without an adapter)\n  \
+gtex render biker.spz -o biker.png --gpu auto (wgpu when available, else the CPU)")]
     Render(render::Args),
+    /// Interactive window on the GPU renderer: drag to orbit, wheel to zoom, R reset, Esc quit.
+    #[command(after_help = "Examples:\n  gtex view ../shared/data/splats/biker.spz\n  gtex view spot_grass.glb --up y")]
+    View(render::ViewArgs),
     /// Compare two images: PSNR, SSIM and FLIP.
     #[command(after_help = "Examples:\n  gtex compare reference.png test.png\n  gtex compare a.exr b.exr --json --diff diff.png")]
     Compare(compare::Args),
@@ -150,6 +155,7 @@ pub fn run() -> ExitCode {
         Command::Convert(a) => convert::run(&ctx, a),
         Command::Demo(a) => demo::run(&ctx, a),
         Command::Render(a) => render::run(&ctx, a),
+        Command::View(a) => render::view(&ctx, a),
         Command::Compare(a) => compare::run(&ctx, a),
         Command::Texturize(a) => texturize::run(&ctx, a),
         Command::Bench(b) => bench::run(&ctx, b),

@@ -149,3 +149,33 @@ pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+#[derive(clap::Args)]
+pub struct ViewArgs {
+    /// Any capture or texture (as for `gtex render`).
+    input: PathBuf,
+    /// Which way is up for the orbit: auto, x, -x, y, -y, z, -z or X,Y,Z.
+    #[arg(long, default_value = "auto")]
+    up: Up,
+    /// Low-pass dilation added to the 2-D covariance, px².
+    #[arg(long, default_value_t = 0.3)]
+    dilation: f32,
+    /// Background colour R,G,B in [0, 1].
+    #[arg(long, default_value = "0,0,0", value_parser = parse_rgb)]
+    background: [f32; 3],
+}
+
+pub fn view(ctx: &Ctx, a: ViewArgs) -> anyhow::Result<()> {
+    let (splats, up) = match io::read(&a.input)? {
+        io::Asset::Splats(s, r) => {
+            for w in &r.warnings {
+                ctx.warn(&format!("{}: {w}", a.input.display()));
+            }
+            (s, a.up)
+        }
+        io::Asset::Texture(t) => (t.to_splats(), if a.up == Up::Auto { Up::Axis(glam::Vec3::Z) } else { a.up }),
+    };
+    let title = a.input.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let opt = RenderOptions { dilation: a.dilation, background: a.background, near: 0.01 };
+    gpu::view::run(&splats, up, &format!("gtex view {title}"), opt)
+}

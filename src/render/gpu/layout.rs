@@ -58,7 +58,39 @@ pub struct BlitUniform {
     pub width: u32,
     pub height: u32,
     pub srgb_surface: u32,
-    pub _pad: u32,
+    pub text_len: u32,
+    /// Glyph codes of the overlay text, four per element (see `GLYPHS` in blit.wgsl).
+    pub text: [[u32; 4]; 8],
+}
+
+impl BlitUniform {
+    /// Longest overlay text.
+    pub const MAX_TEXT: usize = 32;
+
+    /// Encodes `s` for the overlay font: digits, '.', ' ', '/' and the letters S P L A T M F
+    /// (case-insensitive); anything else becomes a space.
+    pub fn set_text(&mut self, s: &str) {
+        self.text = [[11; 4]; 8];
+        let mut n = 0;
+        for ch in s.chars().take(Self::MAX_TEXT) {
+            let code = match ch.to_ascii_uppercase() {
+                d @ '0'..='9' => d as u32 - '0' as u32,
+                '.' => 10,
+                'S' => 12,
+                'P' => 13,
+                'L' => 14,
+                'A' => 15,
+                'T' => 16,
+                'M' => 17,
+                'F' => 18,
+                '/' => 19,
+                _ => 11,
+            };
+            self.text[n / 4][n % 4] = code;
+            n += 1;
+        }
+        self.text_len = n as u32;
+    }
 }
 
 /// (WGSL struct name, size, [(member name, offset)]) of every shared struct, for the layout test.
@@ -76,6 +108,6 @@ pub fn described() -> Vec<(&'static str, usize, Vec<(&'static str, usize)>)> {
         ),
         ("Projected", size_of::<ProjectedGpu>(), members!(ProjectedGpu; mean, opacity, min_power, conic_depth, color, rect)),
         ("Pass", size_of::<PassUniform>(), members!(PassUniform; n, shift, blocks, _pad)),
-        ("Blit", size_of::<BlitUniform>(), members!(BlitUniform; width, height, srgb_surface, _pad)),
+        ("Blit", size_of::<BlitUniform>(), members!(BlitUniform; width, height, srgb_surface, text_len, text)),
     ]
 }

@@ -32,6 +32,7 @@
 
 pub mod layout;
 pub mod shaders;
+pub mod view;
 
 use self::layout::{FrameUniform, PassUniform, ProjectedGpu};
 use self::shaders::Shader;
@@ -84,6 +85,8 @@ struct Pipelines {
 pub struct Gpu {
     pub(crate) device: wgpu::Device,
     pub(crate) queue: wgpu::Queue,
+    /// Held for as long as the device (and the viewer's surface) lives.
+    #[allow(dead_code)]
     pub(crate) instance: wgpu::Instance,
     pub(crate) adapter: wgpu::Adapter,
     info: wgpu::AdapterInfo,
