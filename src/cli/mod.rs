@@ -46,7 +46,7 @@ enum Command {
     #[command(after_help = "Examples:\n  gtex convert biker.spz biker.ply\n  gtex convert guitar.compressed.ply guitar.ply --json\n  \
 gtex convert tex.gtex.exr patch.ply   (a texture becomes its flat patch of splats)")]
     Convert(convert::Args),
-    /// Render a capture or texture with the CPU reference renderer.
+    /// Render a capture or texture with the CPU reference renderer, or on the GPU with --gpu.
     #[command(after_help = "Examples:\n  gtex render lawn.ply -o lawn.png --camera top\n  \
 gtex render lawn.ply -o oblique.png --camera orbit:30,45 --width 800 --height 600\n  \
 gtex render tex.gtex.exr -o tex.exr --alpha --depth\n  gtex render lawn.ply --print-camera > cam.json\n  \
