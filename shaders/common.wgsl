@@ -66,3 +66,31 @@ const GROUPS_X: u32 = 65535u;
 fn group_index(wg: vec3<u32>) -> u32 {
     return wg.y * GROUPS_X + wg.x;
 }
+
+// Smallest q(d) = a dx² + 2 b dx dy + c dy² over x in [x0, x1], from d = 0 at dx = x0 - mx.
+fn edge_min(a: f32, b: f32, c: f32, fixed: f32, lo: f32, hi: f32) -> f32 {
+    // q along an edge where one offset is `fixed` (coefficient a) and the other runs over
+    // [lo, hi] (coefficient c): minimised at -b·fixed/c, clamped to the edge.
+    let t = clamp(-b * fixed / c, lo, hi);
+    return a * fixed * fixed + 2.0 * b * fixed * t + c * t * t;
+}
+
+// Whether the footprint ellipse q(d) ≤ k of a splat can reach a pixel centre of tile (tx, ty):
+// the minimum of q over the rectangle spanned by the tile's pixel centres (clamped to the image).
+// Tiles it misses hold no pixel the rasterizer would blend, so skipping them changes no pixel;
+// the slack keeps boundary pixels that rounding could otherwise drop.
+fn tile_hit(mean: vec2<f32>, conic: vec3<f32>, k: f32, tx: u32, ty: u32, width: u32, height: u32) -> bool {
+    let x0 = f32(tx * TILE) + 0.5 - mean.x;
+    let x1 = f32(min(tx * TILE + TILE, width) - 1u) + 0.5 - mean.x;
+    let y0 = f32(ty * TILE) + 0.5 - mean.y;
+    let y1 = f32(min(ty * TILE + TILE, height) - 1u) + 0.5 - mean.y;
+    if x0 <= 0.0 && x1 >= 0.0 && y0 <= 0.0 && y1 >= 0.0 {
+        return true;
+    }
+    let a = conic.x;
+    let b = conic.y;
+    let c = conic.z;
+    var m = min(edge_min(a, b, c, x0, y0, y1), edge_min(a, b, c, x1, y0, y1));
+    m = min(m, min(edge_min(c, b, a, y0, x0, x1), edge_min(c, b, a, y1, x0, x1)));
+    return m <= k * 1.001 + 1e-3;
+}

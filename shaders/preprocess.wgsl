@@ -1,7 +1,7 @@
 // Per-splat projection: the same formulas, order of operations and constants as
 // `render::cpu::project` (which runs them in f64; here f32 on positions already shifted to the
 // scene origin). Writes the projected splat, its depth key and how many tiles its footprint
-// box touches (0 when culled).
+// ellipse reaches (0 when culled).
 
 @group(0) @binding(0) var<uniform> frame: Frame;
 // xyz position (shifted), w opacity (linear).
@@ -154,6 +154,13 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
     projected[i] = out;
     keys[i] = bitcast<u32>(z);
     values[i] = i;
-    let tiles = ((rect.z - 1u) / TILE - rect.x / TILE + 1u) * ((rect.w - 1u) / TILE - rect.y / TILE + 1u);
+    // Tiles of the footprint box that the ellipse itself reaches (tiles.wgsl emits the same).
+    var tiles = 0u;
+    let conic = out.conic_depth.xyz;
+    for (var ty = rect.y / TILE; ty <= (rect.w - 1u) / TILE; ty++) {
+        for (var tx = rect.x / TILE; tx <= (rect.z - 1u) / TILE; tx++) {
+            tiles += u32(tile_hit(out.mean, conic, k, tx, ty, frame.width, frame.height));
+        }
+    }
     tiles_touched[i] = tiles;
 }

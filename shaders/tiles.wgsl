@@ -1,5 +1,5 @@
 // Binning: after the depth sort, each visible splat claims one (tile, splat) entry per tile its
-// footprint box touches, written in depth order; a stable sort on the tile id (radix.wgsl) then
+// footprint ellipse reaches (`tile_hit`, the test preprocess counted with), written in depth order; a stable sort on the tile id (radix.wgsl) then
 // leaves every tile's list in depth order, and `ranges` finds where each list starts and ends.
 
 @group(0) @binding(0) var<uniform> frame: Frame;
@@ -39,12 +39,24 @@ fn emit(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
         return;
     }
     var o = offsets[k];
-    let r = projected[i].rect;
+    // Never more entries than preprocess counted, whatever a compiler does to the test's
+    // rounding in the two shaders; slots left over get the sentinel tile id tiles_x·tiles_y,
+    // which sorts after every real tile and which `ranges` ignores.
+    let end = o + tiles_touched[i];
+    let g = projected[i];
+    let r = g.rect;
+    let k_ = -2.0 * g.min_power;
     for (var ty = r.y / TILE; ty <= (r.w - 1u) / TILE; ty++) {
         for (var tx = r.x / TILE; tx <= (r.z - 1u) / TILE; tx++) {
-            tile_keys[o] = ty * frame.tiles_x + tx;
-            tile_values[o] = i;
-            o++;
+            if o < end && tile_hit(g.mean, g.conic_depth.xyz, k_, tx, ty, frame.width, frame.height) {
+                tile_keys[o] = ty * frame.tiles_x + tx;
+                tile_values[o] = i;
+                o++;
+            }
         }
+    }
+    for (; o < end; o++) {
+        tile_keys[o] = frame.tiles_x * frame.tiles_y;
+        tile_values[o] = i;
     }
 }

@@ -11,7 +11,8 @@
 //!    ties are broken by index, as on the CPU.
 //! 3. Binning (`tiles`): tile counts gathered in depth order and prefix-summed; the host reads
 //!    the total back (one small synchronisation per frame) to size the entry list; every visible
-//!    splat writes (tile id, splat) for each tile of its footprint box, in depth order.
+//!    splat writes (tile id, splat) for each tile of its footprint box that the ellipse itself
+//!    reaches (an exact ellipse–rectangle test, so no pixel changes), in depth order.
 //! 4. A stable radix sort of the entries on the tile id (only the bits the tile count needs),
 //!    which keeps every tile's list in depth order; `ranges` finds each list.
 //! 5. `raster`: a workgroup per 16×16 tile composites its list front to back exactly like the
@@ -529,11 +530,12 @@ impl Gpu {
                 grid(n.div_ceil(WG)),
             );
             self.checkpoint(&mut enc, "emit");
-            let bits = 32 - (n_tiles.max(2) - 1).leading_zeros();
+            // Tile ids 0..n_tiles, plus the sentinel n_tiles (see tiles.wgsl).
+            let bits = 32 - n_tiles.leading_zeros();
             tile_sorted = self.sort(&mut enc, [&tkeys[0], &tkeys[1]], [&tvals[0], &tvals[1]], entries, bits);
             self.checkpoint(&mut enc, "tile sort");
             let pe = self.uniform(&PassUniform { n: entries, shift: 0, blocks: 0, _pad: 0 });
-            self.dispatch(&mut enc, &self.pipes.ranges, &[(0, &pe), (1, &tkeys[tile_sorted]), (2, &ranges)], grid(entries.div_ceil(WG)));
+            self.dispatch(&mut enc, &self.pipes.ranges, &[(0, &pe), (1, &tkeys[tile_sorted]), (2, &ranges), (3, &fu)], grid(entries.div_ceil(WG)));
         }
         self.dispatch(
             &mut enc,
