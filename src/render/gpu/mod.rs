@@ -59,6 +59,8 @@ pub enum GpuError {
     Wgpu(String),
     #[error("scene too large for this GPU: {0}")]
     TooLarge(String),
+    #[error("bad camera: {0}")]
+    Camera(String),
 }
 
 /// Threads per 1-D workgroup and elements per scan/sort block (`WG`, `BLOCK` in common.wgsl).
@@ -418,7 +420,7 @@ impl Gpu {
 
     /// Renders into the scratch colour and depth buffers without reading them back.
     pub(crate) fn render_to_gpu(&mut self, scene: &GpuScene, cam: &Camera, opt: &RenderOptions) -> Result<GpuImage, GpuError> {
-        cam.validate().map_err(GpuError::Wgpu)?;
+        cam.validate().map_err(GpuError::Camera)?;
         let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let result = self.record_frame(scene, cam, opt);
