@@ -14,9 +14,13 @@ pub struct Args {
     /// SPZ version to write (2, 3 or 4).
     #[arg(long, default_value_t = 3)]
     spz_version: u32,
-    /// GLB: SH degree to write, auto (drop bands holding < 1e-4 of the energy) or 0..3.
+    /// SH degree to write: 0..3 (higher bands dropped, for every splat output), or for GLB also auto (drop
+    /// bands holding < 1e-4 of the energy).
     #[arg(long, default_value = "3")]
     sh_degree: String,
+    /// Keep at most N splats: a deterministic, evenly spaced subset (splat ⌊k·n/N⌋ for k = 0..N), in file order.
+    #[arg(long)]
+    max_splats: Option<usize>,
     /// GLB: frame conversion (as-is, or rdf-to-gltf for right-down-forward captures → glTF's +Y up).
     #[arg(long, value_enum, default_value_t = gtex::export::gltf::Axes::AsIs)]
     axes: gtex::export::gltf::Axes,
@@ -55,6 +59,20 @@ pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
             }
             Asset::Texture(t) => t.to_splats(),
         };
+        let splats = match a.max_splats {
+            Some(m) if m < splats.len() => {
+                let n = splats.len();
+                let idx: Vec<usize> = (0..m).map(|k| k * n / m).collect();
+                gtex::texturize::select(&splats, &idx)
+            }
+            _ => splats,
+        };
+        let mut splats = splats;
+        if let Ok(d) = a.sh_degree.parse::<u8>() {
+            if d < splats.sh.degree {
+                truncate_sh(&mut splats, d);
+            }
+        }
         if out_name.ends_with(".spz") {
             let bytes = io::spz::encode(&splats, a.spz_version).map_err(|m| Error::invalid(&a.output, m))?;
             io::write_atomic(&a.output, |f| std::io::Write::write_all(f, &bytes).map_err(|e| Error::io(&a.output, e)))?;
@@ -87,4 +105,11 @@ pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
         eprintln!("wrote {} ({count} {})", a.output.display(), if out_name.ends_with(".exr") { "texels" } else { "splats" });
     }
     Ok(())
+}
+
+/// Drops the SH bands above `degree` (the coefficient-major layout keeps lower bands first).
+fn truncate_sh(s: &mut gtex::Splats, degree: u8) {
+    let (from, to) = (s.sh.per_splat(), gtex::convention::sh_coeffs(degree));
+    let coeffs = s.sh.coeffs.chunks(from).flat_map(|c| c[..to].iter().copied()).collect();
+    s.sh = gtex::splats::Sh { degree, coeffs };
 }

@@ -135,12 +135,19 @@ pub struct BakeArgs {
 }
 
 pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> anyhow::Result<()> {
+    ctx.stage(0.0, "reading texture");
     let tex = match io::read(&a.texture)? {
         io::Asset::Texture(t) => t,
-        io::Asset::Splats(s, _) => texturize::texturize(&s, &TexturizeOptions::default()).map_err(|m| Error::invalid(&a.texture, m))?.0,
+        io::Asset::Splats(s, _) => {
+            ctx.stage(0.05, "texturizing");
+            texturize::texturize(&s, &TexturizeOptions::default()).map_err(|m| Error::invalid(&a.texture, m))?.0
+        }
     };
+    ctx.stage(0.2, "loading mesh");
     let (mut m, _clean) = load::load(&a.mesh)?;
+    ctx.stage(0.25, "unwrapping");
     let unwrap_rep = prepare_uvs(&mut m, a.uv, &a.xatlas, &a.mesh)?;
+    ctx.stage(0.35, "baking");
     let opt = BakeOptions {
         texel_size: a.texel_size,
         synth: SynthParams { method: a.method, seed: a.seed, ..Default::default() },
@@ -150,6 +157,7 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> anyhow::Result<()> {
         let _p = ctx.progress("baking");
         bake::bake(&m, &tex, &opt).map_err(|e| Error::invalid(&a.mesh, e))?
     };
+    ctx.stage(0.9, "writing");
     let name = a.output.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_lowercase();
     if name.ends_with(".glb") {
         // The bake is in the mesh's own frame: written as is, with the base mesh beside the splats.

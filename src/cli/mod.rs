@@ -33,6 +33,11 @@ struct Cli {
     /// No progress or warnings on stderr (errors are still printed).
     #[arg(short, long, global = true)]
     quiet: bool,
+    /// Machine-readable progress on stderr for front ends (the Blender add-on): one line
+    /// `gtex-progress <fraction 0..1> <stage>` as each step of a long command starts, and a failure as the
+    /// single line `gtex-error <message>` instead of `gtex: error: <message>`. Warnings keep their usual form.
+    #[arg(long, global = true)]
+    progress_lines: bool,
     #[command(subcommand)]
     command: Command,
 }
@@ -91,6 +96,8 @@ gtex bake --texture lawn.ply --mesh Duck.glb -o duck.ply --texel-size 0.5 --seed
 /// Shared output settings.
 pub struct Ctx {
     pub quiet: bool,
+    /// `--progress-lines`: see [`Ctx::stage`].
+    pub progress_lines: bool,
 }
 
 impl Ctx {
@@ -98,6 +105,18 @@ impl Ctx {
     pub fn warn(&self, msg: &str) {
         if !self.quiet {
             eprintln!("gtex: warning: {msg}");
+        }
+    }
+
+    /// With `--progress-lines`, prints `gtex-progress <fraction> <stage>` on stderr (and flushes it): the
+    /// line protocol a front end turns into a progress bar. `fraction` is the share of the command done when
+    /// `stage` starts. Silent otherwise.
+    pub fn stage(&self, fraction: f64, stage: &str) {
+        if self.progress_lines {
+            use std::io::Write;
+            let mut e = std::io::stderr().lock();
+            let _ = writeln!(e, "gtex-progress {:.3} {}", fraction.clamp(0.0, 1.0), stage.replace('\n', " "));
+            let _ = e.flush();
         }
     }
 
@@ -144,7 +163,7 @@ pub fn print_json(value: &serde_json::Value) {
 
 pub fn run() -> ExitCode {
     let cli = Cli::parse();
-    let ctx = Ctx { quiet: cli.quiet };
+    let ctx = Ctx { quiet: cli.quiet, progress_lines: cli.progress_lines };
     let result = match cli.command {
         Command::Info(a) => info::run(&ctx, a),
         Command::Convert(a) => convert::run(&ctx, a),
@@ -160,11 +179,18 @@ pub fn run() -> ExitCode {
         Command::Ablation(a) => synth::ablation(&ctx, a),
     };
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(()) => {
+            ctx.stage(1.0, "done");
+            ExitCode::SUCCESS
+        }
         Err(e) => {
             // One line: the library's errors already name the file and the cause.
             let msg = format!("{e:#}").replace('\n', " ");
-            eprintln!("gtex: error: {msg}");
+            if ctx.progress_lines {
+                eprintln!("gtex-error {msg}");
+            } else {
+                eprintln!("gtex: error: {msg}");
+            }
             ExitCode::FAILURE
         }
     }

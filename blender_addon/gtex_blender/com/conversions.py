@@ -1,0 +1,253 @@
+"""The one home of the add-on's conventions (the Python side of ``src/convention.rs`` and
+``src/render/camera.rs``). No other module of the add-on converts axes, quaternion orders, activations,
+SH layouts or cameras by hand.
+
+| what        | inside the add-on (Blender attributes)           | gtex / files                                  |
+|-------------|--------------------------------------------------|-----------------------------------------------|
+| quaternion  | w, x, y, z (Blender ``QUATERNION`` attribute)    | INRIA PLY ``rot_0..3`` = w, x, y, z; glTF x, y, z, w |
+| scale       | linear                                           | PLY: natural log                              |
+| opacity     | linear in [0, 1]                                 | PLY: logit                                    |
+| SH          | ``radiance:base`` = (raw DC r, g, b, opacity), ``radiance:sh_K`` = RGB of coefficient K+1 | PLY ``f_rest`` channel-major |
+| colour      | display-referred, 0.5 + C0·dc, ≥ 0, used as linear (Raw view transform) | the same in ``gtex render`` |
+| axes        | Blender: right-handed, +Z up                      | glTF: +Y up; (x, y, z) → (x, −z, y)           |
+| camera      | Blender: looks down local −Z, +Y up              | gtex JSON: OpenCV (x right, y down, z forward), row-major world→camera |
+
+Everything here works on whole numpy arrays (no per-splat Python loops) and imports nothing from bpy,
+so it runs and is tested outside Blender too.
+"""
+
+import math
+
+import numpy as np
+
+#: The SH degree-0 constant (3DGS).
+SH_C0 = 0.28209479177387814
+
+#: Smallest alpha a splat contributes with (3DGS skips α < 1/255).
+ALPHA_MIN = 1.0 / 255.0
+#: Largest alpha of one splat (3DGS).
+ALPHA_MAX = 0.99
+
+#: OpenCV camera frame ↔ OpenGL/Blender camera frame (its own inverse).
+CV_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])
+
+#: glTF (+Y up) → Blender (+Z up): (x, y, z) → (x, −z, y).
+GLTF_TO_BLENDER = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+
+
+# ---------------------------------------------------------------- activations
+
+
+def sigmoid(logit):
+    """PLY opacity logit → linear opacity."""
+    x = np.asarray(logit, dtype=np.float64)
+    return 1.0 / (1.0 + np.exp(-x))
+
+
+def logit(opacity):
+    """Linear opacity → PLY logit."""
+    o = np.clip(np.asarray(opacity, dtype=np.float64), 1e-12, 1.0 - 1e-12)
+    return np.log(o / (1.0 - o))
+
+
+def exp_scale(log_scale):
+    """PLY log scale → linear scale."""
+    return np.exp(np.asarray(log_scale, dtype=np.float64))
+
+
+def log_scale(scale):
+    """Linear scale → PLY log scale."""
+    return np.log(np.asarray(scale, dtype=np.float64))
+
+
+def dc_to_color(dc):
+    """SH DC coefficient → display-referred colour (0.5 + C0·dc, clamped at 0 as 3DGS does)."""
+    return np.maximum(0.0, 0.5 + SH_C0 * np.asarray(dc, dtype=np.float64))
+
+
+# ---------------------------------------------------------------- quaternions
+
+
+def quat_xyzw_to_wxyz(q):
+    """glTF order (x, y, z, w) → Blender/PLY order (w, x, y, z), per row."""
+    q = np.asarray(q)
+    return q[:, [3, 0, 1, 2]]
+
+
+def quat_wxyz_to_xyzw(q):
+    q = np.asarray(q)
+    return q[:, [1, 2, 3, 0]]
+
+
+def normalize_quat_wxyz(q):
+    """Unit quaternions (w, x, y, z); a zero quaternion becomes the identity."""
+    q = np.asarray(q, dtype=np.float64)
+    n = np.linalg.norm(q, axis=1, keepdims=True)
+    out = np.where(n > 0, q / np.where(n > 0, n, 1.0), np.array([1.0, 0.0, 0.0, 0.0]))
+    return out
+
+
+def quat_wxyz_to_matrix(q):
+    """Rotation matrices (n, 3, 3) of unit quaternions (w, x, y, z)."""
+    q = normalize_quat_wxyz(q)
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    r = np.empty((q.shape[0], 3, 3))
+    r[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    r[:, 0, 1] = 2 * (x * y - w * z)
+    r[:, 0, 2] = 2 * (x * z + w * y)
+    r[:, 1, 0] = 2 * (x * y + w * z)
+    r[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    r[:, 1, 2] = 2 * (y * z - w * x)
+    r[:, 2, 0] = 2 * (x * z - w * y)
+    r[:, 2, 1] = 2 * (y * z + w * x)
+    r[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    return r
+
+
+# ---------------------------------------------------------------- axes
+
+
+def gltf_to_blender_positions(p):
+    """glTF positions → Blender: (x, y, z) → (x, −z, y)."""
+    p = np.asarray(p)
+    return np.stack([p[:, 0], -p[:, 2], p[:, 1]], axis=1)
+
+
+def gltf_to_blender_quat_wxyz(q_wxyz):
+    """A rotation in glTF's frame (w, x, y, z) → the same rotation in Blender's frame: (w, x, −z, y)
+    (conjugation by the +90° turn about X that maps glTF to Blender)."""
+    q = np.asarray(q_wxyz)
+    return np.stack([q[:, 0], q[:, 1], -q[:, 3], q[:, 2]], axis=1)
+
+
+def gltf_to_blender_sh(coeffs):
+    """SH coefficients (n, K, 3), K = (degree+1)², expressed in glTF's frame → Blender's frame.
+
+    Only degree 0 is frame independent; higher bands would need the per-band rotation gtex's
+    ``sh::ShRotation`` computes. They are returned unchanged, and the render setup evaluates degree 0
+    only (see ``imp/render_setup.py``)."""
+    return coeffs
+
+
+# ---------------------------------------------------------------- SH layout
+
+
+def sh_rest_from_ply(rest, degree):
+    """PLY ``f_rest_*`` (n, 3·(K−1)), channel-major → (n, K−1, 3) coefficient-major RGB triples."""
+    k = (degree + 1) ** 2 - 1
+    if k == 0:
+        return np.zeros((rest.shape[0], 0, 3), dtype=np.float32)
+    return np.asarray(rest).reshape(rest.shape[0], 3, k).transpose(0, 2, 1)
+
+
+def sh_degree_for_rest(n_rest):
+    """SH degree of a PLY with ``n_rest`` ``f_rest_*`` columns, or None."""
+    for d in range(4):
+        if 3 * ((d + 1) ** 2 - 1) == n_rest:
+            return d
+    return None
+
+
+# ---------------------------------------------------------------- covariance and footprint
+
+
+def covariance(q_wxyz, scale):
+    """3-D covariances Σ = R S Sᵀ Rᵀ, (n, 3, 3)."""
+    r = quat_wxyz_to_matrix(q_wxyz)
+    s = np.asarray(scale, dtype=np.float64)
+    rs = r * s[:, None, :]
+    return rs @ rs.transpose(0, 2, 1)
+
+
+def inverse_covariance(q_wxyz, scale, min_scale=1e-7):
+    """Σ⁻¹ = R S⁻² Rᵀ as (diagonal xx, yy, zz) and (off-diagonal xy, xz, yz), each (n, 3).
+    Scales are floored at ``min_scale`` so a flat splat stays invertible."""
+    r = quat_wxyz_to_matrix(q_wxyz)
+    s = np.maximum(np.asarray(scale, dtype=np.float64), min_scale)
+    rs = r / s[:, None, :]
+    a = rs @ rs.transpose(0, 2, 1)
+    diag = np.stack([a[:, 0, 0], a[:, 1, 1], a[:, 2, 2]], axis=1)
+    off = np.stack([a[:, 0, 1], a[:, 0, 2], a[:, 1, 2]], axis=1)
+    return diag, off
+
+
+def footprint_radius(scale, opacity):
+    """World radius beyond which a splat's alpha stays below 1/255: σ_max·√(2 ln(255·o)) (0 where
+    255·o ≤ 1: such a splat never reaches a pixel)."""
+    s = np.max(np.asarray(scale, dtype=np.float64), axis=1)
+    o = np.asarray(opacity, dtype=np.float64)
+    k2 = 2.0 * np.log(np.maximum(255.0 * o, 1.0))
+    return s * np.sqrt(k2)
+
+
+# ---------------------------------------------------------------- cameras
+
+
+def blender_camera_to_opencv(matrix_world, lens, sensor_width, width, height, shift_x=0.0, shift_y=0.0):
+    """A Blender camera (sensor fit AUTO, square pixels) → the gtex camera JSON dict.
+
+    world→camera = diag(1, −1, −1) · matrix_world⁻¹ (Blender cameras look down −Z with +Y up);
+    fx = fy = lens / sensor_width · max(W, H); principal point at the centre (moved by the lens shift,
+    which Blender measures in units of max(W, H))."""
+    m = np.asarray(matrix_world, dtype=np.float64).reshape(4, 4)
+    w2c = CV_TO_GL @ np.linalg.inv(m)
+    f = lens / sensor_width * max(width, height)
+    return {
+        "width": int(width),
+        "height": int(height),
+        "fx": float(f),
+        "fy": float(f),
+        "cx": float(width / 2.0 - shift_x * max(width, height)),
+        "cy": float(height / 2.0 + shift_y * max(width, height)),
+        "world_to_camera": [float(v) for v in w2c.reshape(-1)],
+    }
+
+
+def opencv_to_blender_camera(cam, sensor_width=36.0):
+    """The gtex camera JSON dict → (matrix_world 4×4, lens mm, sensor_width mm, width, height).
+    Needs fx = fy and the principal point at the image centre (what a Blender camera can express
+    without lens shift)."""
+    w, h = int(cam["width"]), int(cam["height"])
+    if abs(cam["fx"] - cam["fy"]) > 1e-9 * abs(cam["fx"]):
+        raise ValueError("a Blender camera needs fx = fy")
+    if abs(cam["cx"] - w / 2.0) > 1e-6 or abs(cam["cy"] - h / 2.0) > 1e-6:
+        raise ValueError("a Blender camera without lens shift needs the principal point at the centre")
+    w2c = np.asarray(cam["world_to_camera"], dtype=np.float64).reshape(4, 4)
+    matrix_world = np.linalg.inv(CV_TO_GL @ w2c)
+    lens = cam["fx"] * sensor_width / max(w, h)
+    return matrix_world, lens, sensor_width, w, h
+
+
+def project_opencv(cam, points):
+    """Pixel coordinates (n, 2) and camera depth (n,) of world points under a gtex camera dict."""
+    w2c = np.asarray(cam["world_to_camera"], dtype=np.float64).reshape(4, 4)
+    p = np.asarray(points, dtype=np.float64)
+    c = p @ w2c[:3, :3].T + w2c[:3, 3]
+    z = c[:, 2]
+    uv = np.stack([cam["fx"] * c[:, 0] / z + cam["cx"], cam["fy"] * c[:, 1] / z + cam["cy"]], axis=1)
+    return uv, z
+
+
+def look_at_matrix_world(eye, target, up=(0.0, 0.0, 1.0)):
+    """A Blender camera's matrix_world looking from ``eye`` at ``target`` (−Z forward, +Y up)."""
+    eye, target, up = (np.asarray(v, dtype=np.float64) for v in (eye, target, up))
+    back = eye - target
+    back /= np.linalg.norm(back)
+    right = np.cross(up, back)
+    if np.linalg.norm(right) < 1e-9:
+        right = np.cross(np.array([0.0, 1.0, 0.0]), back)
+    right /= np.linalg.norm(right)
+    cam_up = np.cross(back, right)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = right, cam_up, back, eye
+    return m
+
+
+def quad_half_size(radius, distance):
+    """Half-size of a camera-facing square at the splat centre that covers the perspective outline of the
+    sphere of ``radius`` seen from ``distance``: r / √(1 − (r/D)²)."""
+    ratio = np.minimum(np.asarray(radius) / np.maximum(distance, 1e-12), 0.99)
+    return radius / np.sqrt(1.0 - ratio * ratio)
+
+
+__all__ = [n for n in dir() if not n.startswith("_") and n not in ("math", "np")]

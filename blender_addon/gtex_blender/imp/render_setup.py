@@ -1,0 +1,271 @@
+"""The render setup that makes EEVEE draw a splat object the way 3DGS / ``gtex render`` does.
+
+Geometry nodes (``gtex splat quads``), evaluated again whenever the scene camera moves:
+
+1. store each splat's centre as ``gtex_mean``;
+2. one camera-facing square per splat, centred on it, half-size r/√(1 − (r/D)²) where r is the
+   α ≥ 1/255 extent σ_max·√(2 ln(255 o)) (``gtex_radius``) and D the distance to the camera, so the square
+   covers the perspective outline of that sphere;
+3. realise the squares and sort the faces far to near by camera depth (the camera-space z of the centre,
+   as ``gtex render`` sorts), so EEVEE's blended pass composites them back to front;
+4. the material ``gtex splat``.
+
+The material evaluates the exact Gaussian along the view ray through the shading point P (object space):
+with q = P − mean, d the ray direction and A = Σ⁻¹, the smallest Mahalanobis distance on the ray is
+m² = qᵀAq − (dᵀAq)²/(dᵀAd); α = min(0.99, o·exp(−m²/2)), 0 where α < 1/255; the surface is
+mix(Transparent, Emission(colour, strength 1), α) in EEVEE's blended mode, i.e. "over" compositing.
+
+Limitation: the colour is SH degree 0 (``gtex_color``); higher bands are imported (``radiance:sh_K``) but
+not evaluated, so compare against a degree-0 ``gtex render`` (``gtex convert --sh-degree 0``).
+"""
+
+import bpy
+
+from ..com import conversions as cv
+
+GROUP_NAME = "gtex splat quads"
+MATERIAL_NAME = "gtex splat"
+MODIFIER_NAME = "gtex splats"
+
+
+def eevee_engine_id():
+    """EEVEE's engine id: BLENDER_EEVEE_NEXT in 4.2–4.5, BLENDER_EEVEE again from 5.0."""
+    ids = {e.identifier for e in bpy.types.RenderSettings.bl_rna.properties["engine"].enum_items}
+    return "BLENDER_EEVEE_NEXT" if "BLENDER_EEVEE_NEXT" in ids else "BLENDER_EEVEE"
+
+
+# ---------------------------------------------------------------- geometry nodes
+
+
+def _link(tree, a, b):
+    tree.links.new(a, b)
+
+
+def _math(tree, op, a=None, b=None, vector=False):
+    n = tree.nodes.new("ShaderNodeVectorMath" if vector else "ShaderNodeMath")
+    n.operation = op
+    for i, v in enumerate((a, b)):
+        if v is None:
+            continue
+        if isinstance(v, (int, float)):
+            n.inputs[i].default_value = v
+        else:
+            _link(tree, v, n.inputs[i])
+    return n.outputs["Value"] if (not vector or op in ("DOT_PRODUCT", "LENGTH", "DISTANCE")) else n.outputs["Vector"]
+
+
+def _named(tree, name, data_type="FLOAT_VECTOR"):
+    n = tree.nodes.new("GeometryNodeInputNamedAttribute")
+    n.data_type = data_type
+    n.inputs["Name"].default_value = name
+    return n.outputs["Attribute"]
+
+
+def splat_node_group():
+    g = bpy.data.node_groups.get(GROUP_NAME)
+    if g is not None:
+        return g
+    g = bpy.data.node_groups.new(GROUP_NAME, "GeometryNodeTree")
+    g.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
+    g.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
+    nodes = g.nodes
+    gin = nodes.new("NodeGroupInput")
+    gout = nodes.new("NodeGroupOutput")
+
+    pos = nodes.new("GeometryNodeInputPosition").outputs["Position"]
+    store = nodes.new("GeometryNodeStoreNamedAttribute")
+    store.data_type = "FLOAT_VECTOR"
+    store.domain = "POINT"
+    store.inputs["Name"].default_value = "gtex_mean"
+    _link(g, gin.outputs[0], store.inputs["Geometry"])
+    _link(g, pos, store.inputs["Value"])
+
+    cam = nodes.new("GeometryNodeInputActiveCamera")
+    info = nodes.new("GeometryNodeObjectInfo")
+    info.transform_space = "RELATIVE"
+    _link(g, cam.outputs[0], info.inputs["Object"])
+    cam_pos = info.outputs["Location"]
+
+    # Camera-facing square: local +Z towards the camera.
+    to_cam = _math(g, "SUBTRACT", cam_pos, pos, vector=True)
+    align = nodes.new("FunctionNodeAlignRotationToVector")
+    align.axis = "Z"
+    _link(g, to_cam, align.inputs["Vector"])
+
+    # Half-size r / sqrt(1 - min(r/D, 0.99)^2).
+    r = _named(g, "gtex_radius", "FLOAT")
+    dist = _math(g, "LENGTH", to_cam, vector=True)
+    ratio = _math(g, "MINIMUM", _math(g, "DIVIDE", r, _math(g, "MAXIMUM", dist, 1e-12)), 0.99)
+    half = _math(g, "DIVIDE", r, _math(g, "SQRT", _math(g, "SUBTRACT", 1.0, _math(g, "MULTIPLY", ratio, ratio))))
+
+    quad = nodes.new("GeometryNodeMeshGrid")
+    quad.inputs["Size X"].default_value = 2.0
+    quad.inputs["Size Y"].default_value = 2.0
+    quad.inputs["Vertices X"].default_value = 2
+    quad.inputs["Vertices Y"].default_value = 2
+
+    inst = nodes.new("GeometryNodeInstanceOnPoints")
+    _link(g, store.outputs["Geometry"], inst.inputs["Points"])
+    _link(g, quad.outputs["Mesh"], inst.inputs["Instance"])
+    _link(g, align.outputs["Rotation"], inst.inputs["Rotation"])
+    _link(g, half, inst.inputs["Scale"])
+
+    real = nodes.new("GeometryNodeRealizeInstances")
+    _link(g, inst.outputs["Instances"], real.inputs["Geometry"])
+
+    # Sort faces by camera-space z of their splat's centre, ascending: farthest (most negative) first.
+    inv = nodes.new("FunctionNodeInvertMatrix")
+    _link(g, info.outputs["Transform"], inv.inputs["Matrix"])
+    tp = nodes.new("FunctionNodeTransformPoint")
+    _link(g, _named(g, "gtex_mean"), tp.inputs["Vector"])
+    _link(g, inv.outputs["Matrix"], tp.inputs["Transform"])
+    sep = nodes.new("ShaderNodeSeparateXYZ")
+    _link(g, tp.outputs["Vector"], sep.inputs[0])
+    sort = nodes.new("GeometryNodeSortElements")
+    sort.domain = "FACE"
+    _link(g, real.outputs["Geometry"], sort.inputs["Geometry"])
+    _link(g, sep.outputs["Z"], sort.inputs["Sort Weight"])
+
+    setmat = nodes.new("GeometryNodeSetMaterial")
+    setmat.inputs["Material"].default_value = splat_material()
+    _link(g, sort.outputs["Geometry"], setmat.inputs["Geometry"])
+    _link(g, setmat.outputs["Geometry"], gout.inputs[0])
+    return g
+
+
+# ---------------------------------------------------------------- material
+
+
+def _attr(tree, name):
+    n = tree.nodes.new("ShaderNodeAttribute")
+    n.attribute_type = "GEOMETRY"
+    n.attribute_name = name
+    return n
+
+
+def _matvec(tree, diag, off, v):
+    """A·v for the symmetric A with diagonal ``diag`` (xx, yy, zz) and off-diagonal ``off`` (xy, xz, yz)."""
+    sv = tree.nodes.new("ShaderNodeSeparateXYZ")
+    _link(tree, v, sv.inputs[0])
+    so = tree.nodes.new("ShaderNodeSeparateXYZ")
+    _link(tree, off, so.inputs[0])
+    x, y, z = sv.outputs
+    xy, xz, yz = so.outputs
+    m = lambda a, b: _math(tree, "MULTIPLY", a, b)  # noqa: E731
+    s = lambda a, b: _math(tree, "ADD", a, b)  # noqa: E731
+    comb = tree.nodes.new("ShaderNodeCombineXYZ")
+    _link(tree, s(m(xy, y), m(xz, z)), comb.inputs[0])
+    _link(tree, s(m(xy, x), m(yz, z)), comb.inputs[1])
+    _link(tree, s(m(xz, x), m(yz, y)), comb.inputs[2])
+    return _math(tree, "ADD", _math(tree, "MULTIPLY", diag, v, vector=True), comb.outputs[0], vector=True)
+
+
+def splat_material():
+    mat = bpy.data.materials.get(MATERIAL_NAME)
+    if mat is not None:
+        return mat
+    mat = bpy.data.materials.new(MATERIAL_NAME)
+    mat.use_nodes = True
+    t = mat.node_tree
+    t.nodes.clear()
+    out = t.nodes.new("ShaderNodeOutputMaterial")
+    mean = _attr(t, "gtex_mean").outputs["Vector"]
+    diag = _attr(t, "gtex_icov_diag").outputs["Vector"]
+    off = _attr(t, "gtex_icov_off").outputs["Vector"]
+    color = _attr(t, "gtex_color").outputs["Vector"]
+    opac = _attr(t, "gtex_opacity").outputs["Fac"]
+
+    tc = t.nodes.new("ShaderNodeTexCoord")
+    geo = t.nodes.new("ShaderNodeNewGeometry")
+    vt = t.nodes.new("ShaderNodeVectorTransform")
+    vt.vector_type = "VECTOR"
+    vt.convert_from = "WORLD"
+    vt.convert_to = "OBJECT"
+    _link(t, geo.outputs["Incoming"], vt.inputs[0])
+    d = vt.outputs[0]
+    q = _math(t, "SUBTRACT", tc.outputs["Object"], mean, vector=True)
+    aq = _matvec(t, diag, off, q)
+    ad = _matvec(t, diag, off, d)
+    qaq = _math(t, "DOT_PRODUCT", q, aq, vector=True)
+    daq = _math(t, "DOT_PRODUCT", d, aq, vector=True)
+    dad = _math(t, "MAXIMUM", _math(t, "DOT_PRODUCT", d, ad, vector=True), 1e-30)
+    m2 = _math(t, "MAXIMUM", _math(t, "SUBTRACT", qaq, _math(t, "DIVIDE", _math(t, "MULTIPLY", daq, daq), dad)), 0.0)
+    alpha = _math(t, "MINIMUM", _math(t, "MULTIPLY", opac, _math(t, "EXPONENT", _math(t, "MULTIPLY", m2, -0.5))), cv.ALPHA_MAX)
+    keep = _math(t, "GREATER_THAN", alpha, cv.ALPHA_MIN - 1e-7)
+    alpha = _math(t, "MULTIPLY", alpha, keep)
+
+    emit = t.nodes.new("ShaderNodeEmission")
+    emit.inputs["Strength"].default_value = 1.0
+    _link(t, color, emit.inputs["Color"])
+    transp = t.nodes.new("ShaderNodeBsdfTransparent")
+    transp.inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
+    mix = t.nodes.new("ShaderNodeMixShader")
+    _link(t, alpha, mix.inputs["Fac"])
+    _link(t, transp.outputs[0], mix.inputs[1])
+    _link(t, emit.outputs[0], mix.inputs[2])
+    _link(t, mix.outputs[0], out.inputs["Surface"])
+
+    if hasattr(mat, "surface_render_method"):
+        mat.surface_render_method = "BLENDED"
+    if hasattr(mat, "blend_method"):
+        try:
+            mat.blend_method = "BLEND"
+        except TypeError:
+            pass
+    if hasattr(mat, "use_transparency_overlap"):
+        mat.use_transparency_overlap = True
+    mat.use_backface_culling = False
+    if hasattr(mat, "use_backface_culling_shadow"):
+        mat.use_backface_culling_shadow = False
+    return mat
+
+
+# ---------------------------------------------------------------- object and scene
+
+
+def add_splat_modifier(obj):
+    mod = obj.modifiers.get(MODIFIER_NAME) or obj.modifiers.new(MODIFIER_NAME, "NODES")
+    mod.node_group = splat_node_group()
+    if not obj.data.materials:
+        obj.data.materials.append(splat_material())
+    return mod
+
+
+def configure_scene(scene, width=None, height=None):
+    """EEVEE settings under which a splat render matches ``gtex render --dilation 0``: 1 sample, pixel filter
+    ≈ 0, view transform Raw, black world, no film transparency, no motion blur; float EXR output."""
+    scene.render.engine = eevee_engine_id()
+    if width:
+        scene.render.resolution_x = width
+    if height:
+        scene.render.resolution_y = height
+    scene.render.resolution_percentage = 100
+    scene.render.pixel_aspect_x = scene.render.pixel_aspect_y = 1.0
+    scene.render.filter_size = 0.0
+    scene.render.film_transparent = False
+    scene.render.use_motion_blur = False
+    ee = scene.eevee
+    ee.taa_render_samples = 1
+    for prop, value in (("use_gtao", False), ("use_bloom", False), ("use_ssr", False), ("use_raytracing", False),
+                        ("use_shadows", False), ("use_volumetric_shadows", False)):
+        if hasattr(ee, prop):
+            setattr(ee, prop, value)
+    vs = scene.view_settings
+    vs.view_transform = "Raw"
+    vs.look = "None"
+    vs.exposure = 0.0
+    vs.gamma = 1.0
+    vs.use_curve_mapping = False
+    if scene.world is None:
+        scene.world = bpy.data.worlds.new("gtex black")
+    w = scene.world
+    w.use_nodes = True
+    bg = next((n for n in w.node_tree.nodes if n.type == "BACKGROUND"), None)
+    if bg is not None:
+        bg.inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)
+        bg.inputs["Strength"].default_value = 0.0
+    img = scene.render.image_settings
+    img.file_format = "OPEN_EXR"
+    img.color_depth = "32"
+    img.color_mode = "RGB"
+    img.exr_codec = "ZIP"
