@@ -216,9 +216,14 @@ def verify(input_path, out_dir, gtex, addon, max_splats=10000, size=128, camera=
     cam_roundtrip = float(np.max(np.abs(np.array(cam["world_to_camera"]) - np.array(cam_in["world_to_camera"]))))
     eevee = os.path.join(out_dir, "eevee.exr")
     scene.render.filepath = eevee
+    others = [o for o in scene.objects if o.type == "MESH" and o != obj and not o.hide_render]
+    for o in others:  # only the splats, as gtex renders them
+        o.hide_render = True
     t1 = time.perf_counter()
     bpy.ops.render.render(write_still=True)
     t2 = time.perf_counter()
+    for o in others:
+        o.hide_render = False
     ref = os.path.join(out_dir, "gtex.exr")
     gtex_run(gtex, "render", ply, "--camera-json", os.path.join(out_dir, "camera.json"), "--dilation", "0", "-o", ref, "-q")
     scores = json.loads(gtex_run(gtex, "compare", ref, eevee, "--json", "--diff", os.path.join(out_dir, "diff.png")))

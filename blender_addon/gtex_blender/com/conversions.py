@@ -113,11 +113,28 @@ def gltf_to_blender_positions(p):
     return np.stack([p[:, 0], -p[:, 2], p[:, 1]], axis=1)
 
 
+def quat_multiply_wxyz(a, b):
+    """Hamilton products a ⊗ b of (w, x, y, z) quaternions (rows, or one quaternion broadcast)."""
+    a, b = np.broadcast_arrays(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64))
+    w1, x1, y1, z1 = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    w2, x2, y2, z2 = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    return np.stack([
+        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+    ], axis=-1)
+
+
+#: The +90° turn about X that takes glTF's frame to Blender's, as (w, x, y, z).
+GLTF_TO_BLENDER_QUAT = np.array([math.sqrt(0.5), math.sqrt(0.5), 0.0, 0.0])
+
+
 def gltf_to_blender_quat_wxyz(q_wxyz):
-    """A rotation in glTF's frame (w, x, y, z) → the same rotation in Blender's frame: (w, x, −z, y)
-    (conjugation by the +90° turn about X that maps glTF to Blender)."""
-    q = np.asarray(q_wxyz)
-    return np.stack([q[:, 0], q[:, 1], -q[:, 3], q[:, 2]], axis=1)
+    """A splat's orientation in glTF's frame (w, x, y, z) → Blender's frame: the frame turn applied on the
+    left (R_blender = M·R_gltf), because the splat's own scale axes do not change. (A node's rotation, whose
+    children are converted too, would be conjugated instead: (w, x, y, z) → (w, x, −z, y).)"""
+    return quat_multiply_wxyz(GLTF_TO_BLENDER_QUAT, q_wxyz)
 
 
 def gltf_to_blender_sh(coeffs):

@@ -1,0 +1,268 @@
+"""The Blender add-on in bpy 4.5 headless: installation from the built zip, imports checked against
+`gtex info --json`, errors, the progress protocol and cancelling, the bake operator on spot.obj, the
+verification renders (EEVEE against `gtex render`, PSNR), and the import time of 1M splats."""
+
+import glob
+import json
+import os
+import subprocess
+import time
+
+import bpy
+import numpy as np
+import pytest
+
+from conftest import DATA, gtex_json, record
+import verify_blender
+
+LAWN_TINY = os.path.join(DATA, "splats", "lawn_patch_tiny_5cm.ply")
+LAWN_A = os.path.join(DATA, "splats", "lawn_patch_A_15cm.ply")
+SPOT = os.path.join(DATA, "meshes", "spot.obj")
+MIN_PSNR = 45.0
+
+
+def read_inria_ply(path):
+    """Raw columns of a binary little-endian float INRIA PLY (the test's own reader, independent of gtex)."""
+    with open(path, "rb") as f:
+        data = f.read()
+    end = data.index(b"end_header\n") + len(b"end_header\n")
+    header = data[:end].decode().splitlines()
+    assert "format binary_little_endian 1.0" in header
+    n = int(next(l for l in header if l.startswith("element vertex")).split()[-1])
+    props = [l.split()[-1] for l in header if l.startswith("property")]
+    assert all(l.split()[1] == "float" for l in header if l.startswith("property"))
+    a = np.frombuffer(data, dtype="<f4", count=n * len(props), offset=end).reshape(n, len(props))
+    return {p: a[:, i] for i, p in enumerate(props)}
+
+
+def write_inria_ply(path, cols):
+    names = list(cols)
+    n = len(cols[names[0]])
+    header = "ply\nformat binary_little_endian 1.0\nelement vertex %d\n%send_header\n" % (
+        n, "".join(f"property float {k}\n" for k in names))
+    body = np.stack([np.asarray(cols[k], dtype="<f4") for k in names], axis=1)
+    with open(path, "wb") as f:
+        f.write(header.encode())
+        f.write(body.tobytes())
+
+
+def attr(obj, name, width=1):
+    a = obj.data.attributes[name]
+    prop = {"FLOAT": "value", "FLOAT_VECTOR": "vector", "FLOAT_COLOR": "color", "QUATERNION": "value"}[a.data_type]
+    buf = np.empty(len(a.data) * width, dtype=np.float32)
+    a.data.foreach_get(prop, buf)
+    return buf if width == 1 else buf.reshape(-1, width)
+
+
+def import_op(path, **kw):
+    before = set(bpy.data.objects)
+    r = bpy.ops.import_scene.gtex_splats(filepath=path, **kw)
+    assert r == {"FINISHED"}, r
+    new = [o for o in bpy.data.objects if o not in before]
+    splat = [o for o in new if "gtex_splats" in o]
+    assert len(splat) == 1
+    return splat[0], [o for o in new if o not in splat]
+
+
+def test_installed_from_zip(addon):
+    assert addon.__name__ == "bl_ext.user_default.gtex_blender"
+    assert bpy.ops.import_scene.gtex_splats.get_rna_type().name == "Gaussian splats (gtex / KHR_gaussian_splatting)"
+    assert bpy.ops.object.gtex_bake.get_rna_type().name == "Bake Gaussian texture"
+    assert addon.imp.render_setup.eevee_engine_id() == "BLENDER_EEVEE_NEXT"  # bpy 4.5
+    out = bpy.utils.extension_path_user(addon.__name__, path="", create=True)
+    assert addon.preferences.output_dir() == out
+
+
+def test_import_ply_matches_gtex_info(addon, gtex):
+    info = gtex_json(gtex, "info", "--json", LAWN_A)
+    t = time.perf_counter()
+    obj, _ = import_op(LAWN_A)
+    record_s = time.perf_counter() - t
+    cv = addon.com.conversions
+    assert len(obj.data.vertices) == info["count"] == obj["gtex_splats"]
+    assert obj["gtex_sh_degree"] == info["sh_degree"]
+    raw = read_inria_ply(LAWN_A)
+    pos = attr(obj, "position", 3)
+    np.testing.assert_array_equal(pos, np.stack([raw["x"], raw["y"], raw["z"]], 1))
+    np.testing.assert_allclose(pos.min(0), info["bbox_min"], rtol=0, atol=0)
+    np.testing.assert_allclose(pos.max(0), info["bbox_max"], rtol=0, atol=0)
+    opac = attr(obj, "gtex_opacity")
+    assert abs(opac.min() - info["opacity_min"]) < 1e-6 and abs(opac.max() - info["opacity_max"]) < 1e-6
+    scale = attr(obj, "scale", 3)
+    assert np.isclose(scale.min(), info["scale_min"], rtol=1e-6) and np.isclose(scale.max(), info["scale_max"], rtol=1e-6)
+    f = info["first_splat"]
+    np.testing.assert_allclose(scale[0], f["scale"], rtol=1e-6)
+    q = attr(obj, "rotation", 4)[0]  # w, x, y, z
+    xyzw = np.array(f["rotation_xyzw"])
+    assert min(np.abs(q[[1, 2, 3, 0]] - xyzw).max(), np.abs(q[[1, 2, 3, 0]] + xyzw).max()) < 1e-6
+    base = attr(obj, "radiance:base", 4)
+    np.testing.assert_allclose(base[0, 3], f["opacity"], rtol=1e-6)
+    np.testing.assert_array_equal(base[:, :3], np.stack([raw["f_dc_0"], raw["f_dc_1"], raw["f_dc_2"]], 1))
+    cov = cv.covariance(attr(obj, "rotation", 4)[:1].astype(np.float64), scale[:1].astype(np.float64))[0]
+    np.testing.assert_allclose(cov[np.triu_indices(3)], f["covariance"], rtol=1e-4, atol=1e-12)
+    # f_rest is channel-major in the PLY; radiance:sh_K is coefficient K+1's RGB.
+    k = (info["sh_degree"] + 1) ** 2 - 1
+    sh3 = attr(obj, "radiance:sh_3", 3)
+    np.testing.assert_array_equal(sh3[:, 0], raw["f_rest_3"])
+    np.testing.assert_array_equal(sh3[:, 1], raw[f"f_rest_{k + 3}"])
+    assert f"radiance:sh_{k - 1}" in obj.data.attributes and f"radiance:sh_{k}" not in obj.data.attributes
+    assert obj.modifiers["gtex splats"].node_group.name == "gtex splat quads"
+    assert bpy.context.scene.view_settings.view_transform == "Raw"
+    print(f"import of {info['count']} splats: {record_s:.3f} s")
+
+
+def test_import_glb_axes_and_formats(addon, gtex, out_dir):
+    """A GLB export of the capture imports with glTF → Blender axes; SPZ and .gtex.exr import with gtex's counts."""
+    glb = os.path.join(out_dir, "lawn_tiny.glb")
+    spz = os.path.join(out_dir, "lawn_tiny.spz")
+    subprocess.run([gtex, "convert", LAWN_TINY, glb, "-q"], check=True)
+    subprocess.run([gtex, "convert", LAWN_TINY, spz, "-q"], check=True)
+    ply_obj, _ = import_op(LAWN_TINY)
+    glb_obj, meshes = import_op(glb)
+    assert meshes == []  # no base mesh in a plain conversion
+    p, g = attr(ply_obj, "position", 3), attr(glb_obj, "position", 3)
+    np.testing.assert_array_equal(g, np.stack([p[:, 0], -p[:, 2], p[:, 1]], 1))
+    # The same covariance, turned with the frame: Σ_blender = M Σ Mᵀ.
+    cv = addon.com.conversions
+    m = cv.GLTF_TO_BLENDER
+    cp = cv.covariance(attr(ply_obj, "rotation", 4)[:50].astype(float), attr(ply_obj, "scale", 3)[:50].astype(float))
+    cg = cv.covariance(attr(glb_obj, "rotation", 4)[:50].astype(float), attr(glb_obj, "scale", 3)[:50].astype(float))
+    np.testing.assert_allclose(cg, m @ cp @ m.T, atol=1e-9)
+    for path in (spz, LAWN_TINY):
+        info = gtex_json(gtex, "info", "--json", path)
+        o, _ = import_op(path)
+        assert o["gtex_splats"] == info["count"]
+    tex = os.path.join(out_dir, "tiny_for_import.gtex.exr")
+    subprocess.run([gtex, "texturize", LAWN_TINY, "-o", tex, "--no-eval", "-q"], check=True)
+    o, _ = import_op(tex)
+    assert o["gtex_splats"] == gtex_json(gtex, "info", "--json", tex)["occupied"]
+    o, _ = import_op(LAWN_A, max_splats=1000)
+    assert o["gtex_splats"] == 1000
+
+
+def test_bad_input_one_line_no_files(addon, out_dir):
+    bad = os.path.join(out_dir, "broken.ply")
+    with open(bad, "wb") as f:
+        f.write(b"ply\nformat binary_little_endian 1.0\nelement vertex 10\nproperty float x\nend_header\n\x00\x01")
+    user = addon.preferences.output_dir()
+    before = set(os.listdir(user))
+    with pytest.raises(RuntimeError) as e:
+        bpy.ops.import_scene.gtex_splats(filepath=bad)
+    msg = str(e.value).strip()
+    assert "broken.ply" in msg and len(msg.splitlines()) == 1, msg
+    assert set(os.listdir(user)) == before
+    with pytest.raises(addon.binary.GtexError) as e:
+        addon.imp.operator.import_file(os.path.join(out_dir, "missing.ply"))
+    assert "no such file" in str(e.value)
+
+
+def test_progress_protocol_and_cancel(addon, gtex, lawn_texture, out_dir):
+    b = addon.binary
+    assert b.parse_line("gtex-progress 0.350 baking\n") == ("progress", 0.35, "baking")
+    assert b.parse_line("gtex-error x.ply: truncated") == ("error", "x.ply: truncated")
+    job_dir = os.path.join(out_dir, "cancel_job")
+    os.makedirs(job_dir, exist_ok=True)
+    out = os.path.join(job_dir, "bake.ply")
+    args = addon.exp.bake.bake_args(lawn_texture, SPOT, out, 0.004, "full", 1)
+    seen = []
+    with pytest.raises(b.Cancelled):
+        b.run(gtex, args, on_progress=lambda f, s: seen.append((f, s)), should_cancel=lambda: any(s == "baking" for _, s in seen))
+    assert [s for _, s in seen][:3] == ["reading texture", "loading mesh", "unwrapping"]
+    assert not os.path.exists(out)
+    with pytest.raises(b.GtexError) as e:
+        b.run(gtex, ["bake", "--texture", lawn_texture, "--mesh", os.path.join(out_dir, "nope.obj"), "-o", out])
+    assert "nope.obj" in str(e.value) and "\n" not in str(e.value)
+    # Lookup: GTEX_BIN is used; a bad preference path falls through to it.
+    assert b.find_binary("/nonexistent/gtex") == gtex
+
+
+def test_bake_operator_spot(addon, gtex, lawn_texture, out_dir):
+    """Object › Bake Gaussian texture on spot.obj with the lawn texture, end to end, then EEVEE against gtex on
+    the bake (subsampled to 10k splats) with the base mesh's silhouette as the opaque axis check."""
+    bpy.ops.wm.obj_import(filepath=SPOT)
+    mesh = bpy.context.selected_objects[0]
+    bpy.context.view_layer.objects.active = mesh
+    t = time.perf_counter()
+    r = bpy.ops.object.gtex_bake(texture=lawn_texture, texel_size=0.02, method="full", seed=1)
+    assert r == {"FINISHED"}
+    bake_s = time.perf_counter() - t
+    splat = next(o for o in bpy.data.objects if "gtex_splats" in o)
+    path = splat["gtex_source"]
+    assert os.path.isfile(path)
+    info = gtex_json(gtex, "info", "--json", path)
+    assert splat["gtex_splats"] == info["count"] > 10000
+    user = addon.preferences.output_dir()
+    assert not [d for d in os.listdir(user) if d.startswith(("bake_", "import_"))]  # job folders removed
+    # The bake lies on the mesh as Blender has it (Z up after the OBJ importer's axis conversion).
+    mw = np.array(mesh.matrix_world)
+    n = len(mesh.data.vertices)
+    v = np.empty(n * 3, np.float32)
+    mesh.data.vertices.foreach_get("co", v)
+    v = v.reshape(n, 3) @ mw[:3, :3].T + mw[:3, 3]
+    p = attr(splat, "position", 3)
+    grow = 0.05 * np.linalg.norm(v.max(0) - v.min(0))
+    inside = np.all((p > v.min(0) - grow) & (p < v.max(0) + grow), axis=1)
+    assert inside.mean() > 0.95, inside.mean()  # in the Y-up frame of the file most would be outside
+    # Verification render of the bake, through a 10k subsample.
+    sub = os.path.join(out_dir, "spot_bake", "scene.ply")
+    os.makedirs(os.path.dirname(sub), exist_ok=True)
+    subprocess.run([gtex, "convert", path, sub, "--sh-degree", "0", "--max-splats", "10000", "-q"], check=True)
+    bpy.data.objects.remove(splat, do_unlink=True)
+    res = verify_blender.verify(path, os.path.join(out_dir, "spot_bake"), gtex, addon, size=128, camera="orbit:30,20",
+                                up="z", mesh_obj=mesh, scene_ply=sub)
+    record(out_dir, "bake_operator_spot_s", bake_s)
+    record(out_dir, "psnr_spot_bake", res["psnr"])
+    assert res["splats"] == 10000
+    assert res["psnr"] >= MIN_PSNR, res
+    assert res["centroid_px_error"] < 1e-2
+    sil = res["silhouette"]
+    assert sil["silhouette_pixels"] > 500 and sil["vertices_on_silhouette"] > 0.999 and sil["bbox_error_px"] < 1.5, sil
+
+
+@pytest.mark.parametrize("name", ["lawn_tiny", "texturized_tiny"])
+def test_verify_render(addon, gtex, out_dir, name):
+    if name == "lawn_tiny":
+        src = LAWN_TINY
+    else:
+        src = os.path.join(out_dir, "tiny.gtex.exr")
+        subprocess.run([gtex, "texturize", LAWN_TINY, "-o", src, "--no-eval", "-q"], check=True)
+    res = verify_blender.verify(src, os.path.join(out_dir, name), gtex, addon, max_splats=10000, size=128, camera="orbit:30,45")
+    record(out_dir, f"psnr_{name}", res["psnr"])
+    assert res["camera_roundtrip_error"] < 1e-5  # Blender keeps matrix_world in float32
+    assert res["centroid_px_error"] < 1e-2
+    assert res["psnr"] >= MIN_PSNR, res
+    for f in ("side_by_side.png", "diff.png", "eevee.exr", "gtex.exr"):
+        assert os.path.getsize(os.path.join(out_dir, name, f)) > 0
+
+
+def test_import_1m_splats_time(addon, out_dir):
+    """1M random splats (degree 0) through the whole import path: gtex convert, Blender's PLY importer,
+    the attribute setup, the render setup. Goal ≤ 10 s."""
+    n = 1_000_000
+    rng = np.random.default_rng(7)
+    cols = {"x": rng.uniform(-1, 1, n), "y": rng.uniform(-1, 1, n), "z": rng.uniform(-0.1, 0.1, n),
+            "nx": np.zeros(n), "ny": np.zeros(n), "nz": np.zeros(n)}
+    for c in range(3):
+        cols[f"f_dc_{c}"] = rng.normal(0, 1, n)
+    cols["opacity"] = rng.normal(0, 2, n)
+    for c in range(3):
+        cols[f"scale_{c}"] = rng.uniform(-7, -4, n)
+    q = rng.normal(0, 1, (n, 4))
+    for c in range(4):
+        cols[f"rot_{c}"] = q[:, c]
+    path = os.path.join(out_dir, "random_1m.ply")
+    write_inria_ply(path, cols)
+    t = time.perf_counter()
+    obj, _ = import_op(path)
+    total = time.perf_counter() - t
+    assert obj["gtex_splats"] == n
+    t = time.perf_counter()
+    dg = bpy.context.evaluated_depsgraph_get()
+    ev = obj.evaluated_get(dg)
+    quads = len(ev.data.polygons)
+    eval_s = time.perf_counter() - t
+    record(out_dir, "import_1m_s", total)
+    record(out_dir, "geometry_nodes_1m_s", eval_s)
+    print(f"1M splats: import {total:.2f} s, geometry nodes {eval_s:.2f} s ({quads} quads)")
+    assert total < 30.0  # the goal is 10 s with a release binary; CI uses the debug build
+    os.remove(path)
