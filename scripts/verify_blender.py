@@ -193,7 +193,7 @@ def silhouette_check(scene, mesh_obj, cam_json, cv, out_dir, engine_setup):
 
 
 def verify(input_path, out_dir, gtex, addon, max_splats=10000, size=128, camera="orbit:30,45", up="auto",
-           mesh_obj=None, scene_ply=None):
+           mesh_obj=None, scene_ply=None, kernel="EWA"):
     """Render ``input_path`` on both sides and compare; returns the result dict (also in result.json)."""
     cv = addon.com.conversions
     os.makedirs(out_dir, exist_ok=True)
@@ -204,7 +204,7 @@ def verify(input_path, out_dir, gtex, addon, max_splats=10000, size=128, camera=
         gtex_run(gtex, "convert", input_path, ply, "--sh-degree", "0", "--max-splats", max_splats, "-q")
     cam_in = json.loads(gtex_run(gtex, "render", ply, "--camera", camera, "--up", up, "--width", size, "--print-camera"))
     before = set(bpy.data.objects)
-    r = bpy.ops.import_scene.gtex_splats(filepath=ply, axes="NONE")
+    r = bpy.ops.import_scene.gtex_splats(filepath=ply, axes="NONE", kernel=kernel)
     if r != {"FINISHED"}:
         raise RuntimeError(f"import of {ply} failed")
     obj = next(o for o in bpy.data.objects if o not in before and "gtex_splats" in o)
@@ -234,6 +234,7 @@ def verify(input_path, out_dir, gtex, addon, max_splats=10000, size=128, camera=
         "splats": int(obj["gtex_splats"]),
         "size": [cam["width"], cam["height"]],
         "camera": camera,
+        "kernel": kernel,
         "psnr": scores["psnr"],
         "ssim": scores["ssim"],
         "flip": scores["flip"],
@@ -261,6 +262,7 @@ def main(argv=None):
     ap.add_argument("--size", type=int, default=128)
     ap.add_argument("--camera", default="orbit:30,45", help="gtex render --camera (top, orbit:AZ,EL[,DIST])")
     ap.add_argument("--up", default="auto")
+    ap.add_argument("--kernel", choices=["RAY", "EWA"], default="EWA", help="the material's splat kernel")
     a = ap.parse_args(argv)
     os.environ["GTEX_BIN"] = a.gtex
     addon = load_addon(a.addon_zip)
@@ -268,7 +270,7 @@ def main(argv=None):
     for inp in a.inputs:
         clear_scene()
         name = os.path.basename(inp).split(".")[0]
-        r = verify(inp, os.path.join(a.out, name), a.gtex, addon, a.max_splats, a.size, a.camera, a.up)
+        r = verify(inp, os.path.join(a.out, name), a.gtex, addon, a.max_splats, a.size, a.camera, a.up, kernel=a.kernel)
         results.append(r)
         print(f"{inp}: {r['splats']} splats, PSNR {r['psnr']:.2f} dB, SSIM {r['ssim']:.4f}, "
               f"centroids {r['centroid_px_error']:.2e} px -> {os.path.join(a.out, name)}/side_by_side.png")

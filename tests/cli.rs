@@ -77,3 +77,63 @@ fn texture_converts_to_texture_losslessly_and_to_half() {
     assert_eq!(res.status.code(), Some(1));
     assert!(!dir.path().join("x.gtex.exr").exists());
 }
+
+#[test]
+fn convert_subsamples_and_drops_sh_bands_for_any_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("samples");
+    let (full, _) = io::read_splats(&root.join("grass_patch.ply")).unwrap();
+    let out = dir.path().join("sub.ply");
+    let res = gtex().arg("convert").arg(root.join("grass_patch.ply")).arg(&out).args(["--max-splats", "100", "--sh-degree", "0", "-q"]).output().unwrap();
+    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    let (sub, _) = io::read_splats(&out).unwrap();
+    assert_eq!(sub.len(), 100);
+    assert_eq!(sub.sh.degree, 0);
+    for k in 0..100 {
+        let i = k * full.len() / 100;
+        assert_eq!(sub.positions[k], full.positions[i]);
+        assert_eq!(sub.sh.of(k)[0], full.sh.of(i)[0]);
+    }
+    // More than there are: all of them, unchanged.
+    let res = gtex().arg("convert").arg(root.join("grass_patch.ply")).arg(&out).args(["--max-splats", "1000000", "-q"]).output().unwrap();
+    assert!(res.status.success());
+    assert_eq!(io::read_splats(&out).unwrap().0, full);
+}
+
+#[test]
+fn progress_lines_protocol() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("samples");
+    let mesh = dir.path().join("quad.obj");
+    std::fs::write(&mesh, "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nf 1/1 2/2 3/3 4/4\n").unwrap();
+    let out = dir.path().join("bake.ply");
+    let res = gtex()
+        .args(["--progress-lines", "bake", "--texture"])
+        .arg(root.join("grass_texture.gtex.exr"))
+        .arg("--mesh")
+        .arg(&mesh)
+        .arg("-o")
+        .arg(&out)
+        .args(["--texel-size", "0.05", "-q"])
+        .output()
+        .unwrap();
+    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    let err = String::from_utf8_lossy(&res.stderr);
+    let lines: Vec<(f64, String)> = err
+        .lines()
+        .filter_map(|l| l.strip_prefix("gtex-progress "))
+        .map(|l| {
+            let (f, s) = l.split_once(' ').unwrap();
+            (f.parse().unwrap(), s.to_string())
+        })
+        .collect();
+    let stages: Vec<&str> = lines.iter().map(|(_, s)| s.as_str()).collect();
+    assert_eq!(stages, ["reading texture", "loading mesh", "unwrapping", "baking", "writing", "done"], "{err}");
+    assert!(lines.windows(2).all(|w| w[0].0 <= w[1].0) && lines.last().unwrap().0 == 1.0);
+    // A failure is one `gtex-error` line and nothing else on stderr.
+    let res = gtex().args(["--progress-lines", "info"]).arg(dir.path().join("missing.ply")).output().unwrap();
+    assert!(!res.status.success());
+    let err = String::from_utf8_lossy(&res.stderr);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.starts_with("gtex-error ") && err.contains("missing.ply"), "{err}");
+}

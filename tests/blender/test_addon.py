@@ -18,7 +18,8 @@ import verify_blender
 LAWN_TINY = os.path.join(DATA, "splats", "lawn_patch_tiny_5cm.ply")
 LAWN_A = os.path.join(DATA, "splats", "lawn_patch_A_15cm.ply")
 SPOT = os.path.join(DATA, "meshes", "spot.obj")
-MIN_PSNR = 45.0
+MIN_PSNR = 45.0  # the bar, for either kernel
+GOAL_PSNR = 50.0  # its goal, met by the default (EWA) kernel
 
 
 def read_inria_ply(path):
@@ -211,28 +212,37 @@ def test_bake_operator_spot(addon, gtex, lawn_texture, out_dir):
     res = verify_blender.verify(path, os.path.join(out_dir, "spot_bake"), gtex, addon, size=128, camera="orbit:30,20",
                                 up="z", mesh_obj=mesh, scene_ply=sub)
     record(out_dir, "bake_operator_spot_s", bake_s)
-    record(out_dir, "psnr_spot_bake", res["psnr"])
+    record(out_dir, "psnr_spot_bake_ewa", res["psnr"])
     assert res["splats"] == 10000
-    assert res["psnr"] >= MIN_PSNR, res
+    assert res["psnr"] >= GOAL_PSNR, res
+    for o in [o for o in bpy.data.objects if "gtex_splats" in o]:
+        bpy.data.objects.remove(o, do_unlink=True)
+    ray = verify_blender.verify(path, os.path.join(out_dir, "spot_bake_ray"), gtex, addon, size=128, camera="orbit:30,20",
+                                up="z", scene_ply=sub, kernel="RAY")
+    record(out_dir, "psnr_spot_bake_ray", ray["psnr"])
+    assert ray["psnr"] >= MIN_PSNR, ray
     assert res["centroid_px_error"] < 1e-2
     sil = res["silhouette"]
     assert sil["silhouette_pixels"] > 500 and sil["vertices_on_silhouette"] > 0.999 and sil["bbox_error_px"] < 1.5, sil
 
 
+@pytest.mark.parametrize("kernel", ["EWA", "RAY"])
 @pytest.mark.parametrize("name", ["lawn_tiny", "texturized_tiny"])
-def test_verify_render(addon, gtex, out_dir, name):
+def test_verify_render(addon, gtex, out_dir, name, kernel):
     if name == "lawn_tiny":
         src = LAWN_TINY
     else:
         src = os.path.join(out_dir, "tiny.gtex.exr")
-        subprocess.run([gtex, "texturize", LAWN_TINY, "-o", src, "--no-eval", "-q"], check=True)
-    res = verify_blender.verify(src, os.path.join(out_dir, name), gtex, addon, max_splats=10000, size=128, camera="orbit:30,45")
-    record(out_dir, f"psnr_{name}", res["psnr"])
+        if not os.path.exists(src):
+            subprocess.run([gtex, "texturize", LAWN_TINY, "-o", src, "--no-eval", "-q"], check=True)
+    d = os.path.join(out_dir, f"{name}_{kernel.lower()}")
+    res = verify_blender.verify(src, d, gtex, addon, max_splats=10000, size=128, camera="orbit:30,45", kernel=kernel)
+    record(out_dir, f"psnr_{name}_{kernel.lower()}", res["psnr"])
     assert res["camera_roundtrip_error"] < 1e-5  # Blender keeps matrix_world in float32
     assert res["centroid_px_error"] < 1e-2
-    assert res["psnr"] >= MIN_PSNR, res
+    assert res["psnr"] >= (GOAL_PSNR if kernel == "EWA" else MIN_PSNR), res
     for f in ("side_by_side.png", "diff.png", "eevee.exr", "gtex.exr"):
-        assert os.path.getsize(os.path.join(out_dir, name, f)) > 0
+        assert os.path.getsize(os.path.join(d, f)) > 0
 
 
 def test_import_1m_splats_time(addon, out_dir):

@@ -54,7 +54,7 @@ def _import_base_mesh(path):
 
 
 def import_file(path, axes="AUTO", max_splats=0, setup_render=True, configure_scene=True, base_mesh=True,
-                gtex=None, name=None):
+                gtex=None, name=None, kernel="EWA"):
     """Import ``path``; returns (splat object, [base mesh objects], timings dict). Raises binary.GtexError."""
     t0 = time.perf_counter()
     if not os.path.isfile(path):
@@ -84,7 +84,7 @@ def import_file(path, axes="AUTO", max_splats=0, setup_render=True, configure_sc
         shutil.rmtree(job, ignore_errors=True)
     meshes = _import_base_mesh(path) if base_mesh and _is_gltf(path) else []
     if setup_render:
-        render_setup.add_splat_modifier(obj)
+        render_setup.add_splat_modifier(obj, kernel)
         if configure_scene:
             render_setup.configure_scene(bpy.context.scene)
     obj["gtex_source"] = path
@@ -108,11 +108,12 @@ class GTEX_OT_import_splats(bpy.types.Operator, ImportHelper):
         name="Configure scene", description="EEVEE, 1 sample, pixel filter 0, Raw view transform, black world", default=True
     )
     base_mesh: bpy.props.BoolProperty(name="Base mesh", description="Also import a .glb's triangle meshes", default=True)
+    kernel: bpy.props.EnumProperty(name="Kernel", items=render_setup.KERNELS, default="EWA")
 
     def execute(self, context):
         try:
             obj, meshes, t = import_file(self.filepath, self.axes, self.max_splats, self.setup_render,
-                                         self.configure_scene, self.base_mesh)
+                                         self.configure_scene, self.base_mesh, kernel=self.kernel)
         except binary.GtexError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}

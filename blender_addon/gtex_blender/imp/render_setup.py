@@ -10,10 +10,17 @@ Geometry nodes (``gtex splat quads``), evaluated again whenever the scene camera
    as ``gtex render`` sorts), so EEVEE's blended pass composites them back to front;
 4. the material ``gtex splat``.
 
-The material evaluates the exact Gaussian along the view ray through the shading point P (object space):
-with q = P − mean, d the ray direction and A = Σ⁻¹, the smallest Mahalanobis distance on the ray is
-m² = qᵀAq − (dᵀAq)²/(dᵀAd); α = min(0.99, o·exp(−m²/2)), 0 where α < 1/255; the surface is
-mix(Transparent, Emission(colour, strength 1), α) in EEVEE's blended mode, i.e. "over" compositing.
+The material (``gtex splat (ewa)`` or ``gtex splat (ray)``) computes each splat's alpha at the shading
+point P and blends mix(Transparent, Emission(colour, strength 1), α) in EEVEE's blended mode, i.e. "over"
+compositing, with α = min(0.99, o·exp(−m²/2)), 0 where α < 1/255. Two kernels give m²:
+
+- ``EWA`` (default; what ``gtex render`` and 3DGS renderers draw): the 2-D Gaussian of the covariance
+  projected with the Jacobian at the splat centre, evaluated at the offset of P's projection from the
+  centre's, in normalised camera coordinates (no Jacobian clamp and no dilation: render gtex with
+  ``--dilation 0``);
+- ``RAY``: the exact 3-D Gaussian along the view ray through P (object space): with q = P − mean, d the
+  ray direction and A = Σ⁻¹, m² = qᵀAq − (dᵀAq)²/(dᵀAd). It departs from EWA where a splat is large against
+  its distance to the camera (on the 5 cm lawn: 48 dB against gtex instead of 66 dB).
 
 Limitation: the colour is SH degree 0 (``gtex_color``); higher bands are imported (``radiance:sh_K``) but
 not evaluated, so compare against a degree-0 ``gtex render`` (``gtex convert --sh-degree 0``).
@@ -26,6 +33,14 @@ from ..com import conversions as cv
 GROUP_NAME = "gtex splat quads"
 MATERIAL_NAME = "gtex splat"
 MODIFIER_NAME = "gtex splats"
+QUAD_MARGIN = 1.1
+#: Splat kernels of the material: the exact Gaussian along the view ray, or 3DGS's EWA splat (the 2-D
+#: Gaussian of the covariance projected with the Jacobian at the splat centre), which is what gtex render and
+#: other 3DGS renderers draw. They differ where a splat is large against its distance to the camera.
+KERNELS = (
+    ("RAY", "Exact along the ray", "Smallest Mahalanobis distance along the view ray (exact 3-D Gaussian)"),
+    ("EWA", "EWA (3DGS)", "2-D Gaussian of the covariance projected at the splat centre, as 3DGS renderers draw it"),
+)
 
 
 def eevee_engine_id():
@@ -67,6 +82,7 @@ def splat_node_group():
         return g
     g = bpy.data.node_groups.new(GROUP_NAME, "GeometryNodeTree")
     g.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
+    g.interface.new_socket("Material", in_out="INPUT", socket_type="NodeSocketMaterial")
     g.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
     nodes = g.nodes
     gin = nodes.new("NodeGroupInput")
@@ -97,6 +113,8 @@ def splat_node_group():
     dist = _math(g, "LENGTH", to_cam, vector=True)
     ratio = _math(g, "MINIMUM", _math(g, "DIVIDE", r, _math(g, "MAXIMUM", dist, 1e-12)), 0.99)
     half = _math(g, "DIVIDE", r, _math(g, "SQRT", _math(g, "SUBTRACT", 1.0, _math(g, "MULTIPLY", ratio, ratio))))
+    # Margin for the EWA kernel, whose linearised footprint can reach slightly past the exact outline.
+    half = _math(g, "MULTIPLY", half, QUAD_MARGIN)
 
     quad = nodes.new("GeometryNodeMeshGrid")
     quad.inputs["Size X"].default_value = 2.0
@@ -127,7 +145,7 @@ def splat_node_group():
     _link(g, sep.outputs["Z"], sort.inputs["Sort Weight"])
 
     setmat = nodes.new("GeometryNodeSetMaterial")
-    setmat.inputs["Material"].default_value = splat_material()
+    _link(g, gin.outputs[1], setmat.inputs["Material"])
     _link(g, sort.outputs["Geometry"], setmat.inputs["Geometry"])
     _link(g, setmat.outputs["Geometry"], gout.inputs[0])
     return g
@@ -160,21 +178,76 @@ def _matvec(tree, diag, off, v):
     return _math(tree, "ADD", _math(tree, "MULTIPLY", diag, v, vector=True), comb.outputs[0], vector=True)
 
 
-def splat_material():
-    mat = bpy.data.materials.get(MATERIAL_NAME)
-    if mat is not None:
-        return mat
-    mat = bpy.data.materials.new(MATERIAL_NAME)
-    mat.use_nodes = True
-    t = mat.node_tree
-    t.nodes.clear()
-    out = t.nodes.new("ShaderNodeOutputMaterial")
+def _ewa_m2(t):
+    """m² of the EWA splat at this shading point, in normalised camera coordinates (u, v) = (x, y)/(−z) of
+    Blender's camera frame: δ = (u, v)(P) − (u, v)(mean), cov2d = J Σc Jᵀ with Σc = L Σ Lᵀ (L the linear part
+    of object → camera) and J the Jacobian of (u, v) at the mean; no Jacobian clamp, no dilation."""
+    mean = _attr(t, "gtex_mean").outputs["Vector"]
+    cdiag = _attr(t, "gtex_cov_diag").outputs["Vector"]
+    coff = _attr(t, "gtex_cov_off").outputs["Vector"]
+    geo = t.nodes.new("ShaderNodeNewGeometry")
+
+    def vt(v, vector_type, src, dst):
+        n = t.nodes.new("ShaderNodeVectorTransform")
+        n.vector_type, n.convert_from, n.convert_to = vector_type, src, dst
+        _link(t, v, n.inputs[0])
+        return n.outputs[0]
+
+    def sep(v):
+        n = t.nodes.new("ShaderNodeSeparateXYZ")
+        _link(t, v, n.inputs[0])
+        return n.outputs
+
+    def comb(x, y, z):
+        n = t.nodes.new("ShaderNodeCombineXYZ")
+        for i, c in enumerate((x, y, z)):
+            if isinstance(c, (int, float)):
+                n.inputs[i].default_value = c
+            else:
+                _link(t, c, n.inputs[i])
+        return n.outputs[0]
+
+    m = lambda a, b: _math(t, "MULTIPLY", a, b)  # noqa: E731
+    add = lambda a, b: _math(t, "ADD", a, b)  # noqa: E731
+    sub = lambda a, b: _math(t, "SUBTRACT", a, b)  # noqa: E731
+    div = lambda a, b: _math(t, "DIVIDE", a, b)  # noqa: E731
+    vadd = lambda a, b: _math(t, "ADD", a, b, vector=True)  # noqa: E731
+    vscale = lambda v, f: _math(t, "MULTIPLY", v, comb(f, f, f), vector=True)  # noqa: E731
+    dot = lambda a, b: _math(t, "DOT_PRODUCT", a, b, vector=True)  # noqa: E731
+
+    pc = sep(vt(geo.outputs["Position"], "POINT", "WORLD", "CAMERA"))
+    mc_v = vt(mean, "POINT", "OBJECT", "CAMERA")
+    mx, my, mz = sep(mc_v)
+    # Normalised coordinates of the shading point and of the mean (Blender camera looks down −Z).
+    up_, vp_ = div(pc[0], m(pc[2], -1.0)), div(pc[1], m(pc[2], -1.0))
+    um, vm = div(mx, m(mz, -1.0)), div(my, m(mz, -1.0))
+    du, dv = sub(up_, um), sub(vp_, vm)
+    # Σ's columns in object space, then Σc = L Σ Lᵀ (Σc column i = L · row i of L Σ).
+    dx, dy, dz = sep(cdiag)
+    oxy, oxz, oyz = sep(coff)
+    cols = [comb(dx, oxy, oxz), comb(oxy, dy, oyz), comb(oxz, oyz, dz)]
+    lc = [sep(vt(c, "VECTOR", "OBJECT", "CAMERA")) for c in cols]
+    rows = [comb(lc[0][i], lc[1][i], lc[2][i]) for i in range(3)]
+    sc = [vt(r, "VECTOR", "OBJECT", "CAMERA") for r in rows]  # columns of Σc
+    # J rows: j1 = (−1/z, 0, x/z²), j2 = (0, −1/z, y/z²).
+    inv_z = div(-1.0, mz)
+    z2 = m(mz, mz)
+    j1x, j1z = inv_z, div(mx, z2)
+    j2y, j2z = inv_z, div(my, z2)
+    s_j1 = vadd(vscale(sc[0], j1x), vscale(sc[2], j1z))
+    s_j2 = vadd(vscale(sc[1], j2y), vscale(sc[2], j2z))
+    j1 = comb(j1x, 0.0, j1z)
+    j2 = comb(0.0, j2y, j2z)
+    a, b, c = dot(j1, s_j1), dot(j1, s_j2), dot(j2, s_j2)
+    det = _math(t, "MAXIMUM", sub(m(a, c), m(b, b)), 1e-30)
+    num = add(sub(m(c, m(du, du)), m(2.0, m(b, m(du, dv)))), m(a, m(dv, dv)))
+    return _math(t, "MAXIMUM", div(num, det), 0.0)
+
+
+def _ray_m2(t):
     mean = _attr(t, "gtex_mean").outputs["Vector"]
     diag = _attr(t, "gtex_icov_diag").outputs["Vector"]
     off = _attr(t, "gtex_icov_off").outputs["Vector"]
-    color = _attr(t, "gtex_color").outputs["Vector"]
-    opac = _attr(t, "gtex_opacity").outputs["Fac"]
-
     tc = t.nodes.new("ShaderNodeTexCoord")
     geo = t.nodes.new("ShaderNodeNewGeometry")
     vt = t.nodes.new("ShaderNodeVectorTransform")
@@ -189,7 +262,22 @@ def splat_material():
     qaq = _math(t, "DOT_PRODUCT", q, aq, vector=True)
     daq = _math(t, "DOT_PRODUCT", d, aq, vector=True)
     dad = _math(t, "MAXIMUM", _math(t, "DOT_PRODUCT", d, ad, vector=True), 1e-30)
-    m2 = _math(t, "MAXIMUM", _math(t, "SUBTRACT", qaq, _math(t, "DIVIDE", _math(t, "MULTIPLY", daq, daq), dad)), 0.0)
+    return _math(t, "MAXIMUM", _math(t, "SUBTRACT", qaq, _math(t, "DIVIDE", _math(t, "MULTIPLY", daq, daq), dad)), 0.0)
+
+
+def splat_material(kernel="EWA"):
+    name = f"{MATERIAL_NAME} ({kernel.lower()})"
+    mat = bpy.data.materials.get(name)
+    if mat is not None:
+        return mat
+    mat = bpy.data.materials.new(name)
+    mat.use_nodes = True
+    t = mat.node_tree
+    t.nodes.clear()
+    out = t.nodes.new("ShaderNodeOutputMaterial")
+    color = _attr(t, "gtex_color").outputs["Vector"]
+    opac = _attr(t, "gtex_opacity").outputs["Fac"]
+    m2 = _ewa_m2(t) if kernel == "EWA" else _ray_m2(t)
     alpha = _math(t, "MINIMUM", _math(t, "MULTIPLY", opac, _math(t, "EXPONENT", _math(t, "MULTIPLY", m2, -0.5))), cv.ALPHA_MAX)
     keep = _math(t, "GREATER_THAN", alpha, cv.ALPHA_MIN - 1e-7)
     alpha = _math(t, "MULTIPLY", alpha, keep)
@@ -223,12 +311,23 @@ def splat_material():
 # ---------------------------------------------------------------- object and scene
 
 
-def add_splat_modifier(obj):
+def add_splat_modifier(obj, kernel="EWA"):
     mod = obj.modifiers.get(MODIFIER_NAME) or obj.modifiers.new(MODIFIER_NAME, "NODES")
-    mod.node_group = splat_node_group()
-    if not obj.data.materials:
-        obj.data.materials.append(splat_material())
+    g = splat_node_group()
+    mod.node_group = g
+    set_kernel(obj, kernel)
     return mod
+
+
+def set_kernel(obj, kernel):
+    """Switch a splat object's material between the RAY and EWA kernels."""
+    mod = obj.modifiers[MODIFIER_NAME]
+    sock = next(i for i in mod.node_group.interface.items_tree if getattr(i, "in_out", "") == "INPUT" and i.name == "Material")
+    mat = splat_material(kernel)
+    mod[sock.identifier] = mat
+    obj.data.materials.clear()
+    obj.data.materials.append(mat)
+    obj.update_tag()
 
 
 def configure_scene(scene, width=None, height=None):

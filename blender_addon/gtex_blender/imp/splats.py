@@ -83,6 +83,9 @@ def import_ply(path, name, axes="NONE"):
         _set(mesh, f"radiance:sh_{k}", "FLOAT_VECTOR", sh_rest[:, k, :], "vector")
 
     diag, off = cv.inverse_covariance(quat, scale)
+    cov = cv.covariance(quat, scale)
+    _set(mesh, "gtex_cov_diag", "FLOAT_VECTOR", np.stack([cov[:, 0, 0], cov[:, 1, 1], cov[:, 2, 2]], 1), "vector")
+    _set(mesh, "gtex_cov_off", "FLOAT_VECTOR", np.stack([cov[:, 0, 1], cov[:, 0, 2], cov[:, 1, 2]], 1), "vector")
     _set(mesh, "gtex_color", "FLOAT_VECTOR", cv.dc_to_color(dc), "vector")
     _set(mesh, "gtex_opacity", "FLOAT", opacity)
     _set(mesh, "gtex_icov_diag", "FLOAT_VECTOR", diag, "vector")
