@@ -84,7 +84,13 @@ fn convert_subsamples_and_drops_sh_bands_for_any_output() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("samples");
     let (full, _) = io::read_splats(&root.join("grass_patch.ply")).unwrap();
     let out = dir.path().join("sub.ply");
-    let res = gtex().arg("convert").arg(root.join("grass_patch.ply")).arg(&out).args(["--max-splats", "100", "--sh-degree", "0", "-q"]).output().unwrap();
+    let res = gtex()
+        .arg("convert")
+        .arg(root.join("grass_patch.ply"))
+        .arg(&out)
+        .args(["--max-splats", "100", "--sh-degree", "0", "-q"])
+        .output()
+        .unwrap();
     assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
     let (sub, _) = io::read_splats(&out).unwrap();
     assert_eq!(sub.len(), 100);
