@@ -141,6 +141,35 @@ def test_import_glb_axes_and_formats(addon, gtex, out_dir):
     assert o["gtex_splats"] == 1000
 
 
+def test_import_bake_glb_with_base_mesh(addon, gtex, lawn_texture, out_dir):
+    """A bake's GLB brings its base mesh (Blender's glTF importer) and its splats (gtex, glTF → Blender axes):
+    both must land in the same place, which checks our axis conversion against Blender's own."""
+    glb = os.path.join(out_dir, "spot_bake.glb")
+    subprocess.run([gtex, "bake", "--texture", lawn_texture, "--mesh", SPOT, "--texel-size", "0.05", "-o", glb, "-q"], check=True)
+    obj, meshes = import_op(glb)
+    assert obj["gtex_splats"] == gtex_json(gtex, "info", "--json", glb)["count"]
+    assert len(meshes) == 1 and len(meshes[0].data.polygons) > 1000
+    mesh = meshes[0]
+    bpy.context.view_layer.update()
+    cv = addon.com.conversions
+    # Blender's glTF importer turns the base mesh by the same (x, y, z) → (x, −z, y) as our conversion.
+    obj_v = np.array([[float(x) for x in l.split()[1:4]] for l in open(SPOT) if l.startswith("v ")])
+    n = len(mesh.data.vertices)
+    v = np.empty(n * 3, np.float32)
+    mesh.data.vertices.foreach_get("co", v)
+    mw = np.array(mesh.matrix_world)
+    v = v.reshape(n, 3).astype(np.float64) @ mw[:3, :3].T + mw[:3, 3]
+    want = cv.gltf_to_blender_positions(obj_v)
+    np.testing.assert_allclose(v.min(0), want.min(0), atol=1e-5)
+    np.testing.assert_allclose(v.max(0), want.max(0), atol=1e-5)
+    # And the splats: the same bake written as PLY (the mesh's own frame), turned by the conversion.
+    ply = os.path.join(out_dir, "spot_bake_005.ply")
+    subprocess.run([gtex, "bake", "--texture", lawn_texture, "--mesh", SPOT, "--texel-size", "0.05", "-o", ply, "-q"], check=True)
+    raw = read_inria_ply(ply)
+    want = cv.gltf_to_blender_positions(np.stack([raw["x"], raw["y"], raw["z"]], 1))
+    np.testing.assert_array_equal(attr(obj, "position", 3), want.astype(np.float32))
+
+
 def test_bad_input_one_line_no_files(addon, out_dir):
     bad = os.path.join(out_dir, "broken.ply")
     with open(bad, "wb") as f:

@@ -38,18 +38,15 @@ def _import_base_mesh(path):
     except RuntimeError:
         return []
     new = [o for o in bpy.data.objects if o not in before]
-    keep = []
+    keep = [o for o in new if o.type == "MESH" and len(o.data.polygons) > 0]
+    bpy.context.view_layer.update()
+    for o in keep:  # keep their place when their parents (glTF nodes) go
+        mw = o.matrix_world.copy()
+        o.parent = None
+        o.matrix_world = mw
     for o in new:
-        if o.type == "MESH" and len(o.data.polygons) == 0:
+        if o not in keep:
             bpy.data.objects.remove(o, do_unlink=True)
-        elif o.type == "MESH":
-            keep.append(o)
-    for o in [o for o in new if o not in keep]:
-        try:
-            if o.type != "MESH":
-                bpy.data.objects.remove(o, do_unlink=True)
-        except ReferenceError:
-            pass
     return keep
 
 
@@ -117,7 +114,7 @@ class GTEX_OT_import_splats(bpy.types.Operator, ImportHelper):
         except binary.GtexError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
-        for o in context.view_layer.objects:
+        for o in context.selected_objects:
             o.select_set(False)
         obj.select_set(True)
         context.view_layer.objects.active = obj
