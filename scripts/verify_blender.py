@@ -3,8 +3,8 @@ and through ``gtex render``, compared with ``gtex compare``.
 
 Run it with the bpy venv (scripts/verify-blender does): for each input it writes into OUT/<name>/
 
-- ``scene.ply``: the input as rendered on both sides (``gtex convert --sh-degree 0 --max-splats N``: the
-  add-on's material evaluates SH degree 0);
+- ``scene.ply``: the input as rendered on both sides (``gtex convert --max-splats N``, optionally
+  ``--sh-degree D``);
 - ``camera.json``: the Blender camera converted to gtex's OpenCV JSON by the add-on's one conversion
   (``com/conversions.py``);
 - ``eevee.exr``, ``gtex.exr`` (float, linear), ``side_by_side.png`` (gtex | EEVEE | diff ×10) and
@@ -193,7 +193,7 @@ def silhouette_check(scene, mesh_obj, cam_json, cv, out_dir, engine_setup):
 
 
 def verify(input_path, out_dir, gtex, addon, max_splats=10000, size=128, camera="orbit:30,45", up="auto",
-           mesh_obj=None, scene_ply=None, kernel="EWA"):
+           mesh_obj=None, scene_ply=None, kernel="EWA", sh_degree=None):
     """Render ``input_path`` on both sides and compare; returns the result dict (also in result.json)."""
     cv = addon.com.conversions
     os.makedirs(out_dir, exist_ok=True)
@@ -201,7 +201,10 @@ def verify(input_path, out_dir, gtex, addon, max_splats=10000, size=128, camera=
     t0 = time.perf_counter()
     ply = scene_ply or os.path.join(out_dir, "scene.ply")
     if scene_ply is None:
-        gtex_run(gtex, "convert", input_path, ply, "--sh-degree", "0", "--max-splats", max_splats, "-q")
+        args = ["convert", input_path, ply, "--max-splats", max_splats, "-q"]
+        if sh_degree is not None:
+            args += ["--sh-degree", sh_degree]
+        gtex_run(gtex, *args)
     cam_in = json.loads(gtex_run(gtex, "render", ply, "--camera", camera, "--up", up, "--width", size, "--print-camera"))
     before = set(bpy.data.objects)
     r = bpy.ops.import_scene.gtex_splats(filepath=ply, axes="NONE", kernel=kernel)
@@ -235,6 +238,7 @@ def verify(input_path, out_dir, gtex, addon, max_splats=10000, size=128, camera=
         "size": [cam["width"], cam["height"]],
         "camera": camera,
         "kernel": kernel,
+        "sh_degree": int(obj["gtex_sh_degree"]),
         "psnr": scores["psnr"],
         "ssim": scores["ssim"],
         "flip": scores["flip"],
@@ -262,6 +266,7 @@ def main(argv=None):
     ap.add_argument("--size", type=int, default=128)
     ap.add_argument("--camera", default="orbit:30,45", help="gtex render --camera (top, orbit:AZ,EL[,DIST])")
     ap.add_argument("--up", default="auto")
+    ap.add_argument("--sh-degree", type=int, choices=[0, 1, 2, 3], help="drop the SH bands above this degree first")
     ap.add_argument("--kernel", choices=["RAY", "EWA"], default="EWA", help="the material's splat kernel")
     a = ap.parse_args(argv)
     os.environ["GTEX_BIN"] = a.gtex
@@ -270,9 +275,9 @@ def main(argv=None):
     for inp in a.inputs:
         clear_scene()
         name = os.path.basename(inp).split(".")[0]
-        r = verify(inp, os.path.join(a.out, name), a.gtex, addon, a.max_splats, a.size, a.camera, a.up, kernel=a.kernel)
+        r = verify(inp, os.path.join(a.out, name), a.gtex, addon, a.max_splats, a.size, a.camera, a.up, kernel=a.kernel, sh_degree=a.sh_degree)
         results.append(r)
-        print(f"{inp}: {r['splats']} splats, PSNR {r['psnr']:.2f} dB, SSIM {r['ssim']:.4f}, "
+        print(f"{inp}: {r['splats']} splats, SH degree {r['sh_degree']}, {r['kernel']}, PSNR {r['psnr']:.2f} dB, SSIM {r['ssim']:.4f}, "
               f"centroids {r['centroid_px_error']:.2e} px -> {os.path.join(a.out, name)}/side_by_side.png")
     return results
 

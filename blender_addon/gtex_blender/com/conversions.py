@@ -138,12 +138,74 @@ def gltf_to_blender_quat_wxyz(q_wxyz):
 
 
 def gltf_to_blender_sh(coeffs):
-    """SH coefficients (n, K, 3), K = (degree+1)², expressed in glTF's frame → Blender's frame.
+    """SH coefficients (n, K, 3) without DC (K = (degree+1)² − 1), coefficient-major, expressed in glTF's
+    frame → Blender's frame (the bands rotated with the frame turn)."""
+    return rotate_sh(coeffs, GLTF_TO_BLENDER)
 
-    Only degree 0 is frame independent; higher bands would need the per-band rotation gtex's
-    ``sh::ShRotation`` computes. They are returned unchanged, and the render setup evaluates degree 0
-    only (see ``imp/render_setup.py``)."""
-    return coeffs
+
+# ---------------------------------------------------------------- SH basis and rotation
+
+SH_C1 = 0.4886025119029199
+SH_C2 = (1.0925484305920792, -1.0925484305920792, 0.31539156525252005, -1.0925484305920792, 0.5462742152960396)
+SH_C3 = (-0.5900435899266435, 2.890611442640554, -0.4570457994644658, 0.3731763325901154, -0.4570457994644658,
+         1.445305721320277, -0.5900435899266435)
+
+
+def sh_basis(d):
+    """The 16 real SH basis values (3DGS order and signs, as gtex's ``sh::basis``) at unit directions
+    ``d`` (n, 3) → (n, 16)."""
+    d = np.asarray(d, dtype=np.float64)
+    x, y, z = d[:, 0], d[:, 1], d[:, 2]
+    xx, yy, zz, xy, yz, xz = x * x, y * y, z * z, x * y, y * z, x * z
+    c1, c2, c3 = SH_C1, SH_C2, SH_C3
+    return np.stack([
+        np.full_like(x, SH_C0), -c1 * y, c1 * z, -c1 * x,
+        c2[0] * xy, c2[1] * yz, c2[2] * (2 * zz - xx - yy), c2[3] * xz, c2[4] * (xx - yy),
+        c3[0] * y * (3 * xx - yy), c3[1] * xy * z, c3[2] * y * (4 * zz - xx - yy),
+        c3[3] * z * (2 * zz - 3 * xx - 3 * yy), c3[4] * x * (4 * zz - xx - yy), c3[5] * z * (xx - yy),
+        c3[6] * x * (xx - 3 * yy),
+    ], axis=1)
+
+
+def sh_eval(coeffs, d):
+    """Colour (n, 3) of coefficients (n, K, 3) including DC, seen along unit directions d (n, 3):
+    max(0, 0.5 + Σ basis·coeff)."""
+    k = coeffs.shape[1]
+    b = sh_basis(d)[:, :k]
+    return np.maximum(0.0, 0.5 + np.einsum("nk,nkc->nc", b, coeffs))
+
+
+def _fibonacci_dirs(n=64):
+    i = np.arange(n) + 0.5
+    z = 1 - 2 * i / n
+    r = np.sqrt(1 - z * z)
+    phi = np.pi * (3 - np.sqrt(5)) * i
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+
+def rotate_sh(rest, m):
+    """Higher SH coefficients (n, K, 3) (no DC; K = 3, 8 or 15) of splats whose frame is turned by the rotation
+    matrix ``m``: per band l the (2l+1)² matrix R_l with Y_l(m·d)·R_l = Y_l(d), fitted exactly by least squares
+    on fixed directions (as gtex's ``sh::ShRotation``)."""
+    rest = np.asarray(rest, dtype=np.float64)
+    k = rest.shape[1]
+    if k == 0:
+        return rest
+    d = _fibonacci_dirs()
+    b_new = sh_basis(d @ np.asarray(m, dtype=np.float64).T)  # Y(m d)
+    b_old = sh_basis(d)  # Y(d)
+    out = np.empty_like(rest)
+    start = 1
+    for l in (1, 2, 3):
+        n = 2 * l + 1
+        if start - 1 >= k:
+            break
+        sl = slice(start, start + n)
+        # Y_new(m d) · c' = Y_old(d) · c  →  c' = pinv(Y(m d)) · Y(d) · c
+        r = np.linalg.lstsq(b_new[:, sl], b_old[:, sl], rcond=None)[0]
+        out[:, sl.start - 1: sl.stop - 1, :] = np.einsum("ij,njc->nic", r, rest[:, sl.start - 1: sl.stop - 1, :])
+        start += n
+    return out
 
 
 # ---------------------------------------------------------------- SH layout

@@ -2,7 +2,7 @@
 
 Geometry nodes (``gtex splat quads``), evaluated again whenever the scene camera moves:
 
-1. store each splat's centre as ``gtex_mean``;
+1. store each splat's centre as ``gtex_mean`` and its view-dependent SH colour as ``gtex_color``;
 2. one camera-facing square per splat, centred on it, half-size r/√(1 − (r/D)²) where r is the
    α ≥ 1/255 extent σ_max·√(2 ln(255 o)) (``gtex_radius``) and D the distance to the camera, so the square
    covers the perspective outline of that sphere;
@@ -22,8 +22,8 @@ compositing, with α = min(0.99, o·exp(−m²/2)), 0 where α < 1/255. Two kern
   ray direction and A = Σ⁻¹, m² = qᵀAq − (dᵀAq)²/(dᵀAd). It departs from EWA where a splat is large against
   its distance to the camera (on the 5 cm lawn: 48 dB against gtex instead of 66 dB).
 
-Limitation: the colour is SH degree 0 (``gtex_color``); higher bands are imported (``radiance:sh_K``) but
-not evaluated, so compare against a degree-0 ``gtex render`` (``gtex convert --sh-degree 0``).
+Colour: the geometry nodes evaluate the splat's SH (to degree 3, ``radiance:base`` and ``radiance:sh_K``)
+at the direction from the camera to its centre, as ``gtex render`` does, and store it as ``gtex_color``.
 """
 
 import bpy
@@ -76,6 +76,52 @@ def _named(tree, name, data_type="FLOAT_VECTOR"):
     return n.outputs["Attribute"]
 
 
+def _sh_color(g, direction):
+    """max(0, 0.5 + C0·dc + Σ_k basis_k(direction)·radiance:sh_{k−1}) as a field, the basis of
+    ``conversions.sh_basis`` (3DGS order and signs). Missing bands read as zero, so one group serves every degree."""
+    sep = g.nodes.new("ShaderNodeSeparateXYZ")
+    _link(g, direction, sep.inputs[0])
+    x, y, z = sep.outputs
+    m = lambda a, b: _math(g, "MULTIPLY", a, b)  # noqa: E731
+    sub = lambda a, b: _math(g, "SUBTRACT", a, b)  # noqa: E731
+    xx, yy, zz, xy, yz, xz = m(x, x), m(y, y), m(z, z), m(x, y), m(y, z), m(x, z)
+    c1, c2, c3 = cv.SH_C1, cv.SH_C2, cv.SH_C3
+    basis = [
+        m(y, -c1), m(z, c1), m(x, -c1),
+        m(xy, c2[0]), m(yz, c2[1]), m(sub(m(zz, 2.0), _math(g, "ADD", xx, yy)), c2[2]), m(xz, c2[3]), m(sub(xx, yy), c2[4]),
+        m(m(y, sub(m(xx, 3.0), yy)), c3[0]),
+        m(m(xy, z), c3[1]),
+        m(m(y, sub(m(zz, 4.0), _math(g, "ADD", xx, yy))), c3[2]),
+        m(m(z, sub(m(zz, 2.0), m(_math(g, "ADD", xx, yy), 3.0))), c3[3]),
+        m(m(x, sub(m(zz, 4.0), _math(g, "ADD", xx, yy))), c3[4]),
+        m(m(z, sub(xx, yy)), c3[5]),
+        m(m(x, sub(xx, m(yy, 3.0))), c3[6]),
+    ]
+
+    def scale(v, f):
+        n = g.nodes.new("ShaderNodeVectorMath")
+        n.operation = "SCALE"
+        _link(g, v, n.inputs[0])
+        if isinstance(f, (int, float)):
+            n.inputs["Scale"].default_value = f
+        else:
+            _link(g, f, n.inputs["Scale"])
+        return n.outputs["Vector"]
+
+    total = scale(_named(g, "radiance:base", "FLOAT_COLOR"), cv.SH_C0)
+    for k, b in enumerate(basis):
+        total = _math(g, "ADD", total, scale(_named(g, f"radiance:sh_{k}"), b), vector=True)
+    half = g.nodes.new("ShaderNodeVectorMath")
+    half.operation = "ADD"
+    _link(g, total, half.inputs[0])
+    half.inputs[1].default_value = (0.5, 0.5, 0.5)
+    zero = g.nodes.new("ShaderNodeVectorMath")
+    zero.operation = "MAXIMUM"
+    _link(g, half.outputs["Vector"], zero.inputs[0])
+    zero.inputs[1].default_value = (0.0, 0.0, 0.0)
+    return zero.outputs["Vector"]
+
+
 def splat_node_group():
     g = bpy.data.node_groups.get(GROUP_NAME)
     if g is not None:
@@ -104,6 +150,15 @@ def splat_node_group():
 
     # Camera-facing square: local +Z towards the camera.
     to_cam = _math(g, "SUBTRACT", cam_pos, pos, vector=True)
+
+    # View-dependent colour: SH to degree 3 at the direction camera → centre (object space), stored per splat.
+    color_store = nodes.new("GeometryNodeStoreNamedAttribute")
+    color_store.data_type = "FLOAT_VECTOR"
+    color_store.domain = "POINT"
+    color_store.inputs["Name"].default_value = "gtex_color"
+    _link(g, store.outputs["Geometry"], color_store.inputs["Geometry"])
+    _link(g, _sh_color(g, _math(g, "NORMALIZE", _math(g, "SUBTRACT", pos, cam_pos, vector=True), vector=True)),
+          color_store.inputs["Value"])
     align = nodes.new("FunctionNodeAlignRotationToVector")
     align.axis = "Z"
     _link(g, to_cam, align.inputs["Vector"])
@@ -123,7 +178,7 @@ def splat_node_group():
     quad.inputs["Vertices Y"].default_value = 2
 
     inst = nodes.new("GeometryNodeInstanceOnPoints")
-    _link(g, store.outputs["Geometry"], inst.inputs["Points"])
+    _link(g, color_store.outputs["Geometry"], inst.inputs["Points"])
     _link(g, quad.outputs["Mesh"], inst.inputs["Instance"])
     _link(g, align.outputs["Rotation"], inst.inputs["Rotation"])
     _link(g, half, inst.inputs["Scale"])

@@ -6,8 +6,8 @@ Attributes on the point domain of the splat mesh:
 - Blender 5.3's native splat names, so the same object renders natively there: ``scale`` (float3,
   linear), ``rotation`` (QUATERNION, w, x, y, z), ``radiance:base`` (FLOAT_COLOR: raw SH DC r, g, b and
   opacity), ``radiance:sh_K`` (float3, K = 0..dim−1, the higher SH coefficients).
-- What the add-on's own render setup reads (``imp/render_setup.py``): ``gtex_color`` (degree-0 colour),
-  ``gtex_opacity``, ``gtex_icov_diag`` / ``gtex_icov_off`` (inverse 3-D covariance), ``gtex_radius``
+- What the add-on's own render setup reads (``imp/render_setup.py``; it computes the view-dependent
+  ``gtex_color`` itself): ``gtex_opacity``, ``gtex_cov_diag`` / ``gtex_cov_off`` (3-D covariance), ``gtex_icov_diag`` / ``gtex_icov_off`` (inverse 3-D covariance), ``gtex_radius``
   (the α ≥ 1/255 extent).
 """
 
@@ -86,7 +86,6 @@ def import_ply(path, name, axes="NONE"):
     cov = cv.covariance(quat, scale)
     _set(mesh, "gtex_cov_diag", "FLOAT_VECTOR", np.stack([cov[:, 0, 0], cov[:, 1, 1], cov[:, 2, 2]], 1), "vector")
     _set(mesh, "gtex_cov_off", "FLOAT_VECTOR", np.stack([cov[:, 0, 1], cov[:, 0, 2], cov[:, 1, 2]], 1), "vector")
-    _set(mesh, "gtex_color", "FLOAT_VECTOR", cv.dc_to_color(dc), "vector")
     _set(mesh, "gtex_opacity", "FLOAT", opacity)
     _set(mesh, "gtex_icov_diag", "FLOAT_VECTOR", diag, "vector")
     _set(mesh, "gtex_icov_off", "FLOAT_VECTOR", off, "vector")
