@@ -193,30 +193,35 @@ def silhouette_check(scene, mesh_obj, cam_json, cv, out_dir, engine_setup):
 
 
 def verify(input_path, out_dir, gtex, addon, max_splats=10000, size=128, camera="orbit:30,45", up="auto",
-           mesh_obj=None, scene_ply=None, kernel="EWA", sh_degree=None):
+           mesh_obj=None, scene_ply=None, kernel="EWA", sh_degree=None, axes="NONE"):
     """Render ``input_path`` on both sides and compare; returns the result dict (also in result.json)."""
     cv = addon.com.conversions
     os.makedirs(out_dir, exist_ok=True)
     scene = bpy.context.scene
     t0 = time.perf_counter()
-    ply = scene_ply or os.path.join(out_dir, "scene.ply")
+    # The scene both sides render, in the file's frame; glTF scenes are imported with the glTF → Blender turn.
+    ext = ".glb" if axes == "GLTF" else ".ply"
+    ply = scene_ply or os.path.join(out_dir, "scene" + ext)
     if scene_ply is None:
         args = ["convert", input_path, ply, "--max-splats", max_splats, "-q"]
         if sh_degree is not None:
             args += ["--sh-degree", sh_degree]
         gtex_run(gtex, *args)
-    cam_in = json.loads(gtex_run(gtex, "render", ply, "--camera", camera, "--up", up, "--width", size, "--print-camera"))
+    m = cv.file_to_blender_matrix(axes)
+    cam_file = json.loads(gtex_run(gtex, "render", ply, "--camera", camera, "--up", up, "--width", size, "--print-camera"))
+    cam_in = cv.camera_change_world(cam_file, np.linalg.inv(m))
     before = set(bpy.data.objects)
-    r = bpy.ops.import_scene.gtex_splats(filepath=ply, axes="NONE", kernel=kernel)
+    r = bpy.ops.import_scene.gtex_splats(filepath=ply, axes=axes, kernel=kernel)
     if r != {"FINISHED"}:
         raise RuntimeError(f"import of {ply} failed")
     obj = next(o for o in bpy.data.objects if o not in before and "gtex_splats" in o)
     set_camera(scene, cam_in, cv)
     addon.imp.render_setup.configure_scene(scene)
-    cam = camera_json_from_blender(scene, cv)
+    cam = camera_json_from_blender(scene, cv)  # Blender's world
+    cam_gtex = cv.camera_change_world(cam, m)  # the file's world
     with open(os.path.join(out_dir, "camera.json"), "w") as f:
-        json.dump(cam, f)
-    cam_roundtrip = float(np.max(np.abs(np.array(cam["world_to_camera"]) - np.array(cam_in["world_to_camera"]))))
+        json.dump(cam_gtex, f)
+    cam_roundtrip = float(np.max(np.abs(np.array(cam_gtex["world_to_camera"]) - np.array(cam_file["world_to_camera"]))))
     eevee = os.path.join(out_dir, "eevee.exr")
     scene.render.filepath = eevee
     others = [o for o in scene.objects if o.type == "MESH" and o != obj and not o.hide_render]
@@ -238,6 +243,7 @@ def verify(input_path, out_dir, gtex, addon, max_splats=10000, size=128, camera=
         "size": [cam["width"], cam["height"]],
         "camera": camera,
         "kernel": kernel,
+        "axes": axes,
         "sh_degree": int(obj["gtex_sh_degree"]),
         "psnr": scores["psnr"],
         "ssim": scores["ssim"],
@@ -267,6 +273,8 @@ def main(argv=None):
     ap.add_argument("--camera", default="orbit:30,45", help="gtex render --camera (top, orbit:AZ,EL[,DIST])")
     ap.add_argument("--up", default="auto")
     ap.add_argument("--sh-degree", type=int, choices=[0, 1, 2, 3], help="drop the SH bands above this degree first")
+    ap.add_argument("--axes", choices=["NONE", "GLTF"], default="NONE",
+                    help="GLTF: render a .glb export of each input, imported with the glTF → Blender turn")
     ap.add_argument("--kernel", choices=["RAY", "EWA"], default="EWA", help="the material's splat kernel")
     a = ap.parse_args(argv)
     os.environ["GTEX_BIN"] = a.gtex
@@ -275,7 +283,7 @@ def main(argv=None):
     for inp in a.inputs:
         clear_scene()
         name = os.path.basename(inp).split(".")[0]
-        r = verify(inp, os.path.join(a.out, name), a.gtex, addon, a.max_splats, a.size, a.camera, a.up, kernel=a.kernel, sh_degree=a.sh_degree)
+        r = verify(inp, os.path.join(a.out, name), a.gtex, addon, a.max_splats, a.size, a.camera, a.up, kernel=a.kernel, sh_degree=a.sh_degree, axes=a.axes)
         results.append(r)
         print(f"{inp}: {r['splats']} splats, SH degree {r['sh_degree']}, {r['kernel']}, PSNR {r['psnr']:.2f} dB, SSIM {r['ssim']:.4f}, "
               f"centroids {r['centroid_px_error']:.2e} px -> {os.path.join(a.out, name)}/side_by_side.png")

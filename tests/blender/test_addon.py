@@ -129,6 +129,16 @@ def test_import_glb_axes_and_formats(addon, gtex, out_dir):
     cp = cv.covariance(attr(ply_obj, "rotation", 4)[:50].astype(float), attr(ply_obj, "scale", 3)[:50].astype(float))
     cg = cv.covariance(attr(glb_obj, "rotation", 4)[:50].astype(float), attr(glb_obj, "scale", 3)[:50].astype(float))
     np.testing.assert_allclose(cg, m @ cp @ m.T, atol=1e-9)
+    # The SH bands turn with the frame: the same colour along corresponding directions.
+    k = (ply_obj["gtex_sh_degree"] + 1) ** 2
+
+    def coeffs(o):
+        c = [attr(o, "radiance:base", 4)[:, :3]] + [attr(o, f"radiance:sh_{i}", 3) for i in range(k - 1)]
+        return np.stack(c, axis=1).astype(np.float64)
+
+    dirs = np.random.default_rng(3).normal(size=(len(p), 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    np.testing.assert_allclose(cv.sh_eval(coeffs(glb_obj), dirs @ m.T), cv.sh_eval(coeffs(ply_obj), dirs), atol=2e-5)
     for path in (spz, LAWN_TINY):
         info = gtex_json(gtex, "info", "--json", path)
         o, _ = import_op(path)
@@ -236,7 +246,7 @@ def test_bake_operator_spot(addon, gtex, lawn_texture, out_dir):
     # Verification render of the bake, through a 10k subsample.
     sub = os.path.join(out_dir, "spot_bake", "scene.ply")
     os.makedirs(os.path.dirname(sub), exist_ok=True)
-    subprocess.run([gtex, "convert", path, sub, "--sh-degree", "0", "--max-splats", "10000", "-q"], check=True)
+    subprocess.run([gtex, "convert", path, sub, "--max-splats", "10000", "-q"], check=True)
     bpy.data.objects.remove(splat, do_unlink=True)
     res = verify_blender.verify(path, os.path.join(out_dir, "spot_bake"), gtex, addon, size=128, camera="orbit:30,20",
                                 up="z", mesh_obj=mesh, scene_ply=sub)
@@ -255,17 +265,23 @@ def test_bake_operator_spot(addon, gtex, lawn_texture, out_dir):
     assert sil["silhouette_pixels"] > 500 and sil["vertices_on_silhouette"] > 0.999 and sil["bbox_error_px"] < 1.5, sil
 
 
-@pytest.mark.parametrize("kernel", ["EWA", "RAY"])
-@pytest.mark.parametrize("name", ["lawn_tiny", "texturized_tiny"])
+SCENES = {
+    "lawn_tiny": (LAWN_TINY, "NONE"),  # the raw capture (SH degree 2)
+    "texturized_tiny": ("tiny.gtex.exr", "NONE"),  # its texture's flat patch
+    "lod4_tile": (os.path.join(DATA, "splats", "lod4_tile_0.ply"), "NONE"),  # SH degree 3
+    "lawn_tiny_glb": (LAWN_TINY, "GLTF"),  # a .glb export: glTF → Blender axes and SH rotation
+}
+
+
+@pytest.mark.parametrize("name,kernel", [(n, "EWA") for n in SCENES] + [("lawn_tiny", "RAY"), ("texturized_tiny", "RAY")])
 def test_verify_render(addon, gtex, out_dir, name, kernel):
-    if name == "lawn_tiny":
-        src = LAWN_TINY
-    else:
-        src = os.path.join(out_dir, "tiny.gtex.exr")
+    src, axes = SCENES[name]
+    if src == "tiny.gtex.exr":
+        src = os.path.join(out_dir, src)
         if not os.path.exists(src):
             subprocess.run([gtex, "texturize", LAWN_TINY, "-o", src, "--no-eval", "-q"], check=True)
     d = os.path.join(out_dir, f"{name}_{kernel.lower()}")
-    res = verify_blender.verify(src, d, gtex, addon, max_splats=10000, size=128, camera="orbit:30,45", kernel=kernel)
+    res = verify_blender.verify(src, d, gtex, addon, max_splats=10000, size=128, camera="orbit:30,45", kernel=kernel, axes=axes)
     record(out_dir, f"psnr_{name}_{kernel.lower()}", res["psnr"])
     assert res["camera_roundtrip_error"] < 1e-5  # Blender keeps matrix_world in float32
     assert res["centroid_px_error"] < 1e-2

@@ -297,6 +297,22 @@ def opencv_to_blender_camera(cam, sensor_width=36.0):
     return matrix_world, lens, sensor_width, w, h
 
 
+def camera_change_world(cam, m):
+    """The same camera for points expressed in another world frame: given p_new = m·p_old (3×3), returns the
+    camera dict whose world_to_camera takes p_old, i.e. W·[m 0; 0 1] (pass m⁻¹ for the other direction)."""
+    m4 = np.eye(4)
+    m4[:3, :3] = np.asarray(m, dtype=np.float64)
+    w2c = np.asarray(cam["world_to_camera"], dtype=np.float64).reshape(4, 4) @ m4
+    out = dict(cam)
+    out["world_to_camera"] = [float(v) for v in w2c.reshape(-1)]
+    return out
+
+
+def file_to_blender_matrix(axes):
+    """The 3×3 frame turn the importer applies for ``axes`` ("NONE" or "GLTF")."""
+    return GLTF_TO_BLENDER if axes == "GLTF" else np.eye(3)
+
+
 def project_opencv(cam, points):
     """Pixel coordinates (n, 2) and camera depth (n,) of world points under a gtex camera dict."""
     w2c = np.asarray(cam["world_to_camera"], dtype=np.float64).reshape(4, 4)
