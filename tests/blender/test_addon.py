@@ -2,9 +2,8 @@
 `gtex info --json`, errors, the progress protocol and cancelling, the bake operator on spot.obj, the
 verification renders (EEVEE against `gtex render`, PSNR), and the import time of 1M splats."""
 
-import glob
-import json
 import os
+import shutil
 import subprocess
 import time
 
@@ -12,7 +11,7 @@ import bpy
 import numpy as np
 import pytest
 
-from conftest import DATA, gtex_json, record
+from conftest import DATA, REPO, gtex_json, record
 import verify_blender
 
 LAWN_TINY = os.path.join(DATA, "splats", "lawn_patch_tiny_5cm.ply")
@@ -214,6 +213,34 @@ def test_progress_protocol_and_cancel(addon, gtex, lawn_texture, out_dir):
     assert "nope.obj" in str(e.value) and "\n" not in str(e.value)
     # Lookup: GTEX_BIN is used; a bad preference path falls through to it.
     assert b.find_binary("/nonexistent/gtex") == gtex
+
+
+def test_binary_lookup_order_and_bundled_chmod(addon, gtex, monkeypatch, tmp_path):
+    b = addon.binary
+    assert not os.path.exists(b.BUNDLED)
+    os.makedirs(os.path.dirname(b.BUNDLED), exist_ok=True)
+    shutil.copyfile(gtex, b.BUNDLED)  # copied without +x, as an installed extension has it
+    os.chmod(b.BUNDLED, 0o644)
+    try:
+        monkeypatch.delenv("GTEX_BIN")
+        assert b.find_binary("") == b.BUNDLED and os.access(b.BUNDLED, os.X_OK)
+        monkeypatch.setenv("GTEX_BIN", gtex)
+        assert b.find_binary("") == gtex  # the environment before the bundled binary
+        other = str(tmp_path / "gtex")
+        shutil.copyfile(gtex, other)
+        os.chmod(other, 0o755)
+        assert b.find_binary(other) == other  # the preference first
+    finally:
+        os.remove(b.BUNDLED)
+        os.rmdir(os.path.dirname(b.BUNDLED))
+    # The zip can carry the binary, executable.
+    import zipfile
+
+    zpath = subprocess.run(["scripts/build-addon", "--with-binary", gtex], cwd=REPO, check=True, capture_output=True, text=True).stdout.strip()
+    with zipfile.ZipFile(os.path.join(REPO, zpath)) as z:
+        info = z.getinfo("bin/gtex")
+        assert (info.external_attr >> 16) & 0o111 and "blender_manifest.toml" in z.namelist()
+    subprocess.run(["scripts/build-addon"], cwd=REPO, check=True, capture_output=True)  # back to the plain zip
 
 
 def test_bake_operator_spot(addon, gtex, lawn_texture, out_dir):
