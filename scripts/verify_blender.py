@@ -146,8 +146,7 @@ def silhouette_check(scene, mesh_obj, cam_json, cv, out_dir, engine_setup):
     projection of its vertices agree: every projected vertex inside the image lies on (or within 1 px of)
     the silhouette, and their bounding boxes match to 1.5 px."""
     mat = bpy.data.materials.new("gtex check opaque")
-    mat.use_nodes = True
-    t = mat.node_tree
+    t = engine_setup.ensure_node_tree(mat)
     t.nodes.clear()
     e = t.nodes.new("ShaderNodeEmission")
     e.inputs["Color"].default_value = (1, 1, 1, 1)

@@ -68,7 +68,8 @@ def test_installed_from_zip(addon):
     assert addon.__name__ == "bl_ext.user_default.gtex_blender"
     assert bpy.ops.import_scene.gtex_splats.get_rna_type().name == "Gaussian splats (gtex / KHR_gaussian_splatting)"
     assert bpy.ops.object.gtex_bake.get_rna_type().name == "Bake Gaussian texture"
-    assert addon.imp.render_setup.eevee_engine_id() == "BLENDER_EEVEE_NEXT"  # bpy 4.5
+    want = "BLENDER_EEVEE_NEXT" if bpy.app.version < (5, 0, 0) else "BLENDER_EEVEE"
+    assert addon.imp.render_setup.eevee_engine_id() == want
     out = bpy.utils.extension_path_user(addon.__name__, path="", create=True)
     assert addon.preferences.output_dir() == out
 
@@ -109,6 +110,41 @@ def test_import_ply_matches_gtex_info(addon, gtex):
     assert obj.modifiers["gtex splats"].node_group.name == "gtex splat quads"
     assert bpy.context.scene.view_settings.view_transform == "Raw"
     print(f"import of {info['count']} splats: {record_s:.3f} s")
+
+
+def test_import_exports_of_earlier_stages(addon, gtex, out_dir, lawn_texture):
+    """Every GLB export scripts/test made for the reader checks (GTEX_EXPORTS: every capture converted, a
+    quantized one, the lawn baked on spot, Duck and BoxTextured; here a few of them if unset) imports with
+    gtex info's count, and its first splat matches info's, turned into Blender's frame."""
+    d = os.environ.get("GTEX_EXPORTS")
+    if not d:
+        d = os.path.join(out_dir, "exports")
+        os.makedirs(d, exist_ok=True)
+        for f in ("lod4_tile_0.ply", "guitar.compressed.ply", "biker.spz"):
+            subprocess.run([gtex, "convert", os.path.join(DATA, "splats", f), os.path.join(d, f + ".glb"), "-q"], check=True)
+        subprocess.run([gtex, "bake", "--texture", lawn_texture, "--mesh", SPOT, "--texel-size", "0.02", "-o",
+                        os.path.join(d, "bake_spot.glb"), "-q"], check=True)
+    glbs = sorted(f for f in os.listdir(d) if f.endswith(".glb"))
+    assert len(glbs) >= 4
+    cv = addon.com.conversions
+    for f in glbs:
+        verify_blender.clear_scene()
+        path = os.path.join(d, f)
+        info = gtex_json(gtex, "info", "--json", path)
+        obj, meshes = import_op(path)
+        assert obj["gtex_splats"] == info["count"] and obj["gtex_sh_degree"] == info["sh_degree"], f
+        assert len(meshes) == (1 if f.startswith("bake_") else 0), f
+        first = info["first_splat"]
+        want = cv.gltf_to_blender_positions(np.array([first["position"]]))[0]
+        np.testing.assert_allclose(attr(obj, "position", 3)[0], want, rtol=0, atol=1e-6, err_msg=f)
+        np.testing.assert_allclose(attr(obj, "gtex_opacity")[0], first["opacity"], rtol=1e-6, atol=1e-7, err_msg=f)
+        np.testing.assert_allclose(attr(obj, "scale", 3)[0], first["scale"], rtol=1e-5, err_msg=f)
+        m = cv.GLTF_TO_BLENDER
+        c = np.array(first["covariance"])  # xx, xy, xz, yy, yz, zz in glTF's frame
+        cg = np.array([[c[0], c[1], c[2]], [c[1], c[3], c[4]], [c[2], c[4], c[5]]])
+        cb = cv.covariance(attr(obj, "rotation", 4)[:1].astype(float), attr(obj, "scale", 3)[:1].astype(float))[0]
+        np.testing.assert_allclose(cb, m @ cg @ m.T, rtol=1e-4, atol=1e-10, err_msg=f)
+    record(out_dir, "imported_exports", len(glbs))
 
 
 def test_import_glb_axes_and_formats(addon, gtex, out_dir):

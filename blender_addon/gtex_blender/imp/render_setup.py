@@ -43,6 +43,14 @@ KERNELS = (
 )
 
 
+def ensure_node_tree(idblock):
+    """The node tree of a material or world: ``use_nodes`` before Blender 5.0 (deprecated after, where node
+    trees are always on)."""
+    if idblock.node_tree is None or bpy.app.version < (5, 0, 0):
+        idblock.use_nodes = True
+    return idblock.node_tree
+
+
 def eevee_engine_id():
     """EEVEE's engine id: BLENDER_EEVEE_NEXT in 4.2–4.5, BLENDER_EEVEE again from 5.0."""
     ids = {e.identifier for e in bpy.types.RenderSettings.bl_rna.properties["engine"].enum_items}
@@ -326,8 +334,7 @@ def splat_material(kernel="EWA"):
     if mat is not None:
         return mat
     mat = bpy.data.materials.new(name)
-    mat.use_nodes = True
-    t = mat.node_tree
+    t = ensure_node_tree(mat)
     t.nodes.clear()
     out = t.nodes.new("ShaderNodeOutputMaterial")
     color = _attr(t, "gtex_color").outputs["Vector"]
@@ -413,8 +420,7 @@ def configure_scene(scene, width=None, height=None):
     if scene.world is None:
         scene.world = bpy.data.worlds.new("gtex black")
     w = scene.world
-    w.use_nodes = True
-    bg = next((n for n in w.node_tree.nodes if n.type == "BACKGROUND"), None)
+    bg = next((n for n in ensure_node_tree(w).nodes if n.type == "BACKGROUND"), None)
     if bg is not None:
         bg.inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)
         bg.inputs["Strength"].default_value = 0.0
