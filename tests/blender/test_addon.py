@@ -370,17 +370,28 @@ def test_import_1m_splats_time(addon, out_dir):
         cols[f"rot_{c}"] = q[:, c]
     path = os.path.join(out_dir, "random_1m.ply")
     write_inria_ply(path, cols)
-    t = time.perf_counter()
-    obj, _ = import_op(path)
-    total = time.perf_counter() - t
-    assert obj["gtex_splats"] == n
-    t = time.perf_counter()
-    dg = bpy.context.evaluated_depsgraph_get()
-    ev = obj.evaluated_get(dg)
+    # The import function itself, then the first evaluation of the geometry nodes (1M camera-facing quads).
+    scene = bpy.context.scene
+    cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    cam.location = (0.0, -3.0, 2.0)
+    obj, _, t = addon.imp.operator.import_file(path, gtex=os.environ["GTEX_BIN"])
+    t0 = time.perf_counter()
+    ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
     quads = len(ev.data.polygons)
-    eval_s = time.perf_counter() - t
-    record(out_dir, "import_1m_s", total)
-    record(out_dir, "geometry_nodes_1m_s", eval_s)
-    print(f"1M splats: import {total:.2f} s, geometry nodes {eval_s:.2f} s ({quads} quads)")
-    assert total < 30.0  # the goal is 10 s with a release binary; CI uses the debug build
+    eval_s = time.perf_counter() - t0
+    assert obj["gtex_splats"] == n and quads == n
+    verify_blender.clear_scene()
+    # The operator (undo push and view-layer update included).
+    t0 = time.perf_counter()
+    obj, _ = import_op(path)
+    op_s = time.perf_counter() - t0
+    assert obj["gtex_splats"] == n
+    for k, v in t.items():
+        record(out_dir, f"import_1m_{k}", v)
+    record(out_dir, "import_1m_geometry_nodes_s", eval_s)
+    record(out_dir, "import_1m_operator_s", op_s)
+    print(f"1M splats: import {t['total_s']:.2f} s (convert {t['convert_s']:.2f} s), geometry nodes {eval_s:.2f} s, operator {op_s:.2f} s")
+    assert t["total_s"] + eval_s < 10.0 and op_s < 15.0
     os.remove(path)
