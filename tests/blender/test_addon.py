@@ -243,7 +243,7 @@ def test_progress_protocol_and_cancel(addon, gtex, lawn_texture, out_dir):
     with pytest.raises(b.Cancelled):
         b.run(gtex, args, on_progress=lambda f, s: seen.append((f, s)), should_cancel=lambda: any(s == "baking" for _, s in seen))
     assert [s for _, s in seen][:3] == ["reading texture", "loading mesh", "unwrapping"]
-    assert not os.path.exists(out)
+    assert os.listdir(job_dir) == []  # killed before writing: nothing, not even a temporary file
     with pytest.raises(b.GtexError) as e:
         b.run(gtex, ["bake", "--texture", lawn_texture, "--mesh", os.path.join(out_dir, "nope.obj"), "-o", out])
     assert "nope.obj" in str(e.value) and "\n" not in str(e.value)
@@ -277,6 +277,24 @@ def test_binary_lookup_order_and_bundled_chmod(addon, gtex, monkeypatch, tmp_pat
         info = z.getinfo("bin/gtex")
         assert (info.external_attr >> 16) & 0o111 and "blender_manifest.toml" in z.namelist()
     subprocess.run(["scripts/build-addon"], cwd=REPO, check=True, capture_output=True)  # back to the plain zip
+
+
+def test_bake_operator_errors(addon, out_dir):
+    bpy.ops.wm.obj_import(filepath=SPOT)
+    bpy.context.view_layer.objects.active = bpy.context.selected_objects[0]
+    user = addon.preferences.output_dir()
+    with pytest.raises(RuntimeError) as e:
+        bpy.ops.object.gtex_bake(texture=os.path.join(out_dir, "missing.gtex.exr"))
+    assert "missing.gtex.exr' is not a file" in str(e.value)
+    bad = os.path.join(out_dir, "not_a_texture.gtex.exr")
+    with open(bad, "wb") as f:
+        f.write(b"\x76\x2f\x31\x01garbage")
+    with pytest.raises(RuntimeError) as e:
+        bpy.ops.object.gtex_bake(texture=bad)
+    msg = str(e.value).strip().splitlines()
+    assert any("not_a_texture.gtex.exr" in l for l in msg), msg
+    assert not [d for d in os.listdir(user) if d.startswith("bake_")]  # the job folder is gone
+    assert not [f for f in os.listdir(user) if f.endswith("_gtex_bake.ply")]
 
 
 def test_bake_operator_spot(addon, gtex, lawn_texture, out_dir):
