@@ -1,0 +1,415 @@
+"""The Blender add-on in bpy 4.5 headless: installation from the built zip, imports checked against
+`gtex info --json`, errors, the progress protocol and cancelling, the bake operator on spot.obj, the
+verification renders (EEVEE against `gtex render`, PSNR), and the import time of 1M splats."""
+
+import os
+import shutil
+import subprocess
+import time
+
+import bpy
+import numpy as np
+import pytest
+
+from conftest import DATA, REPO, gtex_json, record
+import verify_blender
+
+LAWN_TINY = os.path.join(DATA, "splats", "lawn_patch_tiny_5cm.ply")
+LAWN_A = os.path.join(DATA, "splats", "lawn_patch_A_15cm.ply")
+SPOT = os.path.join(DATA, "meshes", "spot.obj")
+MIN_PSNR = 45.0  # the issue's bar, for either kernel
+GOAL_PSNR = 50.0  # its goal, met by the default (EWA) kernel
+
+
+def read_inria_ply(path):
+    """Raw columns of a binary little-endian float INRIA PLY (the test's own reader, independent of gtex)."""
+    with open(path, "rb") as f:
+        data = f.read()
+    end = data.index(b"end_header\n") + len(b"end_header\n")
+    header = data[:end].decode().splitlines()
+    assert "format binary_little_endian 1.0" in header
+    n = int(next(l for l in header if l.startswith("element vertex")).split()[-1])
+    props = [l.split()[-1] for l in header if l.startswith("property")]
+    assert all(l.split()[1] == "float" for l in header if l.startswith("property"))
+    a = np.frombuffer(data, dtype="<f4", count=n * len(props), offset=end).reshape(n, len(props))
+    return {p: a[:, i] for i, p in enumerate(props)}
+
+
+def write_inria_ply(path, cols):
+    names = list(cols)
+    n = len(cols[names[0]])
+    header = "ply\nformat binary_little_endian 1.0\nelement vertex %d\n%send_header\n" % (
+        n, "".join(f"property float {k}\n" for k in names))
+    body = np.stack([np.asarray(cols[k], dtype="<f4") for k in names], axis=1)
+    with open(path, "wb") as f:
+        f.write(header.encode())
+        f.write(body.tobytes())
+
+
+def attr(obj, name, width=1):
+    a = obj.data.attributes[name]
+    prop = {"FLOAT": "value", "FLOAT_VECTOR": "vector", "FLOAT_COLOR": "color", "QUATERNION": "value"}[a.data_type]
+    buf = np.empty(len(a.data) * width, dtype=np.float32)
+    a.data.foreach_get(prop, buf)
+    return buf if width == 1 else buf.reshape(-1, width)
+
+
+def import_op(path, **kw):
+    before = set(bpy.data.objects)
+    r = bpy.ops.import_scene.gtex_splats(filepath=path, **kw)
+    assert r == {"FINISHED"}, r
+    new = [o for o in bpy.data.objects if o not in before]
+    splat = [o for o in new if "gtex_splats" in o]
+    assert len(splat) == 1
+    return splat[0], [o for o in new if o not in splat]
+
+
+def test_installed_from_zip(addon):
+    assert addon.__name__ == "bl_ext.user_default.gtex_blender"
+    assert bpy.ops.import_scene.gtex_splats.get_rna_type().name == "Gaussian splats (gtex / KHR_gaussian_splatting)"
+    assert bpy.ops.object.gtex_bake.get_rna_type().name == "Bake Gaussian texture"
+    want = "BLENDER_EEVEE_NEXT" if bpy.app.version < (5, 0, 0) else "BLENDER_EEVEE"
+    assert addon.imp.render_setup.eevee_engine_id() == want
+    out = bpy.utils.extension_path_user(addon.__name__, path="", create=True)
+    assert addon.preferences.output_dir() == out
+
+
+def test_import_ply_matches_gtex_info(addon, gtex):
+    info = gtex_json(gtex, "info", "--json", LAWN_A)
+    t = time.perf_counter()
+    obj, _ = import_op(LAWN_A)
+    record_s = time.perf_counter() - t
+    cv = addon.com.conversions
+    assert len(obj.data.vertices) == info["count"] == obj["gtex_splats"]
+    assert obj["gtex_sh_degree"] == info["sh_degree"]
+    raw = read_inria_ply(LAWN_A)
+    pos = attr(obj, "position", 3)
+    np.testing.assert_array_equal(pos, np.stack([raw["x"], raw["y"], raw["z"]], 1))
+    np.testing.assert_allclose(pos.min(0), info["bbox_min"], rtol=0, atol=0)
+    np.testing.assert_allclose(pos.max(0), info["bbox_max"], rtol=0, atol=0)
+    opac = attr(obj, "gtex_opacity")
+    assert abs(opac.min() - info["opacity_min"]) < 1e-6 and abs(opac.max() - info["opacity_max"]) < 1e-6
+    scale = attr(obj, "scale", 3)
+    assert np.isclose(scale.min(), info["scale_min"], rtol=1e-6) and np.isclose(scale.max(), info["scale_max"], rtol=1e-6)
+    f = info["first_splat"]
+    np.testing.assert_allclose(scale[0], f["scale"], rtol=1e-6)
+    q = attr(obj, "rotation", 4)[0]  # w, x, y, z
+    xyzw = np.array(f["rotation_xyzw"])
+    assert min(np.abs(q[[1, 2, 3, 0]] - xyzw).max(), np.abs(q[[1, 2, 3, 0]] + xyzw).max()) < 1e-6
+    base = attr(obj, "radiance:base", 4)
+    np.testing.assert_allclose(base[0, 3], f["opacity"], rtol=1e-6)
+    np.testing.assert_array_equal(base[:, :3], np.stack([raw["f_dc_0"], raw["f_dc_1"], raw["f_dc_2"]], 1))
+    cov = cv.covariance(attr(obj, "rotation", 4)[:1].astype(np.float64), scale[:1].astype(np.float64))[0]
+    np.testing.assert_allclose(cov[np.triu_indices(3)], f["covariance"], rtol=1e-4, atol=1e-12)
+    # f_rest is channel-major in the PLY; radiance:sh_K is coefficient K+1's RGB.
+    k = (info["sh_degree"] + 1) ** 2 - 1
+    sh3 = attr(obj, "radiance:sh_3", 3)
+    np.testing.assert_array_equal(sh3[:, 0], raw["f_rest_3"])
+    np.testing.assert_array_equal(sh3[:, 1], raw[f"f_rest_{k + 3}"])
+    assert f"radiance:sh_{k - 1}" in obj.data.attributes and f"radiance:sh_{k}" not in obj.data.attributes
+    assert obj.modifiers["gtex splats"].node_group.name == "gtex splat quads"
+    assert bpy.context.scene.view_settings.view_transform == "Raw"
+    print(f"import of {info['count']} splats: {record_s:.3f} s")
+
+
+def test_import_exports_of_earlier_stages(addon, gtex, out_dir, lawn_texture):
+    """Every GLB export scripts/test made for the reader checks (GTEX_EXPORTS: every capture converted, a
+    quantized one, the lawn baked on spot, Duck and BoxTextured; here a few of them if unset) imports with
+    gtex info's count, and its first splat matches info's, turned into Blender's frame."""
+    d = os.environ.get("GTEX_EXPORTS")
+    if not d:
+        d = os.path.join(out_dir, "exports")
+        os.makedirs(d, exist_ok=True)
+        for f in ("lod4_tile_0.ply", "guitar.compressed.ply", "biker.spz"):
+            subprocess.run([gtex, "convert", os.path.join(DATA, "splats", f), os.path.join(d, f + ".glb"), "-q"], check=True)
+        subprocess.run([gtex, "bake", "--texture", lawn_texture, "--mesh", SPOT, "--texel-size", "0.02", "-o",
+                        os.path.join(d, "bake_spot.glb"), "-q"], check=True)
+    glbs = sorted(f for f in os.listdir(d) if f.endswith(".glb"))
+    assert len(glbs) >= 4
+    cv = addon.com.conversions
+    for f in glbs:
+        verify_blender.clear_scene()
+        path = os.path.join(d, f)
+        info = gtex_json(gtex, "info", "--json", path)
+        obj, meshes = import_op(path)
+        assert obj["gtex_splats"] == info["count"] and obj["gtex_sh_degree"] == info["sh_degree"], f
+        assert len(meshes) == (1 if f.startswith("bake_") else 0), f
+        first = info["first_splat"]
+        want = cv.gltf_to_blender_positions(np.array([first["position"]]))[0]
+        np.testing.assert_allclose(attr(obj, "position", 3)[0], want, rtol=0, atol=1e-6, err_msg=f)
+        np.testing.assert_allclose(attr(obj, "gtex_opacity")[0], first["opacity"], rtol=1e-6, atol=1e-7, err_msg=f)
+        np.testing.assert_allclose(attr(obj, "scale", 3)[0], first["scale"], rtol=1e-5, err_msg=f)
+        m = cv.GLTF_TO_BLENDER
+        c = np.array(first["covariance"])  # xx, xy, xz, yy, yz, zz in glTF's frame
+        cg = np.array([[c[0], c[1], c[2]], [c[1], c[3], c[4]], [c[2], c[4], c[5]]])
+        cb = cv.covariance(attr(obj, "rotation", 4)[:1].astype(float), attr(obj, "scale", 3)[:1].astype(float))[0]
+        np.testing.assert_allclose(cb, m @ cg @ m.T, rtol=1e-4, atol=1e-10, err_msg=f)
+    record(out_dir, "imported_exports", len(glbs))
+
+
+def test_import_glb_axes_and_formats(addon, gtex, out_dir):
+    """A GLB export of the capture imports with glTF → Blender axes; SPZ and .gtex.exr import with gtex's counts."""
+    glb = os.path.join(out_dir, "lawn_tiny.glb")
+    spz = os.path.join(out_dir, "lawn_tiny.spz")
+    subprocess.run([gtex, "convert", LAWN_TINY, glb, "-q"], check=True)
+    subprocess.run([gtex, "convert", LAWN_TINY, spz, "-q"], check=True)
+    ply_obj, _ = import_op(LAWN_TINY)
+    glb_obj, meshes = import_op(glb)
+    assert meshes == []  # no base mesh in a plain conversion
+    p, g = attr(ply_obj, "position", 3), attr(glb_obj, "position", 3)
+    np.testing.assert_array_equal(g, np.stack([p[:, 0], -p[:, 2], p[:, 1]], 1))
+    # The same covariance, turned with the frame: Σ_blender = M Σ Mᵀ.
+    cv = addon.com.conversions
+    m = cv.GLTF_TO_BLENDER
+    cp = cv.covariance(attr(ply_obj, "rotation", 4)[:50].astype(float), attr(ply_obj, "scale", 3)[:50].astype(float))
+    cg = cv.covariance(attr(glb_obj, "rotation", 4)[:50].astype(float), attr(glb_obj, "scale", 3)[:50].astype(float))
+    np.testing.assert_allclose(cg, m @ cp @ m.T, atol=1e-9)
+    # The SH bands turn with the frame: the same colour along corresponding directions.
+    k = (ply_obj["gtex_sh_degree"] + 1) ** 2
+
+    def coeffs(o):
+        c = [attr(o, "radiance:base", 4)[:, :3]] + [attr(o, f"radiance:sh_{i}", 3) for i in range(k - 1)]
+        return np.stack(c, axis=1).astype(np.float64)
+
+    dirs = np.random.default_rng(3).normal(size=(len(p), 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    np.testing.assert_allclose(cv.sh_eval(coeffs(glb_obj), dirs @ m.T), cv.sh_eval(coeffs(ply_obj), dirs), atol=2e-5)
+    for path in (spz, LAWN_TINY):
+        info = gtex_json(gtex, "info", "--json", path)
+        o, _ = import_op(path)
+        assert o["gtex_splats"] == info["count"]
+    tex = os.path.join(out_dir, "tiny_for_import.gtex.exr")
+    subprocess.run([gtex, "texturize", LAWN_TINY, "-o", tex, "--no-eval", "-q"], check=True)
+    o, _ = import_op(tex)
+    assert o["gtex_splats"] == gtex_json(gtex, "info", "--json", tex)["occupied"]
+    o, _ = import_op(LAWN_A, max_splats=1000)
+    assert o["gtex_splats"] == 1000
+
+
+def test_import_bake_glb_with_base_mesh(addon, gtex, lawn_texture, out_dir):
+    """A bake's GLB brings its base mesh (Blender's glTF importer) and its splats (gtex, glTF → Blender axes):
+    both must land in the same place, which checks our axis conversion against Blender's own."""
+    glb = os.path.join(out_dir, "spot_bake.glb")
+    subprocess.run([gtex, "bake", "--texture", lawn_texture, "--mesh", SPOT, "--texel-size", "0.05", "-o", glb, "-q"], check=True)
+    obj, meshes = import_op(glb)
+    assert obj["gtex_splats"] == gtex_json(gtex, "info", "--json", glb)["count"]
+    assert len(meshes) == 1 and len(meshes[0].data.polygons) > 1000
+    mesh = meshes[0]
+    bpy.context.view_layer.update()
+    cv = addon.com.conversions
+    # Blender's glTF importer turns the base mesh by the same (x, y, z) → (x, −z, y) as our conversion.
+    obj_v = np.array([[float(x) for x in l.split()[1:4]] for l in open(SPOT) if l.startswith("v ")])
+    n = len(mesh.data.vertices)
+    v = np.empty(n * 3, np.float32)
+    mesh.data.vertices.foreach_get("co", v)
+    mw = np.array(mesh.matrix_world)
+    v = v.reshape(n, 3).astype(np.float64) @ mw[:3, :3].T + mw[:3, 3]
+    want = cv.gltf_to_blender_positions(obj_v)
+    np.testing.assert_allclose(v.min(0), want.min(0), atol=1e-5)
+    np.testing.assert_allclose(v.max(0), want.max(0), atol=1e-5)
+    # And the splats: the same bake written as PLY (the mesh's own frame), turned by the conversion.
+    ply = os.path.join(out_dir, "spot_bake_005.ply")
+    subprocess.run([gtex, "bake", "--texture", lawn_texture, "--mesh", SPOT, "--texel-size", "0.05", "-o", ply, "-q"], check=True)
+    raw = read_inria_ply(ply)
+    want = cv.gltf_to_blender_positions(np.stack([raw["x"], raw["y"], raw["z"]], 1))
+    np.testing.assert_array_equal(attr(obj, "position", 3), want.astype(np.float32))
+
+
+def test_bad_input_one_line_no_files(addon, out_dir):
+    bad = os.path.join(out_dir, "broken.ply")
+    with open(bad, "wb") as f:
+        f.write(b"ply\nformat binary_little_endian 1.0\nelement vertex 10\nproperty float x\nend_header\n\x00\x01")
+    user = addon.preferences.output_dir()
+    before = set(os.listdir(user))
+    with pytest.raises(RuntimeError) as e:
+        bpy.ops.import_scene.gtex_splats(filepath=bad)
+    msg = str(e.value).strip()
+    assert "broken.ply" in msg and len(msg.splitlines()) == 1, msg
+    assert set(os.listdir(user)) == before
+    with pytest.raises(addon.binary.GtexError) as e:
+        addon.imp.operator.import_file(os.path.join(out_dir, "missing.ply"))
+    assert "no such file" in str(e.value)
+
+
+def test_progress_protocol_and_cancel(addon, gtex, lawn_texture, out_dir):
+    b = addon.binary
+    assert b.parse_line("gtex-progress 0.350 baking\n") == ("progress", 0.35, "baking")
+    assert b.parse_line("gtex-error x.ply: truncated") == ("error", "x.ply: truncated")
+    job_dir = os.path.join(out_dir, "cancel_job")
+    os.makedirs(job_dir, exist_ok=True)
+    out = os.path.join(job_dir, "bake.ply")
+    args = addon.exp.bake.bake_args(lawn_texture, SPOT, out, 0.004, "full", 1)
+    seen = []
+    with pytest.raises(b.Cancelled):
+        b.run(gtex, args, on_progress=lambda f, s: seen.append((f, s)), should_cancel=lambda: any(s == "baking" for _, s in seen))
+    assert [s for _, s in seen][:3] == ["reading texture", "loading mesh", "unwrapping"]
+    assert os.listdir(job_dir) == []  # killed before writing: nothing, not even a temporary file
+    with pytest.raises(b.GtexError) as e:
+        b.run(gtex, ["bake", "--texture", lawn_texture, "--mesh", os.path.join(out_dir, "nope.obj"), "-o", out])
+    assert "nope.obj" in str(e.value) and "\n" not in str(e.value)
+    # Lookup: GTEX_BIN is used; a bad preference path falls through to it.
+    assert b.find_binary("/nonexistent/gtex") == gtex
+
+
+def test_binary_lookup_order_and_bundled_chmod(addon, gtex, monkeypatch, tmp_path):
+    b = addon.binary
+    assert not os.path.exists(b.BUNDLED)
+    os.makedirs(os.path.dirname(b.BUNDLED), exist_ok=True)
+    shutil.copyfile(gtex, b.BUNDLED)  # copied without +x, as an installed extension has it
+    os.chmod(b.BUNDLED, 0o644)
+    try:
+        monkeypatch.delenv("GTEX_BIN")
+        assert b.find_binary("") == b.BUNDLED and os.access(b.BUNDLED, os.X_OK)
+        monkeypatch.setenv("GTEX_BIN", gtex)
+        assert b.find_binary("") == gtex  # the environment before the bundled binary
+        other = str(tmp_path / "gtex")
+        shutil.copyfile(gtex, other)
+        os.chmod(other, 0o755)
+        assert b.find_binary(other) == other  # the preference first
+    finally:
+        os.remove(b.BUNDLED)
+        os.rmdir(os.path.dirname(b.BUNDLED))
+    # The zip can carry the binary, executable.
+    import zipfile
+
+    zpath = subprocess.run(["scripts/build-addon", "--with-binary", gtex], cwd=REPO, check=True, capture_output=True, text=True).stdout.strip()
+    with zipfile.ZipFile(os.path.join(REPO, zpath)) as z:
+        info = z.getinfo("bin/gtex")
+        assert (info.external_attr >> 16) & 0o111 and "blender_manifest.toml" in z.namelist()
+    subprocess.run(["scripts/build-addon"], cwd=REPO, check=True, capture_output=True)  # back to the plain zip
+
+
+def test_bake_operator_errors(addon, out_dir):
+    bpy.ops.wm.obj_import(filepath=SPOT)
+    bpy.context.view_layer.objects.active = bpy.context.selected_objects[0]
+    user = addon.preferences.output_dir()
+    with pytest.raises(RuntimeError) as e:
+        bpy.ops.object.gtex_bake(texture=os.path.join(out_dir, "missing.gtex.exr"))
+    assert "missing.gtex.exr' is not a file" in str(e.value)
+    bad = os.path.join(out_dir, "not_a_texture.gtex.exr")
+    with open(bad, "wb") as f:
+        f.write(b"\x76\x2f\x31\x01garbage")
+    with pytest.raises(RuntimeError) as e:
+        bpy.ops.object.gtex_bake(texture=bad)
+    msg = str(e.value).strip().splitlines()
+    assert any("not_a_texture.gtex.exr" in l for l in msg), msg
+    assert not [d for d in os.listdir(user) if d.startswith("bake_")]  # the job folder is gone
+    assert not [f for f in os.listdir(user) if f.endswith("_gtex_bake.ply")]
+
+
+def test_bake_operator_spot(addon, gtex, lawn_texture, out_dir):
+    """Object › Bake Gaussian texture on spot.obj with the lawn texture, end to end, then EEVEE against gtex on
+    the bake (subsampled to 10k splats) with the base mesh's silhouette as the opaque axis check."""
+    bpy.ops.wm.obj_import(filepath=SPOT)
+    mesh = bpy.context.selected_objects[0]
+    bpy.context.view_layer.objects.active = mesh
+    t = time.perf_counter()
+    r = bpy.ops.object.gtex_bake(texture=lawn_texture, texel_size=0.02, method="full", seed=1)
+    assert r == {"FINISHED"}
+    bake_s = time.perf_counter() - t
+    splat = next(o for o in bpy.data.objects if "gtex_splats" in o)
+    path = splat["gtex_source"]
+    assert os.path.isfile(path)
+    info = gtex_json(gtex, "info", "--json", path)
+    assert splat["gtex_splats"] == info["count"] > 10000
+    user = addon.preferences.output_dir()
+    assert not [d for d in os.listdir(user) if d.startswith(("bake_", "import_"))]  # job folders removed
+    # The bake lies on the mesh as Blender has it (Z up after the OBJ importer's axis conversion).
+    mw = np.array(mesh.matrix_world)
+    n = len(mesh.data.vertices)
+    v = np.empty(n * 3, np.float32)
+    mesh.data.vertices.foreach_get("co", v)
+    v = v.reshape(n, 3) @ mw[:3, :3].T + mw[:3, 3]
+    p = attr(splat, "position", 3)
+    grow = 0.05 * np.linalg.norm(v.max(0) - v.min(0))
+    inside = np.all((p > v.min(0) - grow) & (p < v.max(0) + grow), axis=1)
+    assert inside.mean() > 0.95, inside.mean()  # in the Y-up frame of the file most would be outside
+    # Verification render of the bake, through a 10k subsample.
+    sub = os.path.join(out_dir, "spot_bake", "scene.ply")
+    os.makedirs(os.path.dirname(sub), exist_ok=True)
+    subprocess.run([gtex, "convert", path, sub, "--max-splats", "10000", "-q"], check=True)
+    bpy.data.objects.remove(splat, do_unlink=True)
+    res = verify_blender.verify(path, os.path.join(out_dir, "spot_bake"), gtex, addon, size=128, camera="orbit:30,20",
+                                up="z", mesh_obj=mesh, scene_ply=sub)
+    record(out_dir, "bake_operator_spot_s", bake_s)
+    record(out_dir, "psnr_spot_bake_ewa", res["psnr"])
+    assert res["splats"] == 10000
+    assert res["psnr"] >= GOAL_PSNR, res
+    for o in [o for o in bpy.data.objects if "gtex_splats" in o]:
+        bpy.data.objects.remove(o, do_unlink=True)
+    ray = verify_blender.verify(path, os.path.join(out_dir, "spot_bake_ray"), gtex, addon, size=128, camera="orbit:30,20",
+                                up="z", scene_ply=sub, kernel="RAY")
+    record(out_dir, "psnr_spot_bake_ray", ray["psnr"])
+    assert ray["psnr"] >= MIN_PSNR, ray
+    assert res["centroid_px_error"] < 1e-2
+    sil = res["silhouette"]
+    assert sil["silhouette_pixels"] > 500 and sil["vertices_on_silhouette"] > 0.999 and sil["bbox_error_px"] < 1.5, sil
+
+
+SCENES = {
+    "lawn_tiny": (LAWN_TINY, "NONE"),  # the raw capture (SH degree 2)
+    "texturized_tiny": ("tiny.gtex.exr", "NONE"),  # its texture's flat patch
+    "lod4_tile": (os.path.join(DATA, "splats", "lod4_tile_0.ply"), "NONE"),  # SH degree 3
+    "lawn_tiny_glb": (LAWN_TINY, "GLTF"),  # a .glb export: glTF → Blender axes and SH rotation
+}
+
+
+@pytest.mark.parametrize("name,kernel", [(n, "EWA") for n in SCENES] + [("lawn_tiny", "RAY"), ("texturized_tiny", "RAY")])
+def test_verify_render(addon, gtex, out_dir, name, kernel):
+    src, axes = SCENES[name]
+    if src == "tiny.gtex.exr":
+        src = os.path.join(out_dir, src)
+        if not os.path.exists(src):
+            subprocess.run([gtex, "texturize", LAWN_TINY, "-o", src, "--no-eval", "-q"], check=True)
+    d = os.path.join(out_dir, f"{name}_{kernel.lower()}")
+    res = verify_blender.verify(src, d, gtex, addon, max_splats=10000, size=128, camera="orbit:30,45", kernel=kernel, axes=axes)
+    record(out_dir, f"psnr_{name}_{kernel.lower()}", res["psnr"])
+    assert res["camera_roundtrip_error"] < 1e-5  # Blender keeps matrix_world in float32
+    assert res["centroid_px_error"] < 1e-2
+    assert res["psnr"] >= (GOAL_PSNR if kernel == "EWA" else MIN_PSNR), res
+    for f in ("side_by_side.png", "diff.png", "eevee.exr", "gtex.exr"):
+        assert os.path.getsize(os.path.join(d, f)) > 0
+
+
+def test_import_1m_splats_time(addon, out_dir):
+    """1M random splats (degree 0) through the whole import path: gtex convert, Blender's PLY importer,
+    the attribute setup, the render setup. Goal ≤ 10 s."""
+    n = 1_000_000
+    rng = np.random.default_rng(7)
+    cols = {"x": rng.uniform(-1, 1, n), "y": rng.uniform(-1, 1, n), "z": rng.uniform(-0.1, 0.1, n),
+            "nx": np.zeros(n), "ny": np.zeros(n), "nz": np.zeros(n)}
+    for c in range(3):
+        cols[f"f_dc_{c}"] = rng.normal(0, 1, n)
+    cols["opacity"] = rng.normal(0, 2, n)
+    for c in range(3):
+        cols[f"scale_{c}"] = rng.uniform(-7, -4, n)
+    q = rng.normal(0, 1, (n, 4))
+    for c in range(4):
+        cols[f"rot_{c}"] = q[:, c]
+    path = os.path.join(out_dir, "random_1m.ply")
+    write_inria_ply(path, cols)
+    # The import function itself, then the first evaluation of the geometry nodes (1M camera-facing quads).
+    scene = bpy.context.scene
+    cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    cam.location = (0.0, -3.0, 2.0)
+    obj, _, t = addon.imp.operator.import_file(path, gtex=os.environ["GTEX_BIN"])
+    t0 = time.perf_counter()
+    ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    quads = len(ev.data.polygons)
+    eval_s = time.perf_counter() - t0
+    assert obj["gtex_splats"] == n and quads == n
+    verify_blender.clear_scene()
+    # The operator (undo push and view-layer update included).
+    t0 = time.perf_counter()
+    obj, _ = import_op(path)
+    op_s = time.perf_counter() - t0
+    assert obj["gtex_splats"] == n
+    for k, v in t.items():
+        record(out_dir, f"import_1m_{k}", v)
+    record(out_dir, "import_1m_geometry_nodes_s", eval_s)
+    record(out_dir, "import_1m_operator_s", op_s)
+    print(f"1M splats: import {t['total_s']:.2f} s (convert {t['convert_s']:.2f} s), geometry nodes {eval_s:.2f} s, operator {op_s:.2f} s")
+    assert t["total_s"] + eval_s < 10.0 and op_s < 15.0
+    os.remove(path)
