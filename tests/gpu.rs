@@ -85,7 +85,8 @@ fn without_dilation_too() {
     eprintln!("lawn, dilation 0, grey-blue background: PSNR {p:.2} dB, max |Δ| {da:.2e}");
     assert!(p >= 45.0, "PSNR {p:.2}");
     // Depth: alpha-weighted mean view depth agrees where the pixel is well covered.
-    let worst = c.depth.iter().zip(&g.depth).zip(&c.alpha).filter(|(_, &a)| a > 0.5).map(|((x, y), _)| ((x - y) / x).abs()).fold(0.0, f32::max);
+    let worst =
+        c.depth.iter().zip(&g.depth).zip(&c.alpha).filter(|(_, &a)| a > 0.5).map(|((x, y), _)| ((x - y) / x).abs()).fold(0.0, f32::max);
     assert!(worst < 1e-3, "relative depth difference {worst}");
 }
 
@@ -112,8 +113,14 @@ fn output_is_deterministic() {
     let (s, _) = io::read_splats(&splat_file("flowers_scene_lod3_sog2ply.ply")).unwrap();
     let cam = view(&s, "orbit", 256, 192);
     let mut g = gpu();
-    let a = { let sc = g.upload(&s).unwrap(); g.render(&sc, &cam, &RenderOptions::default()).unwrap() };
-    let b = { let sc = g.upload(&s).unwrap(); g.render(&sc, &cam, &RenderOptions::default()).unwrap() };
+    let a = {
+        let sc = g.upload(&s).unwrap();
+        g.render(&sc, &cam, &RenderOptions::default()).unwrap()
+    };
+    let b = {
+        let sc = g.upload(&s).unwrap();
+        g.render(&sc, &cam, &RenderOptions::default()).unwrap()
+    };
     assert!(a == b, "two GPU renders of the same input differ");
 }
 
@@ -215,7 +222,15 @@ fn cli_without_an_adapter() {
     assert_eq!(err.trim().lines().count(), 1, "{err}");
     assert!(err.contains("no GPU adapter") && err.contains("--gpu auto"), "{err}");
     assert!(!out.exists());
-    let o = gtex().env("WGPU_BACKEND", "noop").arg("render").arg(&input).arg("-o").arg(&out).args(["--gpu", "auto", "--json", "-q"]).output().unwrap();
+    let o = gtex()
+        .env("WGPU_BACKEND", "noop")
+        .arg("render")
+        .arg(&input)
+        .arg("-o")
+        .arg(&out)
+        .args(["--gpu", "auto", "--json", "-q"])
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["renderer"], "cpu");

@@ -305,7 +305,9 @@ fn gpu_bench(_ctx: &Ctx, a: GpuArgs) -> anyhow::Result<()> {
     }
     let adapter = gpu.adapter_name();
     if a.json {
-        print_json(&json!({"adapter": adapter, "width": a.width, "height": a.height, "threads": rayon::current_num_threads(), "rows": rows}));
+        print_json(
+            &json!({"adapter": adapter, "width": a.width, "height": a.height, "threads": rayon::current_num_threads(), "rows": rows}),
+        );
         return Ok(());
     }
     println!("GPU: {adapter}; CPU: {} threads; {}×{}, best of {} frames", rayon::current_num_threads(), a.width, a.height, a.frames);

@@ -93,8 +93,11 @@ impl BlitUniform {
     }
 }
 
-/// (WGSL struct name, size, [(member name, offset)]) of every shared struct, for the layout test.
-pub fn described() -> Vec<(&'static str, usize, Vec<(&'static str, usize)>)> {
+/// A struct's WGSL name, size in bytes, and (member name, offset) in order.
+pub type StructLayout = (&'static str, usize, Vec<(&'static str, usize)>);
+
+/// The layout of every shared struct, for the layout test.
+pub fn described() -> Vec<StructLayout> {
     use std::mem::{offset_of, size_of};
     macro_rules! members {
         ($t:ty; $($f:ident),*) => { vec![$((stringify!($f), offset_of!($t, $f))),*] };

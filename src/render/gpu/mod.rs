@@ -251,7 +251,7 @@ impl Gpu {
         let scale: Vec<[f32; 4]> = s.scales.iter().map(|v| [v.x as f32, v.y as f32, v.z as f32, 0.0]).collect();
         let sh_dim = s.sh.per_splat() as u32;
         let sh: &[f32] = bytemuck::cast_slice(&s.sh.coeffs);
-        let limit = self.device.limits().max_storage_buffer_binding_size as u64;
+        let limit = self.device.limits().max_storage_buffer_binding_size;
         let make = |label: &str, bytes: &[u8]| -> Result<wgpu::Buffer, GpuError> {
             if bytes.len() as u64 > limit {
                 return Err(GpuError::TooLarge(format!(
@@ -309,7 +309,11 @@ impl Gpu {
         }
         let entries: Vec<wgpu::BindGroupEntry> =
             bind.iter().map(|(b, buf)| wgpu::BindGroupEntry { binding: *b, resource: buf.as_entire_binding() }).collect();
-        let bg = self.device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout: &pipe.get_bind_group_layout(0), entries: &entries });
+        let bg = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: None,
+            layout: &pipe.get_bind_group_layout(0),
+            entries: &entries,
+        });
         let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes: None });
         pass.set_pipeline(pipe);
         pass.set_bind_group(0, &bg, &[]);
@@ -506,11 +510,15 @@ impl Gpu {
             let back = self.read_back(&total, 4, "readback total")?;
             entries = u32::from_le_bytes([back[0], back[1], back[2], back[3]]);
             if self.timings.is_some() {
-                eprintln!("gpu stage {:<12} {:8.2} ms ({entries} entries)", "count tiles", self.timings.map_or(0.0, |t| t.elapsed().as_secs_f64() * 1e3));
+                eprintln!(
+                    "gpu stage {:<12} {:8.2} ms ({entries} entries)",
+                    "count tiles",
+                    self.timings.map_or(0.0, |t| t.elapsed().as_secs_f64() * 1e3)
+                );
                 self.timings = Some(std::time::Instant::now());
             }
         }
-        let limit = self.device.limits().max_storage_buffer_binding_size as u64;
+        let limit = self.device.limits().max_storage_buffer_binding_size;
         if entries as u64 * 4 > limit {
             return Err(GpuError::TooLarge(format!(
                 "{entries} tile entries exceed the adapter's storage binding limit of {limit} bytes (render smaller, or from farther)"
@@ -537,7 +545,12 @@ impl Gpu {
             tile_sorted = self.sort(&mut enc, [&tkeys[0], &tkeys[1]], [&tvals[0], &tvals[1]], entries, bits);
             self.checkpoint(&mut enc, "tile sort");
             let pe = self.uniform(&PassUniform { n: entries, shift: 0, blocks: 0, _pad: 0 });
-            self.dispatch(&mut enc, &self.pipes.ranges, &[(0, &pe), (1, &tkeys[tile_sorted]), (2, &ranges), (3, &fu)], grid(entries.div_ceil(WG)));
+            self.dispatch(
+                &mut enc,
+                &self.pipes.ranges,
+                &[(0, &pe), (1, &tkeys[tile_sorted]), (2, &ranges), (3, &fu)],
+                grid(entries.div_ceil(WG)),
+            );
         }
         self.dispatch(
             &mut enc,
@@ -611,7 +624,8 @@ mod tests {
     #[test]
     fn shaders_validate() {
         for shader in Shader::ALL {
-            let module = naga::front::wgsl::parse_str(&shader.source()).unwrap_or_else(|e| panic!("{}: {}", shader.name(), e.emit_to_string(&shader.source())));
+            let module = naga::front::wgsl::parse_str(&shader.source())
+                .unwrap_or_else(|e| panic!("{}: {}", shader.name(), e.emit_to_string(&shader.source())));
             naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::empty())
                 .validate(&module)
                 .unwrap_or_else(|e| panic!("{}: {}", shader.name(), e.emit_to_string(&shader.source())));

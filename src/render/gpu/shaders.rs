@@ -16,7 +16,8 @@ pub enum Shader {
 }
 
 impl Shader {
-    pub const ALL: [Shader; 7] = [Shader::Preprocess, Shader::Scan, Shader::Radix, Shader::Tiles, Shader::Ranges, Shader::Raster, Shader::Blit];
+    pub const ALL: [Shader; 7] =
+        [Shader::Preprocess, Shader::Scan, Shader::Radix, Shader::Tiles, Shader::Ranges, Shader::Raster, Shader::Blit];
 
     pub fn name(self) -> &'static str {
         match self {

@@ -84,7 +84,8 @@ impl App<'_> {
     }
 
     fn open(&mut self, el: &ActiveEventLoop) -> anyhow::Result<State> {
-        let attrs = Window::default_attributes().with_title(self.title.clone()).with_inner_size(winit::dpi::LogicalSize::new(1280.0, 720.0));
+        let attrs =
+            Window::default_attributes().with_title(self.title.clone()).with_inner_size(winit::dpi::LogicalSize::new(1280.0, 720.0));
         let window = Arc::new(el.create_window(attrs)?);
         let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
         let surface = instance.create_surface(window.clone())?;
@@ -136,7 +137,13 @@ impl App<'_> {
         let img = st.gpu.render_to_gpu(&st.scene, &cam, &self.opt)?;
         st.gpu.wait()?;
         st.frame_ms = t0.elapsed().as_secs_f64() * 1e3;
-        let mut u = BlitUniform { width: img.width, height: img.height, srgb_surface: st.config.format.is_srgb() as u32, text_len: 0, text: [[0; 4]; 8] };
+        let mut u = BlitUniform {
+            width: img.width,
+            height: img.height,
+            srgb_surface: st.config.format.is_srgb() as u32,
+            text_len: 0,
+            text: [[0; 4]; 8],
+        };
         u.set_text(&format!("{} SPLATS  {:.1} MS", st.scene.len(), st.frame_ms));
         let ub = st.gpu.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("blit"),
@@ -171,7 +178,13 @@ impl App<'_> {
         st.gpu.queue.submit([enc.finish()]);
         st.window.pre_present_notify();
         st.gpu.queue.present(frame);
-        st.window.set_title(&format!("{} — {} splats — {:.1} ms/frame — {}", self.title, st.scene.len(), st.frame_ms, st.gpu.adapter_name()));
+        st.window.set_title(&format!(
+            "{} — {} splats — {:.1} ms/frame — {}",
+            self.title,
+            st.scene.len(),
+            st.frame_ms,
+            st.gpu.adapter_name()
+        ));
         Ok(())
     }
 
