@@ -1,8 +1,15 @@
-// Per-tile compositing: one workgroup per 16×16 tile, one thread per pixel, the tile's list
-// (front to back, ties by splat index) staged through workgroup memory WG splats at a time.
+// Per-tile compositing: one workgroup per 16×16 tile, 64 threads, each compositing one column
+// of 4 rows (so every splat read from workgroup memory serves 4 pixels), the tile's list (front
+// to back, ties by splat index) staged through workgroup memory WG splats at a time.
 // The per-pixel arithmetic is `render::cpu`'s, in the same order: α = min(0.99, o·exp(power)),
 // skipped when power > 0, power < min_power or α < 1/255; a pixel stops before the splat that
 // would bring T·(1 − α) below 1e-4. The workgroup stops when all its pixels have.
+
+// 4 rows per thread: on lavapipe the raster takes 1.65 s instead of 2.5 s (1M splats, 1280×720)
+// with bit-identical output; 8 rows gains another 8 % there but halves the threads a real GPU
+// gets per frame (3600 tiles × 32), so 4 it is.
+const ROWS: u32 = 4u;
+const THREADS: u32 = 64u; // TILE * TILE / ROWS
 
 @group(0) @binding(0) var<uniform> frame: Frame;
 @group(0) @binding(1) var<storage, read> projected: array<Projected>;
@@ -16,80 +23,99 @@ var<workgroup> s_mean: array<vec4<f32>, WG>; // mean x, mean y, opacity, min_pow
 var<workgroup> s_conic: array<vec4<f32>, WG>; // a, b, c, depth
 var<workgroup> s_color: array<vec4<f32>, WG>;
 var<workgroup> s_range: vec2<u32>;
+// Pixels of the tile that have stopped (or lie outside the image).
 var<workgroup> done_count: atomic<u32>;
 // done_count as last seen by thread 0, for a uniform loop exit.
 var<workgroup> s_done: u32;
 
-@compute @workgroup_size(16, 16)
+@compute @workgroup_size(16, 4)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) l: vec3<u32>,
         @builtin(local_invocation_index) lid: u32) {
     let px = wg.x * TILE + l.x;
-    let py = wg.y * TILE + l.y;
-    let inside = px < frame.width && py < frame.height;
+    // This thread's rows: py0 .. py0 + ROWS.
+    let py0 = wg.y * TILE + l.y * ROWS;
     let tile = wg.y * frame.tiles_x + wg.x;
     if lid == 0u {
         s_range = ranges[tile];
         atomicStore(&done_count, 0u);
     }
     workgroupBarrier();
-    var done = !inside;
-    if done {
-        atomicAdd(&done_count, 1u);
+    var done: array<bool, ROWS>;
+    var t: array<f32, ROWS>;
+    var rgb: array<vec3<f32>, ROWS>;
+    var depth: array<f32, ROWS>;
+    var live = 0u;
+    for (var r = 0u; r < ROWS; r++) {
+        done[r] = px >= frame.width || py0 + r >= frame.height;
+        t[r] = 1.0;
+        rgb[r] = vec3<f32>(0.0);
+        depth[r] = 0.0;
+        live += u32(!done[r]);
+    }
+    if live < ROWS {
+        atomicAdd(&done_count, ROWS - live);
     }
     let range = workgroupUniformLoad(&s_range);
     let fx = f32(px) + 0.5;
-    let fy = f32(py) + 0.5;
-    var t = 1.0;
-    var rgb = vec3<f32>(0.0);
-    var depth = 0.0;
     for (var start = range.x; start < range.y; start += WG) {
         if lid == 0u {
             s_done = atomicLoad(&done_count);
         }
-        if workgroupUniformLoad(&s_done) == WG {
+        if workgroupUniformLoad(&s_done) == TILE * TILE {
             break;
         }
-        let idx = start + lid;
-        if idx < range.y {
-            let g = projected[tile_values[idx]];
-            s_mean[lid] = vec4<f32>(g.mean, g.opacity, g.min_power);
-            s_conic[lid] = g.conic_depth;
-            s_color[lid] = g.color;
+        for (var k = lid; k < WG; k += THREADS) {
+            let idx = start + k;
+            if idx < range.y {
+                let g = projected[tile_values[idx]];
+                s_mean[k] = vec4<f32>(g.mean, g.opacity, g.min_power);
+                s_conic[k] = g.conic_depth;
+                s_color[k] = g.color;
+            }
         }
         workgroupBarrier();
-        if !done {
+        if live > 0u {
             let n = min(WG, range.y - start);
-            for (var j = 0u; j < n; j++) {
+            for (var j = 0u; j < n && live > 0u; j++) {
                 let m = s_mean[j];
                 let co = s_conic[j];
                 let dx = fx - m.x;
-                let dy = fy - m.y;
-                let power = -0.5 * (co.x * dx * dx + co.z * dy * dy) - co.y * dx * dy;
-                if power > 0.0 || power < m.w {
-                    continue;
+                for (var r = 0u; r < ROWS; r++) {
+                    if done[r] {
+                        continue;
+                    }
+                    let dy = f32(py0 + r) + 0.5 - m.y;
+                    let power = -0.5 * (co.x * dx * dx + co.z * dy * dy) - co.y * dx * dy;
+                    if power > 0.0 || power < m.w {
+                        continue;
+                    }
+                    let alpha = min(m.z * exp(power), 0.99);
+                    if alpha < 1.0 / 255.0 {
+                        continue;
+                    }
+                    let next = t[r] * (1.0 - alpha);
+                    if next < 1e-4 {
+                        done[r] = true;
+                        live -= 1u;
+                        atomicAdd(&done_count, 1u);
+                        continue;
+                    }
+                    let w = alpha * t[r];
+                    rgb[r] += s_color[j].xyz * w;
+                    depth[r] += co.w * w;
+                    t[r] = next;
                 }
-                let alpha = min(m.z * exp(power), 0.99);
-                if alpha < 1.0 / 255.0 {
-                    continue;
-                }
-                let next = t * (1.0 - alpha);
-                if next < 1e-4 {
-                    done = true;
-                    atomicAdd(&done_count, 1u);
-                    break;
-                }
-                let w = alpha * t;
-                rgb += s_color[j].xyz * w;
-                depth += co.w * w;
-                t = next;
             }
         }
         workgroupBarrier();
     }
-    if inside {
-        let a = 1.0 - t;
-        let o = py * frame.width + px;
-        out_color[o] = vec4<f32>(rgb + t * frame.background.xyz, a);
-        out_depth[o] = select(0.0, depth / a, a > 0.0);
+    for (var r = 0u; r < ROWS; r++) {
+        let py = py0 + r;
+        if px < frame.width && py < frame.height {
+            let a = 1.0 - t[r];
+            let o = py * frame.width + px;
+            out_color[o] = vec4<f32>(rgb[r] + t[r] * frame.background.xyz, a);
+            out_depth[o] = select(0.0, depth[r] / a, a > 0.0);
+        }
     }
 }

@@ -15,8 +15,8 @@
 //!    reaches (an exact ellipse–rectangle test, so no pixel changes), in depth order.
 //! 4. A stable radix sort of the entries on the tile id (only the bits the tile count needs),
 //!    which keeps every tile's list in depth order; `ranges` finds each list.
-//! 5. `raster`: a workgroup per 16×16 tile composites its list front to back exactly like the
-//!    CPU tile loop, with the same early stop, into an RGBA + depth buffer read back as a
+//! 5. `raster`: a workgroup per 16×16 tile (64 threads of 4 pixels each) composites its list
+//!    front to back exactly like the CPU tile loop, with the same early stop, into an RGBA + depth buffer read back as a
 //!    [`Frame`].
 //!
 //! **Why this design.** Global depth sort then a stable sort on the tile id is the CPU's order
