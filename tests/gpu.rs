@@ -236,3 +236,40 @@ fn cli_without_an_adapter() {
     assert_eq!(v["renderer"], "cpu");
     assert!(out.exists());
 }
+
+/// The CPU's hard cases (near-zero and huge scales, behind and on the camera plane, grazing, a
+/// needle) plus non-finite inputs: the GPU output is finite and equals the CPU's.
+#[test]
+fn hard_splats_match_and_stay_finite() {
+    let mut s = Splats::with_capacity(10, 0);
+    s.sh = Sh { degree: 0, coeffs: Vec::new() };
+    let items: [(Vec3, f64, f64); 10] = [
+        (Vec3::new(0.0, 0.0, 2.0), 1e-12, 1.0),
+        (Vec3::new(0.1, 0.0, 2.0), 1e6, 0.5),
+        (Vec3::new(0.0, 0.0, -1.0), 0.1, 1.0),
+        (Vec3::new(0.0, 0.0, 0.0), 0.1, 1.0),
+        (Vec3::new(1e4, 0.0, 1e-3), 0.1, 1.0),
+        (Vec3::new(0.0, 0.2, 3.0), 0.05, 1.0),
+        (Vec3::new(f32::NAN, 0.0, 2.0), 0.1, 1.0),
+        (Vec3::new(0.0, 0.0, 2.0), f64::NAN, 1.0),
+        (Vec3::new(0.0, 0.0, 2.0), 0.1, f64::NAN),
+        (Vec3::new(0.0, f32::INFINITY, 2.0), 0.1, 1.0),
+    ];
+    for (i, (p, scale, o)) in items.into_iter().enumerate() {
+        s.positions.push(p);
+        s.scales.push(DVec3::splat(scale));
+        s.rotations.push(Quat::IDENTITY);
+        s.opacities.push(o);
+        s.sh.coeffs.push([0.2 * i as f32, 1.0, 0.5].map(gtex::convention::color_to_dc));
+    }
+    s.scales[5] = DVec3::new(0.05, 1e-9, 1e-9); // a needle: nearly singular covariance
+    let cam = Camera { width: 64, height: 64, fx: 80.0, fy: 80.0, cx: 32.0, cy: 32.0, world_to_camera: DMat4::IDENTITY };
+    for dilation in [0.0, 0.3] {
+        let (c, g) = both(&s, &cam, &RenderOptions { dilation, background: [0.0; 3], near: 0.01 });
+        assert!(g.rgb.iter().flatten().chain(&g.alpha).chain(&g.depth).all(|v| v.is_finite()), "non-finite GPU output");
+        assert!(g.alpha.iter().all(|a| (0.0..=1.0).contains(a)));
+        let (p, d) = scores(&c, &g);
+        eprintln!("hard splats, dilation {dilation}: PSNR {p:.2} dB, max |Δ| {d:.2e}");
+        assert!(p >= 45.0, "dilation {dilation}: PSNR {p:.2}");
+    }
+}
