@@ -1,11 +1,12 @@
 // Per-tile compositing: one workgroup per 16×16 tile, 64 threads, each compositing one column
 // of 4 rows (so every splat read from workgroup memory serves 4 pixels), the tile's list (front
-// to back, ties by splat index) staged through workgroup memory WG splats at a time.
+// to back, ties by splat index) staged through workgroup memory WG splats at a time. As on the
+// CPU, a splat is evaluated only at pixels inside its footprint box (whole columns are skipped).
 // The per-pixel arithmetic is `render::cpu`'s, in the same order: α = min(0.99, o·exp(power)),
 // skipped when power > 0, power < min_power or α < 1/255; a pixel stops before the splat that
 // would bring T·(1 − α) below 1e-4. The workgroup stops when all its pixels have.
 
-// 4 rows per thread: on lavapipe the raster takes 1.65 s instead of 2.5 s (1M splats, 1280×720)
+// 4 rows per thread: on lavapipe the raster took 1.65 s instead of 2.5 s (1M splats, 1280×720)
 // with bit-identical output; 8 rows gains another 8 % there but halves the threads a real GPU
 // gets per frame (3600 tiles × 32), so 4 it is.
 const ROWS: u32 = 4u;
@@ -22,6 +23,9 @@ const THREADS: u32 = 64u; // TILE * TILE / ROWS
 var<workgroup> s_mean: array<vec4<f32>, WG>; // mean x, mean y, opacity, min_power
 var<workgroup> s_conic: array<vec4<f32>, WG>; // a, b, c, depth
 var<workgroup> s_color: array<vec4<f32>, WG>;
+// Footprint box, 16 bits per bound: x0 | x1 << 16 and y0 | y1 << 16 (the host refuses images of
+// 65536 px or more on a side).
+var<workgroup> s_rect: array<vec2<u32>, WG>;
 var<workgroup> s_range: vec2<u32>;
 // Pixels of the tile that have stopped (or lie outside the image).
 var<workgroup> done_count: atomic<u32>;
@@ -71,17 +75,29 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) l: v
                 s_mean[k] = vec4<f32>(g.mean, g.opacity, g.min_power);
                 s_conic[k] = g.conic_depth;
                 s_color[k] = g.color;
+                s_rect[k] = vec2<u32>(g.rect.x | (g.rect.z << 16u), g.rect.y | (g.rect.w << 16u));
             }
         }
         workgroupBarrier();
         if live > 0u {
             let n = min(WG, range.y - start);
             for (var j = 0u; j < n && live > 0u; j++) {
+                // Only pixels inside the splat's footprint box, as on the CPU: a whole column
+                // of this thread's rows is skipped at once.
+                let rect = s_rect[j];
+                if px < (rect.x & 0xffffu) || px >= (rect.x >> 16u) {
+                    continue;
+                }
+                let y_lo = rect.y & 0xffffu;
+                let y_hi = rect.y >> 16u;
+                if py0 + ROWS <= y_lo || py0 >= y_hi {
+                    continue;
+                }
                 let m = s_mean[j];
                 let co = s_conic[j];
                 let dx = fx - m.x;
                 for (var r = 0u; r < ROWS; r++) {
-                    if done[r] {
+                    if done[r] || py0 + r < y_lo || py0 + r >= y_hi {
                         continue;
                     }
                     let dy = f32(py0 + r) + 0.5 - m.y;

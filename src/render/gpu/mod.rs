@@ -441,6 +441,10 @@ impl Gpu {
 
     fn record_frame(&mut self, scene: &GpuScene, cam: &Camera, opt: &RenderOptions) -> Result<GpuImage, GpuError> {
         let (w, h) = (cam.width, cam.height);
+        if w > 65535 || h > 65535 {
+            // raster.wgsl packs footprint bounds into 16 bits.
+            return Err(GpuError::TooLarge(format!("{w}×{h} pixels: the GPU renderer takes images up to 65535 on a side")));
+        }
         let t = TILE as u32;
         let (tiles_x, tiles_y) = (w.div_ceil(t), h.div_ceil(t));
         let n_tiles = tiles_x * tiles_y;
