@@ -100,20 +100,25 @@ pub fn read_camera_json(path: &Path) -> anyhow::Result<Camera> {
     Ok(cam)
 }
 
+/// Reads what `render` and `view` show: a capture's splats (its read warnings printed), or a
+/// texture's flat patch, which is +z up unless `up` says otherwise.
+fn read_scene(ctx: &Ctx, input: &Path, up: Up) -> anyhow::Result<(gtex::Splats, Up)> {
+    Ok(match io::read(input)? {
+        io::Asset::Splats(s, r) => {
+            for w in &r.warnings {
+                ctx.warn(&format!("{}: {w}", input.display()));
+            }
+            (s, up)
+        }
+        io::Asset::Texture(t) => (t.to_splats(), if up == Up::Auto { Up::Axis(glam::Vec3::Z) } else { up }),
+    })
+}
+
 pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
     if a.output.is_none() && !a.print_camera {
         anyhow::bail!("nothing to do: give -o OUT.png (or .exr), or --print-camera");
     }
-    let asset = io::read(&a.input)?;
-    let (splats, up) = match asset {
-        io::Asset::Splats(s, r) => {
-            for w in &r.warnings {
-                ctx.warn(&format!("{}: {w}", a.input.display()));
-            }
-            (s, a.up)
-        }
-        io::Asset::Texture(t) => (t.to_splats(), if a.up == Up::Auto { Up::Axis(glam::Vec3::Z) } else { a.up }),
-    };
+    let (splats, up) = read_scene(ctx, &a.input, a.up)?;
     let height = a.height.unwrap_or(a.width);
     let cam = match &a.camera_json {
         Some(p) => read_camera_json(p)?,
@@ -166,15 +171,7 @@ pub struct ViewArgs {
 }
 
 pub fn view(ctx: &Ctx, a: ViewArgs) -> anyhow::Result<()> {
-    let (splats, up) = match io::read(&a.input)? {
-        io::Asset::Splats(s, r) => {
-            for w in &r.warnings {
-                ctx.warn(&format!("{}: {w}", a.input.display()));
-            }
-            (s, a.up)
-        }
-        io::Asset::Texture(t) => (t.to_splats(), if a.up == Up::Auto { Up::Axis(glam::Vec3::Z) } else { a.up }),
-    };
+    let (splats, up) = read_scene(ctx, &a.input, a.up)?;
     let title = a.input.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let opt = RenderOptions { dilation: a.dilation, background: a.background, near: 0.01 };
     gpu::view::run(&splats, up, &format!("gtex view {title}"), opt)
