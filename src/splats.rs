@@ -38,6 +38,16 @@ impl Sh {
     pub fn zeros(degree: u8, count: usize) -> Sh {
         Sh { degree, coeffs: vec![[0.0; 3]; count * crate::convention::sh_coeffs(degree)] }
     }
+    /// Drops the bands above `degree` (lower bands come first in the coefficient-major layout);
+    /// nothing happens when `degree` is not lower.
+    pub fn truncate(&mut self, degree: u8) {
+        if degree >= self.degree {
+            return;
+        }
+        let (from, to) = (self.per_splat(), crate::convention::sh_coeffs(degree));
+        let coeffs = self.coeffs.chunks(from).flat_map(|c| c[..to].iter().copied()).collect();
+        *self = Sh { degree, coeffs };
+    }
 }
 
 /// A named per-splat scalar column that gtex carries through but does not interpret

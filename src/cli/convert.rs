@@ -67,22 +67,23 @@ pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
             }
             _ => splats,
         };
-        let mut splats = splats;
-        if let Ok(d) = a.sh_degree.parse::<u8>() {
-            if d < splats.sh.degree {
-                truncate_sh(&mut splats, d);
+        let sh_degree = match a.sh_degree.as_str() {
+            "auto" => None,
+            d => {
+                Some(d.parse::<u8>().ok().filter(|&d| d <= 3).ok_or_else(|| Error::Usage(format!("--sh-degree '{d}': use auto or 0..3")))?)
             }
+        };
+        let is_glb = out_name.ends_with(".glb");
+        // The GLB exporter drops bands itself (and reports the energy it dropped); other outputs
+        // take an explicit degree here ("auto" applies to GLB only).
+        let mut splats = splats;
+        if let (Some(d), false) = (sh_degree, is_glb) {
+            splats.sh.truncate(d);
         }
         if out_name.ends_with(".spz") {
             let bytes = io::spz::encode(&splats, a.spz_version).map_err(|m| Error::invalid(&a.output, m))?;
             io::write_atomic(&a.output, |f| std::io::Write::write_all(f, &bytes).map_err(|e| Error::io(&a.output, e)))?;
-        } else if out_name.ends_with(".glb") {
-            let sh_degree = match a.sh_degree.as_str() {
-                "auto" => None,
-                d => Some(
-                    d.parse::<u8>().ok().filter(|&d| d <= 3).ok_or_else(|| Error::Usage(format!("--sh-degree '{d}': use auto or 0..3")))?,
-                ),
-            };
+        } else if is_glb {
             let opt = gtex::export::gltf::ExportOptions { axes: a.axes, sh_degree, texture: None, quantize: a.quantize };
             let r = io::write_glb(&a.output, &splats, None, &opt)?;
             if r.sh_degree < splats.sh.degree {
@@ -105,11 +106,4 @@ pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
         eprintln!("wrote {} ({count} {})", a.output.display(), if out_name.ends_with(".exr") { "texels" } else { "splats" });
     }
     Ok(())
-}
-
-/// Drops the SH bands above `degree` (the coefficient-major layout keeps lower bands first).
-fn truncate_sh(s: &mut gtex::Splats, degree: u8) {
-    let (from, to) = (s.sh.per_splat(), gtex::convention::sh_coeffs(degree));
-    let coeffs = s.sh.coeffs.chunks(from).flat_map(|c| c[..to].iter().copied()).collect();
-    s.sh = gtex::splats::Sh { degree, coeffs };
 }
