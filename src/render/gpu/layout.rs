@@ -51,6 +51,13 @@ pub struct PassUniform {
     pub _pad: u32,
 }
 
+impl PassUniform {
+    /// A plain pass over `n` elements (no digit shift, no block count).
+    pub fn over(n: u32) -> PassUniform {
+        PassUniform { n, shift: 0, blocks: 0, _pad: 0 }
+    }
+}
+
 /// The viewer's presentation settings (`Blit` in WGSL).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Pod, Zeroable)]

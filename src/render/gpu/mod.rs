@@ -126,7 +126,10 @@ impl GpuScene {
 
 /// The rasterizer's output, still on the GPU (for the viewer's presentation pass).
 pub(crate) struct GpuImage {
+    /// RGB + coverage alpha per pixel (vec4<f32>), row-major.
     pub color: wgpu::Buffer,
+    /// Alpha-weighted mean depth per pixel (f32).
+    pub depth: wgpu::Buffer,
     pub width: u32,
     pub height: u32,
 }
@@ -362,12 +365,21 @@ impl Gpu {
 
     /// Profiling only (see `timings`): runs what `enc` holds and prints how long it took.
     fn checkpoint(&mut self, enc: &mut wgpu::CommandEncoder, stage: &str) {
-        let Some(t0) = self.timings else { return };
+        if self.timings.is_none() {
+            return;
+        }
         let done = std::mem::replace(enc, self.device.create_command_encoder(&Default::default()));
         self.queue.submit([done.finish()]);
         let _ = self.device.poll(wgpu::PollType::wait_indefinitely());
-        eprintln!("gpu stage {stage:<12} {:8.2} ms", t0.elapsed().as_secs_f64() * 1e3);
-        self.timings = Some(std::time::Instant::now());
+        self.lap(stage, "");
+    }
+
+    /// Profiling only: prints the time since the last stage ended, and starts the next.
+    fn lap(&mut self, stage: &str, detail: &str) {
+        if let Some(t0) = self.timings {
+            eprintln!("gpu stage {stage:<12} {:8.2} ms{detail}", t0.elapsed().as_secs_f64() * 1e3);
+            self.timings = Some(std::time::Instant::now());
+        }
     }
 
     /// Blocks until the queue is idle; reports errors wgpu raised outside a scope.
@@ -379,39 +391,53 @@ impl Gpu {
         Ok(())
     }
 
-    /// Reads `bytes` bytes of `src` back to the host.
-    fn read_back(&mut self, src: &wgpu::Buffer, bytes: u64, name: &'static str) -> Result<Vec<u8>, GpuError> {
-        let staging = self.scratch(name, bytes, wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST);
-        let bytes = bytes.next_multiple_of(4).max(4);
+    /// Reads the first `bytes` bytes of each buffer back to the host, in one submission.
+    fn read_back(&mut self, srcs: &[(&wgpu::Buffer, u64)]) -> Result<Vec<Vec<u8>>, GpuError> {
+        const STAGING: [&str; 2] = ["readback 0", "readback 1"];
         let mut enc = self.device.create_command_encoder(&Default::default());
-        enc.copy_buffer_to_buffer(src, 0, &staging, 0, bytes);
+        let mut staged = Vec::with_capacity(srcs.len());
+        for (k, &(src, bytes)) in srcs.iter().enumerate() {
+            let bytes = bytes.next_multiple_of(4).max(4);
+            let staging = self.scratch(STAGING[k], bytes, wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST);
+            enc.copy_buffer_to_buffer(src, 0, &staging, 0, bytes);
+            staged.push((staging, bytes));
+        }
         self.queue.submit([enc.finish()]);
         let (tx, rx) = std::sync::mpsc::channel();
-        staging.map_async(wgpu::MapMode::Read, 0..bytes, move |r| {
-            let _ = tx.send(r);
-        });
+        for (staging, bytes) in &staged {
+            let tx = tx.clone();
+            staging.map_async(wgpu::MapMode::Read, 0..*bytes, move |r| {
+                let _ = tx.send(r);
+            });
+        }
         self.wait()?;
-        rx.recv().map_err(|e| GpuError::Wgpu(e.to_string()))?.map_err(|e| GpuError::Wgpu(e.to_string()))?;
-        let out = staging.get_mapped_range(0..bytes).map_err(|e| GpuError::Wgpu(e.to_string()))?.to_vec();
-        staging.unmap();
-        Ok(out)
+        for _ in &staged {
+            rx.recv().map_err(|e| GpuError::Wgpu(e.to_string()))?.map_err(|e| GpuError::Wgpu(e.to_string()))?;
+        }
+        staged
+            .iter()
+            .map(|(staging, bytes)| {
+                let out = staging.get_mapped_range(0..*bytes).map_err(|e| GpuError::Wgpu(e.to_string()))?.to_vec();
+                staging.unmap();
+                Ok(out)
+            })
+            .collect()
     }
 
     /// Renders `scene` through `cam` and reads the frame back.
     pub fn render(&mut self, scene: &GpuScene, cam: &Camera, opt: &RenderOptions) -> Result<Frame, GpuError> {
         let img = self.render_to_gpu(scene, cam, opt)?;
         let (w, h) = (img.width as usize, img.height as usize);
-        let color = self.read_back(&img.color, (w * h * 16) as u64, "readback color")?;
-        let depth_buf = self.scratch("depth", (w * h * 4) as u64, storage_usage());
-        let depth = self.read_back(&depth_buf, (w * h * 4) as u64, "readback depth")?;
-        let color: &[[f32; 4]] = bytemuck::cast_slice(&color[..w * h * 16]);
-        let depth: &[f32] = bytemuck::cast_slice(&depth[..w * h * 4]);
+        let back = self.read_back(&[(&img.color, (w * h * 16) as u64), (&img.depth, (w * h * 4) as u64)])?;
+        // Copied into f32 vectors: the byte vectors carry no alignment guarantee for a cast.
+        let color: Vec<f32> = bytemuck::pod_collect_to_vec(&back[0][..w * h * 16]);
+        let depth: Vec<f32> = bytemuck::pod_collect_to_vec(&back[1][..w * h * 4]);
         Ok(Frame {
             width: w,
             height: h,
-            rgb: color.iter().map(|c| [c[0], c[1], c[2]]).collect(),
-            alpha: color.iter().map(|c| c[3]).collect(),
-            depth: depth.to_vec(),
+            rgb: color.chunks_exact(4).map(|c| [c[0], c[1], c[2]]).collect(),
+            alpha: color.chunks_exact(4).map(|c| c[3]).collect(),
+            depth,
         })
     }
 
@@ -505,21 +531,16 @@ impl Gpu {
             self.checkpoint(&mut enc, "preprocess");
             sorted = self.sort(&mut enc, [&keys[0], &keys[1]], [&vals[0], &vals[1]], n, 32);
             self.checkpoint(&mut enc, "depth sort");
-            let p = self.uniform(&PassUniform { n, shift: 0, blocks: 0, _pad: 0 });
+            let p = self.uniform(&PassUniform::over(n));
             let sv = &vals[sorted];
             self.dispatch(&mut enc, &self.pipes.gather, &[(1, &p), (3, sv), (4, &touched), (5, &offsets)], grid(n.div_ceil(WG)));
             self.scan(&mut enc, &offsets, n, 0);
             self.dispatch(&mut enc, &self.pipes.total, &[(1, &p), (3, sv), (4, &touched), (5, &offsets), (8, &total)], (1, 1));
             self.queue.submit([enc.finish()]);
-            let back = self.read_back(&total, 4, "readback total")?;
-            entries = u32::from_le_bytes([back[0], back[1], back[2], back[3]]);
+            let back = self.read_back(&[(&total, 4)])?;
+            entries = u32::from_le_bytes([back[0][0], back[0][1], back[0][2], back[0][3]]);
             if self.timings.is_some() {
-                eprintln!(
-                    "gpu stage {:<12} {:8.2} ms ({entries} entries)",
-                    "count tiles",
-                    self.timings.map_or(0.0, |t| t.elapsed().as_secs_f64() * 1e3)
-                );
-                self.timings = Some(std::time::Instant::now());
+                self.lap("count tiles", &format!(" ({entries} entries)"));
             }
         }
         let limit = self.device.limits().max_storage_buffer_binding_size;
@@ -535,7 +556,7 @@ impl Gpu {
         enc.clear_buffer(&ranges, 0, None);
         let mut tile_sorted = 0;
         if entries > 0 {
-            let p = self.uniform(&PassUniform { n, shift: 0, blocks: 0, _pad: 0 });
+            let p = self.uniform(&PassUniform::over(n));
             let sv = &vals[sorted];
             self.dispatch(
                 &mut enc,
@@ -548,7 +569,7 @@ impl Gpu {
             let bits = 32 - n_tiles.leading_zeros();
             tile_sorted = self.sort(&mut enc, [&tkeys[0], &tkeys[1]], [&tvals[0], &tvals[1]], entries, bits);
             self.checkpoint(&mut enc, "tile sort");
-            let pe = self.uniform(&PassUniform { n: entries, shift: 0, blocks: 0, _pad: 0 });
+            let pe = self.uniform(&PassUniform::over(entries));
             self.dispatch(
                 &mut enc,
                 &self.pipes.ranges,
@@ -564,7 +585,7 @@ impl Gpu {
         );
         self.checkpoint(&mut enc, "raster");
         self.queue.submit([enc.finish()]);
-        Ok(GpuImage { color, width: w, height: h })
+        Ok(GpuImage { color, depth, width: w, height: h })
     }
 }
 
