@@ -295,8 +295,7 @@ fn gpu_bench(_ctx: &Ctx, a: GpuArgs) -> anyhow::Result<()> {
         } else {
             let mut frame = None;
             let ms = best_ms(a.frames.min(3), || frame = Some(render::render(&s, &cam, &opt)));
-            let f = frame.expect("at least one frame");
-            (Some(ms), Some(render::compare::psnr(&f.rgb, &reference.rgb)))
+            (Some(ms), frame.map(|f| render::compare::psnr(&f.rgb, &reference.rgb)))
         };
         rows.push(json!({
             "splats": n, "gpu_ms": gpu_ms, "gpu_fps": 1e3 / gpu_ms, "gpu_with_readback_ms": readback_ms,

@@ -53,6 +53,16 @@ impl Default for Orbit {
     }
 }
 
+impl Orbit {
+    /// The orbit camera; zoom narrows the field of view (the eye stays outside the bounds).
+    fn camera(&self, fr: &PatchFrame, bounds: &LocalBounds, width: u32, height: u32) -> Camera {
+        let mut c = camera::orbit(fr, bounds, self.azimuth, self.elevation, None, width, height);
+        c.fx /= self.zoom;
+        c.fy /= self.zoom;
+        c
+    }
+}
+
 struct State {
     window: Arc<Window>,
     surface: wgpu::Surface<'static>,
@@ -75,14 +85,6 @@ struct App<'a> {
 }
 
 impl App<'_> {
-    /// The orbit camera; zoom narrows the field of view (the eye stays outside the bounds).
-    fn camera(&self, width: u32, height: u32) -> Camera {
-        let mut c = camera::orbit(&self.fr, &self.bounds, self.orbit.azimuth, self.orbit.elevation, None, width, height);
-        c.fx /= self.orbit.zoom;
-        c.fy /= self.orbit.zoom;
-        c
-    }
-
     fn open(&mut self, el: &ActiveEventLoop) -> anyhow::Result<State> {
         let attrs =
             Window::default_attributes().with_title(self.title.clone()).with_inner_size(winit::dpi::LogicalSize::new(1280.0, 720.0));
@@ -121,10 +123,8 @@ impl App<'_> {
     }
 
     fn redraw(&mut self) -> anyhow::Result<()> {
-        let Some(st) = self.state.as_ref() else { return Ok(()) };
-        let (w, h) = (st.config.width, st.config.height);
-        let cam = self.camera(w, h);
-        let st = self.state.as_mut().expect("checked above");
+        let Some(st) = self.state.as_mut() else { return Ok(()) };
+        let cam = self.orbit.camera(&self.fr, &self.bounds, st.config.width, st.config.height);
         let frame = match st.surface.get_current_texture() {
             wgpu::CurrentSurfaceTexture::Success(t) | wgpu::CurrentSurfaceTexture::Suboptimal(t) => t,
             wgpu::CurrentSurfaceTexture::Outdated | wgpu::CurrentSurfaceTexture::Lost => {
