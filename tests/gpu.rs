@@ -4,13 +4,13 @@
 
 mod common;
 use common::*;
-use glam::{DMat4, DVec3, Quat, Vec3};
+use glam::{DMat4, DVec3, Vec3};
 use gtex::frame::Up;
 use gtex::mesh::{load, unwrap};
 use gtex::render::gpu::Gpu;
 use gtex::render::{self, camera, compare::psnr, Camera, Frame, RenderOptions};
 use gtex::texturize::{self, TexturizeOptions};
-use gtex::{bake, io, Sh, Splats};
+use gtex::{bake, io, Splats};
 use std::sync::{Mutex, MutexGuard, OnceLock};
 
 fn gpu() -> MutexGuard<'static, Gpu> {
@@ -48,6 +48,18 @@ fn coverage(f: &Frame) -> f64 {
     f.alpha.iter().filter(|&&a| a > 0.5).count() as f64 / f.alpha.len() as f64
 }
 
+/// Renders on both, prints the scores, and asserts PSNR ≥ 45 dB and more than `min_coverage`
+/// of the CPU frame covered. Returns both frames and the largest difference.
+fn assert_matches(label: &str, s: &Splats, cam: &Camera, opt: &RenderOptions, min_coverage: f64) -> (Frame, Frame, f32) {
+    let (c, g) = both(s, cam, opt);
+    let (p, d) = scores(&c, &g);
+    let cov = coverage(&c);
+    eprintln!("{label}: PSNR {p:.2} dB, max |Δ| {d:.2e}, coverage {cov:.2}");
+    assert!(cov > min_coverage, "{label}: the view shows too little (coverage {cov:.2})");
+    assert!(p >= 45.0, "{label}: GPU vs CPU PSNR {p:.2} dB < 45");
+    (c, g, d)
+}
+
 fn view(s: &Splats, spec: &str, w: u32, h: u32) -> Camera {
     let fr = gtex::frame::fit(s, Up::Auto);
     let b = camera::local_bounds(&fr, &s.positions);
@@ -65,12 +77,8 @@ fn every_capture_matches_the_cpu_renderer() {
         assert_eq!(s.len(), count);
         for spec in ["top", "orbit"] {
             let cam = view(&s, spec, 320, 240);
-            let (c, g) = both(&s, &cam, &opt);
-            let (p, da) = scores(&c, &g);
-            eprintln!("{name} {spec}: PSNR {p:.2} dB, max |Δ| {da:.2e}, coverage {:.2}", coverage(&c));
-            assert!(coverage(&c) > 0.01, "{name} {spec}: the view shows nothing");
-            assert!(p >= 45.0, "{name} {spec}: GPU vs CPU PSNR {p:.2} dB < 45");
-            assert!(da < 0.05, "{name} {spec}: alpha differs by {da}");
+            let (_, _, d) = assert_matches(&format!("{name} {spec}"), &s, &cam, &opt, 0.01);
+            assert!(d < 0.05, "{name} {spec}: colour or alpha differs by {d}");
         }
     }
 }
@@ -80,10 +88,7 @@ fn without_dilation_too() {
     let (s, _) = io::read_splats(&splat_file("lawn_patch_A_15cm.ply")).unwrap();
     let cam = view(&s, "orbit", 400, 300);
     let opt = RenderOptions { dilation: 0.0, background: [0.2, 0.3, 0.4], near: 0.01 };
-    let (c, g) = both(&s, &cam, &opt);
-    let (p, da) = scores(&c, &g);
-    eprintln!("lawn, dilation 0, grey-blue background: PSNR {p:.2} dB, max |Δ| {da:.2e}");
-    assert!(p >= 45.0, "PSNR {p:.2}");
+    let (c, g, _) = assert_matches("lawn, dilation 0, grey-blue background", &s, &cam, &opt, 0.01);
     // Depth: alpha-weighted mean view depth agrees where the pixel is well covered.
     let worst =
         c.depth.iter().zip(&g.depth).zip(&c.alpha).filter(|(_, &a)| a > 0.5).map(|((x, y), _)| ((x - y) / x).abs()).fold(0.0, f32::max);
@@ -101,11 +106,7 @@ fn a_bake_on_spot_matches_the_cpu_renderer() {
     assert!(s.len() > 10_000, "{} splats", s.len());
     let centre = m.positions.iter().fold(DVec3::ZERO, |a, p| a + *p) / m.positions.len() as f64;
     let cam = Camera::look_at(centre + DVec3::new(1.2, 0.9, 2.2), centre, DVec3::Y, 420.0, 320, 320);
-    let (c, g) = both(&s, &cam, &RenderOptions::default());
-    let (p, da) = scores(&c, &g);
-    eprintln!("spot bake ({} splats): PSNR {p:.2} dB, max |Δ| {da:.2e}, coverage {:.2}", s.len(), coverage(&c));
-    assert!(coverage(&c) > 0.05);
-    assert!(p >= 45.0, "PSNR {p:.2}");
+    assert_matches(&format!("spot bake ({} splats)", s.len()), &s, &cam, &RenderOptions::default(), 0.05);
 }
 
 #[test]
@@ -127,16 +128,12 @@ fn output_is_deterministic() {
 /// Splats at exactly the same depth: the one with the lower index is in front, on both.
 #[test]
 fn depth_ties_are_broken_by_index() {
-    let mut s = Splats::with_capacity(3, 0);
-    s.sh = Sh { degree: 0, coeffs: Vec::new() };
-    for (x, rgb) in [(0.0f32, [1.0, 0.0, 0.0]), (0.05, [0.0, 1.0, 0.0]), (-0.05, [0.0, 0.0, 1.0])] {
-        s.positions.push(Vec3::new(x, 0.0, 2.0));
-        s.scales.push(DVec3::splat(0.2));
-        s.rotations.push(Quat::IDENTITY);
-        s.opacities.push(0.95);
-        s.sh.coeffs.push(rgb.map(gtex::convention::color_to_dc));
-    }
-    let cam = Camera { width: 64, height: 64, fx: 60.0, fy: 60.0, cx: 32.0, cy: 32.0, world_to_camera: DMat4::IDENTITY };
+    let s = splats(&[
+        (Vec3::new(0.0, 0.0, 2.0), 0.2, 0.95, [1.0, 0.0, 0.0]),
+        (Vec3::new(0.05, 0.0, 2.0), 0.2, 0.95, [0.0, 1.0, 0.0]),
+        (Vec3::new(-0.05, 0.0, 2.0), 0.2, 0.95, [0.0, 0.0, 1.0]),
+    ]);
+    let cam = identity_camera(64, 64, 60.0);
     let (c, g) = both(&s, &cam, &RenderOptions::default());
     let centre = 32 * 64 + 32;
     assert!(g.rgb[centre][0] > 0.8, "splat 0 should be in front: {:?}", g.rgb[centre]);
@@ -155,11 +152,7 @@ fn far_from_the_origin() {
         *p += off;
     }
     let cam = Camera { world_to_camera: cam0.world_to_camera * DMat4::from_translation(-off.as_dvec3()), ..cam0 };
-    let (c, g) = both(&s, &cam, &RenderOptions::default());
-    let (p, _) = scores(&c, &g);
-    eprintln!("lawn tiny at 1e5: PSNR {p:.2} dB, coverage {:.2}", coverage(&c));
-    assert!(coverage(&c) > 0.01);
-    assert!(p >= 45.0, "PSNR {p:.2}");
+    assert_matches("lawn tiny at 1e5", &s, &cam, &RenderOptions::default(), 0.01);
 }
 
 #[test]
@@ -167,17 +160,13 @@ fn many_splats_exercise_multi_level_scans() {
     // 300k splats: 74 sort blocks of 4096, a 1184-entry digit histogram (two scan levels).
     let s = gtex::samples::random_splats(7, 300_000, 4.0 / 3.0);
     let cam = Camera::look_at(DVec3::new(0.0, 0.0, -2.5), DVec3::ZERO, DVec3::Y, 500.0, 640, 480);
-    let (c, g) = both(&s, &cam, &RenderOptions::default());
-    let (p, da) = scores(&c, &g);
-    eprintln!("300k random: PSNR {p:.2} dB, max |Δ| {da:.2e}, coverage {:.2}", coverage(&c));
-    assert!(coverage(&c) > 0.2);
-    assert!(p >= 45.0, "PSNR {p:.2}");
+    assert_matches("300k random", &s, &cam, &RenderOptions::default(), 0.2);
 }
 
 #[test]
 fn empty_and_fully_culled_scenes_show_the_background() {
     let opt = RenderOptions { background: [0.25, 0.5, 0.75], ..Default::default() };
-    let cam = Camera { width: 40, height: 30, fx: 40.0, fy: 40.0, cx: 20.0, cy: 15.0, world_to_camera: DMat4::IDENTITY };
+    let cam = identity_camera(40, 30, 40.0);
     let mut behind = gtex::samples::random_splats(1, 100, 1.0);
     for p in &mut behind.positions {
         p.z = -p.z.abs() - 1.0;
@@ -241,8 +230,6 @@ fn cli_without_an_adapter() {
 /// needle) plus non-finite inputs: the GPU output is finite and equals the CPU's.
 #[test]
 fn hard_splats_match_and_stay_finite() {
-    let mut s = Splats::with_capacity(10, 0);
-    s.sh = Sh { degree: 0, coeffs: Vec::new() };
     let items: [(Vec3, f64, f64); 10] = [
         (Vec3::new(0.0, 0.0, 2.0), 1e-12, 1.0),
         (Vec3::new(0.1, 0.0, 2.0), 1e6, 0.5),
@@ -255,15 +242,10 @@ fn hard_splats_match_and_stay_finite() {
         (Vec3::new(0.0, 0.0, 2.0), 0.1, f64::NAN),
         (Vec3::new(0.0, f32::INFINITY, 2.0), 0.1, 1.0),
     ];
-    for (i, (p, scale, o)) in items.into_iter().enumerate() {
-        s.positions.push(p);
-        s.scales.push(DVec3::splat(scale));
-        s.rotations.push(Quat::IDENTITY);
-        s.opacities.push(o);
-        s.sh.coeffs.push([0.2 * i as f32, 1.0, 0.5].map(gtex::convention::color_to_dc));
-    }
+    let items: Vec<_> = items.iter().enumerate().map(|(i, &(p, scale, o))| (p, scale, o, [0.2 * i as f32, 1.0, 0.5])).collect();
+    let mut s = splats(&items);
     s.scales[5] = DVec3::new(0.05, 1e-9, 1e-9); // a needle: nearly singular covariance
-    let cam = Camera { width: 64, height: 64, fx: 80.0, fy: 80.0, cx: 32.0, cy: 32.0, world_to_camera: DMat4::IDENTITY };
+    let cam = identity_camera(64, 64, 80.0);
     for dilation in [0.0, 0.3] {
         let (c, g) = both(&s, &cam, &RenderOptions { dilation, background: [0.0; 3], near: 0.01 });
         assert!(g.rgb.iter().flatten().chain(&g.alpha).chain(&g.depth).all(|v| v.is_finite()), "non-finite GPU output");

@@ -2,27 +2,9 @@
 
 mod common;
 use common::*;
-use glam::{DMat4, DVec3, Quat, Vec3};
-use gtex::render::{self, camera, Camera, RenderOptions};
-use gtex::{Sh, Splats};
-
-fn splats(items: &[(Vec3, f64, f64, [f32; 3])]) -> Splats {
-    let mut s = Splats::with_capacity(items.len(), 0);
-    s.sh = Sh { degree: 0, coeffs: Vec::new() };
-    for &(p, scale, o, rgb) in items {
-        s.positions.push(p);
-        s.scales.push(glam::DVec3::splat(scale));
-        s.rotations.push(Quat::IDENTITY);
-        s.opacities.push(o);
-        s.sh.coeffs.push(rgb.map(gtex::convention::color_to_dc));
-    }
-    s
-}
-
-/// Identity pose: camera at the origin looking down +z.
-fn cam(w: u32, h: u32, f: f64) -> Camera {
-    Camera { width: w, height: h, fx: f, fy: f, cx: w as f64 / 2.0, cy: h as f64 / 2.0, world_to_camera: DMat4::IDENTITY }
-}
+use common::{identity_camera as cam, splats};
+use glam::{DVec3, Vec3};
+use gtex::render::{self, camera, RenderOptions};
 
 fn exact() -> RenderOptions {
     RenderOptions { dilation: 0.0, background: [0.0; 3], near: 0.01 }

@@ -54,3 +54,30 @@ pub fn compare_renders(a: &std::path::Path, b: &std::path::Path, args: &[&str], 
     assert!(gtex().arg("render").arg(b).arg("-o").arg(&ib).arg("--camera-json").arg(&cam).arg("-q").status().unwrap().success());
     serde_json::from_slice(&gtex().arg("compare").arg(&ia).arg(&ib).arg("--json").output().unwrap().stdout).unwrap()
 }
+
+/// Isotropic, unrotated splats of SH degree 0: (position, scale, opacity, colour).
+pub fn splats(items: &[(glam::Vec3, f64, f64, [f32; 3])]) -> gtex::Splats {
+    let mut s = gtex::Splats::with_capacity(items.len(), 0);
+    s.sh = gtex::Sh { degree: 0, coeffs: Vec::new() };
+    for &(p, scale, o, rgb) in items {
+        s.positions.push(p);
+        s.scales.push(glam::DVec3::splat(scale));
+        s.rotations.push(glam::Quat::IDENTITY);
+        s.opacities.push(o);
+        s.sh.coeffs.push(rgb.map(gtex::convention::color_to_dc));
+    }
+    s
+}
+
+/// Identity pose (camera at the origin looking down +z), focal `f`, centred principal point.
+pub fn identity_camera(w: u32, h: u32, f: f64) -> gtex::render::Camera {
+    gtex::render::Camera {
+        width: w,
+        height: h,
+        fx: f,
+        fy: f,
+        cx: w as f64 / 2.0,
+        cy: h as f64 / 2.0,
+        world_to_camera: glam::DMat4::IDENTITY,
+    }
+}
