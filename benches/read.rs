@@ -30,7 +30,7 @@ fn main() {
         let runs = 15;
         let mut count = 0;
         let ours = best_of(runs, || {
-            let (s, _) = gtex::io::read_splats(&f).expect("read");
+            let (s, _) = gtex::formats::read_splats(&f).expect("read");
             count = s.len();
         });
         let cat = best_of(runs, || {

@@ -27,11 +27,13 @@
 //! triangle, so no Gaussian is blown up or flung off the surface; world positions are computed in f64 relative to nothing
 //! but the mesh's own f64 vertices; every output value is checked finite.
 
-use crate::mesh::Mesh;
-use crate::sh::ShRotation;
-use crate::splats::{Sh, Splats};
+use crate::core::geometry::raster;
+use crate::core::mesh::Mesh;
+use crate::core::sh::ShRotation;
+use crate::core::splats::{Sh, Splats};
+use crate::core::texture::{Appearance, GaussianTexture};
+use crate::error::BakeError;
 use crate::synth::{SynthParams, Synthesizer};
-use crate::texture::{Appearance, GaussianTexture};
 use glam::{DMat3, DQuat, DVec2, DVec3};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -77,39 +79,10 @@ pub struct BakeReport {
     pub seconds: f64,
 }
 
-/// Texel centres (i = row along v, j = column along u) inside UV triangle `t` (in texel units).
-pub(crate) fn raster(t: [DVec2; 3], out: &mut Vec<(i64, i64)>) {
-    let [a, mut b, mut c] = t;
-    if (b - a).perp_dot(c - a) < 0.0 {
-        std::mem::swap(&mut b, &mut c);
-    }
-    let lo = a.min(b).min(c);
-    let hi = a.max(b).max(c);
-    // Top-left rule for a counter-clockwise triangle (y up): an edge owns its centres if it is a
-    // "left" edge (going down) or a horizontal "top" edge (going left).
-    let owns = |p: DVec2, q: DVec2| {
-        let e = q - p;
-        e.y < 0.0 || (e.y == 0.0 && e.x < 0.0)
-    };
-    let edges = [(a, b), (b, c), (c, a)];
-    for i in (lo.y - 0.5).ceil() as i64..=(hi.y - 0.5).floor() as i64 {
-        for j in (lo.x - 0.5).ceil() as i64..=(hi.x - 0.5).floor() as i64 {
-            let p = DVec2::new(j as f64 + 0.5, i as f64 + 0.5);
-            let inside = edges.iter().all(|&(s, e)| {
-                let w = (e - s).perp_dot(p - s);
-                w > 0.0 || (w == 0.0 && owns(s, e))
-            });
-            if inside {
-                out.push((i, j));
-            }
-        }
-    }
-}
-
 /// Bakes `tex` onto `mesh` (which must have UVs).
-pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Splats, BakeReport), String> {
+pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Splats, BakeReport), BakeError> {
     let t0 = std::time::Instant::now();
-    let uvt = mesh.uv_triangles.as_ref().ok_or("the mesh has no UVs (unwrap it first)")?;
+    let uvt = mesh.uv_triangles.as_ref().ok_or(BakeError::NoUvs)?;
     let world_area = mesh.area();
     let uv_area: f64 = uvt
         .iter()
@@ -119,11 +92,11 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
         })
         .sum();
     if !(world_area > 0.0 && uv_area > 0.0) {
-        return Err("the mesh has no surface or no UV area".into());
+        return Err(BakeError::NoSurface);
     }
     let texel_size = opt.texel_size.unwrap_or(world_area.sqrt() / 256.0);
     if !(texel_size > 0.0 && texel_size.is_finite()) {
-        return Err(format!("texel size {texel_size} is not a positive number"));
+        return Err(BakeError::TexelSize(texel_size));
     }
     // The mesh's UV scale (world units per UV unit): the area-weighted median of the
     // per-triangle √(world area / UV area). A plain ratio of totals is dominated by a few
@@ -139,11 +112,11 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
         .collect();
     let k = crate::frame::weighted_quantile(std::mem::take(&mut per_tri), 0.5);
     if !(k > 0.0 && k.is_finite()) {
-        return Err("the mesh's UV scale is undefined".into());
+        return Err(BakeError::UvScale);
     }
     let res_f = k / texel_size;
     if !(1.0..=65536.0).contains(&res_f) {
-        return Err(format!("texel size {texel_size} gives {res_f:.0} texels per UV unit (must be 1..=65536)"));
+        return Err(BakeError::Resolution { texel_size, resolution: res_f });
     }
     let res = (res_f.round() as usize).max(1);
     let syn = Synthesizer::new(tex, opt.synth.clone(), res)?;
@@ -152,8 +125,9 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
     let shift = DVec2::new(umin.x.floor().min(0.0), umin.y.floor().min(0.0));
     let rf = res as f64;
     let layers = tex.layers;
-    let per = crate::convention::sh_coeffs(tex.appearance.sh_degree());
-    let thickness = tex.thickness as f64 * tex.width as f64 / rf;
+    let per = crate::core::convention::sh_coeffs(tex.appearance.sh_degree());
+    let grid = tex.grid();
+    let thickness = grid.uv_thickness(res);
     let (lo, hi) = mesh.bounds();
     let diag = (hi - lo).length().max(1e-300);
 
@@ -207,7 +181,7 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
             part.covered = cells.len();
             let inv = 1.0 / uv_cross;
             let mut colour = [[0.0f32; 3]; 16];
-            let mut latent = [0.0f32; crate::texture::LATENT_DIM];
+            let mut latent = [0.0f32; crate::core::texture::LATENT_DIM];
             for &(i, j) in &cells {
                 if i < 0 || j < 0 {
                     continue;
@@ -220,7 +194,8 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
                         part.dropped += 1;
                         continue;
                     };
-                    let uv = DVec2::new((j as f64 + 0.5) / rf + off.x as f64, (i as f64 + 0.5) / rf + off.y as f64);
+                    let c = grid.uv_center(l, i as usize, j as usize, res);
+                    let uv = DVec2::new(c.x + off.x as f64, c.y + off.y as f64);
                     // Barycentrics of uv in the UV triangle.
                     let b1 = (uv - t[0]).perp_dot(t[2] - t[0]) * inv;
                     let b2 = (t[1] - t[0]).perp_dot(uv - t[0]) * inv;
@@ -228,7 +203,7 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
                     // extrapolate without bound: clamp them onto the triangle.
                     let b = DVec3::new(1.0 - b1 - b2, b1, b2).max(DVec3::ZERO);
                     let (b0, b1, b2) = (b.x / b.element_sum(), b.y / b.element_sum(), b.z / b.element_sum());
-                    let mz = (l as f64 + 0.5) * thickness / layers as f64 + off.z as f64;
+                    let mz = c.z + off.z as f64;
                     let p = v[0] * b0 + v[1] * b1 + v[2] * b2 + nw * (st * mz);
                     let scale = sc.as_dvec3() * st;
                     let q = (rq * rot.as_dquat()).normalize();

@@ -4,7 +4,8 @@
 //! `top` camera need the patch's own frame: an origin, two in-plane axes `u`, `v` and the
 //! normal `n` pointing up, right-handed (u × v = n).
 
-use crate::splats::Splats;
+pub use crate::core::geometry::PatchFrame;
+use crate::core::splats::Splats;
 use glam::{DMat3, DVec3, Vec3};
 
 /// How to decide which way is up.
@@ -40,38 +41,6 @@ impl std::str::FromStr for Up {
             }
         };
         Ok(Up::Axis(axis.normalize()))
-    }
-}
-
-/// A right-handed frame: `local = rotation() · (p − origin)`.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct PatchFrame {
-    pub origin: DVec3,
-    pub u: DVec3,
-    pub v: DVec3,
-    pub n: DVec3,
-}
-
-impl PatchFrame {
-    /// World → local rotation (rows u, v, n).
-    pub fn rotation(&self) -> DMat3 {
-        DMat3::from_cols(self.u, self.v, self.n).transpose()
-    }
-    pub fn to_local(&self, p: Vec3) -> DVec3 {
-        self.rotation() * (p.as_dvec3() - self.origin)
-    }
-    pub fn to_world(&self, l: DVec3) -> DVec3 {
-        self.origin + self.u * l.x + self.v * l.y + self.n * l.z
-    }
-    /// The frame with `n = up` and u the first world axis of (x, y, z) that is not within
-    /// ~25° of n, projected into the plane: a fixed priority keeps u stable when n wobbles
-    /// between two fits (a nearest-axis rule would flip between x and z for a y-up lawn).
-    pub fn from_normal(origin: DVec3, up: DVec3) -> PatchFrame {
-        let n = up.normalize();
-        let e = [DVec3::X, DVec3::Y, DVec3::Z].into_iter().find(|a| a.dot(n).abs() < 0.9).unwrap_or(DVec3::X);
-        let u = (e - n * e.dot(n)).normalize();
-        let v = n.cross(u);
-        PatchFrame { origin, u, v, n }
     }
 }
 

@@ -2,40 +2,47 @@
 //!
 //! gtex implements "3D Gaussian Texture for Real-time Mesoscale Appearance Synthesis and
 //! Rendering" (Chen, Li, Wang, Wang): it turns real 3D Gaussian Splatting captures of surface
-//! materials into multi-layer Gaussian textures, and (in later stages) synthesizes them to any
-//! size, bakes them onto UV-unwrapped meshes, renders them, and exports glTF.
+//! materials into multi-layer Gaussian textures, synthesizes them to any size, bakes them onto
+//! UV-unwrapped meshes, renders them, and exports glTF with `KHR_gaussian_splatting`.
 //!
-//! Data flows one way, through plain struct-of-arrays types:
+//! Data flows one way, through plain struct-of-arrays types, in layers (ARCHITECTURE.md states
+//! the rules; `tests/architecture.rs` enforces them):
 //!
 //! ```text
-//! capture file ──io::read──► Splats ──(texturize)──► GaussianTexture ──io::write_texture──► .gtex.exr
-//!                               └──io::write_splats──► .ply / .spz
+//! core     Splats, Sh, GaussianTexture (+ TextureGrid), Mesh, Frame, conventions, geometry
+//! formats  every file format: PLY, compressed PLY, SPZ, .gtex.exr, OBJ, images, glTF
+//! stages   frame::fit → texturize → synth → mesh (load, UVs) → bake;  render (cpu, gpu)
+//! pipeline compositions a front end needs (read a scene, texturize-or-read, bake to a file)
 //! ```
 //!
-//! - [`convention`]: the single home of every convention (quaternion order, activations,
-//!   SH layout).
-//! - [`splats`]: [`Splats`], a set of Gaussians.
-//! - [`texture`]: [`GaussianTexture`] and its `.gtex.exr` file format.
-//! - [`io`]: capture readers and writers (3DGS PLY, compressed PLY, SPZ), format detection,
-//!   atomic writes.
-//! - [`samples`]: procedural assets the demo runs on.
-//! - [`error`]: the one error type.
+//! A library user who does not want the GPU renderer, the viewer or the CLI builds with
+//! `default-features = false` (features `gpu`, `view`, `cli`).
+//!
+//! ```no_run
+//! use gtex::{formats, pipeline, synth, mesh, bake};
+//! # fn main() -> gtex::Result<()> {
+//! let texture = pipeline::read_or_texturize(std::path::Path::new("lawn.ply"), &Default::default())?;
+//! let (mut spot, _clean) = mesh::load(std::path::Path::new("spot.obj"))?;
+//! mesh::prepare_uvs(&mut spot, &Default::default())?;
+//! let (splats, report) = bake::bake(&spot, &texture, &bake::BakeOptions::default())?;
+//! formats::write_splats(std::path::Path::new("spot.ply"), &splats, &Default::default())?;
+//! # let _ = (report, synth::Method::Full); Ok(()) }
+//! ```
+
+pub mod core;
+pub mod error;
+pub mod formats;
 
 pub mod bake;
-pub mod convention;
-pub mod error;
-pub mod export;
 pub mod frame;
-pub mod io;
 pub mod mesh;
 pub mod render;
-pub mod samples;
-pub mod sh;
-pub mod splats;
 pub mod synth;
-pub mod texture;
 pub mod texturize;
 
+pub mod pipeline;
+pub mod samples;
+
+pub use crate::core::splats::{Sh, ShPolicy, Splats};
+pub use crate::core::texture::{GaussianTexture, TextureGrid};
 pub use error::{Error, Result};
-pub use splats::{Sh, Splats};
-pub use texture::GaussianTexture;

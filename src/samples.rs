@@ -2,8 +2,8 @@
 //! without the third-party captures. Deterministic for a given seed on every platform (integer
 //! hash, no platform maths in the sampling).
 
-use crate::splats::{Sh, Splats};
-use crate::texture::{Appearance, GaussianTexture};
+use crate::core::splats::{Sh, Splats};
+use crate::core::texture::{Appearance, GaussianTexture};
 use glam::{Quat, Vec3};
 
 /// PCG-style 32-bit hash; the same on CPU and GPU, used wherever gtex needs reproducible noise.
@@ -45,7 +45,7 @@ pub fn grass_patch(seed: u32, blades: u32, size: f32) -> Splats {
             s.opacities.push(0.85 - 0.2 * t as f64);
             let light = shade * (0.45 + 0.55 * t);
             let rgb = [0.18 + yellow, 0.55, 0.12].map(|c| c * light);
-            s.sh.coeffs.push(rgb.map(crate::convention::color_to_dc));
+            s.sh.coeffs.push(rgb.map(crate::core::convention::color_to_dc));
             // A gentle view dependence: brighter seen from above.
             s.sh.coeffs.push([0.0; 3]);
             s.sh.coeffs.push([0.05; 3]);
@@ -69,7 +69,7 @@ pub fn random_splats(seed: u32, n: usize, aspect: f32) -> Splats {
         s.scales.push(glam::DVec3::new(sc as f64, (sc * (0.3 + r(4))) as f64, (sc * 0.5) as f64));
         s.rotations.push(Quat::from_rotation_z(r(5) * 6.283) * Quat::from_rotation_x(r(6) * 3.14));
         s.opacities.push(0.1 + 0.9 * r(7) as f64);
-        s.sh.coeffs.push([r(1), r(2), r(3)].map(|v| crate::convention::color_to_dc(v)));
+        s.sh.coeffs.push([r(1), r(2), r(3)].map(|v| crate::core::convention::color_to_dc(v)));
     }
     s
 }
@@ -80,7 +80,7 @@ pub fn grass_texture(seed: u32, res: usize) -> GaussianTexture {
     let layers = 2;
     let thickness = 8.0 / res as f32;
     let mut t = GaussianTexture::empty(layers, res, res, thickness, 0);
-    let half = t.texel_size() * 0.5;
+    let half = t.texel_extent() * 0.5;
     let smax = t.scale_limit();
     for idx in 0..t.texel_count() {
         let (l, i, j) = t.coords(idx);
@@ -96,7 +96,7 @@ pub fn grass_texture(seed: u32, res: usize) -> GaussianTexture {
         let light = if l == 0 { 0.55 } else { 0.9 };
         let rgb = [0.2 + 0.1 * r(5), 0.55 + 0.1 * r(6), 0.12].map(|c| c * light);
         if let Appearance::Sh(sh) = &mut t.appearance {
-            sh.coeffs[idx] = rgb.map(crate::convention::color_to_dc);
+            sh.coeffs[idx] = rgb.map(crate::core::convention::color_to_dc);
         }
     }
     t.source = format!("gtex procedural grass texture, seed {seed}, {res}x{res}x{layers}");
@@ -105,9 +105,9 @@ pub fn grass_texture(seed: u32, res: usize) -> GaussianTexture {
 
 /// A torus (major radius 1, minor radius `r`) with a seamless-per-chart UV map: u around the
 /// ring (tiled `tiles`× so texels stay roughly square), v around the tube. Y up.
-pub fn torus(r: f64, rings: usize, sides: usize) -> crate::mesh::Mesh {
+pub fn torus(r: f64, rings: usize, sides: usize) -> crate::core::mesh::Mesh {
     use glam::{DVec2, DVec3};
-    let mut m = crate::mesh::Mesh::default();
+    let mut m = crate::core::mesh::Mesh::default();
     let tiles = (1.0 / r).round().max(1.0);
     for a in 0..=rings {
         for b in 0..=sides {
@@ -135,6 +135,31 @@ pub fn torus(r: f64, rings: usize, sides: usize) -> crate::mesh::Mesh {
     m
 }
 
+/// A UV sphere of radius 1 with about `tris` triangles and no UVs (an unwrap benchmark input).
+pub fn sphere(tris: usize) -> crate::core::mesh::Mesh {
+    let rings = ((tris as f64 / 2.0).sqrt().round() as usize).max(3);
+    let segs = rings;
+    let mut m = crate::core::mesh::Mesh::default();
+    for r in 0..=rings {
+        let th = std::f64::consts::PI * r as f64 / rings as f64;
+        for k in 0..segs {
+            let ph = std::f64::consts::TAU * k as f64 / segs as f64;
+            m.positions.push(glam::DVec3::new(th.sin() * ph.cos(), th.cos(), th.sin() * ph.sin()));
+        }
+    }
+    for r in 0..rings {
+        for k in 0..segs {
+            let (a, b) = ((r * segs + k) as u32, (r * segs + (k + 1) % segs) as u32);
+            let (c, d) = (a + segs as u32, b + segs as u32);
+            m.triangles.push([a, c, b]);
+            m.triangles.push([b, c, d]);
+        }
+    }
+    let mut rep = crate::core::mesh::CleanReport::default();
+    m.clean(&mut rep);
+    m
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -150,7 +175,7 @@ mod tests {
         assert_eq!(t, grass_texture(7, 32));
         let m = torus(0.35, 48, 24);
         assert_eq!((m.positions.len(), m.triangles.len()), (48 * 24, 2 * 48 * 24));
-        let mut rep = crate::mesh::CleanReport::default();
+        let mut rep = crate::core::mesh::CleanReport::default();
         let mut c = m.clone();
         c.clean(&mut rep);
         assert_eq!((rep.non_manifold_edges, rep.boundary_edges, rep.zero_area_triangles_dropped), (0, 0, 0));

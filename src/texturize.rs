@@ -10,7 +10,7 @@
 //!    position on ties, then the first in row-major order).
 //! 3. **Texture space.** Map the region's square to [0, 1]² and heights to z, in the same unit:
 //!    `t = R (p − o) / side`, with R the frame rotation. Rotations become `R·q`, scales
-//!    `s / side`, and SH coefficients are rotated by R ([`crate::sh::ShRotation`]), not copied.
+//!    `s / side`, and SH coefficients are rotated by R ([`crate::core::sh::ShRotation`]), not copied.
 //! 4. **Thickness.** L spans the opacity-weighted 1st to 99.5th height percentiles of the
 //!    region's splats (or `--thickness`, in the capture's units); z = 0 is the 1st percentile.
 //!    The top is trimmed less than the bottom because the canopy is what the cameras saw; the
@@ -41,12 +41,13 @@
 //! Accuracy is measured, not assumed: [`evaluate`] renders the texture and the capture
 //! (cropped to the same square) with the same renderer and cameras.
 
-use crate::convention::sh_coeffs;
+use crate::core::convention::sh_coeffs;
+use crate::core::sh::ShRotation;
+use crate::core::splats::{covariance, Sh, Splats};
+use crate::core::texture::{Appearance, GaussianTexture};
+use crate::error::TexturizeError;
 use crate::frame::{self, PatchFrame, Up};
 use crate::render::{self, camera, Camera, RenderOptions};
-use crate::sh::ShRotation;
-use crate::splats::{covariance, Sh, Splats};
-use crate::texture::{Appearance, GaussianTexture};
 use glam::{DMat3, DQuat, DVec3, Quat, Vec3};
 use serde::Serialize;
 
@@ -274,27 +275,7 @@ pub fn to_texture_space(s: &Splats, tf: &TextureFrame) -> Splats {
 pub fn crop_unit_square(s: &Splats) -> Splats {
     let keep: Vec<usize> =
         (0..s.len()).filter(|&i| (0.0..1.0).contains(&s.positions[i].x) && (0.0..1.0).contains(&s.positions[i].y)).collect();
-    select(s, &keep)
-}
-
-/// The splats at `idx`, in that order.
-pub fn select(s: &Splats, idx: &[usize]) -> Splats {
-    let per = s.sh.per_splat();
-    let mut o = Splats::with_capacity(idx.len(), s.sh.degree);
-    for &i in idx {
-        o.positions.push(s.positions[i]);
-        o.scales.push(s.scales[i]);
-        o.rotations.push(s.rotations[i]);
-        o.opacities.push(s.opacities[i]);
-        o.sh.coeffs.extend_from_slice(&s.sh.coeffs[i * per..(i + 1) * per]);
-    }
-    o.normals = s.normals.as_ref().map(|n| idx.iter().map(|&i| n[i]).collect());
-    o.extra = s
-        .extra
-        .iter()
-        .map(|c| crate::splats::Column { name: c.name.clone(), values: idx.iter().map(|&i| c.values[i]).collect() })
-        .collect();
-    o
+    s.select(&keep)
 }
 
 /// Rotation and scales of a covariance (scales = √eigenvalues, a proper rotation).
@@ -310,16 +291,16 @@ fn decompose(c: DMat3) -> (Quat, DVec3) {
 }
 
 /// Builds the texture (steps 1–7).
-pub fn texturize(s: &Splats, opt: &TexturizeOptions) -> Result<(GaussianTexture, TexturizeReport, TextureFrame), String> {
+pub fn texturize(s: &Splats, opt: &TexturizeOptions) -> Result<(GaussianTexture, TexturizeReport, TextureFrame), TexturizeError> {
     if s.is_empty() {
-        return Err("the capture has no splats".into());
+        return Err(TexturizeError::Empty);
     }
     let (tf, thickness_world, frac) = texture_frame(s, opt);
     let ts = to_texture_space(s, &tf);
     let l_tex = (thickness_world / tf.side) as f32;
     let (res, n) = auto_size(&ts, l_tex as f64, opt.res, opt.layers);
     if res == 0 || res > 4096 || n == 0 || n > 64 {
-        return Err(format!("texture size {n}×{res}×{res} is out of range (res 1..=4096, layers 1..=64)"));
+        return Err(TexturizeError::Size { layers: n, res });
     }
     let mut tex = GaussianTexture::empty(n, res, res, l_tex, s.sh.degree);
     let mut rep = TexturizeReport {
@@ -402,7 +383,7 @@ pub fn texturize(s: &Splats, opt: &TexturizeOptions) -> Result<(GaussianTexture,
         }
     }
     let per = sh_coeffs(s.sh.degree);
-    let half = tex.texel_size().as_dvec3() * 0.5;
+    let half = tex.texel_extent().as_dvec3() * 0.5;
     let smax = tex.scale_limit() as f64;
     let mut coeffs = vec![[0.0f32; 3]; tex.texel_count() * per];
     for (idx, members) in cells.iter().enumerate() {

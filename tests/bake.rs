@@ -6,7 +6,7 @@ use glam::DVec3;
 use gtex::bake::{self, BakeOptions};
 use gtex::mesh::{load, unwrap, Mesh};
 use gtex::texturize::{self, TexturizeOptions};
-use gtex::{io, GaussianTexture};
+use gtex::{formats, GaussianTexture};
 use std::sync::OnceLock;
 
 fn mesh_file(name: &str) -> std::path::PathBuf {
@@ -33,13 +33,13 @@ const MESHES: &[&str] = &[
 fn grass() -> &'static GaussianTexture {
     static T: OnceLock<GaussianTexture> = OnceLock::new();
     T.get_or_init(|| {
-        let (s, _) = io::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
+        let (s, _) = formats::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
         texturize::texturize(&s, &TexturizeOptions::default()).unwrap().0
     })
 }
 
 fn prepared(name: &str) -> Mesh {
-    let (mut m, _) = load::load(&mesh_file(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+    let (mut m, _) = load(&mesh_file(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
     if gtex::mesh::uvs_usable(&m).is_err() {
         unwrap::unwrap(&mut m, Default::default(), Default::default()).unwrap_or_else(|e| panic!("{name}: {e}"));
     }
@@ -143,7 +143,7 @@ fn tiling_uvs_and_determinism() {
 fn cli_bake_reports_the_documented_keys() {
     let dir = tempfile::tempdir().unwrap();
     let tex = dir.path().join("grass.gtex.exr");
-    io::write_texture(&tex, grass(), Default::default()).unwrap();
+    formats::write_texture(&tex, grass(), Default::default()).unwrap();
     let out = dir.path().join("bunny.ply");
     let res = gtex()
         .arg("bake")
@@ -162,7 +162,7 @@ fn cli_bake_reports_the_documented_keys() {
         assert!(v[k].is_number(), "bake JSON lacks {k}: {v}");
     }
     assert!(!v["unwrap"].is_null(), "the bunny has no UVs: xatlas must have run");
-    let (s, _) = io::read_splats(&out).unwrap();
+    let (s, _) = formats::read_splats(&out).unwrap();
     assert_eq!(s.len() as u64, v["gaussians"].as_u64().unwrap());
     // unwrap verb.
     let obj = dir.path().join("bunny.obj");
@@ -170,12 +170,12 @@ fn cli_bake_reports_the_documented_keys() {
     assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
     let v: serde_json::Value = serde_json::from_slice(&res.stdout).unwrap();
     assert!(v["charts"].as_u64().unwrap() > 1);
-    let (back, _) = load::load(&obj).unwrap();
+    let (back, _) = load(&obj).unwrap();
     assert!(back.uv_triangles.is_some() && back.triangles.len() == 1999);
     // GLB output reads back (with the gltf crate, through gtex's loader) with its UVs.
     let glb = dir.path().join("bunny.glb");
     assert!(gtex().arg("unwrap").arg(mesh_file("bunny_2k.ply")).arg("-o").arg(&glb).arg("-q").status().unwrap().success());
-    let (g, _) = load::load(&glb).unwrap();
+    let (g, _) = load(&glb).unwrap();
     assert_eq!(g.triangles.len(), 1999);
     assert!(g.uv_triangles.is_some());
     // The reference code's sphere has a valid atlas and keeps it; BoxTextured's UVs tile beyond
@@ -213,7 +213,7 @@ fn non_finite_meshes_are_refused_with_the_file_named() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("nan.obj");
     std::fs::write(&p, "v 0 0 0\nv 1 0 0\nv nan 1 0\nf 1 2 3\n").unwrap();
-    let e = load::load(&p).unwrap_err().to_string();
+    let e = load(&p).unwrap_err().to_string();
     assert!(e.contains("nan.obj") && e.contains("not finite") || e.contains("non-finite"), "{e}");
     let out = dir.path().join("out.ply");
     let res =

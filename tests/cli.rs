@@ -2,7 +2,7 @@
 
 mod common;
 use common::*;
-use gtex::io;
+use gtex::formats;
 
 #[test]
 fn demo_runs_on_a_fresh_folder() {
@@ -13,21 +13,21 @@ fn demo_runs_on_a_fresh_folder() {
     assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
     let stdout = String::from_utf8_lossy(&res.stdout);
     assert!(stdout.contains("\"count\": 4000") && stdout.contains("\"kind\": \"texture\""), "{stdout}");
-    let (patch, _) = io::read_splats(&out.join("grass_patch.ply")).unwrap();
+    let (patch, _) = formats::read_splats(&out.join("grass_patch.ply")).unwrap();
     assert_eq!(patch.len(), 4000);
-    let (tex_patch, _) = io::read_splats(&out.join("grass_texture_patch.ply")).unwrap();
-    let tex = io::read_texture(&samples.join("grass_texture.gtex.exr")).unwrap();
+    let (tex_patch, _) = formats::read_splats(&out.join("grass_texture_patch.ply")).unwrap();
+    let tex = formats::read_texture(&samples.join("grass_texture.gtex.exr")).unwrap();
     assert_eq!(tex_patch.len(), tex.opacities.iter().filter(|&&o| o > 0.0).count());
 }
 
 #[test]
 fn committed_samples_are_what_gtex_generates() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("samples");
-    let (patch, _) = io::read_splats(&root.join("grass_patch.ply")).unwrap();
+    let (patch, _) = formats::read_splats(&root.join("grass_patch.ply")).unwrap();
     let fresh = gtex::samples::grass_patch(1, 800, 0.1);
     assert_eq!(patch.positions, fresh.positions);
     assert_eq!(patch.sh, fresh.sh);
-    let tex = io::read_texture(&root.join("grass_texture.gtex.exr")).unwrap();
+    let tex = formats::read_texture(&root.join("grass_texture.gtex.exr")).unwrap();
     assert!(tex == gtex::samples::grass_texture(1, 64), "samples/grass_texture.gtex.exr is stale: rerun `gtex demo` after deleting it");
 }
 
@@ -67,7 +67,7 @@ fn texture_converts_to_texture_losslessly_and_to_half() {
     let (full, half) = (dir.path().join("a.gtex.exr"), dir.path().join("h.gtex.exr"));
     assert!(gtex().arg("convert").arg(&src).arg(&full).status().unwrap().success());
     assert!(gtex().arg("convert").arg(&src).arg(&half).arg("--half").status().unwrap().success());
-    let (a, b, h) = (io::read_texture(&src).unwrap(), io::read_texture(&full).unwrap(), io::read_texture(&half).unwrap());
+    let (a, b, h) = (formats::read_texture(&src).unwrap(), formats::read_texture(&full).unwrap(), formats::read_texture(&half).unwrap());
     assert!(a == b, "f32 texture → texture must be bit-identical");
     let max_err = a.offsets.iter().zip(&h.offsets).map(|(x, y)| (*x - *y).abs().max_element()).fold(0.0f32, f32::max);
     assert!(max_err < 1e-5, "{max_err}");
@@ -82,7 +82,7 @@ fn texture_converts_to_texture_losslessly_and_to_half() {
 fn convert_subsamples_and_drops_sh_bands_for_any_output() {
     let dir = tempfile::tempdir().unwrap();
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("samples");
-    let (full, _) = io::read_splats(&root.join("grass_patch.ply")).unwrap();
+    let (full, _) = formats::read_splats(&root.join("grass_patch.ply")).unwrap();
     let out = dir.path().join("sub.ply");
     let res = gtex()
         .arg("convert")
@@ -92,7 +92,7 @@ fn convert_subsamples_and_drops_sh_bands_for_any_output() {
         .output()
         .unwrap();
     assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
-    let (sub, _) = io::read_splats(&out).unwrap();
+    let (sub, _) = formats::read_splats(&out).unwrap();
     assert_eq!(sub.len(), 100);
     assert_eq!(sub.sh.degree, 0);
     for k in 0..100 {
@@ -103,7 +103,7 @@ fn convert_subsamples_and_drops_sh_bands_for_any_output() {
     // More than there are: all of them, unchanged.
     let res = gtex().arg("convert").arg(root.join("grass_patch.ply")).arg(&out).args(["--max-splats", "1000000", "-q"]).output().unwrap();
     assert!(res.status.success());
-    assert_eq!(io::read_splats(&out).unwrap().0, full);
+    assert_eq!(formats::read_splats(&out).unwrap().0, full);
 }
 
 #[test]

@@ -2,17 +2,17 @@
 
 mod common;
 use common::*;
-use gtex::io;
+use gtex::formats;
 
 #[test]
 fn float_glb_round_trip_is_bit_exact_on_every_capture() {
     let dir = tempfile::tempdir().unwrap();
     for &(name, count, degree) in CAPTURES {
-        let (s, _) = io::read_splats(&splat_file(name)).unwrap();
+        let (s, _) = formats::read_splats(&splat_file(name)).unwrap();
         let p = dir.path().join(format!("{name}.glb"));
-        io::write_splats(&p, &s).unwrap();
-        let (back, r) = io::read_splats(&p).unwrap();
-        assert_eq!(r.format, Some(io::Format::Glb));
+        formats::write_splats(&p, &s, &Default::default()).unwrap();
+        let (back, r) = formats::read_splats(&p).unwrap();
+        assert_eq!(r.format, Some(formats::Format::Glb));
         assert_eq!((back.len(), back.sh.degree), (count, degree), "{name}");
         assert_eq!(back.positions, s.positions, "{name}");
         assert_eq!(back.rotations, s.rotations, "{name}");
@@ -31,7 +31,7 @@ fn glb_structure_follows_the_extension() {
     let res = gtex().arg("convert").arg(splat_file("lod4_tile_0.ply")).arg(&p).arg("-q").status().unwrap();
     assert!(res.success());
     let bytes = std::fs::read(&p).unwrap();
-    let (doc, bin) = gtex::export::glb::parse(&bytes).unwrap();
+    let (doc, bin) = gtex::formats::gltf::container::parse(&bytes).unwrap();
     assert_eq!(doc["extensionsUsed"][0], "KHR_gaussian_splatting");
     assert!(doc.get("extensionsRequired").is_none());
     let prim = &doc["meshes"][0]["primitives"][0];
@@ -54,7 +54,7 @@ fn glb_structure_follows_the_extension() {
     // Truncated GLBs are refused with one line.
     let cut = dir.path().join("cut.glb");
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
-    let e = io::read(&cut).unwrap_err().to_string();
+    let e = formats::read(&cut).unwrap_err().to_string();
     assert!(e.contains("cut.glb") && !e.contains('\n'), "{e}");
 }
 
@@ -75,9 +75,9 @@ fn bake_to_glb_carries_the_base_mesh() {
         .unwrap();
     assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
     let v: serde_json::Value = serde_json::from_slice(&res.stdout).unwrap();
-    let (s, _) = io::read_splats(&out).unwrap();
+    let (s, _) = formats::read_splats(&out).unwrap();
     assert_eq!(s.len() as u64, v["gaussians"].as_u64().unwrap());
-    let (m, _) = gtex::mesh::load::load(&out).unwrap();
+    let (m, _) = gtex::mesh::load(&out).unwrap();
     assert_eq!(m.triangles.len(), 12, "the base mesh is in the GLB beside the splats");
 }
 
@@ -98,7 +98,7 @@ fn sh_degree_and_axes_options() {
     let dir = tempfile::tempdir().unwrap();
     let (g0, gz) = (dir.path().join("d0.glb"), dir.path().join("z.glb"));
     assert!(gtex().arg("convert").arg(splat_file("lod5_tile_0.ply")).arg(&g0).args(["--sh-degree", "0", "-q"]).status().unwrap().success());
-    let (s0, _) = io::read_splats(&g0).unwrap();
+    let (s0, _) = formats::read_splats(&g0).unwrap();
     assert_eq!(s0.sh.degree, 0);
     assert!(gtex()
         .arg("convert")
@@ -108,8 +108,8 @@ fn sh_degree_and_axes_options() {
         .status()
         .unwrap()
         .success());
-    let (orig, _) = io::read_splats(&splat_file("lod5_tile_0.ply")).unwrap();
-    let (z, _) = io::read_splats(&gz).unwrap();
+    let (orig, _) = formats::read_splats(&splat_file("lod5_tile_0.ply")).unwrap();
+    let (z, _) = formats::read_splats(&gz).unwrap();
     // 180° about Z: (x, y, z) → (−x, −y, z).
     for i in 0..orig.len() {
         let (p, q) = (orig.positions[i], z.positions[i]);
@@ -129,10 +129,10 @@ fn sh_degree_and_axes_options() {
 #[test]
 fn bake_glb_carries_the_unbaked_texture_in_gtex_gaussian_texture() {
     let dir = tempfile::tempdir().unwrap();
-    let (s, _) = io::read_splats(&splat_file("lod4_tile_0.ply")).unwrap();
+    let (s, _) = formats::read_splats(&splat_file("lod4_tile_0.ply")).unwrap();
     let (tex, _, _) = gtex::texturize::texturize(&s, &Default::default()).unwrap();
     let texp = dir.path().join("sun.gtex.exr");
-    io::write_texture(&texp, &tex, Default::default()).unwrap();
+    formats::write_texture(&texp, &tex, Default::default()).unwrap();
     let out = dir.path().join("box.glb");
     let res = gtex()
         .arg("bake")
@@ -148,20 +148,21 @@ fn bake_glb_carries_the_unbaked_texture_in_gtex_gaussian_texture() {
     assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
     let v: serde_json::Value = serde_json::from_slice(&res.stdout).unwrap();
     let bytes = std::fs::read(&out).unwrap();
-    let (doc, _) = gtex::export::glb::parse(&bytes).unwrap();
+    let (doc, _) = gtex::formats::gltf::container::parse(&bytes).unwrap();
     let used: Vec<&str> = doc["extensionsUsed"].as_array().unwrap().iter().filter_map(|x| x.as_str()).collect();
     assert!(used.contains(&"GTEX_gaussian_texture") && doc.get("extensionsRequired").is_none());
-    let (back, params, res_uv, texel) = gtex::export::gltf::read_texture_extension(&bytes).unwrap().unwrap();
+    let gtex::formats::gltf::TextureExtensionData { texture: back, synthesis: params, resolution: res_uv, texel_size: texel } =
+        gtex::formats::gltf::read_texture_extension(&bytes).unwrap().unwrap();
     assert!(back.offsets == tex.offsets && back.scales == tex.scales && back.rotations == tex.rotations && back.opacities == tex.opacities);
     assert!(back.appearance == tex.appearance);
     assert_eq!((params.method, params.seed), (gtex::synth::Method::Autocov, 9));
     assert_eq!(res_uv as u64, v["resolution"].as_u64().unwrap());
     assert!((texel - 0.1).abs() < 1e-12);
     // Re-synthesizing from the extension reproduces the bake exactly.
-    let (m, _) = gtex::mesh::load::load(&out).unwrap();
+    let (m, _) = gtex::mesh::load(&out).unwrap();
     let (again, _) =
         gtex::bake::bake(&m, &back, &gtex::bake::BakeOptions { texel_size: Some(texel), synth: params, ..Default::default() }).unwrap();
-    let (baked, _) = io::read_splats(&out).unwrap();
+    let (baked, _) = formats::read_splats(&out).unwrap();
     assert_eq!(again.len(), baked.len());
     assert_eq!(again.positions, baked.positions);
 }
@@ -170,17 +171,17 @@ fn bake_glb_carries_the_unbaked_texture_in_gtex_gaussian_texture() {
 fn gltf_with_external_bin_round_trips() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("lawn.gltf");
-    let (s, _) = io::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
-    io::write_splats(&p, &s).unwrap();
+    let (s, _) = formats::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
+    formats::write_splats(&p, &s, &Default::default()).unwrap();
     assert!(dir.path().join("lawn.bin").exists());
     let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
     assert_eq!(doc["buffers"][0]["uri"], "lawn.bin");
-    let (back, _) = io::read_splats(&p).unwrap();
+    let (back, _) = formats::read_splats(&p).unwrap();
     assert_eq!(back.positions, s.positions);
     assert!(back.sh == s.sh);
     // A missing .bin is a one-line error naming it.
     std::fs::remove_file(dir.path().join("lawn.bin")).unwrap();
-    let e = io::read(&p).unwrap_err().to_string();
+    let e = formats::read(&p).unwrap_err().to_string();
     assert!(e.contains("lawn.bin") && !e.contains('\n'), "{e}");
 }
 
@@ -217,7 +218,7 @@ fn a_bake_renders_the_same_from_glb_and_ply() {
     let s = compare_renders(&ply, &glb, &["--width", "96", "--camera", "orbit:20,30"], dir.path());
     assert!(s["psnr"].as_f64().unwrap() >= 50.0, "{s}");
     // The base mesh carries normals and UVs.
-    let (doc, _) = gtex::export::glb::parse(&std::fs::read(&glb).unwrap()).unwrap();
+    let (doc, _) = gtex::formats::gltf::container::parse(&std::fs::read(&glb).unwrap()).unwrap();
     let attrs = &doc["meshes"][1]["primitives"][0]["attributes"];
     assert!(attrs["NORMAL"].is_u64() && attrs["TEXCOORD_0"].is_u64(), "{attrs}");
 }

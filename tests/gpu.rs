@@ -10,7 +10,7 @@ use gtex::mesh::{load, unwrap};
 use gtex::render::gpu::Gpu;
 use gtex::render::{self, camera, compare::psnr, Camera, Frame, RenderOptions};
 use gtex::texturize::{self, TexturizeOptions};
-use gtex::{bake, io, Splats};
+use gtex::{bake, formats, Splats};
 use std::sync::{Mutex, MutexGuard, OnceLock};
 
 fn gpu() -> MutexGuard<'static, Gpu> {
@@ -73,7 +73,7 @@ fn view(s: &Splats, spec: &str, w: u32, h: u32) -> Camera {
 fn every_capture_matches_the_cpu_renderer() {
     let opt = RenderOptions::default();
     for &(name, count, _) in CAPTURES {
-        let (s, _) = io::read_splats(&splat_file(name)).unwrap();
+        let (s, _) = formats::read_splats(&splat_file(name)).unwrap();
         assert_eq!(s.len(), count);
         for spec in ["top", "orbit"] {
             let cam = view(&s, spec, 320, 240);
@@ -85,7 +85,7 @@ fn every_capture_matches_the_cpu_renderer() {
 
 #[test]
 fn without_dilation_too() {
-    let (s, _) = io::read_splats(&splat_file("lawn_patch_A_15cm.ply")).unwrap();
+    let (s, _) = formats::read_splats(&splat_file("lawn_patch_A_15cm.ply")).unwrap();
     let cam = view(&s, "orbit", 400, 300);
     let opt = RenderOptions { dilation: 0.0, background: [0.2, 0.3, 0.4], near: 0.01 };
     let (c, g, _) = assert_matches("lawn, dilation 0, grey-blue background", &s, &cam, &opt, 0.01);
@@ -97,9 +97,9 @@ fn without_dilation_too() {
 
 #[test]
 fn a_bake_on_spot_matches_the_cpu_renderer() {
-    let (lawn, _) = io::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
+    let (lawn, _) = formats::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
     let (tex, _, _) = texturize::texturize(&lawn, &TexturizeOptions::default()).unwrap();
-    let (mut m, _) = load::load(&data().join("meshes/spot.obj")).unwrap();
+    let (mut m, _) = load(&data().join("meshes/spot.obj")).unwrap();
     unwrap::unwrap(&mut m, Default::default(), Default::default()).unwrap();
     let opt = bake::BakeOptions { texel_size: Some(0.02), ..Default::default() };
     let (s, _) = bake::bake(&m, &tex, &opt).unwrap();
@@ -111,7 +111,7 @@ fn a_bake_on_spot_matches_the_cpu_renderer() {
 
 #[test]
 fn output_is_deterministic() {
-    let (s, _) = io::read_splats(&splat_file("flowers_scene_lod3_sog2ply.ply")).unwrap();
+    let (s, _) = formats::read_splats(&splat_file("flowers_scene_lod3_sog2ply.ply")).unwrap();
     let cam = view(&s, "orbit", 256, 192);
     let mut g = gpu();
     let a = {
@@ -145,7 +145,7 @@ fn depth_ties_are_broken_by_index() {
 /// positions to the scene's centre before converting to f32.
 #[test]
 fn far_from_the_origin() {
-    let (mut s, _) = io::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
+    let (mut s, _) = formats::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
     let cam0 = view(&s, "orbit", 256, 256);
     let off = Vec3::new(1e5, -2e5, 5e4);
     for p in &mut s.positions {

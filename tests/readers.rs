@@ -2,12 +2,12 @@
 
 mod common;
 use common::*;
-use gtex::io::{self, ply};
+use gtex::formats::{self, ply};
 
 #[test]
 fn counts_and_degrees_match_the_data_readme() {
     for &(name, count, degree) in CAPTURES {
-        let (s, _) = io::read_splats(&splat_file(name)).unwrap_or_else(|e| panic!("{e}"));
+        let (s, _) = formats::read_splats(&splat_file(name)).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(s.len(), count, "{name}");
         assert_eq!(s.sh.degree, degree, "{name}");
         s.check().unwrap_or_else(|e| panic!("{name}: {e}"));
@@ -33,16 +33,16 @@ fn info_json_reports_count_and_degree() {
 #[test]
 fn reader_quirks_on_real_files() {
     // Unnormalised quaternions are normalised and counted.
-    let (s, r) = io::read_splats(&splat_file("lod5_tile_0.ply")).unwrap();
+    let (s, r) = formats::read_splats(&splat_file("lod5_tile_0.ply")).unwrap();
     assert_eq!(r.normalized_rotations, 111);
     assert!(s.rotations.iter().all(|q| (q.length() - 1.0).abs() < 1e-6));
     // Log scales down to −20.8 (lod4) stay positive and finite.
-    let (s, _) = io::read_splats(&splat_file("lod4_tile_0.ply")).unwrap();
+    let (s, _) = formats::read_splats(&splat_file("lod4_tile_0.ply")).unwrap();
     assert!(s.scales.iter().all(|v| v.min_element() > 0.0 && v.is_finite()));
     assert!(s.stats().scale_min < 1e-9);
     // Non-INRIA column order: read by name. The flowers scene's first f_dc must be a colour,
     // not a rotation component.
-    let (f, _) = io::read_splats(&splat_file("flowers_scene_lod3_sog2ply.ply")).unwrap();
+    let (f, _) = formats::read_splats(&splat_file("flowers_scene_lod3_sog2ply.ply")).unwrap();
     assert!(f.normals.is_none());
     let bytes = std::fs::read(splat_file("flowers_scene_lod3_sog2ply.ply")).unwrap();
     let h = ply::parse_header(&bytes).unwrap();
@@ -50,7 +50,7 @@ fn reader_quirks_on_real_files() {
     assert_eq!(t.scalar("f_dc_1").unwrap().get(7) as f32, f.sh.of(7)[0][1]);
     assert_eq!(t.scalar("x").unwrap().get(7) as f32, f.positions[7].x);
     // Compressed PLY alpha of 1.0 (logit +inf) is kept as opacity 1 and counted.
-    let (_, r) = io::read_splats(&splat_file("guitar.compressed.ply")).unwrap();
+    let (_, r) = formats::read_splats(&splat_file("guitar.compressed.ply")).unwrap();
     assert!(r.clamped_opacity > 0);
 }
 
@@ -75,10 +75,10 @@ fn ply_to_ply_is_bit_exact() {
         let src = splat_file(name);
         let a = dir.path().join("a.ply");
         let b = dir.path().join("b.ply");
-        let (s, r) = io::read_splats(&src).unwrap();
-        io::write_splats(&a, &s).unwrap();
-        let (s2, _) = io::read_splats(&a).unwrap();
-        io::write_splats(&b, &s2).unwrap();
+        let (s, r) = formats::read_splats(&src).unwrap();
+        formats::write_splats(&a, &s, &Default::default()).unwrap();
+        let (s2, _) = formats::read_splats(&a).unwrap();
+        formats::write_splats(&b, &s2, &Default::default()).unwrap();
         let (t0, t1, t2) = (vertex_table(&src), vertex_table(&a), vertex_table(&b));
         for (prop, _) in &t0.scalars {
             let first = f32_bits(&t0, prop) == f32_bits(&t1, prop);
@@ -107,8 +107,8 @@ fn convert_compressed_and_spz_to_ply() {
         let out = dir.path().join(format!("{name}.ply"));
         let st = gtex().arg("convert").arg(splat_file(name)).arg(&out).arg("-q").status().unwrap();
         assert!(st.success(), "{name}");
-        let (orig, _) = io::read_splats(&splat_file(name)).unwrap();
-        let (back, _) = io::read_splats(&out).unwrap();
+        let (orig, _) = formats::read_splats(&splat_file(name)).unwrap();
+        let (back, _) = formats::read_splats(&out).unwrap();
         assert_eq!(back.len(), orig.len());
         back.check().unwrap();
         assert!(back.rotations.iter().all(|q| (q.length() - 1.0).abs() < 1e-5));
@@ -153,13 +153,13 @@ fn write_variant(t: &ply::Table, ascii: bool) -> Vec<u8> {
 #[test]
 fn ascii_big_endian_and_reordered_ply_decode_identically() {
     let src = splat_file("lawn_patch_tiny_5cm.ply");
-    let (reference, _) = io::read_splats(&src).unwrap();
+    let (reference, _) = formats::read_splats(&src).unwrap();
     let t = vertex_table(&src);
     let dir = tempfile::tempdir().unwrap();
     for ascii in [true, false] {
         let p = dir.path().join(if ascii { "ascii.ply" } else { "be.ply" });
         std::fs::write(&p, write_variant(&t, ascii)).unwrap();
-        let (s, _) = io::read_splats(&p).unwrap();
+        let (s, _) = formats::read_splats(&p).unwrap();
         assert!(s == reference, "ascii = {ascii}");
     }
 }
@@ -167,20 +167,20 @@ fn ascii_big_endian_and_reordered_ply_decode_identically() {
 #[test]
 fn zero_quaternion_is_an_error_with_its_index() {
     let src = splat_file("lawn_patch_tiny_5cm.ply");
-    let (mut s, _) = io::read_splats(&src).unwrap();
+    let (mut s, _) = formats::read_splats(&src).unwrap();
     s.rotations[5] = glam::Quat::from_xyzw(0.0, 0.0, 0.0, 0.0);
     let mut bytes = Vec::new();
     ply::write_inria(&s, &mut bytes).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("zero.ply");
     std::fs::write(&p, bytes).unwrap();
-    let err = io::read_splats(&p).unwrap_err().to_string();
+    let err = formats::read_splats(&p).unwrap_err().to_string();
     assert!(err.contains("splat 5") && err.contains("zero.ply"), "{err}");
 }
 
 #[test]
 fn infinite_logits_clamp_and_warn() {
-    let (mut s, _) = io::read_splats(&splat_file("lod5_tile_0.ply")).unwrap();
+    let (mut s, _) = formats::read_splats(&splat_file("lod5_tile_0.ply")).unwrap();
     s.opacities[0] = 1.0;
     s.opacities[1] = 0.0;
     let mut bytes = Vec::new();
@@ -198,7 +198,7 @@ fn infinite_logits_clamp_and_warn() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("inf.ply");
     std::fs::write(&p, bytes).unwrap();
-    let (back, r) = io::read_splats(&p).unwrap();
+    let (back, r) = formats::read_splats(&p).unwrap();
     assert_eq!(r.clamped_opacity, 2);
     assert_eq!(r.warnings.len(), 1, "one warning for the clamp: {:?}", r.warnings);
     assert!(back.opacities[0] > 0.999_99 && back.opacities[1] < 1e-8);
@@ -227,12 +227,12 @@ fn texture_space_ply_keeps_latents() {
     }
     s.normals = Some(vec![glam::Vec3::Z; n]);
     for k in 0..8 {
-        s.extra.push(gtex::splats::Column { name: format!("latent_{k}"), values: (0..n).map(|g| (g * 8 + k) as f32).collect() });
+        s.extra.push(gtex::core::splats::Column { name: format!("latent_{k}"), values: (0..n).map(|g| (g * 8 + k) as f32).collect() });
     }
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("point_cloud.ply");
-    io::write_splats(&p, &s).unwrap();
-    let (back, _) = io::read_splats(&p).unwrap();
+    formats::write_splats(&p, &s, &Default::default()).unwrap();
+    let (back, _) = formats::read_splats(&p).unwrap();
     assert_eq!(back.extra.len(), 8);
     assert_eq!(back.column("latent_3").unwrap()[5], (5 * 8 + 3) as f32);
     assert_eq!(back.positions, s.positions);
@@ -246,13 +246,13 @@ fn texture_space_ply_keeps_latents() {
 
 #[test]
 fn spz_versions_2_3_4_round_trip_within_quantisation() {
-    let (s, _) = io::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
+    let (s, _) = formats::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
     let dir = tempfile::tempdir().unwrap();
     for version in [2u32, 3, 4] {
-        let bytes = io::spz::encode(&s, version).unwrap();
+        let bytes = formats::spz::encode(&s, version).unwrap();
         let p = dir.path().join(format!("v{version}.spz"));
         std::fs::write(&p, &bytes).unwrap();
-        let (back, r) = io::read_splats(&p).unwrap();
+        let (back, r) = formats::read_splats(&p).unwrap();
         assert_eq!(r.version, Some(version));
         assert_eq!(back.len(), s.len());
         assert_eq!(back.sh.degree, 2);

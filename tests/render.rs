@@ -102,7 +102,7 @@ fn hard_splats_are_safe() {
 
 #[test]
 fn output_does_not_depend_on_the_thread_count() {
-    let (s, _) = gtex::io::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
+    let (s, _) = gtex::formats::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
     let fr = gtex::frame::fit(&s, gtex::frame::Up::Auto);
     let c = camera::orbit(&fr, &camera::local_bounds(&fr, &s.positions), 30.0, 45.0, None, 160, 120);
     let run = |threads| {
@@ -115,7 +115,7 @@ fn output_does_not_depend_on_the_thread_count() {
 #[test]
 fn every_capture_renders_not_blank_and_nan_free() {
     for &(name, _, _) in CAPTURES {
-        let (s, _) = gtex::io::read_splats(&splat_file(name)).unwrap();
+        let (s, _) = gtex::formats::read_splats(&splat_file(name)).unwrap();
         let fr = gtex::frame::fit(&s, gtex::frame::Up::Auto);
         let b = camera::local_bounds(&fr, &s.positions);
         for c in [camera::top(&fr, &b, 128, 128), camera::orbit(&fr, &b, 60.0, 30.0, None, 128, 96)] {

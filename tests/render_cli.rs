@@ -56,7 +56,7 @@ fn compare_scores_a_real_difference_and_writes_a_heat_map() {
     assert!(p > 10.0 && p < 60.0, "psnr {p}");
     assert!(ss > 0.2 && ss < 1.0, "ssim {ss}");
     assert!(f > 0.0 && f < 0.9, "flip {f}");
-    let heat = gtex::render::image::load(&diff).unwrap();
+    let heat = gtex::formats::image::load(&diff).unwrap();
     assert_eq!((heat.width, heat.height), (80, 80));
     // Different sizes are an error naming the file.
     let c = dir.path().join("c.png");

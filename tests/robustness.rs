@@ -3,17 +3,17 @@
 
 mod common;
 use common::*;
-use gtex::io;
+use gtex::formats;
 use std::path::{Path, PathBuf};
 
 /// Every supported kind of file: the real captures plus a texture written by gtex.
 fn inputs(dir: &Path) -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> = CAPTURES.iter().map(|(n, _, _)| splat_file(n)).collect();
     let tex = dir.join("sample.gtex.exr");
-    io::write_texture(&tex, &gtex::samples::grass_texture(3, 32), Default::default()).unwrap();
+    formats::write_texture(&tex, &gtex::samples::grass_texture(3, 32), Default::default()).unwrap();
     v.push(tex);
     let glb = dir.join("sample.glb");
-    io::write_splats(&glb, &io::read_splats(&splat_file("lod4_tile_0.ply")).unwrap().0).unwrap();
+    formats::write_splats(&glb, &formats::read_splats(&splat_file("lod4_tile_0.ply")).unwrap().0, &Default::default()).unwrap();
     v.push(glb);
     v
 }
@@ -53,11 +53,11 @@ fn library_never_panics_on_corrupt_input() {
         for (k, (what, data)) in mutations(&bytes, 11).into_iter().enumerate() {
             let p = dir.path().join(format!("m{k}-{ext}"));
             std::fs::write(&p, &data).unwrap();
-            let r = std::panic::catch_unwind(|| io::read(&p));
+            let r = std::panic::catch_unwind(|| formats::read(&p));
             match r {
                 Err(_) => panic!("{ext}, {what}: reader panicked"),
-                Ok(Ok(io::Asset::Splats(s, _))) => s.check().unwrap_or_else(|e| panic!("{ext}, {what}: invalid data accepted: {e}")),
-                Ok(Ok(io::Asset::Texture(t))) => {
+                Ok(Ok(formats::Asset::Splats(s, _))) => s.check().unwrap_or_else(|e| panic!("{ext}, {what}: invalid data accepted: {e}")),
+                Ok(Ok(formats::Asset::Texture(t))) => {
                     t.validate().unwrap_or_else(|e| panic!("{ext}, {what}: invalid texture accepted: {e}"));
                 }
                 Ok(Err(e)) => {
@@ -88,9 +88,9 @@ fn cli_fails_cleanly_and_leaves_no_output() {
             assert!(!stderr.contains("panicked"), "{name}, {what}: panic: {stderr}");
             match res.status.code() {
                 Some(0) => {
-                    match io::read(&out).unwrap_or_else(|e| panic!("{name}, {what}: output unreadable: {e}")) {
-                        io::Asset::Splats(s, _) => s.check().unwrap(),
-                        io::Asset::Texture(t) => assert!(t.validate().is_ok()),
+                    match formats::read(&out).unwrap_or_else(|e| panic!("{name}, {what}: output unreadable: {e}")) {
+                        formats::Asset::Splats(s, _) => s.check().unwrap(),
+                        formats::Asset::Texture(t) => assert!(t.validate().is_ok()),
                     }
                     std::fs::remove_file(&out).unwrap();
                 }
@@ -133,11 +133,11 @@ fn header_lies_do_not_allocate_unbounded_memory() {
     let p = dir.path().join("huge.ply");
     std::fs::write(&p, b"ply\nformat binary_little_endian 1.0\nelement vertex 1000000000000000\nproperty float x\nend_header\n\0\0\0\0")
         .unwrap();
-    let e = io::read(&p).unwrap_err().to_string();
+    let e = formats::read(&p).unwrap_err().to_string();
     assert!(e.contains("truncated"), "{e}");
     let p = dir.path().join("huge_ascii.ply");
     std::fs::write(&p, b"ply\nformat ascii 1.0\nelement vertex 1000000000000000\nproperty float x\nend_header\n1 2 3\n").unwrap();
-    assert!(io::read(&p).is_err());
+    assert!(formats::read(&p).is_err());
 }
 
 #[test]
@@ -149,7 +149,7 @@ fn mesh_loaders_never_panic_on_corrupt_input() {
         for (k, (what, data)) in mutations(&bytes, 41).into_iter().enumerate() {
             let p = dir.path().join(format!("m{k}-{name}"));
             std::fs::write(&p, &data).unwrap();
-            match std::panic::catch_unwind(|| gtex::mesh::load::load(&p)) {
+            match std::panic::catch_unwind(|| gtex::mesh::load(&p)) {
                 Err(_) => panic!("{name}, {what}: mesh loader panicked"),
                 Ok(Ok((m, _))) => m.check_finite().unwrap_or_else(|e| panic!("{name}, {what}: {e}")),
                 Ok(Err(e)) => assert!(e.to_string().contains(name) && !e.to_string().contains('\n'), "{name}, {what}: {e}"),

@@ -5,11 +5,11 @@ mod common;
 use common::*;
 use gtex::synth::{metrics, Method, SynthParams, Synthesizer};
 use gtex::texturize::{self, TexturizeOptions};
-use gtex::{io, GaussianTexture};
+use gtex::{formats, GaussianTexture};
 use std::sync::OnceLock;
 
 fn exemplar(name: &str) -> GaussianTexture {
-    let (s, _) = io::read_splats(&splat_file(name)).unwrap();
+    let (s, _) = formats::read_splats(&splat_file(name)).unwrap();
     texturize::texturize(&s, &TexturizeOptions::default()).unwrap().0
 }
 
@@ -98,7 +98,7 @@ fn every_method_gives_valid_texels_and_texel_is_pure() {
 fn same_seed_same_bytes_with_one_and_two_threads() {
     let dir = tempfile::tempdir().unwrap();
     let tex = dir.path().join("sun.gtex.exr");
-    io::write_texture(&tex, sunflower(), Default::default()).unwrap();
+    formats::write_texture(&tex, sunflower(), Default::default()).unwrap();
     let mut outputs = Vec::new();
     for threads in ["1", "2"] {
         let out = dir.path().join(format!("out{threads}.gtex.exr"));

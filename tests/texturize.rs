@@ -2,12 +2,13 @@
 
 mod common;
 use common::*;
+use gtex::core::sh;
+use gtex::formats;
 use gtex::texturize::{self, Size, TexturizeOptions};
-use gtex::{io, sh};
 
 #[test]
 fn lawn_with_defaults_is_at_least_30_db_from_all_four_views() {
-    let (s, _) = io::read_splats(&splat_file("lawn_patch_A_15cm.ply")).unwrap();
+    let (s, _) = formats::read_splats(&splat_file("lawn_patch_A_15cm.ply")).unwrap();
     let (tex, rep, tf) = texturize::texturize(&s, &TexturizeOptions::default()).unwrap();
     let v = tex.validate().unwrap();
     assert!(v.is_empty(), "texture breaks the paper's invariants: {v:?}");
@@ -24,7 +25,7 @@ fn lawn_with_defaults_is_at_least_30_db_from_all_four_views() {
 
 #[test]
 fn four_layers_beat_one_on_the_multi_height_sunflower_tile() {
-    let (s, _) = io::read_splats(&splat_file("lod4_tile_0.ply")).unwrap();
+    let (s, _) = formats::read_splats(&splat_file("lod4_tile_0.ply")).unwrap();
     let score = |layers| {
         let opt = TexturizeOptions { layers: Size::Fixed(layers), ..Default::default() };
         let (tex, _, tf) = texturize::texturize(&s, &opt).unwrap();
@@ -37,7 +38,7 @@ fn four_layers_beat_one_on_the_multi_height_sunflower_tile() {
 
 #[test]
 fn explicit_sizes_are_honoured_and_constraints_hold() {
-    let (s, _) = io::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
+    let (s, _) = formats::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
     for (res, layers) in [(16, 1), (32, 4), (64, 2)] {
         let opt = TexturizeOptions { res: Size::Fixed(res), layers: Size::Fixed(layers), ..Default::default() };
         let (tex, rep, _) = texturize::texturize(&s, &opt).unwrap();
@@ -53,7 +54,7 @@ fn explicit_sizes_are_honoured_and_constraints_hold() {
 fn sh_is_rotated_into_texture_space_not_copied() {
     // The lawn is y-down: its texture frame is a real rotation, so view-dependent colour must
     // follow it. Colour seen along d in the capture equals colour along R·d in texture space.
-    let (s, _) = io::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
+    let (s, _) = formats::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
     let (tf, _, _) = texturize::texture_frame(&s, &TexturizeOptions::default());
     let ts = texturize::to_texture_space(&s, &tf);
     let r = tf.frame.rotation();
@@ -98,7 +99,7 @@ fn cli_reports_psnr_per_view_and_writes_a_valid_texture() {
     ] {
         assert!(!v[k].is_null(), "missing {k}");
     }
-    let tex = io::read_texture(&out).unwrap();
+    let tex = formats::read_texture(&out).unwrap();
     assert_eq!(tex.width as u64, v["res"].as_u64().unwrap());
     assert!(tex.validate().unwrap().is_empty());
     // An impossible size is refused with one line, and nothing is written.

@@ -2,9 +2,10 @@
 
 use super::{print_json, Ctx};
 use glam::DMat4;
-use gtex::render::{self, image as img, Camera, RenderOptions};
+use gtex::formats::image as img;
+use gtex::render::{self, Camera, RenderOptions};
 use gtex::texturize::{self, Size, TexturizeOptions};
-use gtex::{io, Error};
+use gtex::{formats, Error};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -94,7 +95,7 @@ pub struct ExportArgs {
     json: bool,
 }
 
-fn export_bench(_ctx: &Ctx, a: ExportArgs) -> anyhow::Result<()> {
+fn export_bench(_ctx: &Ctx, a: ExportArgs) -> gtex::Result<()> {
     let mut s = gtex::samples::random_splats(3, a.splats, 1.0);
     // Degree 3, as real captures have.
     let mut sh = gtex::Sh::zeros(3, s.len());
@@ -106,17 +107,19 @@ fn export_bench(_ctx: &Ctx, a: ExportArgs) -> anyhow::Result<()> {
     }
     s.sh = sh;
     let mut buf = Vec::new();
-    let opt = gtex::export::gltf::ExportOptions { sh_degree: Some(3), ..Default::default() };
+    let opt = gtex::formats::gltf::ExportOptions { sh: gtex::ShPolicy::Exactly(3), ..Default::default() };
     let t0 = Instant::now();
-    gtex::export::gltf::write_glb(&s, None, &opt, &mut buf)?;
+    gtex::formats::gltf::write_glb(&s, None, &opt, &mut buf).map_err(|e| Error::io("(memory)", e))?;
     let w = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
-    let back = gtex::export::gltf::read_glb(&buf).map_err(Error::Usage)?;
+    let back =
+        gtex::formats::gltf::splats::read(&gtex::formats::gltf::Document::from_glb(&buf).map_err(|e| Error::format("(memory GLB)", e))?)
+            .map_err(|e| Error::format("(memory GLB)", e))?;
     let r = t1.elapsed().as_secs_f64();
     let per = buf.len() as f64 / s.len() as f64;
     let mut qbuf = Vec::new();
-    let qopt = gtex::export::gltf::ExportOptions { quantize: true, ..opt.clone() };
-    gtex::export::gltf::write_glb(&s, None, &qopt, &mut qbuf)?;
+    let qopt = gtex::formats::gltf::ExportOptions { quantize: true, ..opt.clone() };
+    gtex::formats::gltf::write_glb(&s, None, &qopt, &mut qbuf).map_err(|e| Error::io("(memory)", e))?;
     let qper = qbuf.len() as f64 / s.len() as f64;
     if a.json {
         print_json(
@@ -150,45 +153,22 @@ pub struct UnwrapArgs {
     json: bool,
 }
 
-/// A UV sphere of about `tris` triangles (no UVs).
-fn sphere(tris: usize) -> gtex::mesh::Mesh {
-    let rings = ((tris as f64 / 2.0).sqrt().round() as usize).max(3);
-    let segs = rings;
-    let mut m = gtex::mesh::Mesh::default();
-    for r in 0..=rings {
-        let th = std::f64::consts::PI * r as f64 / rings as f64;
-        for k in 0..segs {
-            let ph = std::f64::consts::TAU * k as f64 / segs as f64;
-            m.positions.push(glam::DVec3::new(th.sin() * ph.cos(), th.cos(), th.sin() * ph.sin()));
-        }
-    }
-    for r in 0..rings {
-        for k in 0..segs {
-            let (a, b) = ((r * segs + k) as u32, (r * segs + (k + 1) % segs) as u32);
-            let (c, d) = (a + segs as u32, b + segs as u32);
-            m.triangles.push([a, c, b]);
-            m.triangles.push([b, c, d]);
-        }
-    }
-    let mut rep = gtex::mesh::CleanReport::default();
-    m.clean(&mut rep);
-    m
-}
-
-fn unwrap_bench(_ctx: &Ctx, a: UnwrapArgs) -> anyhow::Result<()> {
+fn unwrap_bench(_ctx: &Ctx, a: UnwrapArgs) -> gtex::Result<()> {
     let mut rows = Vec::new();
     for &n in &a.triangles {
-        let mut m = sphere(n);
+        let mut m = gtex::samples::sphere(n);
         let t = m.triangles.len();
-        let r = gtex::mesh::unwrap::unwrap(&mut m, Default::default(), Default::default()).map_err(Error::Usage)?;
+        let r = gtex::mesh::unwrap::unwrap(&mut m, Default::default(), Default::default())?;
         rows.push(json!({"triangles": t, "seconds": r.seconds, "charts": r.charts, "area_distortion": r.area_distortion, "phase_seconds": r.phase_seconds}));
     }
-    let tex = match io::read(&a.texture)? {
-        io::Asset::Texture(t) => t,
-        io::Asset::Splats(s, _) => texturize::texturize(&s, &TexturizeOptions::default()).map_err(|m| Error::invalid(&a.texture, m))?.0,
+    let tex = match formats::read(&a.texture)? {
+        formats::Asset::Texture(t) => t,
+        formats::Asset::Splats(s, _) => {
+            texturize::texturize(&s, &TexturizeOptions::default()).map_err(|m| Error::invalid(&a.texture, m))?.0
+        }
     };
-    let (m, _) = gtex::mesh::load::load(&a.mesh)?;
-    let (_, rep) = gtex::bake::bake(&m, &tex, &Default::default()).map_err(Error::Usage)?;
+    let (m, _) = gtex::mesh::load(&a.mesh)?;
+    let (_, rep) = gtex::bake::bake(&m, &tex, &Default::default())?;
     let rate = rep.gaussians as f64 / rep.seconds;
     if a.json {
         print_json(
@@ -238,7 +218,7 @@ pub struct TexturizeArgs {
     json: bool,
 }
 
-pub fn run(ctx: &Ctx, b: Bench) -> anyhow::Result<()> {
+pub fn run(ctx: &Ctx, b: Bench) -> gtex::Result<()> {
     match b {
         Bench::Render(a) => render_bench(ctx, a),
         Bench::Texturize(a) => texturize_bench(ctx, a),
@@ -268,7 +248,7 @@ fn random_scene(n: usize, width: u32, height: u32) -> (gtex::Splats, Camera) {
     (s, cam)
 }
 
-fn gpu_bench(_ctx: &Ctx, a: GpuArgs) -> anyhow::Result<()> {
+fn gpu_bench(_ctx: &Ctx, a: GpuArgs) -> gtex::Result<()> {
     let opt = RenderOptions::default();
     let mut gpu = render::gpu::Gpu::new()?;
     let mut rows = Vec::new();
@@ -327,7 +307,7 @@ fn gpu_bench(_ctx: &Ctx, a: GpuArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn render_bench(_ctx: &Ctx, a: RenderArgs) -> anyhow::Result<()> {
+fn render_bench(_ctx: &Ctx, a: RenderArgs) -> gtex::Result<()> {
     let opt = RenderOptions::default();
     let mut rows = Vec::new();
     let (s, cam) = random_scene(a.splats, a.width, a.height);
@@ -338,8 +318,8 @@ fn render_bench(_ctx: &Ctx, a: RenderArgs) -> anyhow::Result<()> {
         json!({"scene": format!("{} random splats", a.splats), "splats": a.splats, "ms": ms, "splats_per_s": a.splats as f64 / ms * 1e3}),
     );
     for p in &a.captures {
-        let (s, _) = io::read_splats(p)?;
-        let cam = super::render::camera_for(&s, "top", gtex::frame::Up::Auto, a.width, a.height).map_err(Error::Usage)?;
+        let (s, _) = formats::read_splats(p)?;
+        let cam = gtex::render::CameraSpec::Top.build(&s, gtex::frame::Up::Auto, a.width, a.height);
         let ms = best_ms(a.frames, || {
             render::render(&s, &cam, &opt);
         });
@@ -364,11 +344,11 @@ fn render_bench(_ctx: &Ctx, a: RenderArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn synth_bench(_ctx: &Ctx, a: SynthArgs) -> anyhow::Result<()> {
+fn synth_bench(_ctx: &Ctx, a: SynthArgs) -> gtex::Result<()> {
     use gtex::synth::{Method, SynthParams, Synthesizer};
-    let ex = match io::read(&a.input)? {
-        io::Asset::Texture(t) => t,
-        io::Asset::Splats(s, _) => {
+    let ex = match formats::read(&a.input)? {
+        formats::Asset::Texture(t) => t,
+        formats::Asset::Splats(s, _) => {
             let opt = TexturizeOptions { layers: Size::Fixed(a.layers), ..Default::default() };
             texturize::texturize(&s, &opt).map_err(|m| Error::invalid(&a.input, m))?.0
         }
@@ -378,7 +358,7 @@ fn synth_bench(_ctx: &Ctx, a: SynthArgs) -> anyhow::Result<()> {
     let mut rows: Vec<(Method, f64, f64)> = vec![(Method::Repeat, f64::INFINITY, 0.0), (Method::Full, f64::INFINITY, 0.0)];
     for _ in 0..2 {
         for row in rows.iter_mut() {
-            let syn = Synthesizer::new(&ex, SynthParams { method: row.0, ..Default::default() }, a.size).map_err(Error::Usage)?;
+            let syn = Synthesizer::new(&ex, SynthParams { method: row.0, ..Default::default() }, a.size)?;
             let t0 = Instant::now();
             let out = syn.synthesize();
             let s = t0.elapsed().as_secs_f64();
@@ -408,25 +388,7 @@ fn synth_bench(_ctx: &Ctx, a: SynthArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Places `tiles` (all `tile`×`tile` RGB frames) into a grid of `cols` columns.
-pub fn contact_sheet(tiles: &[Option<render::Frame>], cols: usize, tile: usize) -> render::Frame {
-    let rows = tiles.len().div_ceil(cols);
-    let gap = 4;
-    let (w, h) = (cols * (tile + gap) + gap, rows * (tile + gap) + gap);
-    let mut out = render::Frame { width: w, height: h, rgb: vec![[0.25; 3]; w * h], alpha: vec![1.0; w * h], depth: vec![0.0; w * h] };
-    for (k, t) in tiles.iter().enumerate() {
-        let Some(t) = t else { continue };
-        let (ox, oy) = (gap + (k % cols) * (tile + gap), gap + (k / cols) * (tile + gap));
-        for y in 0..tile.min(t.height) {
-            for x in 0..tile.min(t.width) {
-                out.rgb[(oy + y) * w + ox + x] = t.rgb[y * t.width + x];
-            }
-        }
-    }
-    out
-}
-
-fn texturize_bench(ctx: &Ctx, a: TexturizeArgs) -> anyhow::Result<()> {
+fn texturize_bench(ctx: &Ctx, a: TexturizeArgs) -> gtex::Result<()> {
     let captures = if a.captures.is_empty() {
         let d = Path::new("../shared/data/splats");
         vec![d.join("lawn_patch_A_15cm.ply"), d.join("lod4_tile_0.ply")]
@@ -437,7 +399,7 @@ fn texturize_bench(ctx: &Ctx, a: TexturizeArgs) -> anyhow::Result<()> {
     res.push(Size::Auto);
     let mut layers: Vec<Size> = a.layers.iter().map(|&n| Size::Fixed(n)).collect();
     layers.push(Size::Auto);
-    let tmp = tempfile::tempdir()?;
+    let tmp = tempfile::tempdir().map_err(|e| Error::io(std::env::temp_dir(), e))?;
     let mut rows = Vec::new();
     let mut tiles: Vec<Option<render::Frame>> = Vec::new();
     let cols = layers.len() + 1;
@@ -452,7 +414,7 @@ fn texturize_bench(ctx: &Ctx, a: TexturizeArgs) -> anyhow::Result<()> {
         );
     }
     for cap in &captures {
-        let (s, _) = io::read_splats(cap)?;
+        let (s, _) = formats::read_splats(cap)?;
         let short = cap.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
         for &r in &res {
             let mut reference_tile = None;
@@ -463,7 +425,7 @@ fn texturize_bench(ctx: &Ctx, a: TexturizeArgs) -> anyhow::Result<()> {
                 let (tex, rep, tf) = texturize::texturize(&s, &opt).map_err(|m| Error::invalid(cap, m))?;
                 let ms = t0.elapsed().as_secs_f64() * 1e3;
                 let path = tmp.path().join("t.gtex.exr");
-                io::write_texture(&path, &tex, Default::default())?;
+                formats::write_texture(&path, &tex, Default::default())?;
                 let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
                 let ev = texturize::evaluate(&s, &tf, &tex, a.eval_size);
                 let psnr: Vec<f64> = ev.iter().map(|e| e.1).collect();
@@ -500,7 +462,7 @@ fn texturize_bench(ctx: &Ctx, a: TexturizeArgs) -> anyhow::Result<()> {
     if let Some(dir) = a.sheet.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     }
-    let sheet = contact_sheet(&tiles, cols, a.eval_size as usize);
+    let sheet = gtex::core::image::contact_sheet(&tiles, cols, a.eval_size as usize);
     img::save(&sheet, &a.sheet, img::BitDepth::Eight, Default::default())?;
     if a.json {
         print_json(&json!({"rows": rows, "sheet": a.sheet.display().to_string()}));

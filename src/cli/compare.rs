@@ -1,5 +1,6 @@
 use super::{print_json, Ctx};
-use gtex::render::{compare, image as img};
+use gtex::formats::image as img;
+use gtex::render::compare;
 use gtex::Error;
 use serde_json::json;
 use std::path::PathBuf;
@@ -17,7 +18,7 @@ pub struct Args {
     json: bool,
 }
 
-pub fn run(_ctx: &Ctx, a: Args) -> anyhow::Result<()> {
+pub fn run(_ctx: &Ctx, a: Args) -> gtex::Result<()> {
     let (x, y) = (img::load(&a.a)?, img::load(&a.b)?);
     let (scores, map) = compare::compare(&x, &y).map_err(|m| Error::invalid(&a.b, m))?;
     if let Some(d) = &a.diff {

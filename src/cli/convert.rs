@@ -1,33 +1,35 @@
 use super::{print_json, Ctx};
-use gtex::io::{self, Asset};
-use gtex::texture::exr::Precision;
-use gtex::Error;
+use gtex::formats::gtex_exr::Precision;
+use gtex::formats::{self, gltf::Axes, Asset, SplatOutput, WriteOptions};
+use gtex::{Error, ShPolicy};
 use serde_json::json;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Input: .ply, .compressed.ply, .spz or .gtex.exr.
+    /// Input: .ply, .compressed.ply, .spz, .glb, .gltf or .gtex.exr.
     input: PathBuf,
-    /// Output, by extension: .ply (INRIA 3DGS PLY), .spz (SPZ v3, lossy 8-bit), .glb (KHR_gaussian_splatting, float), .gtex.exr (textures only).
+    /// Output, by extension: .ply (INRIA 3DGS PLY), .spz (SPZ, lossy 8-bit), .glb or .gltf (KHR_gaussian_splatting,
+    /// float), .gtex.exr (textures only).
     output: PathBuf,
-    /// SPZ version to write (2, 3 or 4).
-    #[arg(long, default_value_t = 3)]
-    spz_version: u32,
-    /// SH degree to write: 0..3 (higher bands dropped, for every splat output), or for GLB also auto (drop
-    /// bands holding < 1e-4 of the energy).
-    #[arg(long, default_value = "3")]
-    sh_degree: String,
-    /// Keep at most N splats: a deterministic, evenly spaced subset (splat ⌊k·n/N⌋ for k = 0..N), in file order.
+    /// SPZ version to write (2, 3 or 4; .spz only) [default: 3].
+    #[arg(long)]
+    spz_version: Option<u32>,
+    /// SH degree to write: 0..3 (higher bands dropped), keep (every band), or auto (drop bands holding < 1e-4 of the
+    /// energy); splat outputs only [default: 3].
+    #[arg(long)]
+    sh_degree: Option<ShPolicy>,
+    /// Keep at most N splats (N ≥ 1): a deterministic, evenly spaced subset (splat ⌊k·n/N⌋ for k = 0..N), in file
+    /// order; splat outputs only.
     #[arg(long)]
     max_splats: Option<usize>,
-    /// GLB: frame conversion (as-is, or rdf-to-gltf for right-down-forward captures → glTF's +Y up).
-    #[arg(long, value_enum, default_value_t = gtex::export::gltf::Axes::AsIs)]
-    axes: gtex::export::gltf::Axes,
-    /// GLB: rotation as normalized 16-bit integers and opacity as normalized 16-bit (lossy).
+    /// glTF outputs: frame conversion (as-is, or rdf-to-gltf for right-down-forward captures → glTF's +Y up).
+    #[arg(long)]
+    axes: Option<Axes>,
+    /// glTF outputs: rotation and opacity as normalized 16-bit integers (lossy).
     #[arg(long)]
     quantize: bool,
-    /// Write textures with half-float samples (lossy, ~half the size).
+    /// .gtex.exr outputs: half-float samples (lossy, ~half the size).
     #[arg(long)]
     half: bool,
     /// Print one JSON object on stdout.
@@ -35,64 +37,86 @@ pub struct Args {
     json: bool,
 }
 
-pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
-    let _p = ctx.progress(&format!("converting {}", a.input.display()));
-    let asset = io::read(&a.input)?;
+pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
     let out_name = a.output.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_lowercase();
+    let texture_out = out_name.ends_with(".exr");
+    // Options that do not apply to the output are refused, not ignored.
+    let refuse = |flags: &[(&str, bool)], kind: &str| -> gtex::Result<()> {
+        match flags.iter().find(|(_, given)| *given) {
+            Some((flag, _)) => Err(Error::Usage(format!("{flag} does not apply to {kind} outputs ({})", a.output.display()))),
+            None => Ok(()),
+        }
+    };
+    let kind = if texture_out {
+        refuse(
+            &[
+                ("--spz-version", a.spz_version.is_some()),
+                ("--sh-degree", a.sh_degree.is_some()),
+                ("--max-splats", a.max_splats.is_some()),
+                ("--axes", a.axes.is_some()),
+                ("--quantize", a.quantize),
+            ],
+            ".gtex.exr",
+        )?;
+        None
+    } else {
+        let kind = SplatOutput::from_path(&a.output)?;
+        let gltf = matches!(kind, SplatOutput::Glb | SplatOutput::Gltf);
+        refuse(&[("--half", a.half)], "splat")?;
+        if !gltf {
+            refuse(&[("--axes", a.axes.is_some()), ("--quantize", a.quantize)], "non-glTF")?;
+        }
+        if kind != SplatOutput::Spz {
+            refuse(&[("--spz-version", a.spz_version.is_some())], "non-SPZ")?;
+        }
+        if a.max_splats == Some(0) {
+            return Err(Error::Usage("--max-splats must be at least 1".into()));
+        }
+        Some(kind)
+    };
+    let _p = ctx.progress(&format!("converting {}", a.input.display()));
+    let asset = formats::read(&a.input)?;
     let format_in = match &asset {
         Asset::Splats(_, r) => serde_json::to_value(r.format).unwrap_or_default(),
         Asset::Texture(_) => json!("gtex_exr"),
     };
-    let count = if out_name.ends_with(".exr") {
-        let Asset::Texture(t) = &asset else {
-            return Err(Error::unsupported(&a.output, "only a texture can be written as .gtex.exr (texturize a capture instead)").into());
-        };
-        io::write_texture(&a.output, t, if a.half { Precision::F16 } else { Precision::F32 })?;
-        t.texel_count()
-    } else {
-        let splats = match asset {
-            Asset::Splats(s, r) => {
-                for w in &r.warnings {
-                    ctx.warn(&format!("{}: {w}", a.input.display()));
-                }
-                s
-            }
-            Asset::Texture(t) => t.to_splats(),
-        };
-        let splats = match a.max_splats {
-            Some(m) if m < splats.len() => {
-                let n = splats.len();
-                let idx: Vec<usize> = (0..m).map(|k| k * n / m).collect();
-                gtex::texturize::select(&splats, &idx)
-            }
-            _ => splats,
-        };
-        let sh_degree = match a.sh_degree.as_str() {
-            "auto" => None,
-            d => {
-                Some(d.parse::<u8>().ok().filter(|&d| d <= 3).ok_or_else(|| Error::Usage(format!("--sh-degree '{d}': use auto or 0..3")))?)
-            }
-        };
-        let is_glb = out_name.ends_with(".glb");
-        // The GLB exporter drops bands itself (and reports the energy it dropped); other outputs
-        // take an explicit degree here ("auto" applies to GLB only).
-        let mut splats = splats;
-        if let (Some(d), false) = (sh_degree, is_glb) {
-            splats.sh.truncate(d);
+    let count = match kind {
+        None => {
+            let Asset::Texture(t) = &asset else {
+                return Err(Error::unsupported(&a.output, "only a texture can be written as .gtex.exr (texturize a capture instead)"));
+            };
+            formats::write_texture(&a.output, t, if a.half { Precision::F16 } else { Precision::F32 })?;
+            t.texel_count()
         }
-        if out_name.ends_with(".spz") {
-            let bytes = io::spz::encode(&splats, a.spz_version).map_err(|m| Error::invalid(&a.output, m))?;
-            io::write_atomic(&a.output, |f| std::io::Write::write_all(f, &bytes).map_err(|e| Error::io(&a.output, e)))?;
-        } else if is_glb {
-            let opt = gtex::export::gltf::ExportOptions { axes: a.axes, sh_degree, texture: None, quantize: a.quantize };
-            let r = io::write_glb(&a.output, &splats, None, &opt)?;
-            if r.sh_degree < splats.sh.degree {
+        Some(_) => {
+            let splats = match asset {
+                Asset::Splats(s, r) => {
+                    for w in &r.warnings {
+                        ctx.warn(&format!("{}: {w}", a.input.display()));
+                    }
+                    s
+                }
+                Asset::Texture(t) => {
+                    super::warn_latent(ctx, &a.input, &t);
+                    t.to_splats()
+                }
+            };
+            let splats = match a.max_splats {
+                Some(m) => splats.subsample(m),
+                None => splats,
+            };
+            let opt = WriteOptions {
+                sh: a.sh_degree.unwrap_or(ShPolicy::Exactly(3)),
+                spz_version: a.spz_version.unwrap_or(3),
+                axes: a.axes.unwrap_or_default(),
+                quantize: a.quantize,
+            };
+            let r = formats::write_splats(&a.output, &splats, &opt)?;
+            if r.sh_degree < splats.sh.degree && r.dropped_sh_energy > 0.0 {
                 ctx.warn(&format!("SH degree {} → {} dropped {:.2e} of the SH energy", splats.sh.degree, r.sh_degree, r.dropped_sh_energy));
             }
-        } else {
-            io::write_splats(&a.output, &splats)?;
+            splats.len()
         }
-        splats.len()
     };
     if a.json {
         print_json(&json!({
@@ -103,7 +127,7 @@ pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
             "bytes": std::fs::metadata(&a.output).map(|m| m.len()).unwrap_or(0),
         }));
     } else if !ctx.quiet {
-        eprintln!("wrote {} ({count} {})", a.output.display(), if out_name.ends_with(".exr") { "texels" } else { "splats" });
+        eprintln!("wrote {} ({count} {})", a.output.display(), if texture_out { "texels" } else { "splats" });
     }
     Ok(())
 }

@@ -1,7 +1,7 @@
 use super::Ctx;
+use gtex::formats;
+use gtex::formats::image::{save, BitDepth};
 use gtex::frame::Up;
-use gtex::io;
-use gtex::render::image::{save, BitDepth};
 use gtex::texturize::{self, TexturizeOptions};
 use std::path::{Path, PathBuf};
 
@@ -21,11 +21,11 @@ const TEXTURE: &str = "grass_texture.gtex.exr";
 /// Writes the procedural samples (what `samples/` holds) into `dir`.
 pub fn write_samples(dir: &Path) -> gtex::Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| gtex::Error::io(dir, e))?;
-    io::write_splats(&dir.join(PATCH), &gtex::samples::grass_patch(1, 800, 0.1))?;
-    io::write_texture(&dir.join(TEXTURE), &gtex::samples::grass_texture(1, 64), Default::default())
+    formats::write_splats(&dir.join(PATCH), &gtex::samples::grass_patch(1, 800, 0.1), &Default::default())?;
+    formats::write_texture(&dir.join(TEXTURE), &gtex::samples::grass_texture(1, 64), Default::default())
 }
 
-pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
+pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
     if !a.samples.join(PATCH).exists() || !a.samples.join(TEXTURE).exists() {
         if !ctx.quiet {
             eprintln!("generating samples in {}", a.samples.display());
@@ -35,25 +35,25 @@ pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
     std::fs::create_dir_all(&a.out).map_err(|e| gtex::Error::io(&a.out, e))?;
     for name in [PATCH, TEXTURE] {
         let path = a.samples.join(name);
-        let asset = io::read(&path)?;
+        let asset = formats::read(&path)?;
         println!("── {name}");
         let v = super::info::describe(&path, &asset);
         println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
         let out = a.out.join(name.replace(".gtex.exr", "_patch.ply"));
         let splats = match asset {
-            io::Asset::Splats(s, _) => s,
-            io::Asset::Texture(t) => t.to_splats(),
+            formats::Asset::Splats(s, _) => s,
+            formats::Asset::Texture(t) => t.to_splats(),
         };
-        io::write_splats(&out, &splats)?;
+        formats::write_splats(&out, &splats, &Default::default())?;
         println!("wrote {} ({} splats)", out.display(), splats.len());
     }
     // Texturize the sample patch (it is z-up by construction), with its error measured, and
     // render the capture and the texture from the top.
-    let (patch, _) = io::read_splats(&a.samples.join(PATCH))?;
+    let (patch, _) = formats::read_splats(&a.samples.join(PATCH))?;
     let opt = TexturizeOptions { up: Up::Axis(glam::Vec3::Z), ..Default::default() };
-    let (tex, rep, tf) = texturize::texturize(&patch, &opt).map_err(gtex::Error::Usage)?;
+    let (tex, rep, tf) = texturize::texturize(&patch, &opt)?;
     let tex_path = a.out.join("grass_patch.gtex.exr");
-    io::write_texture(&tex_path, &tex, Default::default())?;
+    formats::write_texture(&tex_path, &tex, Default::default())?;
     println!("── texturize {PATCH}");
     println!(
         "wrote {} ({}×{}×{} texels, {} occupied, {} relocated, {} merged)",
@@ -77,9 +77,9 @@ pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
     // Synthesize and bake the texture onto a generated torus, export glTF, render previews.
     let ring = gtex::samples::torus(0.35, 96, 48);
     let opt = gtex::bake::BakeOptions { texel_size: Some(0.01), ..Default::default() };
-    let (splats, brep) = gtex::bake::bake(&ring, &tex, &opt).map_err(gtex::Error::Usage)?;
+    let (splats, brep) = gtex::bake::bake(&ring, &tex, &opt)?;
     let glb = a.out.join("grass_torus.glb");
-    io::write_glb(&glb, &splats, Some(&ring), &Default::default())?;
+    formats::write_glb(&glb, &splats, Some(&ring), &Default::default())?;
     println!("── bake onto a torus");
     println!(
         "wrote {} ({} Gaussians on {} triangles, {} texels × {} layers synthesized, {:.2} s)",
@@ -90,7 +90,7 @@ pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
         brep.layers,
         brep.seconds
     );
-    let (back, _) = io::read_splats(&glb)?;
+    let (back, _) = formats::read_splats(&glb)?;
     let fr = gtex::frame::fit(&back, Up::Axis(glam::Vec3::Y));
     let b = gtex::render::camera::local_bounds(&fr, &back.positions);
     for (name, az, el) in [("grass_torus_side.png", 30.0, 20.0), ("grass_torus_top.png", 0.0, 70.0)] {

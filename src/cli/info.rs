@@ -1,5 +1,5 @@
 use super::{print_json, Ctx};
-use gtex::io::{self, Asset};
+use gtex::formats::{self, Asset};
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -12,10 +12,10 @@ pub struct Args {
     json: bool,
 }
 
-pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
+pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
     let asset = {
         let _p = ctx.progress(&format!("reading {}", a.file.display()));
-        io::read(&a.file)?
+        formats::read(&a.file)?
     };
     let v = describe(&a.file, &asset);
     if let Asset::Splats(_, r) = &asset {
@@ -66,7 +66,7 @@ pub fn describe(path: &std::path::Path, asset: &Asset) -> serde_json::Value {
             let st = splats.stats();
             let (violations, error) = match t.validate() {
                 Ok(v) => (serde_json::to_value(v).unwrap_or_default(), None),
-                Err(e) => (serde_json::Value::Null, Some(e)),
+                Err(e) => (serde_json::Value::Null, Some(e.to_string())),
             };
             json!({
                 "file": path.display().to_string(),
@@ -79,7 +79,7 @@ pub fn describe(path: &std::path::Path, asset: &Asset) -> serde_json::Value {
                 "width": t.width,
                 "thickness": t.thickness,
                 "sh_degree": t.appearance.sh_degree(),
-                "appearance": match t.appearance { gtex::texture::Appearance::Sh(_) => "sh", _ => "latent" },
+                "appearance": match t.appearance { gtex::core::texture::Appearance::Sh(_) => "sh", _ => "latent" },
                 "bbox_min": st.bbox_min,
                 "bbox_max": st.bbox_max,
                 "opacity_min": st.opacity_min,
@@ -101,7 +101,7 @@ fn first_splat(s: &gtex::Splats) -> serde_json::Value {
     if s.is_empty() {
         return serde_json::Value::Null;
     }
-    let c = gtex::splats::covariance(s.rotations[0], s.scales[0]);
+    let c = gtex::core::splats::covariance(s.rotations[0], s.scales[0]);
     let dc = s.sh.of(0)[0];
     let byte = |v: f32| (v.clamp(0.0, 1.0) * 255.0).round();
     json!({
@@ -110,7 +110,7 @@ fn first_splat(s: &gtex::Splats) -> serde_json::Value {
         "rotation_xyzw": s.rotations[0].to_array(),
         "opacity": s.opacities[0],
         "covariance": [c.x_axis.x, c.y_axis.x, c.z_axis.x, c.y_axis.y, c.z_axis.y, c.z_axis.z],
-        "color_rgba8": [byte(gtex::convention::dc_to_color(dc[0])), byte(gtex::convention::dc_to_color(dc[1])), byte(gtex::convention::dc_to_color(dc[2])), byte(s.opacities[0] as f32)],
+        "color_rgba8": [byte(gtex::core::convention::dc_to_color(dc[0])), byte(gtex::core::convention::dc_to_color(dc[1])), byte(gtex::core::convention::dc_to_color(dc[2])), byte(s.opacities[0] as f32)],
     })
 }
 

@@ -1,23 +1,12 @@
 //! `gtex unwrap` and `gtex bake`.
 
-use super::{print_json, Ctx};
-use gtex::bake::{self, BakeOptions};
-use gtex::mesh::{self, load, unwrap};
+use super::{print_json, warn_latent, Ctx};
+use gtex::bake::BakeOptions;
+use gtex::mesh::{self, unwrap, UvMode, UvOptions};
 use gtex::synth::{Method, SynthParams};
-use gtex::texturize::{self, TexturizeOptions};
-use gtex::{io, Error};
+use gtex::{formats, pipeline, Error, ShPolicy};
 use serde_json::json;
 use std::path::PathBuf;
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum UvMode {
-    /// The mesh's own UVs if usable, else xatlas.
-    Auto,
-    /// The mesh's own UVs (an error if they are missing or unusable).
-    Keep,
-    /// A new atlas from xatlas.
-    Xatlas,
-}
 
 #[derive(clap::Args)]
 pub struct UnwrapArgs {
@@ -26,8 +15,9 @@ pub struct UnwrapArgs {
     /// Output mesh with UVs (.obj or .glb).
     #[arg(short, long)]
     output: PathBuf,
-    /// `keep` requires the mesh's own UVs to be a valid atlas (in [0, 1], not overlapping).
-    #[arg(long, value_enum, default_value_t = UvMode::Xatlas)]
+    /// xatlas (a new atlas), or keep (the mesh's own UVs, which must be a valid atlas: in [0, 1], not
+    /// overlapping), or auto (own UVs if usable, else xatlas).
+    #[arg(long, default_value = "xatlas", value_name = "auto|keep|xatlas")]
     uv: UvMode,
     #[command(flatten)]
     xatlas: XatlasArgs,
@@ -46,40 +36,28 @@ pub struct XatlasArgs {
     chart_triangles: usize,
 }
 
-fn prepare_uvs(m: &mut mesh::Mesh, mode: UvMode, x: &XatlasArgs, path: &std::path::Path) -> anyhow::Result<Option<unwrap::UnwrapReport>> {
-    let usable = mesh::uvs_usable(m);
-    let use_xatlas = match mode {
-        UvMode::Xatlas => true,
-        UvMode::Keep => {
-            mesh::uvs_valid_atlas(m).map_err(|e| Error::invalid(path, format!("{e}; use --uv xatlas")))?;
-            false
-        }
-        UvMode::Auto => usable.is_err(),
-    };
-    if !use_xatlas {
-        return Ok(None);
+impl XatlasArgs {
+    fn options(&self, mode: UvMode) -> UvOptions {
+        UvOptions { mode, pack_attempts: self.pack_attempts, chart_triangles: self.chart_triangles }
     }
-    let pack = unwrap::PackOptions { attempts: x.pack_attempts, ..Default::default() };
-    let mut charts = unwrap::ChartOptions::default();
-    if x.chart_triangles > 0 && m.triangles.len() > 2 * x.chart_triangles {
-        charts.max_chart_area = (m.area() * x.chart_triangles as f64 / m.triangles.len() as f64) as f32;
-    }
-    Ok(Some(unwrap::unwrap(m, charts, pack).map_err(|e| Error::invalid(path, e))?))
 }
 
-pub fn unwrap_cmd(ctx: &Ctx, a: UnwrapArgs) -> anyhow::Result<()> {
-    let (mut m, clean) = load::load(&a.mesh)?;
-    let rep = prepare_uvs(&mut m, a.uv, &a.xatlas, &a.mesh)?;
+/// `mesh::prepare_uvs` with errors naming the mesh (and, for `keep`, the way out).
+fn prepare_uvs(m: &mut mesh::Mesh, opt: &UvOptions, path: &std::path::Path) -> gtex::Result<Option<unwrap::UnwrapReport>> {
+    mesh::prepare_uvs(m, opt).map_err(|e| match (opt.mode, e) {
+        (UvMode::Keep, e) => Error::invalid(path, format!("{e}; use --uv xatlas")),
+        (_, e) => Error::mesh(path, e),
+    })
+}
+
+pub fn unwrap_cmd(ctx: &Ctx, a: UnwrapArgs) -> gtex::Result<()> {
     let name = a.output.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_lowercase();
-    let glb = name.ends_with(".glb");
-    if !glb && !name.ends_with(".obj") {
-        return Err(Error::unsupported(&a.output, "unwrapped meshes are written as .obj or .glb").into());
+    if !name.ends_with(".glb") && !name.ends_with(".obj") {
+        return Err(Error::unsupported(&a.output, "unwrapped meshes are written as .obj or .glb"));
     }
-    io::write_atomic(&a.output, |f| {
-        let mut w = std::io::BufWriter::new(f);
-        let r = if glb { gtex::export::gltf::write_mesh_glb(&m, &mut w) } else { mesh::write_obj(&m, &mut w) };
-        r.and_then(|_| std::io::Write::flush(&mut w)).map_err(|e| Error::io(&a.output, e))
-    })?;
+    let (mut m, clean) = mesh::load(&a.mesh)?;
+    let rep = prepare_uvs(&mut m, &a.xatlas.options(a.uv), &a.mesh)?;
+    formats::write_mesh(&a.output, &m)?;
     let distortion = unwrap::area_distortion(&m);
     let v = json!({"output": a.output.display().to_string(), "clean": clean, "unwrap": rep, "area_distortion": distortion,
         "triangles": m.triangles.len(), "charts": rep.as_ref().map(|r| r.charts), "seconds": rep.as_ref().map(|r| r.seconds)});
@@ -113,68 +91,67 @@ pub struct BakeArgs {
     /// The mesh: .obj, .ply, .glb or .gltf.
     #[arg(long)]
     mesh: PathBuf,
-    /// World-space Gaussians: .ply, or .glb (KHR_gaussian_splatting, with the base mesh).
+    /// World-space Gaussians: .ply, .spz, .gltf, or .glb (KHR_gaussian_splatting, with the base mesh and the
+    /// unbaked texture).
     #[arg(short, long)]
     output: PathBuf,
     /// World size of one texel (default √(surface area) / 256).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     texel_size: Option<f64>,
-    #[arg(long, value_enum, default_value_t = Method::Full)]
+    /// Synthesis method: repeat, random, variance, autocov or full (the paper's).
+    #[arg(long, default_value_t = Method::Full)]
     method: Method,
     #[arg(long, default_value_t = 1)]
     seed: u32,
-    #[arg(long, value_enum, default_value_t = UvMode::Auto)]
+    /// auto (own UVs if usable, else xatlas), keep (own UVs, which must be a valid atlas) or xatlas.
+    #[arg(long, default_value = "auto", value_name = "auto|keep|xatlas")]
     uv: UvMode,
     /// Drop Gaussians below this opacity.
-    #[arg(long, default_value_t = 1.0 / 255.0)]
+    #[arg(long, default_value_t = 1.0 / 255.0, allow_negative_numbers = true)]
     min_opacity: f32,
+    /// SH degree to write: auto (drop bands holding < 1e-4 of the energy), keep, or 0..3.
+    #[arg(long, default_value = "auto")]
+    sh_degree: ShPolicy,
     #[command(flatten)]
     xatlas: XatlasArgs,
     #[arg(long)]
     json: bool,
 }
 
-pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> anyhow::Result<()> {
+pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
+    if let Some(t) = a.texel_size {
+        if !(t > 0.0 && t.is_finite()) {
+            return Err(Error::Usage(format!("--texel-size {t}: give a positive world length")));
+        }
+    }
+    formats::SplatOutput::from_path(&a.output)?;
     ctx.stage(0.0, "reading texture");
-    let tex = match io::read(&a.texture)? {
-        io::Asset::Texture(t) => t,
-        io::Asset::Splats(s, _) => {
+    let tex = match formats::read(&a.texture)? {
+        formats::Asset::Texture(t) => t,
+        formats::Asset::Splats(s, _) => {
             ctx.stage(0.05, "texturizing");
-            texturize::texturize(&s, &TexturizeOptions::default()).map_err(|m| Error::invalid(&a.texture, m))?.0
+            pipeline::texturize_capture(&s, &a.texture, &Default::default())?
         }
     };
+    warn_latent(ctx, &a.texture, &tex);
     ctx.stage(0.2, "loading mesh");
-    let (mut m, _clean) = load::load(&a.mesh)?;
+    let (mut m, _clean) = mesh::load(&a.mesh)?;
     ctx.stage(0.25, "unwrapping");
-    let unwrap_rep = prepare_uvs(&mut m, a.uv, &a.xatlas, &a.mesh)?;
+    let unwrap_rep = prepare_uvs(&mut m, &a.xatlas.options(a.uv), &a.mesh)?;
     ctx.stage(0.35, "baking");
     let opt = BakeOptions {
         texel_size: a.texel_size,
         synth: SynthParams { method: a.method, seed: a.seed, ..Default::default() },
         min_opacity: a.min_opacity,
     };
-    let (splats, rep) = {
+    let out = {
         let _p = ctx.progress("baking");
-        bake::bake(&m, &tex, &opt).map_err(|e| Error::invalid(&a.mesh, e))?
+        pipeline::bake(&m, &a.mesh, &tex, &opt)?
     };
     ctx.stage(0.9, "writing");
-    let name = a.output.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_lowercase();
-    if name.ends_with(".glb") {
-        // The bake is in the mesh's own frame: written as is, with the base mesh beside the splats.
-        // The unbaked texture travels along (GTEX_gaussian_texture), so an engine can synthesize at
-        // run time; the base mesh's TEXCOORD_0 is the atlas the bake used.
-        let ext = gtex::export::gltf::TextureExtension {
-            texture: &tex,
-            synthesis: opt.synth.clone(),
-            resolution: rep.resolution,
-            texel_size: rep.texel_size,
-        };
-        let eo = gtex::export::gltf::ExportOptions { texture: Some(ext), ..Default::default() };
-        io::write_glb(&a.output, &splats, Some(&m), &eo)?;
-    } else {
-        io::write_splats(&a.output, &splats)?;
-    }
-    let mut v = serde_json::to_value(&rep)?;
+    pipeline::write_bake(&a.output, &out, a.sh_degree)?;
+    let rep = out.report;
+    let mut v = serde_json::to_value(&rep).unwrap_or_default();
     if let Some(o) = v.as_object_mut() {
         o.insert("output".into(), json!(a.output.display().to_string()));
         o.insert("unwrap".into(), json!(unwrap_rep));

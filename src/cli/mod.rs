@@ -10,6 +10,17 @@ mod render;
 mod synth;
 mod texturize;
 
+/// SIGINT/SIGTERM: remove the temporary output files of this process before exiting (the
+/// atomic writer registers them), so an interrupted run leaves nothing behind.
+mod gtex_cli_signals {
+    pub fn install() {
+        let _ = ctrlc::set_handler(|| {
+            gtex::formats::remove_pending_temporaries();
+            std::process::exit(130);
+        });
+    }
+}
+
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 use std::time::Duration;
@@ -163,11 +174,43 @@ impl Drop for Progress {
 
 /// Prints `value` as one JSON object on stdout.
 pub fn print_json(value: &serde_json::Value) {
-    println!("{}", serde_json::to_string(value).unwrap_or_else(|_| "{}".into()));
+    print_line(&serde_json::to_string(value).unwrap_or_else(|_| "{}".into()));
 }
 
+/// Prints one line on stdout. A closed pipe (`gtex info x | head -1`) ends the process quietly
+/// with success, as ripgrep does: the reader has all it wanted.
+pub fn print_line(line: &str) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    if let Err(e) = writeln!(out, "{line}").and_then(|_| out.flush()) {
+        if e.kind() == std::io::ErrorKind::BrokenPipe {
+            std::process::exit(0);
+        }
+        eprintln!("gtex: error: stdout: {e}");
+        std::process::exit(1);
+    }
+}
+
+/// Warns that a texture with latent (neural) appearance is shown as grey splats: its decoder is
+/// not evaluated yet.
+pub fn warn_latent(ctx: &Ctx, path: &std::path::Path, t: &gtex::GaussianTexture) {
+    if matches!(t.appearance, gtex::core::texture::Appearance::Latent(_)) {
+        ctx.warn(&format!("{}: latent appearance is not decoded yet; the splats are grey (SH DC 0)", path.display()));
+    }
+}
+
+/// Exit codes: 0 success, 1 any failure (a bad argument, a bad file, a failed stage), as the README
+/// says; clap's own usage errors are mapped to 1 too, `--help` and `--version` are 0.
 pub fn run() -> ExitCode {
-    let cli = Cli::parse();
+    gtex_cli_signals::install();
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let code = if e.use_stderr() { 1 } else { 0 };
+            let _ = e.print();
+            return ExitCode::from(code);
+        }
+    };
     let ctx = Ctx { quiet: cli.quiet, progress_lines: cli.progress_lines };
     let result = match cli.command {
         Command::Info(a) => info::run(&ctx, a),
@@ -191,7 +234,7 @@ pub fn run() -> ExitCode {
         }
         Err(e) => {
             // One line: the library's errors already name the file and the cause.
-            let msg = format!("{e:#}").replace('\n', " ");
+            let msg = e.to_string().replace('\n', " ");
             if ctx.progress_lines {
                 eprintln!("gtex-error {msg}");
             } else {

@@ -1,9 +1,9 @@
 use super::{print_json, Ctx};
-use anyhow::Context;
-use gtex::frame::{self, Up};
-use gtex::render::gpu::{self, GpuMode};
-use gtex::render::{camera, image as img, Camera, RenderOptions};
-use gtex::{io, Error};
+use gtex::formats::image as img;
+use gtex::frame::Up;
+use gtex::pipeline;
+use gtex::render::{self, CameraSpec, GpuMode, RenderOptions};
+use gtex::Error;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 
@@ -22,7 +22,7 @@ pub struct Args {
     /// `top` (straight down the patch normal, framing the bounding box) or
     /// `orbit:AZIMUTH,ELEVATION[,DISTANCE]` (degrees, around the bounding-box centre).
     #[arg(long, default_value = "top")]
-    camera: String,
+    camera: CameraSpec,
     /// Explicit camera: {"width","height","fx","fy","cx","cy","world_to_camera":[16, row-major, OpenCV]}.
     #[arg(long, conflicts_with = "camera")]
     camera_json: Option<PathBuf>,
@@ -52,7 +52,7 @@ pub struct Args {
     depth: bool,
     /// Render on the GPU (wgpu: Vulkan, Metal or DX12). `--gpu` alone requires an adapter and
     /// fails without one; `--gpu auto` falls back to the CPU reference renderer.
-    #[arg(long, value_enum, num_args = 0..=1, default_missing_value = "on", default_value = "off")]
+    #[arg(long, num_args = 0..=1, default_missing_value = "on", default_value = "off", value_name = "on|auto|off")]
     gpu: GpuMode,
     #[arg(long)]
     json: bool,
@@ -74,70 +74,45 @@ pub fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
     }
 }
 
-/// Builds the camera named by `spec` for `splats`.
-pub fn camera_for(splats: &gtex::Splats, spec: &str, up: Up, width: u32, height: u32) -> Result<Camera, String> {
-    let fr = frame::fit(splats, up);
-    let b = camera::local_bounds(&fr, &splats.positions);
-    if spec == "top" {
-        return Ok(camera::top(&fr, &b, width, height));
+/// Reads what `render` and `view` show (read warnings printed once).
+fn read_scene(ctx: &Ctx, input: &Path, up: Up) -> gtex::Result<pipeline::Scene> {
+    let scene = pipeline::read_scene(input, up)?;
+    for w in &scene.report.warnings {
+        ctx.warn(&format!("{}: {w}", input.display()));
     }
-    if let Some(rest) = spec.strip_prefix("orbit:") {
-        let v: Vec<f64> =
-            rest.split(',').map(|t| t.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|_| format!("bad orbit camera '{spec}'"))?;
-        return match v.as_slice() {
-            [az, el] => Ok(camera::orbit(&fr, &b, *az, *el, None, width, height)),
-            [az, el, d] if *d > 0.0 => Ok(camera::orbit(&fr, &b, *az, *el, Some(*d), width, height)),
-            _ => Err(format!("bad orbit camera '{spec}': use orbit:AZIMUTH,ELEVATION[,DISTANCE]")),
-        };
-    }
-    Err(format!("unknown camera '{spec}': use top or orbit:AZIMUTH,ELEVATION[,DISTANCE]"))
+    Ok(scene)
 }
 
-pub fn read_camera_json(path: &Path) -> anyhow::Result<Camera> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    let cam: Camera = serde_json::from_str(&text).map_err(|e| Error::format(path, format!("camera JSON: {e}")))?;
-    cam.validate().map_err(|m| Error::invalid(path, m))?;
-    Ok(cam)
-}
-
-/// Reads what `render` and `view` show: a capture's splats (its read warnings printed), or a
-/// texture's flat patch, which is +z up unless `up` says otherwise.
-fn read_scene(ctx: &Ctx, input: &Path, up: Up) -> anyhow::Result<(gtex::Splats, Up)> {
-    Ok(match io::read(input)? {
-        io::Asset::Splats(s, r) => {
-            for w in &r.warnings {
-                ctx.warn(&format!("{}: {w}", input.display()));
-            }
-            (s, up)
-        }
-        io::Asset::Texture(t) => (t.to_splats(), if up == Up::Auto { Up::Axis(glam::Vec3::Z) } else { up }),
-    })
-}
-
-pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
+pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
     if a.output.is_none() && !a.print_camera {
-        anyhow::bail!("nothing to do: give -o OUT.png (or .exr), or --print-camera");
+        return Err(Error::Usage("nothing to do: give -o OUT.png (or .exr), or --print-camera".into()));
     }
-    let (splats, up) = read_scene(ctx, &a.input, a.up)?;
+    let scene = read_scene(ctx, &a.input, a.up)?;
+    let (splats, up) = (&scene.splats, scene.up);
     let height = a.height.unwrap_or(a.width);
     let cam = match &a.camera_json {
-        Some(p) => read_camera_json(p)?,
-        None => camera_for(&splats, &a.camera, up, a.width, height).map_err(Error::Usage)?,
+        Some(p) => pipeline::read_camera_json(p)?,
+        None => a.camera.build(splats, up, a.width, height),
     };
-    cam.validate().map_err(Error::Usage)?;
+    cam.validate()?;
     if a.print_camera {
-        println!("{}", serde_json::to_string_pretty(&cam)?);
+        super::print_line(&serde_json::to_string_pretty(&cam).unwrap_or_default());
     }
     let Some(out) = &a.output else { return Ok(()) };
     let opt = RenderOptions { dilation: a.dilation, background: a.background, near: a.near };
     let t0 = std::time::Instant::now();
     let (frame, renderer) = {
         let _p = ctx.progress(&format!("rendering {} splats", splats.len()));
-        gpu::render_with(a.gpu, &splats, &cam, &opt)?
+        render::render_with(a.gpu, splats, &cam, &opt).map_err(|e| match e {
+            Error::Gpu(gtex::error::GpuError::NoAdapter(_)) => {
+                Error::Usage(format!("{e}, or use --gpu auto to fall back to the CPU renderer"))
+            }
+            e => e,
+        })?
     };
     let ms = t0.elapsed().as_secs_f64() * 1e3;
     let bits = if a.bits == 16 { img::BitDepth::Sixteen } else { img::BitDepth::Eight };
-    img::save(&frame, out, bits, img::Extras { alpha: a.alpha, depth: a.depth }).with_context(|| "writing the image")?;
+    img::save(&frame, out, bits, img::Extras { alpha: a.alpha, depth: a.depth })?;
     if a.json {
         print_json(&json!({
             "input": a.input.display().to_string(),
@@ -170,9 +145,15 @@ pub struct ViewArgs {
     background: [f32; 3],
 }
 
-pub fn view(ctx: &Ctx, a: ViewArgs) -> anyhow::Result<()> {
-    let (splats, up) = read_scene(ctx, &a.input, a.up)?;
+pub fn view(ctx: &Ctx, a: ViewArgs) -> gtex::Result<()> {
+    let scene = read_scene(ctx, &a.input, a.up)?;
     let title = a.input.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let opt = RenderOptions { dilation: a.dilation, background: a.background, near: 0.01 };
-    gpu::view::run(&splats, up, &format!("gtex view {title}"), opt)
+    #[cfg(feature = "view")]
+    return Ok(gtex::render::gpu::view::run(&scene.splats, scene.up, &format!("gtex view {title}"), opt)?);
+    #[cfg(not(feature = "view"))]
+    {
+        let _ = (scene, title, opt);
+        Err(Error::Usage("this gtex was built without the viewer (feature `view`)".into()))
+    }
 }

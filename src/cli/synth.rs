@@ -1,10 +1,11 @@
 //! `gtex synth`, `gtex metrics`, `gtex ablation`.
 
 use super::{print_json, Ctx};
-use gtex::render::{self, image as img, RenderOptions};
+use gtex::formats::image as img;
+use gtex::render::{self, RenderOptions};
 use gtex::synth::{metrics, Method, SynthParams, Synthesizer};
 use gtex::texturize::{self, Size, TexturizeOptions};
-use gtex::{io, Error, GaussianTexture};
+use gtex::{formats, Error, GaussianTexture};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -25,8 +26,8 @@ fn parse_size(s: &str) -> Result<usize, String> {
 
 #[derive(clap::Args, Clone)]
 pub struct Knobs {
-    /// Synthesis method.
-    #[arg(long, value_enum, default_value_t = Method::Full)]
+    /// Synthesis method: repeat, random, variance, autocov or full (the paper's).
+    #[arg(long, default_value_t = Method::Full)]
     method: Method,
     #[arg(long, default_value_t = 1)]
     seed: u32,
@@ -75,8 +76,8 @@ pub struct SynthArgs {
     json: bool,
 }
 
-pub fn synth(ctx: &Ctx, a: SynthArgs) -> anyhow::Result<()> {
-    let ex = io::read_texture(&a.texture)?;
+pub fn synth(ctx: &Ctx, a: SynthArgs) -> gtex::Result<()> {
+    let ex = formats::read_texture(&a.texture)?;
     let syn = Synthesizer::new(&ex, a.knobs.params(), a.size).map_err(|m| Error::invalid(&a.texture, m))?;
     let t0 = Instant::now();
     let out = {
@@ -85,8 +86,8 @@ pub fn synth(ctx: &Ctx, a: SynthArgs) -> anyhow::Result<()> {
     };
     let ms = t0.elapsed().as_secs_f64() * 1e3;
     let v = out.validate().map_err(|m| Error::invalid(&a.output, m))?;
-    io::write_texture(&a.output, &out, Default::default())?;
-    let m = if a.metrics { Some(metrics::measure(&ex, &out).map_err(Error::Usage)?) } else { None };
+    formats::write_texture(&a.output, &out, Default::default())?;
+    let m = if a.metrics { Some(metrics::measure(&ex, &out)?) } else { None };
     let report = json!({
         "output": a.output.display().to_string(), "size": a.size, "layers": out.layers, "method": a.knobs.method,
         "seed": a.knobs.seed, "patch_size": syn.patch_size(), "ms": ms,
@@ -116,14 +117,14 @@ pub struct MetricsArgs {
     json: bool,
 }
 
-pub fn metrics_cmd(_ctx: &Ctx, a: MetricsArgs) -> anyhow::Result<()> {
-    let (ex, out) = (io::read_texture(&a.exemplar)?, io::read_texture(&a.synth)?);
+pub fn metrics_cmd(_ctx: &Ctx, a: MetricsArgs) -> gtex::Result<()> {
+    let (ex, out) = (formats::read_texture(&a.exemplar)?, formats::read_texture(&a.synth)?);
     let m = metrics::measure(&ex, &out).map_err(|e| Error::invalid(&a.synth, e))?;
     // Image scores only make sense where the two textures are aligned texel for texel.
     let images = if (ex.width, ex.height, ex.layers) == (out.width, out.height, out.layers) {
         let (x, y) = (top_view(&ex, a.render_size), top_view(&out, a.render_size));
-        let to = |f: &render::Frame| img::RgbImage { width: f.width, height: f.height, data: f.rgb.clone() };
-        Some(render::compare::compare(&to(&x), &to(&y)).map_err(Error::Usage)?.0)
+        let to = |f: &render::Frame| gtex::core::image::RgbImage { width: f.width, height: f.height, data: f.rgb.clone() };
+        Some(render::compare::compare(&to(&x), &to(&y))?.0)
     } else {
         None
     };
@@ -167,17 +168,17 @@ fn top_view(t: &GaussianTexture, size: u32) -> render::Frame {
     render::render(&t.to_splats(), &cams[0].1, &RenderOptions::default())
 }
 
-pub fn ablation(ctx: &Ctx, a: AblationArgs) -> anyhow::Result<()> {
+pub fn ablation(ctx: &Ctx, a: AblationArgs) -> gtex::Result<()> {
     std::fs::create_dir_all(&a.output).map_err(|e| Error::io(&a.output, e))?;
-    let (multi, capture) = match io::read(&a.input)? {
-        io::Asset::Texture(t) => (
+    let (multi, capture) = match formats::read(&a.input)? {
+        formats::Asset::Texture(t) => (
             t,
             match &a.capture {
-                Some(c) => Some(io::read_splats(c)?.0),
+                Some(c) => Some(formats::read_splats(c)?.0),
                 None => None,
             },
         ),
-        io::Asset::Splats(s, _) => {
+        formats::Asset::Splats(s, _) => {
             let (t, _, _) = texturize::texturize(&s, &TexturizeOptions::default()).map_err(|m| Error::invalid(&a.input, m))?;
             (t, Some(s))
         }
@@ -206,15 +207,15 @@ pub fn ablation(ctx: &Ctx, a: AblationArgs) -> anyhow::Result<()> {
         let t0 = Instant::now();
         let out = syn.synthesize();
         let ms = t0.elapsed().as_secs_f64() * 1e3;
-        let m = metrics::measure(ex, &out).map_err(Error::Usage)?;
+        let m = metrics::measure(ex, &out)?;
         let exdesc = format!("{}×{}×{}", ex.layers, ex.height, ex.width);
         table += &format!("| {name} | {exdesc} | {:.4} | {:.4} | {:.4} | {ms:.0} |\n", m.autocov_distance, m.wasserstein, m.repetition);
         rows.push(json!({"run": name, "exemplar": exdesc, "autocov_distance": m.autocov_distance, "wasserstein": m.wasserstein, "repetition": m.repetition, "ms": ms}));
         let file = a.output.join(format!("{}.gtex.exr", name.replace([',', ' '], "_").replace("__", "_")));
-        io::write_texture(&file, &out, Default::default())?;
+        formats::write_texture(&file, &out, Default::default())?;
         tiles.push(Some(top_view(&out, a.render_size)));
     }
-    let sheet = super::bench::contact_sheet(&tiles, tiles.len(), a.render_size as usize);
+    let sheet = gtex::core::image::contact_sheet(&tiles, tiles.len(), a.render_size as usize);
     img::save(&sheet, &a.output.join("ablation.png"), img::BitDepth::Eight, Default::default())?;
     let names: Vec<String> = std::iter::once("exemplar".to_string()).chain(runs.iter().map(|r| r.0.clone())).collect();
     let md = format!(
@@ -229,7 +230,7 @@ Contact sheet `ablation.png`, top views left to right: {}.\n",
         names.join(", ")
     );
     write_text(&a.output.join("ablation.md"), &md)?;
-    write_text(&a.output.join("ablation.json"), &serde_json::to_string_pretty(&json!({"size": size, "rows": rows}))?)?;
+    write_text(&a.output.join("ablation.json"), &serde_json::to_string_pretty(&json!({"size": size, "rows": rows})).unwrap_or_default())?;
     if !ctx.quiet {
         println!("{md}");
     }
@@ -237,5 +238,5 @@ Contact sheet `ablation.png`, top views left to right: {}.\n",
 }
 
 fn write_text(path: &Path, text: &str) -> gtex::Result<()> {
-    io::write_atomic(path, |f| std::io::Write::write_all(f, text.as_bytes()).map_err(|e| Error::io(path, e)))
+    formats::write_atomic(path, |f| std::io::Write::write_all(f, text.as_bytes()).map_err(|e| Error::io(path, e)))
 }

@@ -1,7 +1,7 @@
 use super::{print_json, Ctx};
 use gtex::frame::Up;
 use gtex::texturize::{self, Size, TexturizeOptions, Thickness};
-use gtex::{io, Error};
+use gtex::{formats, Error};
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -41,8 +41,8 @@ pub struct Args {
     json: bool,
 }
 
-pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
-    let (capture, r) = io::read_splats(&a.capture)?;
+pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
+    let (capture, r) = formats::read_splats(&a.capture)?;
     for w in &r.warnings {
         ctx.warn(&format!("{}: {w}", a.capture.display()));
     }
@@ -54,8 +54,8 @@ pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
     };
     let ms = t0.elapsed().as_secs_f64() * 1e3;
     tex.source = format!("gtex texturize {} --res {} --layers {}", a.capture.display(), rep.res, rep.layers);
-    let precision = if a.half { gtex::texture::exr::Precision::F16 } else { Default::default() };
-    io::write_texture(&a.output, &tex, precision)?;
+    let precision = if a.half { gtex::formats::gtex_exr::Precision::F16 } else { Default::default() };
+    formats::write_texture(&a.output, &tex, precision)?;
     let mut psnr = serde_json::Map::new();
     let mut min = f64::INFINITY;
     if !a.no_eval {
@@ -63,7 +63,7 @@ pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
         for (name, p, reference, ours) in texturize::evaluate(&capture, &tf, &tex, a.eval_size) {
             if let Some(dir) = &a.renders {
                 std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-                use gtex::render::image::{save, BitDepth};
+                use gtex::formats::image::{save, BitDepth};
                 save(&reference, &dir.join(format!("{name}_capture.png")), BitDepth::Eight, Default::default())?;
                 save(&ours, &dir.join(format!("{name}_texture.png")), BitDepth::Eight, Default::default())?;
             }
@@ -72,7 +72,7 @@ pub fn run(ctx: &Ctx, a: Args) -> anyhow::Result<()> {
         }
     }
     let bytes = std::fs::metadata(&a.output).map(|m| m.len()).unwrap_or(0);
-    let mut v = serde_json::to_value(&rep)?;
+    let mut v = serde_json::to_value(&rep).unwrap_or_default();
     if let Some(o) = v.as_object_mut() {
         o.insert("output".into(), json!(a.output.display().to_string()));
         o.insert("bytes".into(), json!(bytes));

@@ -14,6 +14,7 @@
 //! number of packing attempts (`--pack-attempts`, default 32 instead of xatlas's 4096).
 
 use super::Mesh;
+use crate::error::MeshError;
 use glam::DVec2;
 use std::os::raw::{c_int, c_void};
 
@@ -183,13 +184,13 @@ impl Drop for Atlas {
 }
 
 /// Computes a new UV atlas for `mesh` (replacing its UVs), UVs normalised to [0, 1].
-pub fn unwrap(mesh: &mut Mesh, charts: ChartOptions, pack: PackOptions) -> Result<UnwrapReport, String> {
-    mesh.check_finite()?;
+pub fn unwrap(mesh: &mut Mesh, charts: ChartOptions, pack: PackOptions) -> Result<UnwrapReport, MeshError> {
+    mesh.check_finite().map_err(|e| MeshError::Xatlas(e.to_string()))?;
     if mesh.triangles.is_empty() {
-        return Err("the mesh has no triangles".into());
+        return Err(MeshError::NoTriangles);
     }
     if mesh.positions.len() > u32::MAX as usize / 4 {
-        return Err("the mesh is too large for xatlas".into());
+        return Err(MeshError::TooLarge);
     }
     let t0 = std::time::Instant::now();
     // xatlas's chart growing and LSCM parameterization are superlinear in the chart size, and
@@ -225,11 +226,11 @@ pub fn unwrap(mesh: &mut Mesh, charts: ChartOptions, pack: PackOptions) -> Resul
         xatlas_set_print(None, false);
         let atlas = Atlas(xatlas_create());
         if atlas.0.is_null() {
-            return Err("xatlas could not allocate an atlas".into());
+            return Err(MeshError::Xatlas("xatlas could not allocate an atlas".into()));
         }
         let err = xatlas_add_mesh(atlas.0, &decl);
         if err != 0 {
-            return Err(format!("xatlas refused the mesh (error {err})"));
+            return Err(MeshError::Xatlas(format!("xatlas refused the mesh (error {err})")));
         }
         let tc = std::time::Instant::now();
         xatlas_compute_charts(atlas.0, charts, None, std::ptr::null_mut());
@@ -240,11 +241,11 @@ pub fn unwrap(mesh: &mut Mesh, charts: ChartOptions, pack: PackOptions) -> Resul
         let phases = [(tp - tc).as_secs_f64(), (tk - tp).as_secs_f64(), tk.elapsed().as_secs_f64()];
         let a = &*atlas.0;
         if a.mesh_count != 1 || a.meshes.is_null() || a.width == 0 || a.height == 0 {
-            return Err("xatlas produced no atlas".into());
+            return Err(MeshError::Xatlas("xatlas produced no atlas".into()));
         }
         let m = &*a.meshes;
         if m.index_count as usize != indices.len() {
-            return Err(format!("xatlas returned {} indices for {}", m.index_count, indices.len()));
+            return Err(MeshError::Xatlas(format!("xatlas returned {} indices for {}", m.index_count, indices.len())));
         }
         let verts = std::slice::from_raw_parts(m.vertex_array, m.vertex_count as usize);
         let idx = std::slice::from_raw_parts(m.index_array, m.index_count as usize);

@@ -11,6 +11,7 @@
 //! glTF and Blender cameras look down their local −Z with +Y up (OpenGL convention): the
 //! conversion is the fixed flip diag(1, −1, −1) between the two camera frames.
 
+use crate::error::RenderError;
 use crate::frame::PatchFrame;
 use glam::{DMat3, DMat4, DVec3, DVec4};
 use serde::{Deserialize, Serialize};
@@ -74,7 +75,12 @@ pub struct BlenderCamera {
 impl Camera {
     /// Checks that the camera can be used: positive size and focal lengths, finite invertible
     /// pose.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), RenderError> {
+        Self::validate_inner(self).map_err(RenderError::Camera)
+    }
+
+    // (the checks themselves, with plain messages)
+    fn validate_inner(&self) -> Result<(), String> {
         if self.width == 0 || self.height == 0 || self.width > 1 << 15 || self.height > 1 << 15 {
             return Err(format!("camera size {}×{} is not in 1..=32768", self.width, self.height));
         }
@@ -114,7 +120,12 @@ impl Camera {
 
     /// The glTF form. glTF cannot express an off-centre principal point or fx ≠ fy; those are
     /// reported as an error.
-    pub fn to_gltf(&self) -> Result<GltfCamera, String> {
+    pub fn to_gltf(&self) -> Result<GltfCamera, RenderError> {
+        Self::to_gltf_inner(self).map_err(RenderError::Camera)
+    }
+
+    // (the checks themselves, with plain messages)
+    fn to_gltf_inner(&self) -> Result<GltfCamera, String> {
         if (self.fx - self.fy).abs() > 1e-9 * self.fx
             || (self.cx - self.width as f64 / 2.0).abs() > 1e-6
             || (self.cy - self.height as f64 / 2.0).abs() > 1e-6
@@ -142,8 +153,13 @@ impl Camera {
     }
 
     /// The Blender form (sensor fit AUTO, 36 mm sensor). Same restrictions as glTF.
-    pub fn to_blender(&self) -> Result<BlenderCamera, String> {
-        let g = self.to_gltf()?;
+    pub fn to_blender(&self) -> Result<BlenderCamera, RenderError> {
+        Self::to_blender_inner(self).map_err(RenderError::Camera)
+    }
+
+    // (the checks themselves, with plain messages)
+    fn to_blender_inner(&self) -> Result<BlenderCamera, String> {
+        let g = self.to_gltf_inner()?;
         let sensor_width = 36.0;
         Ok(BlenderCamera {
             matrix_world: g.camera_to_world,
@@ -270,5 +286,51 @@ mod tests {
         assert!((b.lens - 300.0 / 320.0 * 36.0).abs() < 1e-9);
         let back = Camera::from_blender(&b);
         assert!((back.world_to_camera - c.world_to_camera).abs_diff_eq(DMat4::ZERO, 1e-9));
+    }
+}
+
+/// A camera named in words: `top` (straight down the patch normal, framing the bounding box) or
+/// `orbit:AZIMUTH,ELEVATION[,DISTANCE]` (degrees, around the bounding-box centre). Built for a
+/// scene by [`CameraSpec::build`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum CameraSpec {
+    Top,
+    Orbit { azimuth: f64, elevation: f64, distance: Option<f64> },
+}
+
+impl std::str::FromStr for CameraSpec {
+    type Err = RenderError;
+    fn from_str(spec: &str) -> Result<CameraSpec, RenderError> {
+        if spec == "top" {
+            return Ok(CameraSpec::Top);
+        }
+        let usage = "use top or orbit:AZIMUTH,ELEVATION[,DISTANCE]";
+        let Some(rest) = spec.strip_prefix("orbit:") else {
+            return Err(RenderError::CameraSpec(format!("unknown camera '{spec}': {usage}")));
+        };
+        let v: Vec<f64> = rest
+            .split(',')
+            .map(|t| t.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|_| RenderError::CameraSpec(format!("bad orbit camera '{spec}': {usage}")))?;
+        match v.as_slice() {
+            [az, el] if az.is_finite() && el.is_finite() => Ok(CameraSpec::Orbit { azimuth: *az, elevation: *el, distance: None }),
+            [az, el, d] if az.is_finite() && el.is_finite() && *d > 0.0 && d.is_finite() => {
+                Ok(CameraSpec::Orbit { azimuth: *az, elevation: *el, distance: Some(*d) })
+            }
+            _ => Err(RenderError::CameraSpec(format!("bad orbit camera '{spec}': {usage}"))),
+        }
+    }
+}
+
+impl CameraSpec {
+    /// The camera for `splats`, in the patch frame [`crate::frame::fit`] finds with `up`.
+    pub fn build(&self, splats: &crate::core::splats::Splats, up: crate::frame::Up, width: u32, height: u32) -> Camera {
+        let fr = crate::frame::fit(splats, up);
+        let b = local_bounds(&fr, &splats.positions);
+        match *self {
+            CameraSpec::Top => top(&fr, &b, width, height),
+            CameraSpec::Orbit { azimuth, elevation, distance } => orbit(&fr, &b, azimuth, elevation, distance, width, height),
+        }
     }
 }

@@ -6,7 +6,8 @@
 //! - FLIP: NVIDIA's LDR FLIP (crate `nv-flip`) on 8-bit images at its default 67 pixels per
 //!   degree; the mean of the error map (0 = identical).
 
-use super::image::RgbImage;
+use crate::core::image::RgbImage;
+use crate::error::RenderError;
 use serde::Serialize;
 
 /// PSNR reported for identical images.
@@ -41,7 +42,12 @@ fn to_rgb8(img: &RgbImage) -> Vec<u8> {
 }
 
 /// All three scores plus the FLIP error map (for `--diff`). Errors if sizes differ.
-pub fn compare(a: &RgbImage, b: &RgbImage) -> Result<(Scores, nv_flip::FlipImageFloat), String> {
+pub fn compare(a: &RgbImage, b: &RgbImage) -> Result<(Scores, nv_flip::FlipImageFloat), RenderError> {
+    compare_inner(a, b).map_err(RenderError::Compare)
+}
+
+// (the checks themselves, with plain messages)
+fn compare_inner(a: &RgbImage, b: &RgbImage) -> Result<(Scores, nv_flip::FlipImageFloat), String> {
     if (a.width, a.height) != (b.width, b.height) {
         return Err(format!("image sizes differ: {}×{} vs {}×{}", a.width, a.height, b.width, b.height));
     }

@@ -22,7 +22,7 @@
 //! are clamped to the image. The output is NaN-free by construction.
 
 use super::camera::Camera;
-use crate::splats::Splats;
+use crate::core::splats::Splats;
 use glam::{DMat3, DVec3};
 use rayon::prelude::*;
 
@@ -45,16 +45,7 @@ impl Default for RenderOptions {
     }
 }
 
-/// A rendered frame: linear-as-stored (display-referred) RGB, coverage alpha (1 − T) and the
-/// alpha-weighted mean view depth (0 where nothing was hit).
-#[derive(Clone, Debug, PartialEq)]
-pub struct Frame {
-    pub width: usize,
-    pub height: usize,
-    pub rgb: Vec<[f32; 3]>,
-    pub alpha: Vec<f32>,
-    pub depth: Vec<f32>,
-}
+pub use crate::core::image::Frame;
 
 /// A splat after projection.
 #[derive(Clone, Copy, Debug)]
@@ -90,7 +81,7 @@ pub(crate) fn project(
     if !(t.z > opt.near) || !t.is_finite() {
         return None;
     }
-    let sigma = crate::splats::covariance(s.rotations[i], s.scales[i]);
+    let sigma = crate::core::splats::covariance(s.rotations[i], s.scales[i]);
     let w = DMat3::from_mat4(w2c);
     let sc_cam = w * sigma * w.transpose();
     let (fx, fy) = (cam.fx, cam.fy);
@@ -131,7 +122,7 @@ pub(crate) fn project(
     let dir = (p - centre).normalize_or_zero().as_vec3();
     buf.clear();
     buf.extend_from_slice(s.sh.of(i));
-    let color = crate::sh::eval(buf, dir.to_array());
+    let color = crate::core::sh::eval(buf, dir.to_array());
     Some(Projected {
         mean: [mx as f32, my as f32],
         conic: conic.map(|v| v as f32),

@@ -1,17 +1,72 @@
-//! Rendering and image comparison: every later stage is judged by renders.
+//! Rendering and image comparison (a pipeline stage): every other stage is judged by renders.
 //!
 //! - [`camera`]: OpenCV pinhole cameras, their JSON form, glTF/Blender conversions, and the
-//!   `top` / `orbit` camera builders.
+//!   `top` / `orbit` camera builders ([`camera::CameraSpec`] parses them).
 //! - [`cpu`]: the reference splat renderer.
-//! - [`gpu`]: the same forward pass on wgpu (WGSL in `shaders/`), judged against [`cpu`].
-//! - [`image`]: PNG (8/16-bit) and EXR output, PNG/EXR input.
+//! - `gpu` (feature `gpu`): the same forward pass on wgpu (WGSL in `shaders/`), judged against
+//!   [`cpu`]; `gpu::view` (feature `view`) is the interactive viewer.
 //! - [`compare`]: PSNR, SSIM, FLIP between two images.
+//!
+//! Images are written and read by `formats::image`; the frame type is `core::image::Frame`.
 
 pub mod camera;
 pub mod compare;
 pub mod cpu;
+#[cfg(feature = "gpu")]
 pub mod gpu;
-pub mod image;
 
-pub use camera::Camera;
+pub use camera::{Camera, CameraSpec};
 pub use cpu::{render, Frame, RenderOptions};
+
+use crate::core::splats::Splats;
+use crate::error::Result;
+
+/// Which renderer [`render_with`] uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum GpuMode {
+    /// The GPU renderer; an error when no adapter is found (or gtex was built without `gpu`).
+    On,
+    /// The GPU renderer when an adapter is found, otherwise the CPU reference.
+    Auto,
+    /// The CPU reference renderer.
+    #[default]
+    Off,
+}
+
+impl std::str::FromStr for GpuMode {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<GpuMode, String> {
+        match s {
+            "on" => Ok(GpuMode::On),
+            "auto" => Ok(GpuMode::Auto),
+            "off" => Ok(GpuMode::Off),
+            _ => Err(format!("'{s}' is not a GPU mode (on, auto or off)")),
+        }
+    }
+}
+
+/// Renders with the renderer `mode` selects. Returns the frame and the name of the renderer
+/// used ("cpu", or the adapter's name).
+pub fn render_with(mode: GpuMode, s: &Splats, cam: &Camera, opt: &RenderOptions) -> Result<(Frame, String)> {
+    if mode == GpuMode::Off {
+        return Ok((cpu::render(s, cam, opt), "cpu".into()));
+    }
+    #[cfg(feature = "gpu")]
+    {
+        let mut g = match gpu::Gpu::new() {
+            Ok(g) => g,
+            Err(gpu::GpuError::NoAdapter(_)) if mode == GpuMode::Auto => return Ok((cpu::render(s, cam, opt), "cpu".into())),
+            Err(e) => return Err(e.into()),
+        };
+        let scene = g.upload(s)?;
+        let frame = g.render(&scene, cam, opt)?;
+        Ok((frame, g.adapter_name()))
+    }
+    #[cfg(not(feature = "gpu"))]
+    {
+        if mode == GpuMode::Auto {
+            return Ok((cpu::render(s, cam, opt), "cpu".into()));
+        }
+        Err(crate::error::Error::Usage("this gtex was built without the GPU renderer (feature `gpu`)".into()))
+    }
+}

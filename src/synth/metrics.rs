@@ -16,8 +16,8 @@
 //! (same size), e.g. a `repeat` or seed comparison at the exemplar's size.
 
 use super::autocov::{autocov, Autocov};
-use crate::convention::dc_to_color;
-use crate::texture::{Appearance, GaussianTexture};
+use crate::core::convention::dc_to_color;
+use crate::core::texture::{Appearance, GaussianTexture};
 use serde::Serialize;
 
 /// The three measures (see the module docs).
@@ -43,7 +43,7 @@ pub fn feature_maps(t: &GaussianTexture) -> Vec<Vec<Vec<f32>>> {
                     }
                 }
                 Appearance::Latent(m) => {
-                    for k in 0..crate::texture::LATENT_DIM {
+                    for k in 0..crate::core::texture::LATENT_DIM {
                         maps.push(r.clone().map(|i| m.features[i][k]).collect());
                     }
                 }
@@ -60,13 +60,13 @@ fn quantiles(v: &[f32], n: usize) -> Vec<f64> {
 }
 
 /// Measures `out` against exemplar `ex` (same layer count and appearance kind).
-pub fn measure(ex: &GaussianTexture, out: &GaussianTexture) -> Result<Metrics, String> {
+pub fn measure(ex: &GaussianTexture, out: &GaussianTexture) -> Result<Metrics, crate::error::SynthError> {
     if ex.layers != out.layers {
-        return Err(format!("exemplar has {} layers, output {}", ex.layers, out.layers));
+        return Err(crate::error::SynthError::Mismatch(format!("exemplar has {} layers, output {}", ex.layers, out.layers)));
     }
     let (fe, fo) = (feature_maps(ex), feature_maps(out));
     if fe[0].len() != fo[0].len() {
-        return Err("exemplar and output have different appearance kinds".into());
+        return Err(crate::error::SynthError::Mismatch("they have different appearance kinds".into()));
     }
     let lag = 16.min(ex.width.min(ex.height) / 4).max(1) as i64;
     let (mut acd, mut wd, mut n) = (0.0, 0.0, 0usize);

@@ -39,61 +39,15 @@ pub mod autocov;
 pub mod grid;
 pub mod metrics;
 
-use crate::convention::sh_coeffs;
-use crate::splats::Sh;
-use crate::texture::{Appearance, GaussianTexture, LatentMaterial, LATENT_DIM};
+use crate::core::convention::sh_coeffs;
+use crate::core::splats::Sh;
+use crate::core::texture::{Appearance, GaussianTexture, LatentMaterial, LATENT_DIM};
+use crate::error::SynthError;
 use autocov::LagSampler;
 use glam::{Quat, Vec3, Vec4};
 use rayon::prelude::*;
 
-/// Synthesis methods, from plain tiling to the paper's method.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "lowercase")]
-pub enum Method {
-    /// Plain tiling: the exemplar repeated.
-    Repeat,
-    /// Triangle-grid blending with uniform random patch offsets.
-    Random,
-    /// `random` + variance-preserving blending.
-    Variance,
-    /// Triangle-grid blending with autocovariance-preserving patch selection.
-    Autocov,
-    /// `autocov` + variance-preserving blending: the paper's method.
-    Full,
-}
-
-impl Method {
-    pub fn all() -> [Method; 5] {
-        [Method::Repeat, Method::Random, Method::Variance, Method::Autocov, Method::Full]
-    }
-    fn variance_preserving(self) -> bool {
-        matches!(self, Method::Variance | Method::Full)
-    }
-    fn autocov(self) -> bool {
-        matches!(self, Method::Autocov | Method::Full)
-    }
-}
-
-/// Synthesis parameters.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
-pub struct SynthParams {
-    pub method: Method,
-    pub seed: u32,
-    /// Triangle edge in texels; 0 = a third of the exemplar's side.
-    pub patch_size: f32,
-    /// Weight sharpening exponent γ.
-    pub sharpness: f32,
-    /// Probability that a vertex ignores the autocovariance and draws a uniform offset.
-    pub randomness: f32,
-    /// o_m of eq. 1; a negative value disables opacity-aware weights.
-    pub opacity_threshold: f32,
-}
-
-impl Default for SynthParams {
-    fn default() -> Self {
-        SynthParams { method: Method::Full, seed: 1, patch_size: 0.0, sharpness: 4.0, randomness: 0.2, opacity_threshold: 0.1 }
-    }
-}
+pub use crate::core::params::{Method, SynthParams};
 
 /// Per layer and batch (0 = transparent, 1 = opaque): mean opacity, log-scale and colour.
 #[derive(Clone, Debug, Default)]
@@ -136,7 +90,8 @@ pub struct Synthesizer<'a> {
     /// Output side in texels, and the factor from exemplar to output texture units.
     out_size: usize,
     unit: f32,
-    out_thickness: f32,
+    /// The output texture's grid (half extents and scale limit of every synthesized texel).
+    out_grid: crate::core::texture::TextureGrid,
     per: usize,
     /// ln of the exemplar's scales, computed once.
     log_scales: Vec<Vec3>,
@@ -145,15 +100,15 @@ pub struct Synthesizer<'a> {
 impl<'a> Synthesizer<'a> {
     /// Prepares synthesis of a `size`² texture from `ex` (precomputes the exemplar's means and,
     /// for the autocovariance methods, its lag distribution).
-    pub fn new(ex: &'a GaussianTexture, params: SynthParams, size: usize) -> Result<Synthesizer<'a>, String> {
+    pub fn new(ex: &'a GaussianTexture, params: SynthParams, size: usize) -> Result<Synthesizer<'a>, SynthError> {
         if ex.width != ex.height {
-            return Err(format!("the exemplar is {}×{}: synthesis needs square texels and a square exemplar", ex.width, ex.height));
+            return Err(SynthError::NotSquare { width: ex.width, height: ex.height });
         }
         if size == 0 || size > 1 << 15 {
-            return Err(format!("output size {size} is not in 1..=32768"));
+            return Err(SynthError::Size(size));
         }
         if !(params.sharpness > 0.0 && params.sharpness.is_finite()) || !(0.0..=1.0).contains(&params.randomness) {
-            return Err("sharpness must be positive and randomness in [0, 1]".into());
+            return Err(SynthError::Params);
         }
         let patch = if params.patch_size > 0.0 { params.patch_size } else { (ex.width as f32 / 3.0).max(2.0) };
         let per = sh_coeffs(ex.appearance.sh_degree());
@@ -200,9 +155,9 @@ impl<'a> Synthesizer<'a> {
                 m
             })
             .collect();
-        let unit = ex.width as f32 / size as f32;
+        let unit = ex.grid().unit_to(size);
         let log_scales = ex.scales.iter().map(|&v| log3(v)).collect();
-        Ok(Synthesizer { ex, params, patch, lags, means, out_size: size, unit, out_thickness: ex.thickness * unit, per, log_scales })
+        Ok(Synthesizer { ex, params, patch, lags, means, out_size: size, unit, out_grid: ex.grid().resized(size), per, log_scales })
     }
 
     /// The effective patch size in texels.
@@ -384,9 +339,8 @@ impl<'a> Synthesizer<'a> {
             }
         }
         // Keep the texel valid in the output texture.
-        let size = self.out_size as f32;
-        let half = Vec3::new(0.5 / size, 0.5 / size, 0.5 * self.out_thickness / ex.layers as f32);
-        let limit = 3.0 / (self.out_size.max(ex.layers) as f32);
+        let half = self.out_grid.half_extent();
+        let limit = self.out_grid.scale_limit();
         let scale = (Vec3::new(ls.x.exp(), ls.y.exp(), ls.z.exp()) * self.unit).clamp(Vec3::splat(0.0), Vec3::splat(limit));
         Some((offset.clamp(-half, half), scale, rotation, opacity))
     }
@@ -441,7 +395,7 @@ impl<'a> Synthesizer<'a> {
             layers: n,
             height: s,
             width: s,
-            thickness: self.out_thickness,
+            thickness: self.out_grid.thickness,
             offsets,
             scales,
             rotations,

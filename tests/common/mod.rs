@@ -64,7 +64,7 @@ pub fn splats(items: &[(glam::Vec3, f64, f64, [f32; 3])]) -> gtex::Splats {
         s.scales.push(glam::DVec3::splat(scale));
         s.rotations.push(glam::Quat::IDENTITY);
         s.opacities.push(o);
-        s.sh.coeffs.push(rgb.map(gtex::convention::color_to_dc));
+        s.sh.coeffs.push(rgb.map(gtex::core::convention::color_to_dc));
     }
     s
 }

@@ -39,29 +39,13 @@ use self::layout::{FrameUniform, PassUniform, ProjectedGpu};
 use self::shaders::Shader;
 use super::camera::Camera;
 use super::cpu::{Frame, RenderOptions, TILE};
-use crate::splats::Splats;
+use crate::core::splats::Splats;
 use glam::{DMat4, DVec3};
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use wgpu::util::DeviceExt;
 
-/// Why the GPU renderer could not run.
-#[derive(Debug, thiserror::Error)]
-pub enum GpuError {
-    #[error(
-        "no GPU adapter found ({0}); install a Vulkan driver (Debian/Ubuntu: `apt install mesa-vulkan-drivers` \
-         gives Mesa's lavapipe, which runs on the CPU) or use `--gpu auto` to fall back to the CPU renderer"
-    )]
-    NoAdapter(String),
-    #[error("could not open the GPU device '{adapter}': {msg}")]
-    Device { adapter: String, msg: String },
-    #[error("GPU error: {0}")]
-    Wgpu(String),
-    #[error("scene too large for this GPU: {0}")]
-    TooLarge(String),
-    #[error("bad camera: {0}")]
-    Camera(String),
-}
+pub use crate::error::GpuError;
 
 /// Threads per 1-D workgroup and elements per scan/sort block (`WG`, `BLOCK` in common.wgsl).
 const WG: u32 = 256;
@@ -450,7 +434,7 @@ impl Gpu {
 
     /// Renders into the scratch colour and depth buffers without reading them back.
     pub(crate) fn render_to_gpu(&mut self, scene: &GpuScene, cam: &Camera, opt: &RenderOptions) -> Result<GpuImage, GpuError> {
-        cam.validate().map_err(GpuError::Camera)?;
+        cam.validate().map_err(|e| GpuError::Camera(e.to_string()))?;
         let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let result = self.record_frame(scene, cam, opt);
@@ -587,33 +571,6 @@ impl Gpu {
         self.queue.submit([enc.finish()]);
         Ok(GpuImage { color, depth, width: w, height: h })
     }
-}
-
-/// Which renderer `gtex render` uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum GpuMode {
-    /// The GPU renderer; an error when no adapter is found.
-    On,
-    /// The GPU renderer when an adapter is found, otherwise the CPU reference.
-    Auto,
-    /// The CPU reference renderer.
-    Off,
-}
-
-/// Renders with the renderer `mode` selects. Returns the frame and the name of the renderer
-/// used ("cpu", or the adapter's name).
-pub fn render_with(mode: GpuMode, s: &Splats, cam: &Camera, opt: &RenderOptions) -> Result<(Frame, String), GpuError> {
-    if mode == GpuMode::Off {
-        return Ok((super::cpu::render(s, cam, opt), "cpu".into()));
-    }
-    let mut gpu = match Gpu::new() {
-        Ok(g) => g,
-        Err(GpuError::NoAdapter(_)) if mode == GpuMode::Auto => return Ok((super::cpu::render(s, cam, opt), "cpu".into())),
-        Err(e) => return Err(e),
-    };
-    let scene = gpu.upload(s)?;
-    let frame = gpu.render(&scene, cam, opt)?;
-    Ok((frame, gpu.adapter_name()))
 }
 
 #[cfg(test)]

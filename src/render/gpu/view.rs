@@ -11,10 +11,10 @@
 use super::layout::BlitUniform;
 use super::shaders::Shader;
 use super::{Gpu, GpuError, GpuScene};
+use crate::core::splats::Splats;
 use crate::frame::{self, PatchFrame, Up};
 use crate::render::camera::{self, Camera, LocalBounds};
 use crate::render::cpu::RenderOptions;
-use crate::splats::Splats;
 use std::sync::Arc;
 use std::time::Instant;
 use wgpu::util::DeviceExt;
@@ -25,12 +25,12 @@ use winit::keyboard::{Key, NamedKey};
 use winit::window::{Window, WindowId};
 
 /// Opens a window showing `splats` (oriented by `up`) until it is closed.
-pub fn run(splats: &Splats, up: Up, title: &str, opt: RenderOptions) -> anyhow::Result<()> {
-    let event_loop = EventLoop::new().map_err(|e| anyhow::anyhow!("cannot open a window (no display?): {e}"))?;
+pub fn run(splats: &Splats, up: Up, title: &str, opt: RenderOptions) -> Result<(), GpuError> {
+    let event_loop = EventLoop::new().map_err(|e| GpuError::Window(format!("cannot open a window (no display?): {e}")))?;
     let fr = frame::fit(splats, up);
     let bounds = camera::local_bounds(&fr, &splats.positions);
     let mut app = App { splats, title: title.to_string(), fr, bounds, opt, orbit: Orbit::default(), state: None, error: None };
-    event_loop.run_app(&mut app)?;
+    event_loop.run_app(&mut app).map_err(|e| GpuError::Window(e.to_string()))?;
     match app.error {
         Some(e) => Err(e),
         None => Ok(()),
@@ -81,16 +81,16 @@ struct App<'a> {
     opt: RenderOptions,
     orbit: Orbit,
     state: Option<State>,
-    error: Option<anyhow::Error>,
+    error: Option<GpuError>,
 }
 
 impl App<'_> {
-    fn open(&mut self, el: &ActiveEventLoop) -> anyhow::Result<State> {
+    fn open(&mut self, el: &ActiveEventLoop) -> Result<State, GpuError> {
         let attrs =
             Window::default_attributes().with_title(self.title.clone()).with_inner_size(winit::dpi::LogicalSize::new(1280.0, 720.0));
-        let window = Arc::new(el.create_window(attrs)?);
+        let window = Arc::new(el.create_window(attrs).map_err(|e| GpuError::Window(format!("cannot open a window: {e}")))?);
         let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-        let surface = instance.create_surface(window.clone())?;
+        let surface = instance.create_surface(window.clone()).map_err(|e| GpuError::Window(format!("cannot draw in the window: {e}")))?;
         let gpu = Gpu::with_instance(instance, Some(&surface))?;
         let size = window.inner_size();
         let mut config = surface
@@ -122,7 +122,7 @@ impl App<'_> {
         Ok(State { window, surface, config, gpu, scene, blit, frame_ms: 0.0 })
     }
 
-    fn redraw(&mut self) -> anyhow::Result<()> {
+    fn redraw(&mut self) -> Result<(), GpuError> {
         let Some(st) = self.state.as_mut() else { return Ok(()) };
         let cam = self.orbit.camera(&self.fr, &self.bounds, st.config.width, st.config.height);
         let frame = match st.surface.get_current_texture() {
@@ -188,7 +188,7 @@ impl App<'_> {
         Ok(())
     }
 
-    fn fail(&mut self, el: &ActiveEventLoop, e: anyhow::Error) {
+    fn fail(&mut self, el: &ActiveEventLoop, e: GpuError) {
         self.error.get_or_insert(e);
         el.exit();
     }

@@ -3,7 +3,7 @@
 //! PNG values are the renderer's display-referred values clamped to [0, 1] and quantised
 //! (round to nearest); no transfer function is applied, as 3DGS blends display values.
 
-use super::cpu::Frame;
+use crate::core::image::{Frame, RgbImage};
 use crate::error::{Error, Result};
 use std::path::Path;
 
@@ -63,7 +63,7 @@ pub fn save(f: &Frame, path: &Path, bits: BitDepth, extras: Extras) -> Result<()
                 .map(Into::into),
             }
             .ok_or_else(|| Error::invalid(path, "frame buffer size does not match its dimensions"))?;
-            crate::io::write_atomic(path, |file| {
+            crate::formats::write_atomic(path, |file| {
                 let mut wr = std::io::BufWriter::new(file);
                 img.write_to(&mut wr, image::ImageFormat::Png).map_err(|e| Error::invalid(path, format!("PNG encoding failed: {e}")))
             })
@@ -88,7 +88,7 @@ pub fn save(f: &Frame, path: &Path, bits: BitDepth, extras: Extras) -> Result<()
                 AnyChannels::sort(channels.into()),
             );
             let img = Image::from_layer(layer);
-            crate::io::write_atomic(path, |file| {
+            crate::formats::write_atomic(path, |file| {
                 img.write()
                     .non_parallel()
                     .to_buffered(std::io::BufWriter::new(file))
@@ -99,18 +99,10 @@ pub fn save(f: &Frame, path: &Path, bits: BitDepth, extras: Extras) -> Result<()
     }
 }
 
-/// An RGB image with values in [0, 1] (PNG) or as stored (EXR).
-#[derive(Clone, Debug, PartialEq)]
-pub struct RgbImage {
-    pub width: usize,
-    pub height: usize,
-    pub data: Vec<[f32; 3]>,
-}
-
 /// Reads a PNG (any bit depth; alpha ignored) or the R, G, B channels of an EXR's first part.
 pub fn load(path: &Path) -> Result<RgbImage> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    if crate::texture::exr::is_exr(&bytes) {
+    if crate::formats::gtex_exr::is_exr(&bytes) {
         use exr::prelude::{read, ReadChannels, ReadLayers};
         let img = read()
             .no_deep_data()

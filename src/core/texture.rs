@@ -15,9 +15,8 @@
 //! - every scale ≤ 3 / max(H, W, N) (eq. 5);
 //! - finite values, unit quaternions, opacity in [0, 1].
 
-pub mod exr;
-
-use crate::splats::{Sh, Splats};
+use crate::core::splats::{Sh, Splats};
+use crate::error::InvariantError;
 use glam::{Quat, Vec3};
 
 /// Dimension of the paper's material latent (Sec. 3.5).
@@ -65,6 +64,67 @@ impl Appearance {
             Appearance::Sh(sh) => sh.degree,
             Appearance::Latent(m) => m.light.degree,
         }
+    }
+}
+
+/// The grid of a multi-layer texture: N layers × H rows × W columns of texel cubes over the unit
+/// square, L (`thickness`) deep, in texture units. The one place texel geometry is computed: the
+/// texture, the synthesizer (its output grid, [`TextureGrid::resized`]) and the bake (its f64 UV
+/// centres, [`TextureGrid::uv_center`]) all ask it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TextureGrid {
+    pub layers: usize,
+    pub height: usize,
+    pub width: usize,
+    pub thickness: f32,
+}
+
+impl TextureGrid {
+    /// Size of one texel cube: (1/W, 1/H, L/N).
+    pub fn texel_extent(&self) -> Vec3 {
+        Vec3::new(1.0 / self.width as f32, 1.0 / self.height as f32, self.thickness / self.layers as f32)
+    }
+
+    /// Half of [`texel_extent`](Self::texel_extent): how far a mean may sit from its texel
+    /// centre (eq. 4).
+    pub fn half_extent(&self) -> Vec3 {
+        Vec3::new(0.5 / self.width as f32, 0.5 / self.height as f32, 0.5 * self.thickness / self.layers as f32)
+    }
+
+    /// Centre of texel (l, i, j)'s cube.
+    pub fn texel_center(&self, l: usize, i: usize, j: usize) -> Vec3 {
+        let t = self.texel_extent();
+        Vec3::new((j as f32 + 0.5) * t.x, (i as f32 + 0.5) * t.y, (l as f32 + 0.5) * t.z)
+    }
+
+    /// Largest allowed scale, 3 / max(H, W, N) (eq. 5).
+    pub fn scale_limit(&self) -> f32 {
+        3.0 / self.layers.max(self.height).max(self.width) as f32
+    }
+
+    /// Factor from this grid's texture units to those of a `size`-texel-wide texture of the same
+    /// texel size (what synthesis to `size` multiplies lengths by).
+    pub fn unit_to(&self, size: usize) -> f32 {
+        self.width as f32 / size as f32
+    }
+
+    /// The grid of a `size` × `size` texture synthesized from this one: the same layers and the
+    /// same thickness measured in texels, in the output's texture units.
+    pub fn resized(&self, size: usize) -> TextureGrid {
+        TextureGrid { layers: self.layers, height: size, width: size, thickness: self.thickness * self.unit_to(size) }
+    }
+
+    /// In f64, for the bake: the centre of texel (l, i, j) of the `size`-texel-per-UV-unit texture
+    /// synthesized from this one, in UV units (x = (j + ½)/size, y = (i + ½)/size) and height
+    /// ((l + ½) · L' / N, with L' = L · W / size the thickness in UV units).
+    pub fn uv_center(&self, l: usize, i: usize, j: usize, size: usize) -> glam::DVec3 {
+        let rf = size as f64;
+        glam::DVec3::new((j as f64 + 0.5) / rf, (i as f64 + 0.5) / rf, (l as f64 + 0.5) * self.uv_thickness(size) / self.layers as f64)
+    }
+
+    /// The thickness L' in UV units of a `size`-texel-per-UV-unit synthesis of this texture (f64).
+    pub fn uv_thickness(&self, size: usize) -> f64 {
+        self.thickness as f64 * self.width as f64 / size as f64
     }
 }
 
@@ -161,20 +221,25 @@ impl GaussianTexture {
         (idx / (self.width * self.height), i, j)
     }
 
-    /// Size of one texel cube: (1/W, 1/H, L/N).
-    pub fn texel_size(&self) -> Vec3 {
-        Vec3::new(1.0 / self.width as f32, 1.0 / self.height as f32, self.thickness / self.layers as f32)
+    /// The texture's grid (dimensions and thickness): where texel geometry is computed.
+    pub fn grid(&self) -> TextureGrid {
+        TextureGrid { layers: self.layers, height: self.height, width: self.width, thickness: self.thickness }
+    }
+
+    /// Size of one texel cube in texture units: (1/W, 1/H, L/N). (A world length per texel is
+    /// the bake's `texel_world_size`, a different quantity.)
+    pub fn texel_extent(&self) -> Vec3 {
+        self.grid().texel_extent()
     }
 
     /// Centre of texel (l, i, j)'s cube.
     pub fn texel_center(&self, l: usize, i: usize, j: usize) -> Vec3 {
-        let t = self.texel_size();
-        Vec3::new((j as f32 + 0.5) * t.x, (i as f32 + 0.5) * t.y, (l as f32 + 0.5) * t.z)
+        self.grid().texel_center(l, i, j)
     }
 
     /// Largest allowed scale, 3 / max(H, W, N) (eq. 5).
     pub fn scale_limit(&self) -> f32 {
-        3.0 / self.layers.max(self.height).max(self.width) as f32
+        self.grid().scale_limit()
     }
 
     /// Absolute mean of texel `idx`: its centre plus its offset.
@@ -185,7 +250,12 @@ impl GaussianTexture {
 
     /// Checks the invariants (see module docs). Lengths that do not match the dimensions are
     /// reported as an `Err` since nothing else can be checked then.
-    pub fn validate(&self) -> Result<Violations, String> {
+    pub fn validate(&self) -> Result<Violations, InvariantError> {
+        Self::validate_inner(self).map_err(InvariantError)
+    }
+
+    // (the checks themselves, with plain messages)
+    fn validate_inner(&self) -> Result<Violations, String> {
         let n = self.texel_count();
         if self.layers == 0 || self.height == 0 || self.width == 0 {
             return Err("texture has a zero dimension".into());
@@ -201,7 +271,7 @@ impl GaussianTexture {
             Appearance::Latent(m) if m.features.len() != n => return Err("latent column length does not match".into()),
             _ => {}
         }
-        let half = self.texel_size() * 0.5 * (1.0 + BOUND_SLACK);
+        let half = self.texel_extent() * 0.5 * (1.0 + BOUND_SLACK);
         let smax = self.scale_limit() * (1.0 + BOUND_SLACK);
         let mut v = Violations::default();
         let note = |v: &mut Violations, idx: usize, what: String| {
@@ -245,7 +315,7 @@ impl GaussianTexture {
     /// per texel with non-zero opacity. Latent materials render grey until a decoder runs.
     pub fn to_splats(&self) -> Splats {
         let degree = self.appearance.sh_degree();
-        let per = crate::convention::sh_coeffs(degree);
+        let per = crate::core::convention::sh_coeffs(degree);
         let mut s = Splats::with_capacity(self.texel_count(), degree);
         for idx in 0..self.texel_count() {
             if self.opacities[idx] <= 0.0 {
@@ -295,7 +365,7 @@ mod tests {
         assert_eq!(v.total(), 5);
         // Exactly on the bound is inside.
         let mut t = GaussianTexture::empty(2, 4, 4, 0.5, 0);
-        t.offsets[0] = t.texel_size() * 0.5;
+        t.offsets[0] = t.texel_extent() * 0.5;
         t.scales[0] = Vec3::splat(t.scale_limit());
         assert!(t.validate().unwrap().is_empty());
     }

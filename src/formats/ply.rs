@@ -7,11 +7,13 @@
 //! bytes that remain before it allocates, so a truncated or hostile file is an error, not an
 //! out-of-memory abort or a panic. The same table reader serves meshes (face lists).
 
-use crate::convention as cv;
+use crate::core::convention as cv;
+use crate::core::mesh::{CleanReport, Mesh};
+use crate::core::splats::{Column, Sh, Splats};
 use crate::error::{bad, ParseError};
-use crate::io::ReadReport;
-use crate::splats::{Column, Sh, Splats};
+use crate::formats::ReadReport;
 use glam::Vec3;
+use glam::{DVec2, DVec3};
 
 type PResult<T> = Result<T, ParseError>;
 
@@ -672,4 +674,34 @@ pub fn write_inria(splats: &Splats, w: &mut dyn std::io::Write) -> std::io::Resu
     }
     w.write_all(&buf)?;
     Ok(())
+}
+
+/// Reads a PLY triangle mesh (vertex x, y, z and optional u, v / s, t; faces as index lists).
+pub fn read_mesh(bytes: &[u8], h: &Header, report: &mut CleanReport) -> Result<Mesh, ParseError> {
+    let tables = read_tables(bytes, h, &|n| n == "vertex" || n == "face")?;
+    let get = |n: &str| tables.iter().find(|(name, _)| name == n).map(|(_, t)| t);
+    let v = get("vertex").ok_or_else(|| ParseError("PLY mesh has no 'vertex' element".into()))?;
+    let f = get("face").ok_or_else(|| ParseError("PLY mesh has no 'face' element (a splat file?)".into()))?;
+    let col = |n: &str| v.scalar(n).ok_or_else(|| ParseError(format!("PLY vertex property '{n}' is missing")));
+    let (x, y, z) = (col("x")?, col("y")?, col("z")?);
+    let mut mesh = Mesh::default();
+    mesh.positions = (0..v.count).map(|i| DVec3::new(x.get(i), y.get(i), z.get(i))).collect();
+    let uv = [("u", "v"), ("s", "t"), ("texture_u", "texture_v")].into_iter().find_map(|(a, b)| Some((v.scalar(a)?, v.scalar(b)?)));
+    if let Some((u, w)) = uv {
+        mesh.uvs = (0..v.count).map(|i| DVec2::new(u.get(i), w.get(i))).collect();
+        mesh.uv_triangles = Some(Vec::new());
+    }
+    let list = f
+        .list("vertex_indices")
+        .or_else(|| f.list("vertex_index"))
+        .ok_or_else(|| ParseError("PLY face has no 'vertex_indices' list".into()))?;
+    for r in 0..f.count {
+        let corners: Vec<u32> = list.row(r).iter().map(|&i| i as u32).collect();
+        if corners.iter().any(|&i| i as usize >= mesh.positions.len()) || list.row(r).iter().any(|&i| i < 0.0) {
+            return Err(ParseError(format!("PLY face {r} refers to a vertex that does not exist")));
+        }
+        let uvc = mesh.uv_triangles.is_some().then(|| corners.clone());
+        mesh.push_polygon(&corners, uvc.as_deref(), report);
+    }
+    Ok(mesh)
 }

@@ -21,10 +21,11 @@
 //! write PLY-frame data unchanged by default, and PlayCanvas reads it as PLY-frame. gtex does
 //! the same: values come back exactly as stored, no axis flip.
 
-use crate::convention as cv;
+use crate::core::convention as cv;
+use crate::core::splats::{Sh, Splats};
+use crate::error::EncodeError;
 use crate::error::{bad, ParseError};
-use crate::io::ReadReport;
-use crate::splats::{Sh, Splats};
+use crate::formats::ReadReport;
 use glam::{Quat, Vec3};
 use std::io::Read;
 
@@ -267,7 +268,12 @@ fn q8(v: f32) -> u8 {
 
 /// Encodes `s` as SPZ `version` (2, 3 or 4) with 12 fractional bits. Lossy: positions to
 /// 1/4096 units, everything else to 8 bits.
-pub fn encode(s: &Splats, version: u32) -> Result<Vec<u8>, String> {
+pub fn encode(s: &Splats, version: u32) -> Result<Vec<u8>, EncodeError> {
+    encode_inner(s, version).map_err(EncodeError)
+}
+
+// (the checks themselves, with plain messages)
+fn encode_inner(s: &Splats, version: u32) -> Result<Vec<u8>, String> {
     if !(2..=4).contains(&version) {
         return Err(format!("SPZ version {version} cannot be written (2, 3 or 4)"));
     }

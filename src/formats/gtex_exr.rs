@@ -1,7 +1,7 @@
 //! The native file format `*.gtex.exr`: a multi-part OpenEXR file, one part per texture layer.
 //!
 //! Part `l` is named `layer_<l>` and is W × H pixels (pixel (x = j, y = i) is texel (l, i, j)).
-//! Channels, one per parameter (all in texture units, see [`crate::texture`]):
+//! Channels, one per parameter (all in texture units, see [`crate::core::texture`]):
 //!
 //! | channel | meaning |
 //! |---|---|
@@ -24,10 +24,11 @@
 //! Samples are f32 and ZIP-compressed (lossless) by default, so a write and read is
 //! bit-identical; [`Precision::F16`] halves the size at ~1e-3 relative error.
 
-use super::{Appearance, Decoder, DenseLayer, GaussianTexture, LatentMaterial, LATENT_DIM};
-use crate::convention::sh_coeffs;
+use crate::core::convention::sh_coeffs;
+use crate::core::splats::Sh;
+use crate::core::texture::{Appearance, Decoder, DenseLayer, GaussianTexture, LatentMaterial, LATENT_DIM};
+use crate::error::EncodeError;
 use crate::error::{bad, ParseError};
-use crate::splats::Sh;
 use exr::prelude::{
     f16, AnyChannel, AnyChannels, AttributeValue, Encoding, FlatSamples, Image, ImageAttributes, IntegerBounds, Layer, LayerAttributes,
     ReadChannels, ReadLayers, Text, Vec2, WritableImage,
@@ -61,7 +62,12 @@ fn floatvector(v: &[f32]) -> AttributeValue {
 }
 
 /// Writes `tex` to `out`.
-pub fn write(tex: &GaussianTexture, out: impl Write + Seek, precision: Precision) -> Result<(), String> {
+pub fn write(tex: &GaussianTexture, out: impl Write + Seek, precision: Precision) -> Result<(), EncodeError> {
+    write_inner(tex, out, precision).map_err(EncodeError)
+}
+
+// (the checks themselves, with plain messages)
+fn write_inner(tex: &GaussianTexture, out: impl Write + Seek, precision: Precision) -> Result<(), String> {
     let (w, h) = (tex.width, tex.height);
     let per_layer = w * h;
     let mut parts = Vec::with_capacity(tex.layers);

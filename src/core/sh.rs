@@ -232,7 +232,7 @@ mod tests {
 
     #[test]
     fn eval_matches_the_dc_convention() {
-        let c = [[crate::convention::color_to_dc(0.8), 0.0, crate::convention::color_to_dc(-0.2)]];
+        let c = [[crate::core::convention::color_to_dc(0.8), 0.0, crate::core::convention::color_to_dc(-0.2)]];
         let col = eval(&c, [0.0, 0.0, 1.0]);
         assert!((col[0] - 0.8).abs() < 1e-6 && col[1] == 0.5 && col[2] == 0.0);
     }

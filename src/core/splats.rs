@@ -2,9 +2,10 @@
 //!
 //! This is the type that flows between stages: readers produce it, the bake stage produces it
 //! in world space, renderers and exporters consume it. Values are always in gtex's internal
-//! conventions ([`crate::convention`]): linear scales, linear opacity, unit `glam::Quat`,
+//! conventions ([`crate::core::convention`]): linear scales, linear opacity, unit `glam::Quat`,
 //! coefficient-major SH.
 
+use crate::error::InvariantError;
 use glam::{DVec3, Quat, Vec3};
 
 /// Spherical-harmonic colour coefficients for a set of splats.
@@ -20,7 +21,7 @@ pub struct Sh {
 impl Sh {
     /// Coefficients per splat (per colour channel): (degree + 1)².
     pub fn per_splat(&self) -> usize {
-        crate::convention::sh_coeffs(self.degree)
+        crate::core::convention::sh_coeffs(self.degree)
     }
     /// Number of splats described.
     pub fn len(&self) -> usize {
@@ -36,17 +37,96 @@ impl Sh {
     }
     /// Zero coefficients of `degree` for `count` splats.
     pub fn zeros(degree: u8, count: usize) -> Sh {
-        Sh { degree, coeffs: vec![[0.0; 3]; count * crate::convention::sh_coeffs(degree)] }
+        Sh { degree, coeffs: vec![[0.0; 3]; count * crate::core::convention::sh_coeffs(degree)] }
     }
-    /// Drops the bands above `degree` (lower bands come first in the coefficient-major layout);
-    /// nothing happens when `degree` is not lower.
-    pub fn truncate(&mut self, degree: u8) {
-        if degree >= self.degree {
-            return;
+    /// Per band l = 0..=degree, the sum over all splats of the squared coefficients (RGB) of that
+    /// band: what the SH policy and the dropped-energy reports are computed from.
+    pub fn band_energies(&self) -> Vec<f64> {
+        let per = self.per_splat();
+        let mut band = vec![0.0f64; self.degree as usize + 1];
+        for c in self.coeffs.chunks_exact(per.max(1)) {
+            for (l, e) in crate::core::sh::band_energy(c).iter().enumerate() {
+                band[l] += e;
+            }
         }
-        let (from, to) = (self.per_splat(), crate::convention::sh_coeffs(degree));
+        band
+    }
+
+    /// Share of the SH energy (DC included) in the bands above `degree`: what truncating to
+    /// `degree` drops.
+    pub fn dropped_energy(&self, degree: u8) -> f64 {
+        let band = self.band_energies();
+        let total: f64 = band.iter().sum();
+        let dropped: f64 = band.iter().skip(degree as usize + 1).sum();
+        if total > 0.0 {
+            dropped / total
+        } else {
+            0.0
+        }
+    }
+
+    /// Drops the bands above `degree` (lower bands come first in the coefficient-major layout)
+    /// and returns the share of the energy dropped; nothing happens when `degree` is not lower.
+    pub fn truncate(&mut self, degree: u8) -> f64 {
+        if degree >= self.degree {
+            return 0.0;
+        }
+        let dropped = self.dropped_energy(degree);
+        let (from, to) = (self.per_splat(), crate::core::convention::sh_coeffs(degree));
         let coeffs = self.coeffs.chunks(from).flat_map(|c| c[..to].iter().copied()).collect();
         *self = Sh { degree, coeffs };
+        dropped
+    }
+}
+
+/// Which SH bands an output keeps: the one policy every writer and stage applies.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum ShPolicy {
+    /// Every band the data has.
+    #[default]
+    Keep,
+    /// At most this degree (0..=3); lower data keeps its own degree.
+    Exactly(u8),
+    /// The highest band worth writing: every band above it holds less than
+    /// [`ShPolicy::AUTO_THRESHOLD`] of the energy.
+    Auto,
+}
+
+impl ShPolicy {
+    /// Share of the SH energy below which `Auto` drops a band.
+    pub const AUTO_THRESHOLD: f64 = 1e-4;
+
+    /// The degree this policy writes for `sh`.
+    pub fn degree_for(self, sh: &Sh) -> u8 {
+        match self {
+            ShPolicy::Keep => sh.degree,
+            ShPolicy::Exactly(d) => d.min(sh.degree),
+            ShPolicy::Auto => {
+                let band = sh.band_energies();
+                let total: f64 = band.iter().sum::<f64>().max(1e-300);
+                let mut d = sh.degree;
+                while d > 0 && band[d as usize] / total < Self::AUTO_THRESHOLD {
+                    d -= 1;
+                }
+                d
+            }
+        }
+    }
+}
+
+impl std::str::FromStr for ShPolicy {
+    type Err = String;
+    fn from_str(s: &str) -> Result<ShPolicy, String> {
+        match s {
+            "keep" => Ok(ShPolicy::Keep),
+            "auto" => Ok(ShPolicy::Auto),
+            d => d
+                .parse::<u8>()
+                .ok()
+                .filter(|&d| d <= 3)
+                .map(ShPolicy::Exactly)
+                .ok_or_else(|| format!("'{d}' is not an SH degree (keep, auto or 0..3)")),
+        }
     }
 }
 
@@ -69,7 +149,7 @@ pub struct Splats {
     /// Unit rotations.
     pub rotations: Vec<Quat>,
     /// Linear opacities in [0, 1]. f64 so that file logits survive a round trip to the bit
-    /// (see [`crate::convention`]); cast to f32 where it is used.
+    /// (see [`crate::core::convention`]); cast to f32 where it is used.
     pub opacities: Vec<f64>,
     /// Colour.
     pub sh: Sh,
@@ -119,7 +199,7 @@ impl Splats {
             scales: Vec::with_capacity(n),
             rotations: Vec::with_capacity(n),
             opacities: Vec::with_capacity(n),
-            sh: Sh { degree, coeffs: Vec::with_capacity(n * crate::convention::sh_coeffs(degree)) },
+            sh: Sh { degree, coeffs: Vec::with_capacity(n * crate::core::convention::sh_coeffs(degree)) },
             normals: None,
             extra: Vec::new(),
         }
@@ -130,9 +210,41 @@ impl Splats {
         self.extra.iter().find(|c| c.name == name).map(|c| c.values.as_slice())
     }
 
+    /// The splats at `idx`, in that order (every column, extras included).
+    pub fn select(&self, idx: &[usize]) -> Splats {
+        let per = self.sh.per_splat();
+        let mut o = Splats::with_capacity(idx.len(), self.sh.degree);
+        for &i in idx {
+            o.positions.push(self.positions[i]);
+            o.scales.push(self.scales[i]);
+            o.rotations.push(self.rotations[i]);
+            o.opacities.push(self.opacities[i]);
+            o.sh.coeffs.extend_from_slice(&self.sh.coeffs[i * per..(i + 1) * per]);
+        }
+        o.normals = self.normals.as_ref().map(|n| idx.iter().map(|&i| n[i]).collect());
+        o.extra = self.extra.iter().map(|c| Column { name: c.name.clone(), values: idx.iter().map(|&i| c.values[i]).collect() }).collect();
+        o
+    }
+
+    /// At most `max` splats: a deterministic, evenly spaced subset (splat ⌊k·n/max⌋ for
+    /// k = 0..max), in order; all of them when there are no more than `max`.
+    pub fn subsample(self, max: usize) -> Splats {
+        let n = self.len();
+        if max >= n {
+            return self;
+        }
+        let idx: Vec<usize> = (0..max).map(|k| ((k as u128 * n as u128) / max as u128) as usize).collect();
+        self.select(&idx)
+    }
+
     /// Checks the invariants every stage relies on; returns a description of the first
     /// violation (with the splat index) if any.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), InvariantError> {
+        Self::check_inner(self).map_err(InvariantError)
+    }
+
+    // (the checks themselves, with plain messages)
+    fn check_inner(&self) -> Result<(), String> {
         let n = self.len();
         if self.scales.len() != n || self.rotations.len() != n || self.opacities.len() != n {
             return Err("column lengths differ".into());
@@ -202,6 +314,16 @@ impl Splats {
             scale_max: finite_or_zero(smax),
             scale_median: largest.get(n / 2).copied().unwrap_or(0.0),
             extra_columns: self.extra.iter().map(|c| c.name.clone()).collect(),
+        }
+    }
+}
+
+impl std::fmt::Display for ShPolicy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ShPolicy::Keep => f.write_str("keep"),
+            ShPolicy::Auto => f.write_str("auto"),
+            ShPolicy::Exactly(d) => write!(f, "{d}"),
         }
     }
 }

@@ -1,5 +1,6 @@
 //! The GLB container: a JSON chunk and a BIN chunk, and a builder for buffer views and accessors.
 
+use crate::error::ParseError;
 use serde_json::{json, Value};
 
 /// Collects binary data into one buffer, 4-byte aligned views, and the accessors that read them.
@@ -128,7 +129,7 @@ impl Builder {
 }
 
 /// Splits a GLB into its JSON document and BIN chunk.
-pub fn parse(bytes: &[u8]) -> Result<(Value, Vec<u8>), String> {
+pub fn parse(bytes: &[u8]) -> Result<(Value, Vec<u8>), ParseError> {
     let u32_at = |o: usize| bytes.get(o..o + 4).map(|s| u32::from_le_bytes([s[0], s[1], s[2], s[3]]));
     if bytes.get(0..4) != Some(b"glTF") {
         return Err("not a GLB file (no 'glTF' magic)".into());
@@ -153,7 +154,7 @@ pub fn parse(bytes: &[u8]) -> Result<(Value, Vec<u8>), String> {
 }
 
 /// Re-emits a GLB with its JSON transformed by `f` (the BIN chunk is kept byte for byte).
-pub fn rewrite_json(bytes: &[u8], f: impl FnOnce(&mut Value)) -> Result<Vec<u8>, String> {
+pub fn rewrite_json(bytes: &[u8], f: impl FnOnce(&mut Value)) -> Result<Vec<u8>, ParseError> {
     let (mut doc, bin) = parse(bytes)?;
     f(&mut doc);
     let mut js = serde_json::to_vec(&doc).map_err(|e| e.to_string())?;

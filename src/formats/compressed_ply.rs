@@ -18,11 +18,11 @@
 //! - `sh` bytes: `((b + 0.5) / 256 − 0.5) · 8` (0 and 255 map to the ends, ±4), the exact
 //!   inverse of the writers' truncation; `f_rest` channel-major as in float PLY.
 
-use crate::convention as cv;
+use crate::core::convention as cv;
+use crate::core::splats::{Sh, Splats};
 use crate::error::{bad, ParseError};
-use crate::io::ply::{self, ColumnData, Header};
-use crate::io::ReadReport;
-use crate::splats::{Sh, Splats};
+use crate::formats::ply::{self, ColumnData, Header};
+use crate::formats::ReadReport;
 use glam::{Quat, Vec3};
 
 /// Vertices per chunk.

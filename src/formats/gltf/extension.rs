@@ -1,0 +1,151 @@
+//! `GTEX_gaussian_texture`: gtex's own root-level extension on a bake's GLB (see
+//! docs/GTEX_gaussian_texture.md): the unbaked exemplar, how to synthesize from it, and the density
+//! at which the base mesh's TEXCOORD_0 reads it, so an engine can synthesize at run time.
+
+use super::container::Builder;
+use super::document::{Components, Document};
+use crate::core::convention::sh_coeffs;
+use crate::core::params::SynthParams;
+use crate::core::splats::Sh;
+use crate::core::texture::{Appearance, GaussianTexture};
+use crate::error::ParseError;
+use glam::{Quat, Vec3};
+use serde_json::{json, Value};
+
+/// Name of gtex's own extension (see docs/GTEX_gaussian_texture.md).
+pub const NAME: &str = "GTEX_gaussian_texture";
+
+/// What `GTEX_gaussian_texture` carries: the exemplar, how to synthesize from it, and at what
+/// density the base mesh's UVs (its TEXCOORD_0, the atlas the bake used) read it.
+#[derive(Clone, Debug)]
+pub struct TextureExtension<'a> {
+    pub texture: &'a crate::core::texture::GaussianTexture,
+    pub synthesis: crate::core::params::SynthParams,
+    /// Texels per UV unit of the synthesized texture.
+    pub resolution: usize,
+    /// World size of one texel.
+    pub texel_size: f64,
+}
+
+/// The `GTEX_gaussian_texture` object: exemplar texel data as accessors (layer-major, row-major
+/// within a layer, texture units), synthesis parameters, density, and the base mesh (node 1,
+/// TEXCOORD_0).
+pub(crate) fn write(t: &TextureExtension, b: &mut Builder) -> Value {
+    let tex = t.texture;
+    let flat3 = |v: &[Vec3]| v.iter().flat_map(|x| x.to_array()).collect::<Vec<f32>>();
+    let offsets = b.floats(&flat3(&tex.offsets), 3, "VEC3", false);
+    let scales = b.floats(&flat3(&tex.scales), 3, "VEC3", false);
+    let rot: Vec<f32> = tex.rotations.iter().flat_map(|q| q.to_array()).collect();
+    let rotations = b.floats(&rot, 4, "VEC4", false);
+    let opacities = b.floats(&tex.opacities, 1, "SCALAR", false);
+    let appearance = match &tex.appearance {
+        Appearance::Sh(sh) => {
+            let per = sh.per_splat();
+            let coeffs: Vec<usize> = (0..per)
+                .map(|k| {
+                    let v: Vec<f32> = (0..tex.texel_count()).flat_map(|i| sh.coeffs[i * per + k]).collect();
+                    b.floats(&v, 3, "VEC3", false)
+                })
+                .collect();
+            json!({"kind": "sh", "shDegree": sh.degree, "shCoefficients": coeffs})
+        }
+        Appearance::Latent(m) => {
+            let f: Vec<f32> = m.features.iter().flatten().copied().collect();
+            let feats = b.floats(&f, 1, "SCALAR", false);
+            let dec: Vec<Value> = m.decoder.layers.iter().map(|d| json!({"rows": d.rows, "cols": d.cols, "weights": d.weights})).collect();
+            json!({"kind": "latent", "latentDim": crate::core::texture::LATENT_DIM, "latents": feats, "decoder": dec,
+                "lightShDegree": m.light.degree, "light": m.light.coeffs.iter().flatten().collect::<Vec<_>>()})
+        }
+    };
+    let p = &t.synthesis;
+    json!({
+        "exemplar": {
+            "layers": tex.layers, "height": tex.height, "width": tex.width, "thickness": tex.thickness,
+            "offsets": offsets, "scales": scales, "rotations": rotations, "opacities": opacities,
+            "appearance": appearance,
+        },
+        "synthesis": {
+            "method": p.method, "seed": p.seed, "patchSize": p.patch_size, "sharpness": p.sharpness,
+            "randomness": p.randomness, "opacityThreshold": p.opacity_threshold,
+        },
+        "resolution": t.resolution,
+        "texelSize": t.texel_size,
+        "node": 1,
+        "texCoord": 0,
+    })
+}
+
+/// Reads `GTEX_gaussian_texture` back: the exemplar and the synthesis parameters, if present.
+pub fn read(doc: &Document) -> Result<Option<TextureExtensionData>, ParseError> {
+    read_inner(doc).map_err(ParseError)
+}
+
+/// `GTEX_gaussian_texture` as read back.
+#[derive(Clone, Debug)]
+pub struct TextureExtensionData {
+    pub texture: GaussianTexture,
+    pub synthesis: SynthParams,
+    /// Texels per UV unit of the synthesized texture.
+    pub resolution: usize,
+    /// World size of one texel.
+    pub texel_size: f64,
+}
+
+fn read_inner(doc: &Document) -> Result<Option<TextureExtensionData>, String> {
+    let Some(e) = doc.json["extensions"].get(NAME) else { return Ok(None) };
+    let x = &e["exemplar"];
+    let dim = |k: &str| x[k].as_u64().map(|v| v as usize).filter(|&v| v > 0 && v <= 1 << 16).ok_or(format!("{NAME}: bad '{k}'"));
+    let (layers, height, width) = (dim("layers")?, dim("height")?, dim("width")?);
+    let thickness = x["thickness"].as_f64().ok_or(format!("{NAME}: bad 'thickness'"))? as f32;
+    let n = layers * height * width;
+    let get = |v: &Value, c: usize| -> Result<Vec<f32>, String> {
+        let d = doc.read_f32(v, c, Components::Float).map_err(|e| e.0)?;
+        if d.len() != n * c {
+            return Err(format!("{NAME}: accessor has {} values, expected {}", d.len(), n * c).into());
+        }
+        Ok(d)
+    };
+    let a = &x["appearance"];
+    let degree = a["shDegree"].as_u64().unwrap_or(0).min(3) as u8;
+    let mut tex = GaussianTexture::empty(layers, height, width, thickness, degree);
+    let (o, s, r, op) = (get(&x["offsets"], 3)?, get(&x["scales"], 3)?, get(&x["rotations"], 4)?, get(&x["opacities"], 1)?);
+    for i in 0..n {
+        tex.offsets[i] = Vec3::new(o[3 * i], o[3 * i + 1], o[3 * i + 2]);
+        tex.scales[i] = Vec3::new(s[3 * i], s[3 * i + 1], s[3 * i + 2]);
+        tex.rotations[i] = Quat::from_xyzw(r[4 * i], r[4 * i + 1], r[4 * i + 2], r[4 * i + 3]);
+        tex.opacities[i] = op[i];
+    }
+    if a["kind"] != "sh" {
+        return Err(format!("{NAME}: only SH appearance is read back so far").into());
+    }
+    let per = sh_coeffs(degree);
+    let acc = a["shCoefficients"].as_array().ok_or(format!("{NAME}: no shCoefficients"))?;
+    if acc.len() != per {
+        return Err(format!("{NAME}: {} SH coefficient accessors for degree {degree}", acc.len()).into());
+    }
+    let mut coeffs = vec![[0.0f32; 3]; n * per];
+    for (k, v) in acc.iter().enumerate() {
+        let d = get(v, 3)?;
+        for i in 0..n {
+            coeffs[i * per + k] = [d[3 * i], d[3 * i + 1], d[3 * i + 2]];
+        }
+    }
+    tex.appearance = Appearance::Sh(Sh { degree, coeffs });
+    let sp = &e["synthesis"];
+    let method: crate::core::params::Method = serde_json::from_value(sp["method"].clone()).map_err(|e| format!("{NAME}: method: {e}"))?;
+    let f = |k: &str| sp[k].as_f64().map(|v| v as f32).ok_or(format!("{NAME}: synthesis '{k}' missing"));
+    let params = SynthParams {
+        method,
+        seed: sp["seed"].as_u64().unwrap_or(0) as u32,
+        patch_size: f("patchSize")?,
+        sharpness: f("sharpness")?,
+        randomness: f("randomness")?,
+        opacity_threshold: f("opacityThreshold")?,
+    };
+    Ok(Some(TextureExtensionData {
+        texture: tex,
+        synthesis: params,
+        resolution: e["resolution"].as_u64().unwrap_or(0) as usize,
+        texel_size: e["texelSize"].as_f64().unwrap_or(0.0),
+    }))
+}

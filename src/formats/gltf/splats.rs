@@ -1,0 +1,273 @@
+//! `KHR_gaussian_splatting` (glTF 2.0, release candidate): writer and reader.
+//!
+//! One mesh holds the splats as a single POINTS primitive with the extension object
+//! `{"kernel": "ellipse", "colorSpace": "srgb_rec709_display"}` and the attributes `POSITION`,
+//! `KHR_gaussian_splatting:ROTATION` (x, y, z, w unit quaternion), `:SCALE` (linear),
+//! `:OPACITY` (linear, [0, 1]) and `:SH_DEGREE_l_COEF_n` (RGB of coefficient n of degree l,
+//! n = 0..2l in the order m = −l..l, which is the 3DGS basis order), plus a `COLOR_0` fallback
+//! (linear RGB of the DC colour, alpha = opacity) for viewers without the extension. A base mesh,
+//! when given, is a separate mesh of triangles (three.js refuses meshes that mix the two).
+//!
+//! **Axes.** glTF is +Y up, right-handed. Captures in the common right-down-forward frame of 3DGS
+//! trainers convert with a 180° turn about Z ([`Axes::RdfToGltf`]), applied to positions,
+//! rotations and SH; bakes are already in their mesh's frame ([`Axes::AsIs`]).
+
+use super::container::Builder;
+use super::document::{Components, Document};
+use super::extension::{self, TextureExtension};
+use super::mesh::base_mesh;
+use crate::core::convention::{dc_to_color, sh_coeffs};
+use crate::core::mesh::Mesh;
+use crate::core::sh::ShRotation;
+use crate::core::splats::{Sh, ShPolicy, Splats};
+use crate::error::ParseError;
+use glam::{DMat3, DMat4, DQuat, DVec3, Quat, Vec3};
+use serde_json::{json, Value};
+
+/// The extension this module reads and writes.
+pub const EXT: &str = "KHR_gaussian_splatting";
+
+/// The frame conversion applied on export.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Axes {
+    /// Write positions as they are.
+    #[default]
+    AsIs,
+    /// Right-down-forward capture frame → glTF (180° about Z).
+    RdfToGltf,
+}
+
+impl std::str::FromStr for Axes {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Axes, String> {
+        match s {
+            "as-is" => Ok(Axes::AsIs),
+            "rdf-to-gltf" => Ok(Axes::RdfToGltf),
+            _ => Err(format!("'{s}' is not an axes conversion (as-is or rdf-to-gltf)").into()),
+        }
+    }
+}
+
+impl Axes {
+    pub(crate) fn rotation(self) -> Option<DMat3> {
+        match self {
+            Axes::AsIs => None,
+            Axes::RdfToGltf => Some(DMat3::from_diagonal(DVec3::new(-1.0, -1.0, 1.0))),
+        }
+    }
+}
+
+/// Export settings.
+#[derive(Clone, Debug, Default)]
+pub struct ExportOptions<'a> {
+    pub axes: Axes,
+    /// Which SH bands to write.
+    pub sh: ShPolicy,
+    /// The unbaked texture behind a bake, written as the `GTEX_gaussian_texture` extension.
+    pub texture: Option<TextureExtension<'a>>,
+    /// Rotation as normalized i16 and opacity as normalized u16 instead of f32.
+    pub quantize: bool,
+}
+
+/// What the export wrote.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct ExportReport {
+    pub splats: usize,
+    pub sh_degree: u8,
+    /// Share of the SH energy (sum of squared coefficients, DC included) in the dropped bands.
+    pub dropped_sh_energy: f64,
+    pub triangles: usize,
+    pub bytes: usize,
+}
+
+fn srgb_to_linear(c: f32) -> f32 {
+    let c = c.clamp(0.0, 1.0);
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// Writes `splats` (and an optional base mesh) as GLB.
+pub fn write_glb(splats: &Splats, mesh: Option<&Mesh>, opt: &ExportOptions, w: &mut dyn std::io::Write) -> std::io::Result<ExportReport> {
+    let (b, doc, mut rep) = build(splats, mesh, opt);
+    let mut out = Vec::new();
+    b.finish(doc, &mut out)?;
+    w.write_all(&out)?;
+    rep.bytes = out.len();
+    Ok(rep)
+}
+
+/// Writes `splats` (and an optional base mesh) as JSON glTF to `json`, returning the bytes of the
+/// external buffer `bin_name` that the caller writes beside it.
+pub fn write_gltf(
+    splats: &Splats,
+    mesh: Option<&Mesh>,
+    opt: &ExportOptions,
+    bin_name: &str,
+    json: &mut dyn std::io::Write,
+) -> std::io::Result<(ExportReport, Vec<u8>)> {
+    let (b, doc, mut rep) = build(splats, mesh, opt);
+    let bin = b.finish_gltf(doc, bin_name, json)?;
+    rep.bytes = bin.len();
+    Ok((rep, bin))
+}
+
+fn build(splats: &Splats, mesh: Option<&Mesh>, opt: &ExportOptions) -> (Builder, Value, ExportReport) {
+    let n = splats.len();
+    let per_in = splats.sh.per_splat();
+    let degree = opt.sh.degree_for(&splats.sh);
+    let per = sh_coeffs(degree);
+    let rot = opt.axes.rotation();
+    let (rq, shr) = match rot {
+        Some(r) => (Some(DQuat::from_mat3(&r)), Some(ShRotation::new(r))),
+        None => (None, None),
+    };
+    let mut pos = Vec::with_capacity(3 * n);
+    let mut quat = Vec::with_capacity(4 * n);
+    let mut scale = Vec::with_capacity(3 * n);
+    let mut opac = Vec::with_capacity(n);
+    let mut colour = Vec::with_capacity(4 * n);
+    let mut coeffs: Vec<Vec<f32>> = vec![Vec::with_capacity(3 * n); per];
+    let mut c = vec![[0.0f32; 3]; per_in];
+    for i in 0..n {
+        let mut p = splats.positions[i];
+        let mut q = splats.rotations[i];
+        c.copy_from_slice(splats.sh.of(i));
+        if let (Some(r), Some(rq), Some(shr)) = (rot, rq, &shr) {
+            p = (r * p.as_dvec3()).as_vec3();
+            q = (rq * q.as_dquat()).normalize().as_quat();
+            shr.apply(&mut c);
+        }
+        pos.extend(p.to_array());
+        quat.extend(q.to_array()); // glam order is x, y, z, w, as the extension wants
+        scale.extend(splats.scales[i].as_vec3().to_array());
+        opac.push(splats.opacities[i] as f32);
+        colour.extend(c[0].map(|v| srgb_to_linear(dc_to_color(v))));
+        colour.push(splats.opacities[i] as f32);
+        for (k, col) in coeffs.iter_mut().enumerate() {
+            col.extend(c[k]);
+        }
+    }
+    let mut b = Builder::default();
+    let mut attrs = serde_json::Map::new();
+    attrs.insert("POSITION".into(), json!(b.floats(&pos, 3, "VEC3", true)));
+    if opt.quantize {
+        attrs.insert(format!("{EXT}:ROTATION"), json!(b.normalized(&quat, 4, "VEC4", true)));
+    } else {
+        attrs.insert(format!("{EXT}:ROTATION"), json!(b.floats(&quat, 4, "VEC4", false)));
+    }
+    attrs.insert(format!("{EXT}:SCALE"), json!(b.floats(&scale, 3, "VEC3", false)));
+    if opt.quantize {
+        attrs.insert(format!("{EXT}:OPACITY"), json!(b.normalized(&opac, 1, "SCALAR", false)));
+    } else {
+        attrs.insert(format!("{EXT}:OPACITY"), json!(b.floats(&opac, 1, "SCALAR", false)));
+    }
+    for l in 0..=degree as usize {
+        for m in 0..(2 * l + 1) {
+            let k = l * l + m;
+            attrs.insert(format!("{EXT}:SH_DEGREE_{l}_COEF_{m}"), json!(b.floats(&coeffs[k], 3, "VEC3", false)));
+        }
+    }
+    attrs.insert("COLOR_0".into(), json!(b.floats(&colour, 4, "VEC4", false)));
+    let splat_mesh = json!({"name": "gaussian splats", "primitives": [{
+        "attributes": attrs, "mode": 0,
+        "extensions": {EXT: {"kernel": "ellipse", "colorSpace": "srgb_rec709_display"}}
+    }]});
+    let mut meshes = vec![splat_mesh];
+    let mut nodes = vec![json!({"name": "splats", "mesh": 0})];
+    let mut triangles = 0;
+    if let Some(m) = mesh {
+        meshes.push(base_mesh(m, &mut b));
+        nodes.push(json!({"name": "base mesh", "mesh": 1}));
+        triangles = m.triangles.len();
+    }
+    let mut doc = json!({
+        "asset": {"version": "2.0", "generator": concat!("gtex ", env!("CARGO_PKG_VERSION"))},
+        "extensionsUsed": [EXT],
+        "scene": 0,
+        "scenes": [{"nodes": (0..nodes.len()).collect::<Vec<_>>()}],
+        "nodes": nodes,
+        "meshes": meshes,
+    });
+    if let (Some(t), true) = (&opt.texture, mesh.is_some()) {
+        doc["extensions"] = json!({extension::NAME: extension::write(t, &mut b)});
+        doc["extensionsUsed"] = json!([EXT, extension::NAME]);
+    }
+    let rep = ExportReport { splats: n, sh_degree: degree, dropped_sh_energy: splats.sh.dropped_energy(degree), triangles, bytes: 0 };
+    (b, doc, rep)
+}
+
+/// Reads every `KHR_gaussian_splatting` primitive of a document (node transforms applied; a
+/// node's scale must be uniform to be applied to the Gaussians' scales), in mesh order.
+pub fn read(doc: &Document) -> Result<Splats, ParseError> {
+    let mut parts = doc.instances(false)?;
+    parts.sort_by_key(|p| p.0);
+    let mut out: Option<Splats> = None;
+    for (mi, world) in parts {
+        let mesh = doc.json["meshes"].get(mi).ok_or(format!("mesh {mi} does not exist"))?;
+        for prim in mesh["primitives"].as_array().into_iter().flatten() {
+            if prim["extensions"].get(EXT).is_none() {
+                continue;
+            }
+            if prim["mode"].as_u64() != Some(0) {
+                return Err(format!("a {EXT} primitive must have mode POINTS (0)").into());
+            }
+            let a = &prim["attributes"];
+            let get = |name: &str, comps: usize, kind: Components| doc.read_f32(&a[name], comps, kind).map_err(|e| format!("{name}: {e}"));
+            let pos = get("POSITION", 3, Components::Float)?;
+            let n = pos.len() / 3;
+            let rot = get(&format!("{EXT}:ROTATION"), 4, Components::FloatOrNormalized)?;
+            let scl = get(&format!("{EXT}:SCALE"), 3, Components::Float)?;
+            let opa = get(&format!("{EXT}:OPACITY"), 1, Components::FloatOrNormalized)?;
+            let mut degree = 0u8;
+            while degree < 3 && a.get(format!("{EXT}:SH_DEGREE_{}_COEF_0", degree + 1)).is_some() {
+                degree += 1;
+            }
+            let per = sh_coeffs(degree);
+            let mut sh: Vec<Vec<f32>> = Vec::with_capacity(per);
+            for l in 0..=degree as usize {
+                for m in 0..(2 * l + 1) {
+                    sh.push(get(&format!("{EXT}:SH_DEGREE_{l}_COEF_{m}"), 3, Components::Float)?);
+                }
+            }
+            if rot.len() != 4 * n || scl.len() != 3 * n || opa.len() != n || sh.iter().any(|c| c.len() != 3 * n) {
+                return Err(format!("{EXT} attributes have different counts").into());
+            }
+            let (sc, r, _) = world.to_scale_rotation_translation();
+            let uniform = (sc.x - sc.y).abs() <= 1e-9 * sc.x.abs() && (sc.x - sc.z).abs() <= 1e-9 * sc.x.abs();
+            if !uniform {
+                return Err("a node with non-uniform scale carries splats; that cannot be applied to Gaussians".into());
+            }
+            let identity = world == DMat4::IDENTITY;
+            let shr = (!identity).then(|| ShRotation::new(DMat3::from_quat(r)));
+            let s = out.get_or_insert_with(|| Splats { sh: Sh { degree, coeffs: Vec::new() }, ..Default::default() });
+            if s.sh.degree != degree {
+                return Err("splat primitives with different SH degrees".into());
+            }
+            for i in 0..n {
+                let p = Vec3::new(pos[3 * i], pos[3 * i + 1], pos[3 * i + 2]);
+                let q = Quat::from_xyzw(rot[4 * i], rot[4 * i + 1], rot[4 * i + 2], rot[4 * i + 3]);
+                let scale = glam::DVec3::new(scl[3 * i] as f64, scl[3 * i + 1] as f64, scl[3 * i + 2] as f64);
+                let mut c: Vec<[f32; 3]> = sh.iter().map(|col| [col[3 * i], col[3 * i + 1], col[3 * i + 2]]).collect();
+                if identity {
+                    s.positions.push(p);
+                    s.rotations.push(q);
+                    s.scales.push(scale);
+                } else {
+                    s.positions.push(world.transform_point3(p.as_dvec3()).as_vec3());
+                    s.rotations.push((r * q.as_dquat()).normalize().as_quat());
+                    s.scales.push(scale * sc.x.abs());
+                    if let Some(shr) = &shr {
+                        shr.apply(&mut c);
+                    }
+                }
+                s.opacities.push(opa[i] as f64);
+                s.sh.coeffs.extend(c);
+            }
+        }
+    }
+    out.ok_or(format!("the file has no {EXT} primitive").into())
+}

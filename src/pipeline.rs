@@ -1,0 +1,98 @@
+//! Compositions of stages that every front end needs (the CLI, the Blender add-on through the
+//! CLI, a Rust pipeline): the decisions that used to live in the command-line shell.
+//!
+//! Each function here only chains library calls and attaches the right file to a stage's error;
+//! the stages stay testable alone.
+
+use crate::core::mesh::Mesh;
+use crate::core::splats::Splats;
+use crate::core::texture::GaussianTexture;
+use crate::error::{Error, Result};
+use crate::formats::{self, gltf, Asset, ReadReport};
+use crate::frame::Up;
+use crate::render::Camera;
+use crate::texturize::{self, TexturizeOptions};
+use std::path::Path;
+
+/// What `render` and `view` show: a capture's splats, or a texture's flat patch.
+pub struct Scene {
+    pub splats: Splats,
+    /// The up direction to frame cameras with: a texture's patch is +z up unless the caller
+    /// said otherwise; a capture keeps the caller's choice (auto: fitted).
+    pub up: Up,
+    /// What the reader fixed (empty for textures).
+    pub report: ReadReport,
+    /// Whether the input was a texture.
+    pub from_texture: bool,
+}
+
+/// Reads a capture or a texture as a scene to render.
+pub fn read_scene(path: &Path, up: Up) -> Result<Scene> {
+    Ok(match formats::read(path)? {
+        Asset::Splats(splats, report) => Scene { splats, up, report, from_texture: false },
+        Asset::Texture(t) => Scene {
+            splats: t.to_splats(),
+            up: if up == Up::Auto { Up::Axis(glam::Vec3::Z) } else { up },
+            report: ReadReport::default(),
+            from_texture: true,
+        },
+    })
+}
+
+/// Reads `path` as a texture; a capture is texturized with `opt` first (errors name `path`).
+pub fn read_or_texturize(path: &Path, opt: &TexturizeOptions) -> Result<GaussianTexture> {
+    match formats::read(path)? {
+        Asset::Texture(t) => Ok(t),
+        Asset::Splats(s, _) => texturize_capture(&s, path, opt),
+    }
+}
+
+/// Texturizes a capture read from `path` (errors name it).
+pub fn texturize_capture(s: &Splats, path: &Path, opt: &TexturizeOptions) -> Result<GaussianTexture> {
+    Ok(texturize::texturize(s, opt).map_err(|e| Error::texturize(path, e))?.0)
+}
+
+/// Reads a camera JSON file (`{"width","height","fx","fy","cx","cy","world_to_camera"}`) and
+/// validates it.
+pub fn read_camera_json(path: &Path) -> Result<Camera> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let cam: Camera = serde_json::from_str(&text).map_err(|e| Error::format(path, format!("camera JSON: {e}")))?;
+    cam.validate().map_err(|m| Error::invalid(path, m))?;
+    Ok(cam)
+}
+
+/// A finished bake, ready to write: the world-space splats, the stage's report, and the
+/// `GTEX_gaussian_texture` data a GLB carries with it.
+pub struct BakeOutput<'a> {
+    pub splats: Splats,
+    pub report: crate::bake::BakeReport,
+    pub mesh: &'a Mesh,
+    pub extension: gltf::TextureExtension<'a>,
+}
+
+/// Bakes `tex` onto `mesh` (which has its UVs, see `mesh::prepare_uvs`) and returns everything a
+/// writer needs; errors caused by the mesh name `mesh_path`, argument errors name no file.
+pub fn bake<'a>(mesh: &'a Mesh, mesh_path: &Path, tex: &'a GaussianTexture, opt: &crate::bake::BakeOptions) -> Result<BakeOutput<'a>> {
+    use crate::error::BakeError;
+    let (splats, report) = crate::bake::bake(mesh, tex, opt).map_err(|e| match e {
+        BakeError::NoUvs | BakeError::NoSurface | BakeError::UvScale => Error::bake(mesh_path, e),
+        other => Error::from(other),
+    })?;
+    let extension =
+        gltf::TextureExtension { texture: tex, synthesis: opt.synth.clone(), resolution: report.resolution, texel_size: report.texel_size };
+    Ok(BakeOutput { splats, report, mesh, extension })
+}
+
+/// Writes a bake: `.glb` (splats, the base mesh beside them and `GTEX_gaussian_texture`, SH bands
+/// chosen by `sh`), or any other splat output through [`formats::write_splats`].
+pub fn write_bake(path: &Path, out: &BakeOutput, sh: crate::core::splats::ShPolicy) -> Result<formats::WriteReport> {
+    if formats::SplatOutput::from_path(path)? == formats::SplatOutput::Glb {
+        // The bake is in the mesh's own frame: written as is, with the base mesh beside the splats.
+        // The unbaked texture travels along, so an engine can synthesize at run time; the base
+        // mesh's TEXCOORD_0 is the atlas the bake used.
+        let eo = gltf::ExportOptions { sh, texture: Some(out.extension.clone()), ..Default::default() };
+        let r = formats::write_glb(path, &out.splats, Some(out.mesh), &eo)?;
+        return Ok(formats::WriteReport { splats: r.splats, sh_degree: r.sh_degree, dropped_sh_energy: r.dropped_sh_energy });
+    }
+    formats::write_splats(path, &out.splats, &formats::WriteOptions { sh, ..Default::default() })
+}
