@@ -58,6 +58,8 @@ pub fn grass_patch(seed: u32, blades: u32, size: f32) -> Splats {
 /// `n` random splats filling the view of a camera at the origin looking down +z with a
 /// horizontal field of view of 2·atan(aspect): depths 2–6, log-uniform scales 0.002–0.02 (about
 /// 1–10 px at 1080p), random opacity and colour. The renderer benchmark's load.
+// The literal 6.283 and 3.14 are part of what the committed samples were generated with.
+#[allow(clippy::approx_constant)]
 pub fn random_splats(seed: u32, n: usize, aspect: f32) -> Splats {
     let mut s = Splats::with_capacity(n, 0);
     s.sh = Sh { degree: 0, coeffs: Vec::with_capacity(n) };
@@ -69,7 +71,7 @@ pub fn random_splats(seed: u32, n: usize, aspect: f32) -> Splats {
         s.scales.push(glam::DVec3::new(sc as f64, (sc * (0.3 + r(4))) as f64, (sc * 0.5) as f64));
         s.rotations.push(Quat::from_rotation_z(r(5) * 6.283) * Quat::from_rotation_x(r(6) * 3.14));
         s.opacities.push(0.1 + 0.9 * r(7) as f64);
-        s.sh.coeffs.push([r(1), r(2), r(3)].map(|v| crate::core::convention::color_to_dc(v)));
+        s.sh.coeffs.push([r(1), r(2), r(3)].map(crate::core::convention::color_to_dc));
     }
     s
 }

@@ -15,6 +15,7 @@
 //!    region's splats (or `--thickness`, in the capture's units); z = 0 is the 1st percentile.
 //!    The top is trimmed less than the bottom because the canopy is what the cameras saw; the
 //!    haze below it matters less (measured: top view +0.3 dB over 1 %/99 % on the lawn).
+//!
 //! 4b. **Resolution** (`--res auto`): the largest multiple of 8 at which 98 % of the splats fit
 //!    the scale limit 3/res (eq. 5), at most 2·√(splats) and within 8..=1024; the scale limit,
 //!    not the splat count, is what bounds accuracy on real captures (the lawn peaks near 128, the

@@ -95,7 +95,7 @@ fn no_lower_layer_uses_a_higher_one() {
         seen.insert(module.clone());
         let text = std::fs::read_to_string(f).unwrap();
         for (line, name) in violations(&rules, &module, &text) {
-            bad.push(format!("{}:{line}: `{module}` uses `crate::{name}`", f.strip_prefix(&root()).unwrap().display()));
+            bad.push(format!("{}:{line}: `{module}` uses `crate::{name}`", f.strip_prefix(root()).unwrap().display()));
         }
     }
     assert!(bad.is_empty(), "layer rules broken (see ARCHITECTURE.md):\n{}", bad.join("\n"));

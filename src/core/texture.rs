@@ -311,7 +311,7 @@ impl GaussianTexture {
         Ok(v)
     }
 
-    /// The texture as splats on the flat patch [0,1]² × [0, L] (texture units, z up), one splat
+    /// The texture as splats on the flat patch \[0, 1\]² × \[0, L\] (texture units, z up), one splat
     /// per texel with non-zero opacity. Latent materials render grey until a decoder runs.
     pub fn to_splats(&self) -> Splats {
         let degree = self.appearance.sh_degree();

@@ -20,7 +20,7 @@ pub fn read(bytes: &[u8], report: &mut CleanReport) -> Result<Mesh, ParseError> 
         .flat_map(|l| [l, "\n"])
         .collect();
     let mut reader = std::io::Cursor::new(filtered.into_bytes());
-    let opts = tobj::LoadOptions { single_index: false, triangulate: false, ignore_points: true, ignore_lines: true, ..Default::default() };
+    let opts = tobj::LoadOptions { single_index: false, triangulate: false, ignore_points: true, ignore_lines: true };
     // Materials are not needed (and often missing): never load them.
     let (models, _) =
         tobj::load_obj_buf(&mut reader, &opts, |_| Ok((Vec::new(), Default::default()))).map_err(|e| ParseError(format!("OBJ: {e}")))?;

@@ -684,8 +684,7 @@ pub fn read_mesh(bytes: &[u8], h: &Header, report: &mut CleanReport) -> Result<M
     let f = get("face").ok_or_else(|| ParseError("PLY mesh has no 'face' element (a splat file?)".into()))?;
     let col = |n: &str| v.scalar(n).ok_or_else(|| ParseError(format!("PLY vertex property '{n}' is missing")));
     let (x, y, z) = (col("x")?, col("y")?, col("z")?);
-    let mut mesh = Mesh::default();
-    mesh.positions = (0..v.count).map(|i| DVec3::new(x.get(i), y.get(i), z.get(i))).collect();
+    let mut mesh = Mesh { positions: (0..v.count).map(|i| DVec3::new(x.get(i), y.get(i), z.get(i))).collect(), ..Default::default() };
     let uv = [("u", "v"), ("s", "t"), ("texture_u", "texture_v")].into_iter().find_map(|(a, b)| Some((v.scalar(a)?, v.scalar(b)?)));
     if let Some((u, w)) = uv {
         mesh.uvs = (0..v.count).map(|i| DVec2::new(u.get(i), w.get(i))).collect();

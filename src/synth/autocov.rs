@@ -153,7 +153,7 @@ mod tests {
             // The stripe's autocorrelation is a triangle wave: negative at lags ≡ 3, 4, 5 (mod 8),
             // about zero at ±2 (finite-sample noise), positive at 0 and ±1.
             let m = dx.rem_euclid(8);
-            assert!(!matches!(m, 3 | 4 | 5), "lag {dx} is anti-correlated");
+            assert!(!matches!(m, 3..=5), "lag {dx} is anti-correlated");
         }
     }
 }

@@ -19,6 +19,7 @@
 //! - **variance-preserving** (`variance`, `full`): `x* = Σ wᵢ (xᵢ − m) / √(Σ wᵢ²) + m` for colour,
 //!   opacity and log-scale, with m the exemplar layer's mean over the same batch (opaque or
 //!   transparent), so blending does not wash out the statistics. Offsets blend linearly.
+//!
 //! Every output texel is clamped into its cube and the scale limit, so `validate()` holds.
 //!
 //! **Autocovariance-preserving patch selection** (`autocov`, `full`). Where the patches of two

@@ -260,7 +260,7 @@ fn node_matrix(n: &Value) -> Result<DMat4, String> {
             Some(v) => {
                 let a: Vec<f64> = v.as_array().into_iter().flatten().filter_map(|x| x.as_f64()).collect();
                 if a.len() != len || a.iter().any(|x| !x.is_finite()) {
-                    return Err(format!("a node's '{k}' is not {len} finite numbers").into());
+                    return Err(format!("a node's '{k}' is not {len} finite numbers"));
                 }
                 Ok(Some(a))
             }

@@ -101,7 +101,7 @@ fn read_inner(doc: &Document) -> Result<Option<TextureExtensionData>, String> {
     let get = |v: &Value, c: usize| -> Result<Vec<f32>, String> {
         let d = doc.read_f32(v, c, Components::Float).map_err(|e| e.0)?;
         if d.len() != n * c {
-            return Err(format!("{NAME}: accessor has {} values, expected {}", d.len(), n * c).into());
+            return Err(format!("{NAME}: accessor has {} values, expected {}", d.len(), n * c));
         }
         Ok(d)
     };
@@ -116,12 +116,12 @@ fn read_inner(doc: &Document) -> Result<Option<TextureExtensionData>, String> {
         tex.opacities[i] = op[i];
     }
     if a["kind"] != "sh" {
-        return Err(format!("{NAME}: only SH appearance is read back so far").into());
+        return Err(format!("{NAME}: only SH appearance is read back so far"));
     }
     let per = sh_coeffs(degree);
     let acc = a["shCoefficients"].as_array().ok_or(format!("{NAME}: no shCoefficients"))?;
     if acc.len() != per {
-        return Err(format!("{NAME}: {} SH coefficient accessors for degree {degree}", acc.len()).into());
+        return Err(format!("{NAME}: {} SH coefficient accessors for degree {degree}", acc.len()));
     }
     let mut coeffs = vec![[0.0f32; 3]; n * per];
     for (k, v) in acc.iter().enumerate() {

@@ -44,7 +44,7 @@ impl std::str::FromStr for Axes {
         match s {
             "as-is" => Ok(Axes::AsIs),
             "rdf-to-gltf" => Ok(Axes::RdfToGltf),
-            _ => Err(format!("'{s}' is not an axes conversion (as-is or rdf-to-gltf)").into()),
+            _ => Err(format!("'{s}' is not an axes conversion (as-is or rdf-to-gltf)")),
         }
     }
 }
