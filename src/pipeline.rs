@@ -24,13 +24,17 @@ pub struct Scene {
     pub report: ReadReport,
     /// Whether the input was a texture.
     pub from_texture: bool,
+    /// Whether it was a texture with latent (neural) appearance, which renders grey until its
+    /// decoder is evaluated.
+    pub latent: bool,
 }
 
 /// Reads a capture or a texture as a scene to render.
 pub fn read_scene(path: &Path, up: Up) -> Result<Scene> {
     Ok(match formats::read(path)? {
-        Asset::Splats(splats, report) => Scene { splats, up, report, from_texture: false },
+        Asset::Splats(splats, report) => Scene { splats, up, report, from_texture: false, latent: false },
         Asset::Texture(t) => Scene {
+            latent: matches!(t.appearance, crate::core::texture::Appearance::Latent(_)),
             splats: t.to_splats(),
             up: if up == Up::Auto { Up::Axis(glam::Vec3::Z) } else { up },
             report: ReadReport::default(),
@@ -95,4 +99,65 @@ pub fn write_bake(path: &Path, out: &BakeOutput, sh: crate::core::splats::ShPoli
         return Ok(formats::WriteReport { splats: r.splats, sh_degree: r.sh_degree, dropped_sh_energy: r.dropped_sh_energy });
     }
     formats::write_splats(path, &out.splats, &formats::WriteOptions { sh, ..Default::default() })
+}
+
+/// One run of the synthesis ablation (the paper's Fig. 7–8 study).
+pub struct AblationRow {
+    /// `repeat`, `random`, `variance`, `autocov`, `full`, `full, no opacity-aware weights`, and
+    /// `full, single layer` when a single-layer exemplar is given.
+    pub name: String,
+    /// N×H×W of the exemplar it ran on.
+    pub exemplar: String,
+    pub params: crate::synth::SynthParams,
+    pub metrics: crate::synth::metrics::Metrics,
+    /// Synthesis time (the only value that differs between runs of the study).
+    pub ms: f64,
+    pub texture: GaussianTexture,
+    /// Top view of the synthesized texture (`render_size`²).
+    pub top: crate::render::Frame,
+}
+
+/// The synthesis ablation: every method on `multi`, the paper's method without its opacity-aware
+/// weights, and (given `single`, the same capture texturized with one layer) the paper's method on
+/// a single-layer exemplar; each at `size`², measured against its exemplar. Returns the exemplar's top
+/// view and the rows, in that order.
+pub fn ablation(
+    multi: &GaussianTexture,
+    single: Option<&GaussianTexture>,
+    size: usize,
+    base: &crate::synth::SynthParams,
+    render_size: u32,
+) -> Result<(crate::render::Frame, Vec<AblationRow>)> {
+    use crate::synth::{metrics, Method, SynthParams, Synthesizer};
+    let mut runs: Vec<(String, &GaussianTexture, SynthParams)> =
+        Method::all().into_iter().map(|m| (m.name().to_string(), multi, SynthParams { method: m, ..base.clone() })).collect();
+    runs.push(("full, no opacity-aware weights".into(), multi, SynthParams { opacity_threshold: -1.0, ..base.clone() }));
+    if let Some(s) = single {
+        runs.push(("full, single layer".into(), s, base.clone()));
+    }
+    let mut rows = Vec::new();
+    for (name, ex, p) in runs {
+        let syn = Synthesizer::new(ex, p.clone(), size)?;
+        let t0 = std::time::Instant::now();
+        let out = syn.synthesize();
+        let ms = t0.elapsed().as_secs_f64() * 1e3;
+        let m = metrics::measure(ex, &out)?;
+        let top = top_view(&out, render_size);
+        rows.push(AblationRow {
+            name,
+            exemplar: format!("{}×{}×{}", ex.layers, ex.height, ex.width),
+            params: p,
+            metrics: m,
+            ms,
+            texture: out,
+            top,
+        });
+    }
+    Ok((top_view(multi, render_size), rows))
+}
+
+/// A texture's top view, as texturize's evaluation frames it.
+pub fn top_view(t: &GaussianTexture, size: u32) -> crate::render::Frame {
+    let cams = texturize::evaluation_cameras(t.thickness, size);
+    crate::render::render(&t.to_splats(), &cams[0].1, &crate::render::RenderOptions::default())
 }

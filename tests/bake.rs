@@ -134,8 +134,10 @@ fn tiling_uvs_and_determinism() {
     let m = prepared("BoxTextured.glb");
     assert!(m.uvs.iter().any(|u| u.x > 1.5 || u.y > 1.5));
     let opt = BakeOptions { texel_size: Some(0.05), ..Default::default() };
-    let (a, _) = bake::bake(&m, grass(), &opt).unwrap();
-    let (b, _) = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(|| bake::bake(&m, grass(), &opt).unwrap());
+    // Explicit pools of 1 and 4 threads (the default pool has one thread on a one-core runner).
+    let with = |n| rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap().install(|| bake::bake(&m, grass(), &opt).unwrap().0);
+    let (a, b) = (with(1), with(4));
+    assert!(!a.is_empty());
     assert!(a == b, "bake must not depend on the thread count");
 }
 
@@ -214,7 +216,7 @@ fn non_finite_meshes_are_refused_with_the_file_named() {
     let p = dir.path().join("nan.obj");
     std::fs::write(&p, "v 0 0 0\nv 1 0 0\nv nan 1 0\nf 1 2 3\n").unwrap();
     let e = load(&p).unwrap_err().to_string();
-    assert!(e.contains("nan.obj") && e.contains("not finite") || e.contains("non-finite"), "{e}");
+    assert!(e.contains("nan.obj") && (e.contains("not finite") || e.contains("non-finite")), "{e}");
     let out = dir.path().join("out.ply");
     let res =
         gtex().arg("bake").arg("--texture").arg(splat_file("lod5_tile_0.ply")).arg("--mesh").arg(&p).arg("-o").arg(&out).output().unwrap();

@@ -89,7 +89,7 @@ fn renders_of_the_glb_and_its_source_agree() {
         let glb = dir.path().join("x.glb");
         assert!(gtex().arg("convert").arg(splat_file(name)).arg(&glb).arg("-q").status().unwrap().success());
         let s = compare_renders(&splat_file(name), &glb, &["--width", "96", "--camera", "orbit:40,30"], dir.path());
-        assert!(s["psnr"].as_f64().unwrap() >= 50.0, "{name}: {s}");
+        assert_eq!(s["psnr"].as_f64(), Some(100.0), "{name}: {s}");
     }
 }
 
@@ -115,6 +115,28 @@ fn sh_degree_and_axes_options() {
         let (p, q) = (orig.positions[i], z.positions[i]);
         assert!((q - glam::Vec3::new(-p.x, -p.y, p.z)).abs().max_element() < 1e-5);
     }
+    // Covariances turn with the frame (Σ' = R Σ Rᵀ), and the view-dependent colour seen along a
+    // direction d in the capture is the colour seen along R·d in glTF (issue 12, item 16).
+    assert!(orig.sh.degree >= 1, "the check needs view-dependent colour");
+    let r = glam::DMat3::from_diagonal(glam::DVec3::new(-1.0, -1.0, 1.0));
+    let dirs = [[0.0f32, 0.0, 1.0], [0.6, 0.0, 0.8], [0.0, -0.6, 0.8], [0.48, 0.36, -0.8], [-1.0, 0.0, 0.0]];
+    let (mut worst_cov, mut worst_colour) = (0.0f64, 0.0f32);
+    for i in 0..orig.len() {
+        let c0 = gtex::core::splats::covariance(orig.rotations[i], orig.scales[i]);
+        let c1 = gtex::core::splats::covariance(z.rotations[i], z.scales[i]);
+        let want = r * c0 * r.transpose();
+        let scale = c0.to_cols_array().iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-300);
+        let d = (c1 - want).to_cols_array().iter().fold(0.0f64, |m, v| m.max(v.abs())) / scale;
+        worst_cov = worst_cov.max(d);
+        for dir in dirs {
+            let turned = (r * glam::DVec3::from_array(dir.map(|v| v as f64))).as_vec3().to_array();
+            let a = gtex::core::sh::eval(orig.sh.of(i), dir);
+            let b = gtex::core::sh::eval(z.sh.of(i), turned);
+            worst_colour = worst_colour.max((0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0, f32::max));
+        }
+    }
+    assert!(worst_cov < 1e-5, "covariance off by {worst_cov} (relative)");
+    assert!(worst_colour < 1e-4, "SH colour off by {worst_colour}");
     let res = gtex()
         .arg("convert")
         .arg(splat_file("lod5_tile_0.ply"))
@@ -194,7 +216,7 @@ fn quantized_export_is_smaller_and_renders_close_to_float() {
     assert!(gtex().arg("convert").arg(&src).arg(&q).args(["--quantize", "-q"]).status().unwrap().success());
     assert!(std::fs::metadata(&q).unwrap().len() < std::fs::metadata(&f).unwrap().len());
     let s = compare_renders(&f, &q, &["--width", "128"], dir.path());
-    assert!(s["psnr"].as_f64().unwrap() > 40.0, "{s}");
+    assert!(s["psnr"].as_f64().unwrap() > 75.0, "{s} (measured 77.6 dB on these 8-bit PNG renders)");
 }
 
 #[test]
@@ -216,7 +238,7 @@ fn a_bake_renders_the_same_from_glb_and_ply() {
         assert!(st.success());
     }
     let s = compare_renders(&ply, &glb, &["--width", "96", "--camera", "orbit:20,30"], dir.path());
-    assert!(s["psnr"].as_f64().unwrap() >= 50.0, "{s}");
+    assert_eq!(s["psnr"].as_f64(), Some(100.0), "{s}");
     // The base mesh carries normals and UVs.
     let (doc, _) = gtex::formats::gltf::container::parse(&std::fs::read(&glb).unwrap()).unwrap();
     let attrs = &doc["meshes"][1]["primitives"][0]["attributes"];

@@ -48,7 +48,8 @@ fn coverage(f: &Frame) -> f64 {
     f.alpha.iter().filter(|&&a| a > 0.5).count() as f64 / f.alpha.len() as f64
 }
 
-/// Renders on both, prints the scores, and asserts PSNR ≥ 45 dB and more than `min_coverage`
+/// Renders on both, prints the scores, and asserts PSNR ≥ 90 dB (measured on lavapipe: 90.98 dB
+/// for biker's top view, the lowest; 100 dB, identical, for most) and more than `min_coverage`
 /// of the CPU frame covered. Returns both frames and the largest difference.
 fn assert_matches(label: &str, s: &Splats, cam: &Camera, opt: &RenderOptions, min_coverage: f64) -> (Frame, Frame, f32) {
     let (c, g) = both(s, cam, opt);
@@ -56,7 +57,7 @@ fn assert_matches(label: &str, s: &Splats, cam: &Camera, opt: &RenderOptions, mi
     let cov = coverage(&c);
     eprintln!("{label}: PSNR {p:.2} dB, max |Δ| {d:.2e}, coverage {cov:.2}");
     assert!(cov > min_coverage, "{label}: the view shows too little (coverage {cov:.2})");
-    assert!(p >= 45.0, "{label}: GPU vs CPU PSNR {p:.2} dB < 45");
+    assert!(p >= 90.0, "{label}: GPU vs CPU PSNR {p:.2} dB < 90");
     (c, g, d)
 }
 
@@ -78,7 +79,7 @@ fn every_capture_matches_the_cpu_renderer() {
         for spec in ["top", "orbit"] {
             let cam = view(&s, spec, 320, 240);
             let (_, _, d) = assert_matches(&format!("{name} {spec}"), &s, &cam, &opt, 0.01);
-            assert!(d < 0.05, "{name} {spec}: colour or alpha differs by {d}");
+            assert!(d < 0.01, "{name} {spec}: colour or alpha differs by {d} (measured ≤ 6.5e-3)");
         }
     }
 }
@@ -195,7 +196,7 @@ fn cli_gpu_flag_renders_and_reports_the_adapter() {
     }
     let o = gtex().arg("compare").arg(&a).arg(&b).arg("--json").output().unwrap();
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    assert!(v["psnr"].as_f64().unwrap() >= 45.0, "{v}");
+    assert!(v["psnr"].as_f64().unwrap() >= 90.0, "{v}");
 }
 
 /// With no adapter (no backend enabled), `--gpu` fails with one line and writes nothing;
@@ -252,6 +253,6 @@ fn hard_splats_match_and_stay_finite() {
         assert!(g.alpha.iter().all(|a| (0.0..=1.0).contains(a)));
         let (p, d) = scores(&c, &g);
         eprintln!("hard splats, dilation {dilation}: PSNR {p:.2} dB, max |Δ| {d:.2e}");
-        assert!(p >= 45.0, "dilation {dilation}: PSNR {p:.2}");
+        assert!(p >= 90.0, "dilation {dilation}: PSNR {p:.2} (measured: 100, identical)");
     }
 }

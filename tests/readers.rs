@@ -276,3 +276,201 @@ fn spz_versions_2_3_4_round_trip_within_quantisation() {
         }
     }
 }
+
+/// Decoded values of a few splats per file against an independent decoder (issue 12, item 14).
+///
+/// How the numbers were obtained: PlayCanvas `@playcanvas/splat-transform` 2.7.1 (npm; its own
+/// JavaScript compressed-PLY decoder, and Niantic's SPZ library 0.2.2 compiled to WASM for SPZ)
+/// converted each file to an INRIA PLY (`npx splat-transform -w IN OUT.ply`); the SPZ file was also
+/// decoded by `@adobe/spz` 0.2.2 with no coordinate conversion (splat-transform flips y, z, qy, qz
+/// into RDF; gtex keeps SPZ values as stored), and both were cross-checked on every splat by a
+/// from-scratch numpy decoder written from the format descriptions. Splats 0, 1, n/2 and n−1, as
+/// (x, y, z, f_dc 0..2, opacity logit, log scale 0..2, rot w, x, y, z), float32 values.
+#[test]
+fn decoded_values_match_an_independent_decoder() {
+    type Row = [f64; 14];
+    let guitar: [(usize, Row); 4] = [
+        (
+            0,
+            [
+                -0.4724908471107483,
+                -4.07820463180542,
+                -0.16634589433670044,
+                0.1326712965965271,
+                -0.8460118174552917,
+                -1.5064527988433838,
+                0.7646061182022095,
+                -8.7986421585083,
+                -5.232892990112305,
+                -5.725710391998291,
+                0.7951075434684753,
+                0.5771594643592834,
+                -0.04631100222468376,
+                -0.18040554225444794,
+            ],
+        ),
+        (
+            1,
+            [
+                -0.46665990352630615,
+                -4.089248180389404,
+                -0.1735432744026184,
+                0.17242121696472168,
+                -0.9299141764640808,
+                -1.7785965204238892,
+                -0.29225873947143555,
+                -5.587366580963135,
+                -7.277074813842773,
+                -4.94834041595459,
+                0.6602340936660767,
+                0.6158671975135803,
+                0.28546929359436035,
+                0.32141217589378357,
+            ],
+        ),
+        (
+            45427,
+            [
+                0.49666833877563477,
+                -0.9748906493186951,
+                0.06211182475090027,
+                0.48061808943748474,
+                0.7724671363830566,
+                1.1806691884994507,
+                2.092745542526245,
+                -6.544104099273682,
+                -6.1523213386535645,
+                -5.2105255126953125,
+                0.39468032121658325,
+                0.8233709335327148,
+                0.4057396650314331,
+                -0.040781330317258835,
+            ],
+        ),
+        (
+            90853,
+            [
+                0.4553929269313812,
+                -0.6415753364562988,
+                0.7538047432899475,
+                -0.9081723690032959,
+                -1.06472909450531,
+                -1.0610977411270142,
+                -2.1756255626678467,
+                -11.707035064697266,
+                -3.780728340148926,
+                -5.10838508605957,
+                0.6283089518547058,
+                0.7114118933677673,
+                -0.2177308201789856,
+                -0.22740775346755981,
+            ],
+        ),
+    ];
+    let biker: [(usize, Row); 4] = [
+        (
+            0,
+            [
+                -0.1044921875,
+                2.387939453125,
+                0.36083984375,
+                0.535947859287262,
+                0.5098040699958801,
+                0.5620916485786438,
+                -2.577688217163086,
+                -6.0625,
+                -4.1875,
+                -7.0625,
+                -0.4607956111431122,
+                0.062269676476716995,
+                0.8850421905517578,
+                0.02214032970368862,
+            ],
+        ),
+        (
+            1,
+            [
+                -0.1044921875,
+                2.401123046875,
+                0.35546875,
+                0.6405230164527893,
+                0.6405230164527893,
+                0.6666668057441711,
+                -2.7725887298583984,
+                -6.3125,
+                -3.4375,
+                -7.125,
+                -0.5369029641151428,
+                0.08164246380329132,
+                0.8390272855758667,
+                -0.03321049362421036,
+            ],
+        ),
+        (
+            76373,
+            [
+                0.197509765625,
+                1.392333984375,
+                0.200439453125,
+                -1.450980305671692,
+                -1.4771240949630737,
+                -1.503267765045166,
+                -3.0992729663848877,
+                -5.3125,
+                -3.9375,
+                -7.875,
+                0.9308179616928101,
+                0.09963148087263107,
+                0.3099646270275116,
+                -0.16605247557163239,
+            ],
+        ),
+        (
+            152745,
+            [
+                0.167236328125,
+                0.60302734375,
+                -0.328857421875,
+                1.1111111640930176,
+                1.0849673748016357,
+                1.058823585510254,
+                -2.8457396030426025,
+                -5.75,
+                -4.8125,
+                -7.625,
+                0.9982540607452393,
+                0.040129344910383224,
+                0.041513118892908096,
+                -0.012453935109078884,
+            ],
+        ),
+    ];
+    for (name, n, rows) in [("guitar.compressed.ply", 90854, guitar), ("biker.spz", 152746, biker)] {
+        let (s, _) = formats::read_splats(&splat_file(name)).unwrap();
+        assert_eq!(s.len(), n, "{name}");
+        for (i, r) in rows {
+            let close = |what: &str, ours: f64, theirs: f64, tol: f64| {
+                assert!((ours - theirs).abs() <= tol * theirs.abs().max(1.0), "{name} splat {i} {what}: gtex {ours}, reference {theirs}");
+            };
+            let p = s.positions[i];
+            for (k, (ours, theirs)) in [p.x, p.y, p.z].into_iter().zip(&r[0..3]).enumerate() {
+                close(&format!("position {k}"), ours as f64, *theirs, 1e-7);
+            }
+            let dc = s.sh.of(i)[0];
+            for k in 0..3 {
+                close(&format!("f_dc_{k}"), dc[k] as f64, r[3 + k], 1e-6);
+            }
+            close("opacity logit", gtex::core::convention::opacity_logit(s.opacities[i]) as f64, r[6], 1e-5);
+            let sc = s.scales[i];
+            for (k, v) in [sc.x, sc.y, sc.z].into_iter().enumerate() {
+                close(&format!("log scale {k}"), v.ln(), r[7 + k], 1e-6);
+            }
+            // gtex normalises quaternions on reading; the reference's are unit to within 5e-8.
+            let q = s.rotations[i];
+            let norm = (r[10] * r[10] + r[11] * r[11] + r[12] * r[12] + r[13] * r[13]).sqrt();
+            for (k, (ours, theirs)) in [q.w, q.x, q.y, q.z].into_iter().zip(&r[10..14]).enumerate() {
+                close(&format!("rot {k}"), ours as f64, theirs / norm, 1e-6);
+            }
+        }
+    }
+}

@@ -110,3 +110,18 @@ fn bad_camera_arguments_fail_cleanly() {
     assert_eq!(out.status.code(), Some(1));
     assert!(!out_png.exists());
 }
+
+/// Known answer: images that differ by exactly 0.1 in every channel score 10·log10(1/0.01) = 20 dB.
+#[test]
+fn compare_has_a_known_answer() {
+    let dir = tempfile::tempdir().unwrap();
+    let frame = |v: f32| gtex::render::Frame { width: 8, height: 6, rgb: vec![[v; 3]; 48], alpha: vec![1.0; 48], depth: vec![0.0; 48] };
+    let (a, b) = (dir.path().join("a.exr"), dir.path().join("b.exr"));
+    // 0.25 and 0.35 differ by 0.1 to within f32 rounding (0.35 is not exact in binary).
+    gtex::formats::image::save(&frame(0.25), &a, Default::default(), Default::default()).unwrap();
+    gtex::formats::image::save(&frame(0.35), &b, Default::default(), Default::default()).unwrap();
+    let s = compare_json(&a, &b);
+    let p = s["psnr"].as_f64().unwrap();
+    assert!((p - 20.0).abs() < 1e-5, "{s}");
+    assert_eq!(compare_json(&a, &a)["psnr"].as_f64(), Some(100.0));
+}

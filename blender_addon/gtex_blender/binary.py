@@ -82,6 +82,9 @@ class Job:
         )
         self._events = []
         self._lock = threading.Lock()
+        # Set whenever a progress event arrives or stderr closes, so callers react to the event itself
+        # instead of to a polling interval.
+        self.changed = threading.Event()
         self.error = None
         self.stdout = ""
         self.text = []
@@ -104,9 +107,12 @@ class Job:
                     self.text.append(ev[1])
                 else:
                     self._events.append(ev)
+                self.changed.set()
+        self.changed.set()
 
     def poll(self):
         with self._lock:
+            self.changed.clear()
             ev, self._events = self._events, []
         return ev
 
@@ -114,9 +120,15 @@ class Job:
         return self.proc.poll() is None
 
     def cancel(self):
+        """SIGTERM first (gtex then removes the temporary files of writes in progress), SIGKILL if it
+        has not ended within 5 s."""
         self.cancelled = True
         if self.proc.poll() is None:
-            self.proc.kill()
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
         self.proc.wait()
 
     def finish(self):
@@ -134,19 +146,20 @@ class Job:
 
 def run(binary, args, on_progress=None, should_cancel=None, poll_s=0.05):
     """Run gtex to the end (blocking), calling ``on_progress(fraction, stage)`` for each progress line and
-    killing it when ``should_cancel()`` turns true. Returns stdout."""
+    stopping it when ``should_cancel()`` turns true. ``should_cancel`` is asked after every progress event
+    (so a cancel on a stage takes effect as that stage starts) and every ``poll_s`` seconds otherwise (for
+    cancels from outside, such as Esc). Returns stdout."""
     job = Job(binary, args)
     while job.running():
+        job.changed.wait(timeout=poll_s)
         for _, frac, stage in job.poll():
             if on_progress:
                 on_progress(frac, stage)
+            if should_cancel and should_cancel():
+                break
         if should_cancel and should_cancel():
             job.cancel()
             break
-        try:
-            job.proc.wait(timeout=poll_s)
-        except subprocess.TimeoutExpired:
-            pass
     out = job.finish()
     for _, frac, stage in job.poll():
         if on_progress:

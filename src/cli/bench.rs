@@ -126,8 +126,8 @@ fn export_bench(_ctx: &Ctx, a: ExportArgs) -> gtex::Result<()> {
             &json!({"splats": s.len(), "export_s": w, "import_s": r, "bytes": buf.len(), "bytes_per_splat": per, "quantized_bytes_per_splat": qper}),
         );
     } else {
-        println!("--quantize (rotation i16, opacity u16): {qper:.0} bytes/splat");
-        println!(
+        outln!("--quantize (rotation i16, opacity u16): {qper:.0} bytes/splat");
+        outln!(
             "GLB (float, SH degree 3), {} splats: export {:.2} s, import {:.2} s, {:.0} bytes/splat ({} read back)",
             s.len(),
             w,
@@ -175,9 +175,9 @@ fn unwrap_bench(_ctx: &Ctx, a: UnwrapArgs) -> gtex::Result<()> {
             &json!({"unwrap": rows, "bake": {"mesh": a.mesh.display().to_string(), "gaussians": rep.gaussians, "texel_layers": rep.texel_layers, "seconds": rep.seconds, "gaussians_per_s": rate}}),
         );
     } else {
-        println!("xatlas unwrap (UV spheres, 1 chart iteration, 32 pack attempts), {} threads", rayon::current_num_threads());
+        outln!("xatlas unwrap (UV spheres, 1 chart iteration, 32 pack attempts), {} threads", rayon::current_num_threads());
         for r in &rows {
-            println!(
+            outln!(
                 "{:>8} triangles {:>8.2} s {:>6} charts  area distortion {:.3}  (charts/parameterize/pack s: {})",
                 r["triangles"],
                 r["seconds"].as_f64().unwrap_or(0.0),
@@ -186,7 +186,7 @@ fn unwrap_bench(_ctx: &Ctx, a: UnwrapArgs) -> gtex::Result<()> {
                 r["phase_seconds"]
             );
         }
-        println!(
+        outln!(
             "bake {}: {} Gaussians ({} texel-layers synthesized) in {:.2} s = {:.2} M Gaussians/s",
             a.mesh.display(),
             rep.gaussians,
@@ -289,11 +289,11 @@ fn gpu_bench(_ctx: &Ctx, a: GpuArgs) -> gtex::Result<()> {
         );
         return Ok(());
     }
-    println!("GPU: {adapter}; CPU: {} threads; {}×{}, best of {} frames", rayon::current_num_threads(), a.width, a.height, a.frames);
-    println!("{:>9} {:>10} {:>8} {:>14} {:>10} {:>9} {:>9}", "splats", "gpu ms", "gpu fps", "+readback ms", "cpu ms", "cpu/gpu", "PSNR dB");
+    outln!("GPU: {adapter}; CPU: {} threads; {}×{}, best of {} frames", rayon::current_num_threads(), a.width, a.height, a.frames);
+    outln!("{:>9} {:>10} {:>8} {:>14} {:>10} {:>9} {:>9}", "splats", "gpu ms", "gpu fps", "+readback ms", "cpu ms", "cpu/gpu", "PSNR dB");
     for r in &rows {
         let opt = |k: &str| r[k].as_f64().map(|v| format!("{v:.2}")).unwrap_or_else(|| "-".into());
-        println!(
+        outln!(
             "{:>9} {:>10.2} {:>8.1} {:>14.2} {:>10} {:>9} {:>9}",
             r["splats"],
             r["gpu_ms"].as_f64().unwrap_or(0.0),
@@ -329,10 +329,10 @@ fn render_bench(_ctx: &Ctx, a: RenderArgs) -> gtex::Result<()> {
     if a.json {
         print_json(&json!({"width": a.width, "height": a.height, "threads": threads, "rows": rows}));
     } else {
-        println!("CPU renderer, {}×{}, {threads} threads, best of {} frames", a.width, a.height, a.frames);
-        println!("{:<60} {:>9} {:>10} {:>12}", "scene", "splats", "ms/frame", "Msplats/s");
+        outln!("CPU renderer, {}×{}, {threads} threads, best of {} frames", a.width, a.height, a.frames);
+        outln!("{:<60} {:>9} {:>10} {:>12}", "scene", "splats", "ms/frame", "Msplats/s");
         for r in &rows {
-            println!(
+            outln!(
                 "{:<60} {:>9} {:>10.1} {:>12.2}",
                 r["scene"].as_str().unwrap_or(""),
                 r["splats"],
@@ -373,7 +373,7 @@ fn synth_bench(_ctx: &Ctx, a: SynthArgs) -> gtex::Result<()> {
         print_json(&json!({"size": a.size, "layers": ex.layers, "sh_degree": ex.appearance.sh_degree(), "threads": threads,
             "repeat_s": rows[0].1, "full_s": rows[1].1, "full_over_repeat": ratio, "full_texel_layers_per_s": rows[1].2}));
     } else {
-        println!(
+        outln!(
             "synthesis of {0}×{0}×{1} from a {2}×{2} exemplar (SH degree {3}), {threads} threads",
             a.size,
             ex.layers,
@@ -381,9 +381,9 @@ fn synth_bench(_ctx: &Ctx, a: SynthArgs) -> gtex::Result<()> {
             ex.appearance.sh_degree()
         );
         for (m, s, r) in &rows {
-            println!("{:<8} {:>8.2} s {:>10.1} M texel-layers/s", format!("{m:?}"), s, r / 1e6);
+            outln!("{:<8} {:>8.2} s {:>10.1} M texel-layers/s", format!("{m:?}"), s, r / 1e6);
         }
-        println!("full / repeat = {ratio:.2}×");
+        outln!("full / repeat = {ratio:.2}×");
     }
     Ok(())
 }
@@ -408,9 +408,18 @@ fn texturize_bench(ctx: &Ctx, a: TexturizeArgs) -> gtex::Result<()> {
         Size::Fixed(v) => v.to_string(),
     };
     if !a.json {
-        println!(
+        outln!(
             "{:<28} {:>5} {:>6} {:>9} {:>11} {:>7} {:>7} {:>7} {:>7} {:>7}",
-            "capture", "res", "layers", "ms", "bytes", "top", "obl0", "obl120", "obl240", "min"
+            "capture",
+            "res",
+            "layers",
+            "ms",
+            "bytes",
+            "top",
+            "obl0",
+            "obl120",
+            "obl240",
+            "min"
         );
     }
     for cap in &captures {
@@ -435,7 +444,7 @@ fn texturize_bench(ctx: &Ctx, a: TexturizeArgs) -> gtex::Result<()> {
                 }
                 row_tiles.push(Some(ev[0].3.clone()));
                 if !a.json {
-                    println!(
+                    outln!(
                         "{:<28} {:>5} {:>6} {:>9.1} {:>11} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2}",
                         short,
                         format!("{}{}", rep.res, if r == Size::Auto { "*" } else { "" }),
@@ -467,8 +476,8 @@ fn texturize_bench(ctx: &Ctx, a: TexturizeArgs) -> gtex::Result<()> {
     if a.json {
         print_json(&json!({"rows": rows, "sheet": a.sheet.display().to_string()}));
     } else if !ctx.quiet {
-        println!("(* = chosen by auto; PSNR in dB against the capture, {}² renders)", a.eval_size);
-        println!(
+        outln!("(* = chosen by auto; PSNR in dB against the capture, {}² renders)", a.eval_size);
+        outln!(
             "contact sheet {}: per capture, one row per res ({}), first column the capture, then layers {}; top views",
             a.sheet.display(),
             res.iter().map(|&r| name(r)).collect::<Vec<_>>().join(", "),

@@ -35,7 +35,7 @@ pub fn run(_ctx: &Ctx, a: Args) -> gtex::Result<()> {
     if a.json {
         print_json(&json!({ "psnr": scores.psnr, "ssim": scores.ssim, "flip": scores.flip }));
     } else {
-        println!("PSNR {:.2} dB   SSIM {:.4}   FLIP {:.4}", scores.psnr, scores.ssim, scores.flip);
+        outln!("PSNR {:.2} dB   SSIM {:.4}   FLIP {:.4}", scores.psnr, scores.ssim, scores.flip);
     }
     Ok(())
 }

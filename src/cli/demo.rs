@@ -36,16 +36,16 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
     for name in [PATCH, TEXTURE] {
         let path = a.samples.join(name);
         let asset = formats::read(&path)?;
-        println!("── {name}");
+        outln!("── {name}");
         let v = super::info::describe(&path, &asset);
-        println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+        outln!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
         let out = a.out.join(name.replace(".gtex.exr", "_patch.ply"));
         let splats = match asset {
             formats::Asset::Splats(s, _) => s,
             formats::Asset::Texture(t) => t.to_splats(),
         };
         formats::write_splats(&out, &splats, &Default::default())?;
-        println!("wrote {} ({} splats)", out.display(), splats.len());
+        outln!("wrote {} ({} splats)", out.display(), splats.len());
     }
     // Texturize the sample patch (it is z-up by construction), with its error measured, and
     // render the capture and the texture from the top.
@@ -54,8 +54,8 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
     let (tex, rep, tf) = texturize::texturize(&patch, &opt)?;
     let tex_path = a.out.join("grass_patch.gtex.exr");
     formats::write_texture(&tex_path, &tex, Default::default())?;
-    println!("── texturize {PATCH}");
-    println!(
+    outln!("── texturize {PATCH}");
+    outln!(
         "wrote {} ({}×{}×{} texels, {} occupied, {} relocated, {} merged)",
         tex_path.display(),
         rep.layers,
@@ -66,13 +66,13 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
         rep.merged
     );
     for (view, psnr, capture, texture) in texturize::evaluate(&patch, &tf, &tex, 256) {
-        println!("  {view:<12} PSNR {psnr:.2} dB against the capture");
+        outln!("  {view:<12} PSNR {psnr:.2} dB against the capture");
         if view == "top" {
             save(&capture, &a.out.join("grass_patch_top.png"), BitDepth::Eight, Default::default())?;
             save(&texture, &a.out.join("grass_texture_top.png"), BitDepth::Eight, Default::default())?;
         }
     }
-    println!("wrote {} and {}", a.out.join("grass_patch_top.png").display(), a.out.join("grass_texture_top.png").display());
+    outln!("wrote {} and {}", a.out.join("grass_patch_top.png").display(), a.out.join("grass_texture_top.png").display());
 
     // Synthesize and bake the texture onto a generated torus, export glTF, render previews.
     let ring = gtex::samples::torus(0.35, 96, 48);
@@ -80,8 +80,8 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
     let (splats, brep) = gtex::bake::bake(&ring, &tex, &opt)?;
     let glb = a.out.join("grass_torus.glb");
     formats::write_glb(&glb, &splats, Some(&ring), &Default::default())?;
-    println!("── bake onto a torus");
-    println!(
+    outln!("── bake onto a torus");
+    outln!(
         "wrote {} ({} Gaussians on {} triangles, {} texels × {} layers synthesized, {:.2} s)",
         glb.display(),
         brep.gaussians,
@@ -97,7 +97,7 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
         let cam = gtex::render::camera::orbit(&fr, &b, az, el, None, 384, 384);
         let frame = gtex::render::render(&back, &cam, &Default::default());
         save(&frame, &a.out.join(name), BitDepth::Eight, Default::default())?;
-        println!("wrote {}", a.out.join(name).display());
+        outln!("wrote {}", a.out.join(name).display());
     }
     Ok(())
 }

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// A capture (.ply, .compressed.ply, .spz) or texture (.gtex.exr).
+    /// A capture (.ply, .compressed.ply, .spz, .glb, .gltf) or texture (.gtex.exr).
     file: PathBuf,
     /// Print one JSON object on stdout instead of text.
     #[arg(long)]
@@ -121,13 +121,13 @@ fn print_text(v: &serde_json::Value) {
             .map(|a| a.iter().map(|x| format!("{:.6}", x.as_f64().unwrap_or(0.0))).collect::<Vec<_>>().join(", "))
             .unwrap_or_default()
     };
-    println!("{}", f("file").as_str().unwrap_or(""));
+    outln!("{}", f("file").as_str().unwrap_or(""));
     if f("kind") == "texture" {
-        println!("  kind       texture, {} layers × {} × {} texels, thickness {}", f("layers"), f("height"), f("width"), f("thickness"));
-        println!("  texels     {} ({} occupied)", f("count"), f("occupied"));
-        println!("  appearance {} (SH degree {})", f("appearance").as_str().unwrap_or(""), f("sh_degree"));
+        outln!("  kind       texture, {} layers × {} × {} texels, thickness {}", f("layers"), f("height"), f("width"), f("thickness"));
+        outln!("  texels     {} ({} occupied)", f("count"), f("occupied"));
+        outln!("  appearance {} (SH degree {})", f("appearance").as_str().unwrap_or(""), f("sh_degree"));
         match v.get("violations") {
-            Some(viol) if !viol.is_null() => println!(
+            Some(viol) if !viol.is_null() => outln!(
                 "  invariants offset outside cube {}, scale over {} {}, non-finite {}, non-unit rotation {}, opacity out of range {}",
                 viol["offset_outside_cube"],
                 f("scale_limit"),
@@ -136,20 +136,20 @@ fn print_text(v: &serde_json::Value) {
                 viol["non_unit_rotation"],
                 viol["opacity_out_of_range"]
             ),
-            _ => println!("  invariants not checkable: {}", f("invalid")),
+            _ => outln!("  invariants not checkable: {}", f("invalid")),
         }
     } else {
         let version = f("version");
         let vs = if version.is_null() { String::new() } else { format!(" v{version}") };
-        println!("  kind       splats ({}{vs})", f("format").as_str().unwrap_or(""));
-        println!("  count      {}", f("count"));
-        println!("  SH degree  {}", f("sh_degree"));
+        outln!("  kind       splats ({}{vs})", f("format").as_str().unwrap_or(""));
+        outln!("  count      {}", f("count"));
+        outln!("  SH degree  {}", f("sh_degree"));
     }
-    println!("  bbox min   {}", arr("bbox_min"));
-    println!("  bbox max   {}", arr("bbox_max"));
-    println!("  opacity    {:.4} … {:.4}", f("opacity_min").as_f64().unwrap_or(0.0), f("opacity_max").as_f64().unwrap_or(0.0));
-    println!("  scale      {:.3e} … {:.3e}", f("scale_min").as_f64().unwrap_or(0.0), f("scale_max").as_f64().unwrap_or(0.0));
+    outln!("  bbox min   {}", arr("bbox_min"));
+    outln!("  bbox max   {}", arr("bbox_max"));
+    outln!("  opacity    {:.4} … {:.4}", f("opacity_min").as_f64().unwrap_or(0.0), f("opacity_max").as_f64().unwrap_or(0.0));
+    outln!("  scale      {:.3e} … {:.3e}", f("scale_min").as_f64().unwrap_or(0.0), f("scale_max").as_f64().unwrap_or(0.0));
     if let Some(ex) = v.get("extra_columns").and_then(|e| e.as_array()).filter(|e| !e.is_empty()) {
-        println!("  extra      {}", ex.iter().filter_map(|x| x.as_str()).collect::<Vec<_>>().join(" "));
+        outln!("  extra      {}", ex.iter().filter_map(|x| x.as_str()).collect::<Vec<_>>().join(" "));
     }
 }

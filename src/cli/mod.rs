@@ -1,5 +1,12 @@
 //! Command-line interface: argument parsing, progress, output. No pipeline logic lives here.
 
+/// `println!` for the binary's stdout, through [`print_line`]: a closed pipe ends the process quietly.
+macro_rules! outln {
+    ($($t:tt)*) => {
+        $crate::gtex_cli::print_line(&format!($($t)*))
+    };
+}
+
 mod bench;
 mod compare;
 mod convert;
@@ -183,6 +190,7 @@ pub fn print_line(line: &str) {
     use std::io::Write;
     let mut out = std::io::stdout().lock();
     if let Err(e) = writeln!(out, "{line}").and_then(|_| out.flush()) {
+        drop(out);
         if e.kind() == std::io::ErrorKind::BrokenPipe {
             std::process::exit(0);
         }
@@ -199,18 +207,54 @@ pub fn warn_latent(ctx: &Ctx, path: &std::path::Path, t: &gtex::GaussianTexture)
     }
 }
 
+/// Vulkan loaders and Mesa print "XDG_RUNTIME_DIR is invalid or not set" (twice) when a shell has
+/// none; give the process a private one so a successful `render --gpu` prints nothing alarming.
+fn runtime_dir() {
+    let ok = std::env::var_os("XDG_RUNTIME_DIR").is_some_and(|d| std::path::Path::new(&d).is_dir());
+    if !ok {
+        let dir = std::env::temp_dir().join(format!("gtex-runtime-{}", std::process::id()));
+        if std::fs::create_dir_all(&dir).is_ok() {
+            #[cfg(unix)]
+            {
+                use std::os::unix::fs::PermissionsExt;
+                let _ = std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700));
+            }
+            // Single-threaded here: no other thread reads the environment yet.
+            std::env::set_var("XDG_RUNTIME_DIR", &dir);
+            RUNTIME_DIR.with(|r| *r.borrow_mut() = Some(dir));
+        }
+    }
+}
+
+thread_local! {
+    static RUNTIME_DIR: std::cell::RefCell<Option<std::path::PathBuf>> = const { std::cell::RefCell::new(None) };
+}
+
 /// Exit codes: 0 success, 1 any failure (a bad argument, a bad file, a failed stage), as the README
 /// says; clap's own usage errors are mapped to 1 too, `--help` and `--version` are 0.
 pub fn run() -> ExitCode {
     gtex_cli_signals::install();
     let cli = match Cli::try_parse() {
         Ok(c) => c,
-        Err(e) => {
-            let code = if e.use_stderr() { 1 } else { 0 };
+        Err(e) if !e.use_stderr() => {
+            // --help, --version: clap's own output, success.
             let _ = e.print();
-            return ExitCode::from(code);
+            return ExitCode::SUCCESS;
+        }
+        Err(e) => {
+            // A usage error: one line, exit 1, like every other failure.
+            let text = e.render().to_string();
+            let first = text.lines().next().unwrap_or("bad arguments").trim_start_matches("error: ");
+            let progress_lines = std::env::args().any(|a| a == "--progress-lines");
+            if progress_lines {
+                eprintln!("gtex-error {first}");
+            } else {
+                eprintln!("gtex: error: {first} (see gtex --help)");
+            }
+            return ExitCode::FAILURE;
         }
     };
+    runtime_dir();
     let ctx = Ctx { quiet: cli.quiet, progress_lines: cli.progress_lines };
     let result = match cli.command {
         Command::Info(a) => info::run(&ctx, a),
@@ -227,6 +271,12 @@ pub fn run() -> ExitCode {
         Command::Metrics(a) => synth::metrics_cmd(&ctx, a),
         Command::Ablation(a) => synth::ablation(&ctx, a),
     };
+    // The private runtime folder made by `runtime_dir` goes with the process.
+    RUNTIME_DIR.with(|r| {
+        if let Some(d) = r.borrow_mut().take() {
+            let _ = std::fs::remove_dir_all(d);
+        }
+    });
     match result {
         Ok(()) => {
             ctx.stage(1.0, "done");

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Any capture (.ply, .compressed.ply, .spz) or texture (.gtex.exr, rendered as its flat patch).
+    /// Any capture (.ply, .compressed.ply, .spz, .glb, .gltf) or texture (.gtex.exr, rendered as its flat patch).
     input: PathBuf,
     /// Output image: .png (8- or 16-bit) or .exr (float). Optional with --print-camera.
     #[arg(short, long)]
@@ -33,13 +33,13 @@ pub struct Args {
     #[arg(long, default_value = "auto")]
     up: Up,
     /// Low-pass dilation added to the 2-D covariance, px² (3DGS: 0.3; 0 for verification).
-    #[arg(long, default_value_t = 0.3)]
+    #[arg(long, default_value_t = 0.3, allow_negative_numbers = true)]
     dilation: f32,
     /// Background colour R,G,B in [0, 1].
     #[arg(long, default_value = "0,0,0", value_parser = parse_rgb)]
     background: [f32; 3],
     /// Near plane: splats closer than this (camera z) are culled.
-    #[arg(long, default_value_t = 0.01)]
+    #[arg(long, default_value_t = 0.01, allow_negative_numbers = true)]
     near: f64,
     /// PNG bits per sample (8 or 16).
     #[arg(long, default_value_t = 8, value_parser = parse_bits)]
@@ -80,12 +80,21 @@ fn read_scene(ctx: &Ctx, input: &Path, up: Up) -> gtex::Result<pipeline::Scene> 
     for w in &scene.report.warnings {
         ctx.warn(&format!("{}: {w}", input.display()));
     }
+    if scene.latent {
+        ctx.warn(&format!("{}: latent appearance is not decoded yet; the splats are grey (SH DC 0)", input.display()));
+    }
     Ok(scene)
 }
 
 pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
     if a.output.is_none() && !a.print_camera {
         return Err(Error::Usage("nothing to do: give -o OUT.png (or .exr), or --print-camera".into()));
+    }
+    if !(a.dilation >= 0.0 && a.dilation.is_finite()) {
+        return Err(Error::Usage(format!("--dilation {}: give a number ≥ 0 (pixels²)", a.dilation)));
+    }
+    if !(a.near > 0.0 && a.near.is_finite()) {
+        return Err(Error::Usage(format!("--near {}: give a positive distance", a.near)));
     }
     let scene = read_scene(ctx, &a.input, a.up)?;
     let (splats, up) = (&scene.splats, scene.up);
@@ -138,7 +147,7 @@ pub struct ViewArgs {
     #[arg(long, default_value = "auto")]
     up: Up,
     /// Low-pass dilation added to the 2-D covariance, px².
-    #[arg(long, default_value_t = 0.3)]
+    #[arg(long, default_value_t = 0.3, allow_negative_numbers = true)]
     dilation: f32,
     /// Background colour R,G,B in [0, 1].
     #[arg(long, default_value = "0,0,0", value_parser = parse_rgb)]

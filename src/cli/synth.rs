@@ -2,10 +2,10 @@
 
 use super::{print_json, Ctx};
 use gtex::formats::image as img;
-use gtex::render::{self, RenderOptions};
+use gtex::render;
 use gtex::synth::{metrics, Method, SynthParams, Synthesizer};
-use gtex::texturize::{self, Size, TexturizeOptions};
-use gtex::{formats, Error, GaussianTexture};
+use gtex::texturize::{Size, TexturizeOptions};
+use gtex::{formats, Error};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -17,10 +17,21 @@ fn parse_size(s: &str) -> Result<usize, String> {
         .map(|p| p.trim().parse::<usize>())
         .collect::<Result<_, _>>()
         .map_err(|_| format!("'{s}' is not a size (e.g. 1024 or 1024x1024)"))?;
+    if nums.contains(&0) {
+        return Err(format!("'{s}': a texture needs at least 1 texel a side"));
+    }
     match nums.as_slice() {
-        [n] | [n, _] if nums.iter().all(|v| v == n) && *n > 0 => Ok(*n),
+        [n] | [n, _] if nums.iter().all(|v| v == n) => Ok(*n),
         [_, _] => Err(format!("'{s}': synthesis makes square textures (square texels, square exemplar), e.g. 1024x1024")),
         _ => Err(format!("'{s}' is not a size (e.g. 1024 or 1024x1024)")),
+    }
+}
+
+/// A synthesis error blames the exemplar file only when the exemplar caused it.
+fn synth_error(exemplar: &Path, e: gtex::error::SynthError) -> Error {
+    match e {
+        gtex::error::SynthError::NotSquare { .. } => Error::synth(exemplar, e),
+        e => Error::from(e),
     }
 }
 
@@ -32,13 +43,13 @@ pub struct Knobs {
     #[arg(long, default_value_t = 1)]
     seed: u32,
     /// Triangle edge of the blending grid, in texels (0 = a third of the exemplar).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     patch_size: f32,
     /// Weight sharpening exponent.
-    #[arg(long, default_value_t = 4.0)]
+    #[arg(long, default_value_t = 4.0, allow_negative_numbers = true)]
     sharpness: f32,
     /// Share of grid vertices that draw a uniform offset instead of an autocovariance lag.
-    #[arg(long, default_value_t = 0.2)]
+    #[arg(long, default_value_t = 0.2, allow_negative_numbers = true)]
     randomness: f32,
     /// o_m of the paper's opacity-aware weights (eq. 1); negative disables them.
     #[arg(long, default_value_t = 0.1, allow_negative_numbers = true)]
@@ -78,7 +89,7 @@ pub struct SynthArgs {
 
 pub fn synth(ctx: &Ctx, a: SynthArgs) -> gtex::Result<()> {
     let ex = formats::read_texture(&a.texture)?;
-    let syn = Synthesizer::new(&ex, a.knobs.params(), a.size).map_err(|m| Error::invalid(&a.texture, m))?;
+    let syn = Synthesizer::new(&ex, a.knobs.params(), a.size).map_err(|e| synth_error(&a.texture, e))?;
     let t0 = Instant::now();
     let out = {
         let _p = ctx.progress("synthesizing");
@@ -122,7 +133,7 @@ pub fn metrics_cmd(_ctx: &Ctx, a: MetricsArgs) -> gtex::Result<()> {
     let m = metrics::measure(&ex, &out).map_err(|e| Error::invalid(&a.synth, e))?;
     // Image scores only make sense where the two textures are aligned texel for texel.
     let images = if (ex.width, ex.height, ex.layers) == (out.width, out.height, out.layers) {
-        let (x, y) = (top_view(&ex, a.render_size), top_view(&out, a.render_size));
+        let (x, y) = (gtex::pipeline::top_view(&ex, a.render_size), gtex::pipeline::top_view(&out, a.render_size));
         let to = |f: &render::Frame| gtex::core::image::RgbImage { width: f.width, height: f.height, data: f.rgb.clone() };
         Some(render::compare::compare(&to(&x), &to(&y))?.0)
     } else {
@@ -134,10 +145,10 @@ pub fn metrics_cmd(_ctx: &Ctx, a: MetricsArgs) -> gtex::Result<()> {
             "flip": images.map(|s| s.flip), "ssim": images.map(|s| s.ssim), "psnr": images.map(|s| s.psnr),
         }));
     } else {
-        println!("autocov_distance {:.4}  wasserstein {:.4}  repetition {:.4}", m.autocov_distance, m.wasserstein, m.repetition);
+        outln!("autocov_distance {:.4}  wasserstein {:.4}  repetition {:.4}", m.autocov_distance, m.wasserstein, m.repetition);
         match images {
-            Some(s) => println!("top views: FLIP {:.4}  SSIM {:.4}  PSNR {:.2} dB", s.flip, s.ssim, s.psnr),
-            None => println!("top views: not compared (the textures are not aligned: different sizes)"),
+            Some(s) => outln!("top views: FLIP {:.4}  SSIM {:.4}  PSNR {:.2} dB", s.flip, s.ssim, s.psnr),
+            None => outln!("top views: not compared (the textures are not aligned: different sizes)"),
         }
     }
     Ok(())
@@ -163,11 +174,6 @@ pub struct AblationArgs {
     knobs: Knobs,
 }
 
-fn top_view(t: &GaussianTexture, size: u32) -> render::Frame {
-    let cams = texturize::evaluation_cameras(t.thickness, size);
-    render::render(&t.to_splats(), &cams[0].1, &RenderOptions::default())
-}
-
 pub fn ablation(ctx: &Ctx, a: AblationArgs) -> gtex::Result<()> {
     std::fs::create_dir_all(&a.output).map_err(|e| Error::io(&a.output, e))?;
     let (multi, capture) = match formats::read(&a.input)? {
@@ -178,46 +184,39 @@ pub fn ablation(ctx: &Ctx, a: AblationArgs) -> gtex::Result<()> {
                 None => None,
             },
         ),
-        formats::Asset::Splats(s, _) => {
-            let (t, _, _) = texturize::texturize(&s, &TexturizeOptions::default()).map_err(|m| Error::invalid(&a.input, m))?;
-            (t, Some(s))
-        }
+        formats::Asset::Splats(s, _) => (gtex::pipeline::texturize_capture(&s, &a.input, &TexturizeOptions::default())?, Some(s)),
     };
     let single = match &capture {
         Some(s) => {
             let opt = TexturizeOptions { res: Size::Fixed(multi.width), layers: Size::Fixed(1), ..Default::default() };
-            Some(texturize::texturize(s, &opt).map_err(|m| Error::invalid(&a.input, m))?.0)
+            Some(gtex::pipeline::texturize_capture(s, &a.input, &opt)?)
         }
         None => None,
     };
     let size = a.size.unwrap_or((3 * multi.width).clamp(64, 384));
     let base = a.knobs.params();
-    let mut runs: Vec<(String, &GaussianTexture, SynthParams)> =
-        Method::all().into_iter().map(|m| (format!("{m:?}").to_lowercase(), &multi, SynthParams { method: m, ..base.clone() })).collect();
-    runs.push(("full, no opacity-aware weights".into(), &multi, SynthParams { opacity_threshold: -1.0, ..base.clone() }));
-    if let Some(s) = &single {
-        runs.push(("full, single layer".into(), s, base.clone()));
-    }
-    let mut tiles = vec![Some(top_view(&multi, a.render_size))];
+    let (exemplar_top, study) = {
+        let _pr = ctx.progress("ablation");
+        gtex::pipeline::ablation(&multi, single.as_ref(), size, &base, a.render_size).map_err(|e| match e {
+            Error::Synth { path: None, source: e @ gtex::error::SynthError::NotSquare { .. } } => Error::synth(&a.input, e),
+            e => e,
+        })?
+    };
+    let mut tiles = vec![Some(exemplar_top)];
     let mut table = String::from("| run | exemplar | autocov_distance | wasserstein | repetition | ms |\n|---|---|---|---|---|---|\n");
     let mut rows = Vec::new();
-    for (name, ex, p) in &runs {
-        let _pr = ctx.progress(&format!("ablation: {name}"));
-        let syn = Synthesizer::new(ex, p.clone(), size).map_err(|m| Error::invalid(&a.input, m))?;
-        let t0 = Instant::now();
-        let out = syn.synthesize();
-        let ms = t0.elapsed().as_secs_f64() * 1e3;
-        let m = metrics::measure(ex, &out)?;
-        let exdesc = format!("{}×{}×{}", ex.layers, ex.height, ex.width);
+    for r in study {
+        let (name, exdesc, m, ms) = (&r.name, &r.exemplar, &r.metrics, r.ms);
         table += &format!("| {name} | {exdesc} | {:.4} | {:.4} | {:.4} | {ms:.0} |\n", m.autocov_distance, m.wasserstein, m.repetition);
         rows.push(json!({"run": name, "exemplar": exdesc, "autocov_distance": m.autocov_distance, "wasserstein": m.wasserstein, "repetition": m.repetition, "ms": ms}));
         let file = a.output.join(format!("{}.gtex.exr", name.replace([',', ' '], "_").replace("__", "_")));
-        formats::write_texture(&file, &out, Default::default())?;
-        tiles.push(Some(top_view(&out, a.render_size)));
+        formats::write_texture(&file, &r.texture, Default::default())?;
+        tiles.push(Some(r.top));
     }
     let sheet = gtex::core::image::contact_sheet(&tiles, tiles.len(), a.render_size as usize);
     img::save(&sheet, &a.output.join("ablation.png"), img::BitDepth::Eight, Default::default())?;
-    let names: Vec<String> = std::iter::once("exemplar".to_string()).chain(runs.iter().map(|r| r.0.clone())).collect();
+    let names: Vec<String> =
+        std::iter::once("exemplar".to_string()).chain(rows.iter().filter_map(|r| r["run"].as_str().map(String::from))).collect();
     let md = format!(
         "# Synthesis ablation: {}\n\nExemplar {}×{}×{}, output {size}², seed {}, patch size {} texels.\n\n{table}\n\
 Contact sheet `ablation.png`, top views left to right: {}.\n",
@@ -232,7 +231,7 @@ Contact sheet `ablation.png`, top views left to right: {}.\n",
     write_text(&a.output.join("ablation.md"), &md)?;
     write_text(&a.output.join("ablation.json"), &serde_json::to_string_pretty(&json!({"size": size, "rows": rows})).unwrap_or_default())?;
     if !ctx.quiet {
-        println!("{md}");
+        outln!("{md}");
     }
     Ok(())
 }

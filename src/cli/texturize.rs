@@ -7,7 +7,7 @@ use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// A capture of a surface patch (.ply, .compressed.ply, .spz).
+    /// A capture of a surface patch (.ply, .compressed.ply, .spz, .glb, .gltf).
     capture: PathBuf,
     /// The texture to write (.gtex.exr).
     #[arg(short, long)]

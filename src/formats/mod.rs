@@ -62,6 +62,10 @@ pub struct ReadReport {
     pub clamped_opacity: usize,
     /// Quaternions that were not unit length and were normalised.
     pub normalized_rotations: usize,
+    /// The file stores rotations as normalized integers (a quantized glTF), which are never exactly
+    /// unit length: normalising them is expected, not a fix worth a warning.
+    #[serde(skip)]
+    pub quantized_rotations: bool,
     pub warnings: Vec<String>,
 }
 
@@ -110,12 +114,12 @@ impl ReadReport {
         }
         if self.clamped_opacity > 0 {
             self.warnings.push(format!(
-                "{} opacities are exactly 0 or 1 (logit ±inf); their logits clamp to ±{} when written",
+                "{} opacity logits are ±inf (opacity exactly 0 or 1); read as logit ±{}",
                 self.clamped_opacity,
                 cv::LOGIT_LIMIT
             ));
         }
-        if self.normalized_rotations > 0 {
+        if self.normalized_rotations > 0 && !self.quantized_rotations {
             self.warnings.push(format!("{} rotation quaternions were not unit length; normalised", self.normalized_rotations));
         }
         Ok(())
@@ -190,6 +194,7 @@ pub fn read(path: &Path) -> Result<Asset> {
         Format::Glb => {
             let doc = gltf::Document::from_glb(&bytes).map_err(|m| Error::format(path, m))?;
             let mut s = gltf::splats::read(&doc).map_err(|m| Error::format(path, m))?;
+            report.quantized_rotations = gltf::splats::rotations_quantized(&doc);
             report.finish(&mut s).at(path)?;
             s
         }

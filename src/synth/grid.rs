@@ -67,9 +67,15 @@ mod tests {
 
     #[test]
     fn hash_is_stable() {
-        // Pinned values: a GPU port must reproduce these.
-        assert_eq!(pcg2d(0, 0), pcg2d(0, 0));
-        assert_ne!(pcg2d(1, 0), pcg2d(0, 1));
-        assert_eq!(vertex_hash([3, -2], 7, 0), vertex_hash([3, -2], 7, 0));
+        // Pinned values: a GPU port must reproduce these. They were computed independently of this
+        // code, in Python, from Jarzynski & Olano's published PCG2D (JCGT 2020: LCG step
+        // 1664525·v + 1013904223, two rounds of cross-multiplication by 1664525 and v ^= v >> 16,
+        // arithmetic mod 2³²) and the seeding of `vertex_hash` above.
+        assert_eq!(pcg2d(0, 0), (417_608_103, 90_043_601));
+        assert_eq!(pcg2d(1, 0), (2_647_388_618, 2_239_437_279));
+        assert_eq!(pcg2d(0, 1), (2_313_183_303, 4_026_777_116));
+        assert_eq!(pcg2d(u32::MAX, 12_345), (374_668_053, 1_624_196_566));
+        assert_eq!(vertex_hash([3, -2], 7, 0), (59_485_902, 3_995_673_476));
+        assert_eq!(vertex_hash([-100, 5], 1, 2), (3_258_697_048, 102_128_673));
     }
 }

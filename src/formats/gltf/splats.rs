@@ -271,3 +271,13 @@ pub fn read(doc: &Document) -> Result<Splats, ParseError> {
     }
     out.ok_or(format!("the file has no {EXT} primitive").into())
 }
+
+/// Whether any `KHR_gaussian_splatting` primitive stores its rotations as normalized integers
+/// (what `quantize` writes): such quaternions are unit length only to within the quantization.
+pub fn rotations_quantized(doc: &Document) -> bool {
+    let rot = format!("{EXT}:ROTATION");
+    doc.json["meshes"].as_array().into_iter().flatten().flat_map(|m| m["primitives"].as_array().into_iter().flatten()).any(|p| {
+        let a = &p["attributes"][&rot];
+        a.as_u64().and_then(|i| doc.json["accessors"].get(i as usize)).is_some_and(|acc| acc["componentType"].as_u64() != Some(5126))
+    })
+}

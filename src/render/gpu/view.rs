@@ -26,7 +26,7 @@ use winit::window::{Window, WindowId};
 
 /// Opens a window showing `splats` (oriented by `up`) until it is closed.
 pub fn run(splats: &Splats, up: Up, title: &str, opt: RenderOptions) -> Result<(), GpuError> {
-    let event_loop = EventLoop::new().map_err(|e| GpuError::Window(format!("cannot open a window (no display?): {e}")))?;
+    let event_loop = EventLoop::new().map_err(|e| GpuError::Window(format!("cannot open a window: {}", os_message(&e.to_string()))))?;
     let fr = frame::fit(splats, up);
     let bounds = camera::local_bounds(&fr, &splats.positions);
     let mut app = App { splats, title: title.to_string(), fr, bounds, opt, orbit: Orbit::default(), state: None, error: None };
@@ -88,7 +88,9 @@ impl App<'_> {
     fn open(&mut self, el: &ActiveEventLoop) -> Result<State, GpuError> {
         let attrs =
             Window::default_attributes().with_title(self.title.clone()).with_inner_size(winit::dpi::LogicalSize::new(1280.0, 720.0));
-        let window = Arc::new(el.create_window(attrs).map_err(|e| GpuError::Window(format!("cannot open a window: {e}")))?);
+        let window = Arc::new(
+            el.create_window(attrs).map_err(|e| GpuError::Window(format!("cannot open a window: {}", os_message(&e.to_string()))))?,
+        );
         let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
         let surface = instance.create_surface(window.clone()).map_err(|e| GpuError::Window(format!("cannot draw in the window: {e}")))?;
         let gpu = Gpu::with_instance(instance, Some(&surface))?;
@@ -252,5 +254,17 @@ impl ApplicationHandler for App<'_> {
         if let Some(st) = &self.state {
             st.window.request_redraw();
         }
+    }
+}
+
+/// winit's OS errors read "os error at <source path>:<line>: <message>": keep the message, which is
+/// what the user can act on (e.g. "neither WAYLAND_DISPLAY nor WAYLAND_SOCKET nor DISPLAY is set").
+fn os_message(s: &str) -> String {
+    match (s.find("os error at "), s.find(".rs:")) {
+        (Some(_), Some(k)) => match s[k..].find(": ") {
+            Some(m) => s[k + m + 2..].to_string(),
+            None => s.to_string(),
+        },
+        _ => s.to_string(),
     }
 }
