@@ -112,7 +112,7 @@ gtex bake --texture lawn.ply --mesh Duck.glb -o duck.ply --texel-size 0.5 --seed
     #[command(subcommand)]
     Bench(bench::Bench),
     /// Run the demo on the project's own samples (no third-party data needed).
-    #[command(after_help = "Example:\n  cargo run --release -- demo")]
+    #[command(after_help = "Example:\n  ./scripts/demo   (cargo run --profile test -- demo, sharing the tests' build)")]
     Demo(demo::Args),
 }
 
