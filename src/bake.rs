@@ -61,7 +61,11 @@ pub struct BakeReport {
     pub degenerate_triangles: usize,
     /// Triangles whose UV scale was more than 8× off the mesh's mean and was clamped.
     pub stretched_triangles: usize,
+    /// The world length per texel asked for (`BakeOptions::texel_size`, or its default).
     pub texel_size: f64,
+    /// The world length per texel the bake used: the mesh's UV scale over the whole number of texels
+    /// per UV unit it rounded to (differs from `texel_size` by the rounding).
+    pub effective_texel_size: f64,
     /// Texels per UV unit of the virtual texture.
     pub resolution: usize,
     pub layers: usize,
@@ -230,7 +234,14 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
     let total: usize = parts.iter().map(|p| p.splats.len()).sum();
     let mut out = Splats::with_capacity(total, tex.appearance.sh_degree());
     out.sh = Sh { degree: tex.appearance.sh_degree(), coeffs: Vec::with_capacity(total * per) };
-    let mut rep = BakeReport { triangles: mesh.triangles.len(), texel_size, resolution: res, layers, ..Default::default() };
+    let mut rep = BakeReport {
+        triangles: mesh.triangles.len(),
+        texel_size,
+        effective_texel_size: k / res as f64,
+        resolution: res,
+        layers,
+        ..Default::default()
+    };
     for p in parts {
         rep.texels_covered += p.covered;
         rep.dropped_transparent += p.dropped;

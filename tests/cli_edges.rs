@@ -277,3 +277,27 @@ fn ablation_and_bench_smoke() {
         assert!(out.trim_start().starts_with('{') || out.trim_start().starts_with('['), "bench {b:?}: {out}");
     }
 }
+
+#[test]
+fn bake_reports_the_texel_size_it_used() {
+    // The world length per texel asked for and the one used after rounding to whole texels per UV unit.
+    let dir = tempfile::tempdir().unwrap();
+    let tex = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/grass_texture.gtex.exr");
+    let o = gtex()
+        .arg("bake")
+        .arg("--texture")
+        .arg(&tex)
+        .arg("--mesh")
+        .arg(data().join("meshes/spot.obj"))
+        .arg("-o")
+        .arg(dir.path().join("s.ply"))
+        .args(["--texel-size", "0.037", "--json"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let (asked, used, res) =
+        (v["texel_size"].as_f64().unwrap(), v["effective_texel_size"].as_f64().unwrap(), v["resolution"].as_f64().unwrap());
+    assert_eq!(asked, 0.037);
+    assert!(used != asked && (used - asked).abs() <= asked / res, "{v}");
+}
