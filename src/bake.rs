@@ -45,11 +45,22 @@ pub struct BakeOptions {
     pub synth: SynthParams,
     /// Gaussians below this opacity are dropped.
     pub min_opacity: f32,
+    /// Refuse bakes whose estimated output (Gaussians × bytes each) exceeds this many bytes.
+    pub max_bytes: u64,
 }
+
+/// Largest UV bounding box one triangle may span, in texels (4096²): far beyond any real chart at
+/// any texel size the resolution limit allows, and a bound on the work a single triangle costs.
+pub const MAX_UV_BOX_TEXELS: f64 = (1u64 << 24) as f64;
 
 impl Default for BakeOptions {
     fn default() -> Self {
-        BakeOptions { texel_size: None, synth: SynthParams::default(), min_opacity: 1.0 / 255.0 }
+        BakeOptions {
+            texel_size: None,
+            synth: SynthParams::default(),
+            min_opacity: 1.0 / 255.0,
+            max_bytes: crate::core::budget::MemoryBudget::default().0,
+        }
     }
 }
 
@@ -134,6 +145,25 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
     let thickness = grid.uv_thickness(res);
     let (lo, hi) = mesh.bounds();
     let diag = (hi - lo).length().max(1e-300);
+    // Bound the work before doing it: no triangle may span an unbounded UV box, and the expected
+    // output (covered texels × layers × the exemplar's share of texels opaque enough to keep) must
+    // fit the memory budget.
+    let mut covered_uv = 0.0f64;
+    for (ti, tri) in uvt.iter().enumerate() {
+        let t = tri.map(|i| mesh.uvs[i as usize]);
+        let (a, b) = (t[0].min(t[1]).min(t[2]), t[0].max(t[1]).max(t[2]));
+        let texels = ((b.x - a.x) * rf + 1.0) * ((b.y - a.y) * rf + 1.0);
+        if !(texels <= MAX_UV_BOX_TEXELS) {
+            return Err(BakeError::UvBox { triangle: ti, texels, resolution: res, limit: MAX_UV_BOX_TEXELS });
+        }
+        covered_uv += (t[1] - t[0]).perp_dot(t[2] - t[0]).abs() * 0.5;
+    }
+    let kept = tex.opacities.iter().filter(|&&o| o >= opt.min_opacity).count() as f64 / tex.texel_count().max(1) as f64;
+    let gaussians = covered_uv * rf * rf * kept * layers as f64;
+    let bytes = gaussians * crate::core::budget::splat_bytes(tex.appearance.sh_degree());
+    if !(bytes <= opt.max_bytes as f64) {
+        return Err(BakeError::Budget { gaussians, bytes, limit: opt.max_bytes });
+    }
 
     struct Part {
         splats: Splats,

@@ -169,6 +169,12 @@ pub enum BakeError {
     TexelSize(f64),
     #[error("texel size {texel_size} gives {resolution:.0} texels per UV unit (must be 1..=65536)")]
     Resolution { texel_size: f64, resolution: f64 },
+    /// A UV triangle so large (UVs far outside the atlas) that rasterizing it alone is unbounded work.
+    #[error("UV triangle {triangle} spans {texels:.3e} texels at {resolution} texels per UV unit (at most {limit:.3e}): UVs far outside the atlas?")]
+    UvBox { triangle: usize, texels: f64, resolution: usize, limit: f64 },
+    /// The bake's estimated output exceeds the memory budget.
+    #[error("the bake would make about {gaussians:.3e} Gaussians (~{}), over the memory budget of {}", human_bytes(*bytes as u64), human_bytes(*limit))]
+    Budget { gaussians: f64, bytes: f64, limit: u64 },
     #[error(transparent)]
     Synth(#[from] SynthError),
 }

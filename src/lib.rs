@@ -40,6 +40,7 @@ pub mod render;
 pub mod synth;
 pub mod texturize;
 
+pub mod fuzzing;
 pub mod pipeline;
 pub mod samples;
 

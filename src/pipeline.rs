@@ -79,7 +79,7 @@ pub struct BakeOutput<'a> {
 pub fn bake<'a>(mesh: &'a Mesh, mesh_path: &Path, tex: &'a GaussianTexture, opt: &crate::bake::BakeOptions) -> Result<BakeOutput<'a>> {
     use crate::error::BakeError;
     let (splats, report) = crate::bake::bake(mesh, tex, opt).map_err(|e| match e {
-        BakeError::NoUvs | BakeError::NoSurface | BakeError::UvScale => Error::bake(mesh_path, e),
+        BakeError::NoUvs | BakeError::NoSurface | BakeError::UvScale | BakeError::UvBox { .. } => Error::bake(mesh_path, e),
         other => Error::from(other),
     })?;
     let extension =

@@ -143,6 +143,7 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
         texel_size: a.texel_size,
         synth: SynthParams { method: a.method, seed: a.seed, ..Default::default() },
         min_opacity: a.min_opacity,
+        max_bytes: ctx.budget.0,
     };
     let out = {
         let _p = ctx.progress("baking");

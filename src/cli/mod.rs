@@ -56,6 +56,10 @@ struct Cli {
     /// single line `gtex-error <message>` instead of `gtex: error: <message>`. Warnings keep their usual form.
     #[arg(long, global = true)]
     progress_lines: bool,
+    /// Memory a command may plan to allocate (e.g. 500M, 4G): bakes, syntheses and renders whose
+    /// estimated size exceeds it are refused with the estimate [default: half the machine's memory].
+    #[arg(long, global = true, value_name = "SIZE")]
+    max_memory: Option<gtex::core::budget::MemoryBudget>,
     #[command(subcommand)]
     command: Command,
 }
@@ -119,6 +123,8 @@ gtex bake --texture lawn.ply --mesh Duck.glb -o duck.ply --texel-size 0.5 --seed
 /// Shared output settings.
 pub struct Ctx {
     pub quiet: bool,
+    /// `--max-memory`, or half the machine's memory.
+    pub budget: gtex::core::budget::MemoryBudget,
     /// `--progress-lines`: see [`Ctx::stage`].
     pub progress_lines: bool,
 }
@@ -255,7 +261,7 @@ pub fn run() -> ExitCode {
         }
     };
     runtime_dir();
-    let ctx = Ctx { quiet: cli.quiet, progress_lines: cli.progress_lines };
+    let ctx = Ctx { quiet: cli.quiet, progress_lines: cli.progress_lines, budget: cli.max_memory.unwrap_or_default() };
     let result = match cli.command {
         Command::Info(a) => info::run(&ctx, a),
         Command::Convert(a) => convert::run(&ctx, a),

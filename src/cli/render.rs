@@ -108,6 +108,8 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
         super::print_line(&serde_json::to_string_pretty(&cam).unwrap_or_default());
     }
     let Some(out) = &a.output else { return Ok(()) };
+    // RGB, alpha and depth in f32, the tile buffers, and the encoded image.
+    ctx.budget.check(&format!("a {}×{} render", cam.width, cam.height), cam.width as f64 * cam.height as f64 * 40.0)?;
     let opt = RenderOptions { dilation: a.dilation, background: a.background, near: a.near };
     let t0 = std::time::Instant::now();
     let (frame, renderer) = {

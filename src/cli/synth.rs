@@ -89,6 +89,11 @@ pub struct SynthArgs {
 
 pub fn synth(ctx: &Ctx, a: SynthArgs) -> gtex::Result<()> {
     let ex = formats::read_texture(&a.texture)?;
+    let texels = (a.size as f64).powi(2) * ex.layers as f64;
+    ctx.budget.check(
+        &format!("a {}×{}×{} synthesis", ex.layers, a.size, a.size),
+        texels * gtex::core::budget::texel_bytes(ex.appearance.sh_degree()),
+    )?;
     let syn = Synthesizer::new(&ex, a.knobs.params(), a.size).map_err(|e| synth_error(&a.texture, e))?;
     let t0 = Instant::now();
     let out = {

@@ -3,6 +3,7 @@
 //! Nothing here reads or writes a file or depends on any other gtex module (the layer rules are
 //! in ARCHITECTURE.md and enforced by `tests/architecture.rs`).
 
+pub mod budget;
 pub mod convention;
 pub mod geometry;
 pub mod image;

@@ -287,6 +287,13 @@ pub fn read(bytes: &[u8]) -> Result<GaussianTexture, ParseError> {
     if image.layer_data.len() != layers {
         return bad(format!("gtex texture declares {layers} layers but has {} parts", image.layer_data.len()));
     }
+    // The header's sizes are claims: check them against the data windows already decoded (which are
+    // bounded by the file's length above) before allocating anything from them.
+    for (k, part) in image.layer_data.iter().enumerate() {
+        if part.size != Vec2(width, height) {
+            return bad(format!("gtex texture: part {k} is {}×{}, but the header says {width}×{height}", part.size.0, part.size.1));
+        }
+    }
     let n = layers * height * width;
     let mut tex = GaussianTexture::empty(layers, height, width, thickness, sh_degree);
     tex.source = attr_text(a, "gtex.source").unwrap_or_default();

@@ -201,9 +201,19 @@ pub fn unwrap(mesh: &mut Mesh, charts: ChartOptions, pack: PackOptions) -> Resul
     if charts.max_chart_area == 0.0 && mesh.triangles.len() > 2 * CHART_TRIANGLES {
         charts.max_chart_area = (mesh.area() * CHART_TRIANGLES as f64 / mesh.triangles.len() as f64) as f32;
     }
+    // xatlas works in f32 and overflows inside chart merging on finite but huge coordinates (an OBJ
+    // scaled by 1e20 crashed it): hand it the mesh normalised into a unit box around its centre, and
+    // scale the chart limits (an area and a length) with it. Its output UVs are normalised anyway.
     let (lo, hi) = mesh.bounds();
     let centre = (lo + hi) * 0.5;
-    let positions: Vec<[f32; 3]> = mesh.positions.iter().map(|p| (*p - centre).as_vec3().to_array()).collect();
+    let extent = (hi - lo).max_element();
+    if !(extent.is_finite() && extent > 0.0) {
+        return Err(MeshError::Xatlas(format!("the mesh's extent {extent} cannot be unwrapped")));
+    }
+    let inv = 1.0 / extent;
+    charts.max_chart_area = (charts.max_chart_area as f64 * inv * inv) as f32;
+    charts.max_boundary_length = (charts.max_boundary_length as f64 * inv) as f32;
+    let positions: Vec<[f32; 3]> = mesh.positions.iter().map(|p| ((*p - centre) * inv).as_vec3().to_array()).collect();
     let indices: Vec<u32> = mesh.triangles.iter().flatten().copied().collect();
     let decl = XMeshDecl {
         vertex_count: positions.len() as u32,
