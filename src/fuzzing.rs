@@ -13,6 +13,50 @@ use crate::formats::{self, compressed_ply, gltf, gtex_exr, obj, ply, spz, ReadRe
 /// The fuzz targets, one per parser.
 pub const TARGETS: [&str; 8] = ["ply", "compressed_ply", "spz", "glb_splats", "glb_mesh", "obj", "mesh_ply", "gtex_exr"];
 
+/// Real files each target's structure-aware mode edits: paths under ../shared/data, or (prefixed
+/// `gtex:`) files gtex makes from them (`gtex:lawn_tiny.glb` = `gtex convert lawn_patch_tiny_5cm.ply`,
+/// `gtex:tiny.gtex.exr` = `gtex texturize lawn_patch_tiny_5cm.ply --no-eval`).
+pub fn seed_files(target: &str) -> &'static [&'static str] {
+    match target {
+        "ply" => &["splats/lawn_patch_tiny_5cm.ply", "splats/lod5_tile_0.ply"],
+        "compressed_ply" => &["splats/guitar.compressed.ply"],
+        "spz" => &["splats/biker.spz"],
+        "glb_splats" => &["gtex:lawn_tiny.glb"],
+        "glb_mesh" => &["meshes/Duck.glb", "meshes/BoxTextured.glb"],
+        "obj" => &["meshes/polygonfaces.obj", "meshes/wallhole.obj", "meshes/joined_tetrahedra.obj"],
+        "mesh_ply" => &["meshes/bunny_2k.ply"],
+        "gtex_exr" => &["gtex:tiny.gtex.exr"],
+        _ => &[],
+    }
+}
+
+/// The bytes a fuzz input stands for: its first byte chooses between the raw rest (odd) and a
+/// structure-aware edit ([`mutate`]) of seed number `byte / 2` (even). Both the libFuzzer targets and
+/// the regression replay go through this, so a stored finding reproduces exactly.
+pub fn materialize(target: &str, data: &[u8], seeds: &[Vec<u8>]) -> Vec<u8> {
+    let Some((&mode, rest)) = data.split_first() else { return Vec::new() };
+    if mode & 1 == 1 || seeds.is_empty() {
+        rest.to_vec()
+    } else {
+        mutate(target, &seeds[(mode as usize >> 1) % seeds.len()], rest)
+    }
+}
+
+/// File extension and gtex command that read a target's input from a file (for replaying
+/// findings through the binary).
+pub fn command_for(target: &str) -> (&'static str, &'static str) {
+    match target {
+        "ply" => (".ply", "info"),
+        "compressed_ply" => (".compressed.ply", "info"),
+        "spz" => (".spz", "info"),
+        "glb_splats" => (".glb", "info"),
+        "glb_mesh" => (".glb", "unwrap"),
+        "obj" => (".obj", "unwrap"),
+        "mesh_ply" => (".ply", "unwrap"),
+        _ => (".gtex.exr", "info"),
+    }
+}
+
 /// Parses `bytes` as `target` would read them from a file, with the checks the readers run after
 /// parsing (splat invariants, mesh finiteness and cleaning). Errors are the expected outcome for
 /// most inputs; only a panic, a hang or an unbounded allocation is a finding.

@@ -243,32 +243,14 @@ fn ablation_and_bench_smoke() {
     let runs: Vec<&str> = v["rows"].as_array().unwrap().iter().filter_map(|r| r["run"].as_str()).collect();
     assert_eq!(runs, ["repeat", "random", "variance", "autocov", "full", "full, no opacity-aware weights"], "{v}");
     assert!(abl.join("ablation.md").exists());
-    let benches: Vec<Vec<String>> = vec![
-        vec![
-            "render".into(),
-            "--splats".into(),
-            "2000".into(),
-            "--width".into(),
-            "64".into(),
-            "--height".into(),
-            "48".into(),
-            "--frames".into(),
-            "1".into(),
-        ],
-        vec!["synth".into(), "--size".into(), "64".into()],
-        vec!["export".into(), "--splats".into(), "2000".into()],
-        vec!["unwrap".into(), "--triangles".into(), "200".into(), "--texture".into(), tex.display().to_string()],
-        vec![
-            "gpu".into(),
-            "--splats".into(),
-            "2000".into(),
-            "--width".into(),
-            "64".into(),
-            "--height".into(),
-            "48".into(),
-            "--frames".into(),
-            "1".into(),
-        ],
+    let small_frame = ["--splats", "2000", "--width", "64", "--height", "48", "--frames", "1"];
+    let tex_s = tex.display().to_string();
+    let benches: Vec<Vec<&str>> = vec![
+        [&["render"][..], &small_frame].concat(),
+        vec!["synth", "--size", "64"],
+        vec!["export", "--splats", "2000"],
+        vec!["unwrap", "--triangles", "200", "--texture", &tex_s],
+        [&["gpu"][..], &small_frame].concat(),
     ];
     for b in benches {
         let (o, err) = run(gtex().arg("bench").args(&b).arg("--json"));

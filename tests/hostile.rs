@@ -135,26 +135,60 @@ fn hostile_inputs_through_the_library() {
     }
 }
 
-/// Every input the fuzzers ever crashed, hung or blew the budget on, kept in fuzz/regressions/<target>/,
-/// read through the library (never a panic) and the binary (no crash, bounded time).
+/// Every input the fuzzers ever crashed, hung or blew the budget on, kept in fuzz/regressions/<target>/
+/// as the fuzzer saw it, materialized exactly as the target does (`gtex::fuzzing::materialize`, with the
+/// same seeds) and read through the library (never a panic) and the binary (exit 0 or 1, one line, no
+/// crash, within 10 s).
 #[test]
 fn fuzz_regressions_replay() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/regressions");
     let Ok(targets) = std::fs::read_dir(&root) else { return };
+    let dir = tempfile::tempdir().unwrap();
+    // gtex's own seeds, made the way scripts/fuzz makes them.
+    let tiny = splat_file("lawn_patch_tiny_5cm.ply");
+    assert!(gtex().arg("convert").arg(&tiny).arg(dir.path().join("lawn_tiny.glb")).arg("-q").status().unwrap().success());
+    assert!(gtex()
+        .arg("texturize")
+        .arg(&tiny)
+        .arg("-o")
+        .arg(dir.path().join("tiny.gtex.exr"))
+        .args(["--no-eval", "-q"])
+        .status()
+        .unwrap()
+        .success());
     let mut n = 0;
-    for t in targets.filter_map(|e| e.ok()) {
+    for t in targets.filter_map(|e| e.ok()).filter(|e| e.path().is_dir()) {
+        let target = t.file_name().to_string_lossy().into_owned();
+        let seeds: Vec<Vec<u8>> = gtex::fuzzing::seed_files(&target)
+            .iter()
+            .map(|f| match f.strip_prefix("gtex:") {
+                Some(own) => std::fs::read(dir.path().join(own)).unwrap(),
+                None => std::fs::read(data().join(f)).unwrap(),
+            })
+            .collect();
         for f in std::fs::read_dir(t.path()).unwrap().filter_map(|e| e.ok()) {
             let p = f.path();
             if p.extension().is_some_and(|x| x == "md") {
                 continue;
             }
             n += 1;
-            let r = std::panic::catch_unwind(|| gtex::fuzzing::run_target(&t.file_name().to_string_lossy(), &std::fs::read(&p).unwrap()));
+            let bytes = gtex::fuzzing::materialize(&target, &std::fs::read(&p).unwrap(), &seeds);
+            let r = std::panic::catch_unwind(|| gtex::fuzzing::run_target(&target, &bytes));
             assert!(r.is_ok(), "{}: the library panicked", p.display());
+            let (ext, verb) = gtex::fuzzing::command_for(&target);
+            let input = dir.path().join(format!("case{ext}"));
+            std::fs::write(&input, &bytes).unwrap();
+            let mut args = vec![verb.to_string(), input.display().to_string()];
+            if verb == "unwrap" {
+                args.extend(["-o".to_string(), dir.path().join("out.obj").display().to_string()]);
+            }
+            let (code, err, secs, _) = run_measured(&args);
+            assert!(matches!(code, Some(0 | 1)) && !err.contains("panicked"), "{}: {code:?} {err}", p.display());
+            assert!(code == Some(0) || err.trim_end().lines().count() == 1, "{}: {err}", p.display());
+            assert!(secs <= 10.0, "{}: {secs:.2} s", p.display());
         }
     }
     eprintln!("{n} fuzz regressions replayed");
-    let _ = data();
 }
 
 #[test]
@@ -162,39 +196,20 @@ fn the_memory_budget_refuses_with_the_estimate() {
     let dir = tempfile::tempdir().unwrap();
     let sample = Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/grass_texture.gtex.exr");
     let spot = data().join("meshes/spot.obj");
+    let bake = |texel: &str, memory: &str| -> Vec<String> {
+        let mut v: Vec<String> =
+            vec!["bake".into(), "--texture".into(), sample.display().to_string(), "--mesh".into(), spot.display().to_string()];
+        v.extend(["-o", &dir.path().join("b.ply").display().to_string(), "--texel-size", texel, "--max-memory", memory].map(String::from));
+        v
+    };
+    let out = |name: &str| dir.path().join(name).display().to_string();
     let cases: Vec<Vec<String>> = vec![
         // A fine bake under a small budget.
-        vec![
-            "bake".into(),
-            "--texture".into(),
-            sample.display().to_string(),
-            "--mesh".into(),
-            spot.display().to_string(),
-            "-o".into(),
-            dir.path().join("b.ply").display().to_string(),
-            "--texel-size".into(),
-            "0.001".into(),
-            "--max-memory".into(),
-            "100M".into(),
-        ],
+        bake("0.001", "100M"),
         // A synthesis of 30000² texels under the default budget (half the machine's memory).
-        vec![
-            "synth".into(),
-            sample.display().to_string(),
-            "-o".into(),
-            dir.path().join("s.gtex.exr").display().to_string(),
-            "--size".into(),
-            "30000".into(),
-        ],
+        ["synth", &sample.display().to_string(), "-o", &out("s.gtex.exr"), "--size", "30000"].map(String::from).to_vec(),
         // A render of 30000² pixels.
-        vec![
-            "render".into(),
-            sample.display().to_string(),
-            "-o".into(),
-            dir.path().join("r.png").display().to_string(),
-            "--width".into(),
-            "30000".into(),
-        ],
+        ["render", &sample.display().to_string(), "-o", &out("r.png"), "--width", "30000"].map(String::from).to_vec(),
     ];
     for args in cases {
         let (code, err, secs, _) = run_measured(&args);
@@ -205,18 +220,6 @@ fn the_memory_budget_refuses_with_the_estimate() {
     }
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
     // The same bake within its budget works.
-    let (code, err, _, _) = run_measured(&[
-        "bake".into(),
-        "--texture".into(),
-        sample.display().to_string(),
-        "--mesh".into(),
-        spot.display().to_string(),
-        "-o".into(),
-        dir.path().join("b.ply").display().to_string(),
-        "--texel-size".into(),
-        "0.01".into(),
-        "--max-memory".into(),
-        "1G".into(),
-    ]);
+    let (code, err, _, _) = run_measured(&bake("0.01", "1G"));
     assert_eq!(code, Some(0), "{err}");
 }

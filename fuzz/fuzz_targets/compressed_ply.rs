@@ -1,0 +1,6 @@
+//! libFuzzer target `compressed_ply`: see fuzz/README.md.
+#![no_main]
+libfuzzer_sys::fuzz_target!(|data: &[u8]| gtex_fuzz_common::one("compressed_ply", data));
+
+#[path = "../common.rs"]
+mod gtex_fuzz_common;

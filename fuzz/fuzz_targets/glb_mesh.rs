@@ -1,0 +1,6 @@
+//! libFuzzer target `glb_mesh`: see fuzz/README.md.
+#![no_main]
+libfuzzer_sys::fuzz_target!(|data: &[u8]| gtex_fuzz_common::one("glb_mesh", data));
+
+#[path = "../common.rs"]
+mod gtex_fuzz_common;
