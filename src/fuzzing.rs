@@ -15,12 +15,13 @@ pub const TARGETS: [&str; 8] = ["ply", "compressed_ply", "spz", "glb_splats", "g
 
 /// Real files each target's structure-aware mode edits: paths under ../shared/data, or (prefixed
 /// `gtex:`) files gtex makes from them (`gtex:lawn_tiny.glb` = `gtex convert lawn_patch_tiny_5cm.ply`,
-/// `gtex:tiny.gtex.exr` = `gtex texturize lawn_patch_tiny_5cm.ply --no-eval`).
+/// `gtex:tiny.gtex.exr` = `gtex texturize lawn_patch_tiny_5cm.ply --no-eval`, `gtex:tiny_vN.spz` =
+/// `gtex convert lawn_patch_tiny_5cm.ply tiny_vN.spz --spz-version N`).
 pub fn seed_files(target: &str) -> &'static [&'static str] {
     match target {
         "ply" => &["splats/lawn_patch_tiny_5cm.ply", "splats/lod5_tile_0.ply"],
         "compressed_ply" => &["splats/guitar.compressed.ply"],
-        "spz" => &["splats/biker.spz"],
+        "spz" => &["gtex:tiny_v4.spz", "gtex:tiny_v2.spz", "splats/biker.spz"],
         "glb_splats" => &["gtex:lawn_tiny.glb"],
         "glb_mesh" => &["meshes/Duck.glb", "meshes/BoxTextured.glb"],
         "obj" => &["meshes/polygonfaces.obj", "meshes/wallhole.obj", "meshes/joined_tetrahedra.obj"],
@@ -172,6 +173,7 @@ pub fn mutate(target: &str, seed: &[u8], data: &[u8]) -> Vec<u8> {
         "ply" | "compressed_ply" | "mesh_ply" => mutate_ply_header(seed, &mut d, edits),
         "gtex_exr" => mutate_exr_attributes(seed, &mut d, edits),
         "obj" => mutate_tokens(seed, &mut d, edits),
+        "spz" => mutate_header_words(seed, &mut d, edits),
         _ => seed.to_vec(),
     }
 }
@@ -276,6 +278,27 @@ fn mutate_exr_attributes(seed: &[u8], d: &mut Draw, edits: usize) -> Vec<u8> {
         let x = d.value();
         let bytes = if float { (x as f32).to_le_bytes() } else { (x as i64 as i32).to_le_bytes() };
         out[v..v + 4].copy_from_slice(&bytes);
+    }
+    out
+}
+
+/// SPZ v4 keeps its header and table of contents uncompressed at the front (magic, version, point
+/// count, SH degree, fractional bits, flags, stream count, TOC offset, stream sizes): overwrite bytes
+/// and 32-bit words there. (A v2/v3 file is gzip throughout; edits there exercise the inflater.)
+fn mutate_header_words(seed: &[u8], d: &mut Draw, edits: usize) -> Vec<u8> {
+    let mut out = seed.to_vec();
+    let span = out.len().min(128);
+    if span < 4 {
+        return out;
+    }
+    for _ in 0..edits {
+        let at = d.u32() as usize % (span - 3);
+        let v = d.value();
+        if d.u32() & 1 == 0 {
+            out[at] = v as i64 as u8;
+        } else {
+            out[at..at + 4].copy_from_slice(&(v as i64 as u32).to_le_bytes());
+        }
     }
     out
 }
