@@ -42,6 +42,8 @@ fn cases(dir: &Path) -> Vec<Case> {
 }
 
 /// Runs the binary; returns (exit code, stderr, seconds, peak resident bytes of that child).
+// The child is reaped by wait4(2), which std's `Child` does not know about.
+#[allow(clippy::zombie_processes)]
 fn run_measured(args: &[String]) -> (Option<i32>, String, f64, u64) {
     use std::os::unix::process::ExitStatusExt;
     let t0 = std::time::Instant::now();
@@ -156,6 +158,10 @@ fn fuzz_regressions_replay() {
         .status()
         .unwrap()
         .success());
+    for v in ["2", "4"] {
+        let out = dir.path().join(format!("tiny_v{v}.spz"));
+        assert!(gtex().arg("convert").arg(&tiny).arg(&out).args(["--spz-version", v, "-q"]).status().unwrap().success());
+    }
     let mut n = 0;
     for t in targets.filter_map(|e| e.ok()).filter(|e| e.path().is_dir()) {
         let target = t.file_name().to_string_lossy().into_owned();
