@@ -54,15 +54,9 @@ impl Document {
     /// A GLB: JSON chunk and its own BIN chunk (buffer 0).
     pub fn from_glb(bytes: &[u8]) -> Result<Document, ParseError> {
         let (json, bin) = container::parse(bytes)?;
-        let mut buffers = vec![bin];
-        // Further buffers of a GLB would have to be external files; they are refused.
-        let n = json["buffers"].as_array().map_or(0, |b| b.len());
-        if n > 1 {
-            return Err(format!("the GLB declares {n} buffers; only its own BIN chunk is read").into());
-        }
-        if n == 0 {
-            buffers.clear();
-        }
+        // Buffer 0 is the BIN chunk; further buffers of a GLB would be external files, which are not
+        // read: a buffer view that names one fails with "buffer N does not exist".
+        let buffers = if json["buffers"].as_array().is_some_and(|b| !b.is_empty()) { vec![bin] } else { Vec::new() };
         Ok(Document { json, buffers })
     }
 
