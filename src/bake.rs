@@ -27,6 +27,7 @@
 //! triangle, so no Gaussian is blown up or flung off the surface; world positions are computed in f64 relative to nothing
 //! but the mesh's own f64 vertices; every output value is checked finite.
 
+use crate::core::budget::MemoryBudget;
 use crate::core::geometry::raster;
 use crate::core::mesh::Mesh;
 use crate::core::sh::ShRotation;
@@ -55,12 +56,7 @@ pub const MAX_UV_BOX_TEXELS: f64 = (1u64 << 24) as f64;
 
 impl Default for BakeOptions {
     fn default() -> Self {
-        BakeOptions {
-            texel_size: None,
-            synth: SynthParams::default(),
-            min_opacity: 1.0 / 255.0,
-            max_bytes: crate::core::budget::MemoryBudget::default().0,
-        }
+        BakeOptions { texel_size: None, synth: SynthParams::default(), min_opacity: 1.0 / 255.0, max_bytes: MemoryBudget::default().0 }
     }
 }
 
@@ -148,7 +144,6 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
     // Bound the work before doing it: no triangle may span an unbounded UV box, and the expected
     // output (covered texels × layers × the exemplar's share of texels opaque enough to keep) must
     // fit the memory budget.
-    let mut covered_uv = 0.0f64;
     for (ti, tri) in uvt.iter().enumerate() {
         let t = tri.map(|i| mesh.uvs[i as usize]);
         let (a, b) = (t[0].min(t[1]).min(t[2]), t[0].max(t[1]).max(t[2]));
@@ -156,14 +151,11 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
         if !(texels <= MAX_UV_BOX_TEXELS) {
             return Err(BakeError::UvBox { triangle: ti, texels, resolution: res, limit: MAX_UV_BOX_TEXELS });
         }
-        covered_uv += (t[1] - t[0]).perp_dot(t[2] - t[0]).abs() * 0.5;
     }
     let kept = tex.opacities.iter().filter(|&&o| o >= opt.min_opacity).count() as f64 / tex.texel_count().max(1) as f64;
-    let gaussians = covered_uv * rf * rf * kept * layers as f64;
+    let gaussians = uv_area * rf * rf * kept * layers as f64;
     let bytes = gaussians * crate::core::budget::splat_bytes(tex.appearance.sh_degree());
-    if !(bytes <= opt.max_bytes as f64) {
-        return Err(BakeError::Budget { gaussians, bytes, limit: opt.max_bytes });
-    }
+    MemoryBudget(opt.max_bytes).check(&format!("the bake's {gaussians:.3e} Gaussians"), bytes)?;
 
     struct Part {
         splats: Splats,

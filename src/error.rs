@@ -31,8 +31,8 @@ pub enum Error {
     #[error("{0}")]
     Usage(String),
     /// A request whose estimated memory exceeds the budget.
-    #[error("{}{what} needs about {} (estimated), over the memory budget of {}", prefix(path), human_bytes(*estimate), human_bytes(*limit))]
-    Budget { path: Option<PathBuf>, what: String, estimate: u64, limit: u64 },
+    #[error("{}{source}", prefix(path))]
+    Budget { path: Option<PathBuf>, source: BudgetError },
     #[error("{}{source}", prefix(path))]
     Texturize { path: Option<PathBuf>, source: TexturizeError },
     #[error("{}{source}", prefix(path))]
@@ -101,6 +101,7 @@ stage_ctors!(
     mesh => Mesh(MeshError),
     bake => Bake(BakeError),
     render => Render(RenderError),
+    budget => Budget(BudgetError),
 );
 
 impl Error {
@@ -173,8 +174,8 @@ pub enum BakeError {
     #[error("UV triangle {triangle} spans {texels:.3e} texels at {resolution} texels per UV unit (at most {limit:.3e}): UVs far outside the atlas?")]
     UvBox { triangle: usize, texels: f64, resolution: usize, limit: f64 },
     /// The bake's estimated output exceeds the memory budget.
-    #[error("the bake would make about {gaussians:.3e} Gaussians (~{}), over the memory budget of {}", human_bytes(*bytes as u64), human_bytes(*limit))]
-    Budget { gaussians: f64, bytes: f64, limit: u64 },
+    #[error(transparent)]
+    Budget(#[from] BudgetError),
     #[error(transparent)]
     Synth(#[from] SynthError),
 }
@@ -212,6 +213,15 @@ pub enum GpuError {
     /// The viewer could not open or drive its window.
     #[error("{0}")]
     Window(String),
+}
+
+/// A request whose estimated allocation exceeds the memory budget (`core::budget::MemoryBudget`).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{what}: about {} needed (estimated), over the memory budget of {}", human_bytes(*estimate), human_bytes(*limit))]
+pub struct BudgetError {
+    pub what: String,
+    pub estimate: u64,
+    pub limit: u64,
 }
 
 /// A format error without a path yet: parsers work on byte slices and the I/O layer attaches

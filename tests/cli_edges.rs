@@ -19,6 +19,13 @@ fn assert_one_line_failure(o: &Output, err: &str) {
     assert!(!err.contains("panicked"), "{err}");
 }
 
+/// `gtex bake --texture TEX --mesh spot.obj -o OUT`, for more arguments to follow.
+fn bake_on_spot(tex: &std::path::Path, out: &std::path::Path) -> Command {
+    let mut c = gtex();
+    c.arg("bake").arg("--texture").arg(tex).arg("--mesh").arg(data().join("meshes/spot.obj")).arg("-o").arg(out);
+    c
+}
+
 fn tiny() -> std::path::PathBuf {
     splat_file("lawn_patch_tiny_5cm.ply")
 }
@@ -62,22 +69,14 @@ fn os_errors_are_printed_once_and_name_the_output() {
 fn argument_errors_are_one_line_with_exit_1() {
     // 3. and 4.
     let dir = tempfile::tempdir().unwrap();
-    let tex = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/grass_texture.gtex.exr");
+    let tex = sample_texture();
     let out = dir.path().join("o.gtex.exr");
     let (o, err) = run(gtex().arg("synth").arg(&tex).arg("-o").arg(&out).args(["--size", "0x0"]));
     assert_one_line_failure(&o, &err);
     assert!(err.contains("at least 1 texel") && !err.contains("square"), "{err}");
     let (o, err) = run(gtex().args(["render", "--no-such-flag"]));
     assert_one_line_failure(&o, &err);
-    let (o, err) = run(gtex()
-        .arg("bake")
-        .arg("--texture")
-        .arg(&tex)
-        .arg("--mesh")
-        .arg(data().join("meshes/spot.obj"))
-        .arg("-o")
-        .arg(dir.path().join("b.ply"))
-        .args(["--texel-size", "-0.01"]));
+    let (o, err) = run(bake_on_spot(&tex, &dir.path().join("b.ply")).args(["--texel-size", "-0.01"]));
     assert_one_line_failure(&o, &err);
     assert!(err.contains("--texel-size -0.01") && !err.contains("unexpected argument"), "{err}");
     // 5. An argument error blames no file.
@@ -109,7 +108,7 @@ fn format_lists_are_complete() {
 #[test]
 fn interrupted_synthesis_leaves_nothing() {
     // 7. SIGTERM and SIGINT while the output is being encoded: the temporary file goes too.
-    let tex = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/grass_texture.gtex.exr");
+    let tex = sample_texture();
     for signal in ["-TERM", "-INT"] {
         let dir = tempfile::tempdir().unwrap();
         let mut child =
@@ -191,7 +190,7 @@ fn the_addon_zip_is_world_readable() {
 fn convert_refuses_options_that_do_not_apply() {
     // 20.
     let dir = tempfile::tempdir().unwrap();
-    let tex = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/grass_texture.gtex.exr");
+    let tex = sample_texture();
     let cases: Vec<(std::path::PathBuf, &str, Vec<&str>)> = vec![
         (tiny(), "x.ply", vec!["--axes", "rdf-to-gltf"]),
         (tiny(), "x.ply", vec!["--quantize"]),
@@ -235,7 +234,7 @@ fn latent_textures_warn_that_they_render_grey() {
 fn ablation_and_bench_smoke() {
     // 21. Each verb once on tiny inputs (`view` is covered headless above).
     let dir = tempfile::tempdir().unwrap();
-    let tex = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/grass_texture.gtex.exr");
+    let tex = sample_texture();
     let abl = dir.path().join("ablation");
     let (o, err) = run(gtex().arg("ablation").arg(&tex).arg("-o").arg(&abl).args(["--size", "32", "--render-size", "32", "-q"]));
     assert!(o.status.success(), "{err}");
@@ -264,18 +263,8 @@ fn ablation_and_bench_smoke() {
 fn bake_reports_the_texel_size_it_used() {
     // The world length per texel asked for and the one used after rounding to whole texels per UV unit.
     let dir = tempfile::tempdir().unwrap();
-    let tex = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/grass_texture.gtex.exr");
-    let o = gtex()
-        .arg("bake")
-        .arg("--texture")
-        .arg(&tex)
-        .arg("--mesh")
-        .arg(data().join("meshes/spot.obj"))
-        .arg("-o")
-        .arg(dir.path().join("s.ply"))
-        .args(["--texel-size", "0.037", "--json"])
-        .output()
-        .unwrap();
+    let tex = sample_texture();
+    let o = bake_on_spot(&tex, &dir.path().join("s.ply")).args(["--texel-size", "0.037", "--json"]).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let (asked, used, res) =

@@ -68,7 +68,7 @@ fn run_measured(args: &[String]) -> (Option<i32>, String, f64, u64) {
 #[test]
 fn hostile_inputs_are_refused_quickly_in_one_line() {
     let dir = tempfile::tempdir().unwrap();
-    let sample = Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/grass_texture.gtex.exr");
+    let sample = sample_texture();
     let all = cases(dir.path());
     assert!(all.len() >= 18, "{} cases", all.len());
     let mut report = Vec::new();
@@ -200,7 +200,7 @@ fn fuzz_regressions_replay() {
 #[test]
 fn the_memory_budget_refuses_with_the_estimate() {
     let dir = tempfile::tempdir().unwrap();
-    let sample = Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/grass_texture.gtex.exr");
+    let sample = sample_texture();
     let spot = data().join("meshes/spot.obj");
     let bake = |texel: &str, memory: &str| -> Vec<String> {
         let mut v: Vec<String> =

@@ -215,31 +215,36 @@ pub fn warn_latent(ctx: &Ctx, path: &std::path::Path, t: &gtex::GaussianTexture)
 
 /// Vulkan loaders and Mesa print "XDG_RUNTIME_DIR is invalid or not set" (twice) when a shell has
 /// none; give the process a private one so a successful `render --gpu` prints nothing alarming.
-fn runtime_dir() {
-    let ok = std::env::var_os("XDG_RUNTIME_DIR").is_some_and(|d| std::path::Path::new(&d).is_dir());
-    if !ok {
-        let dir = std::env::temp_dir().join(format!("gtex-runtime-{}", std::process::id()));
-        if std::fs::create_dir_all(&dir).is_ok() {
-            #[cfg(unix)]
-            {
-                use std::os::unix::fs::PermissionsExt;
-                let _ = std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700));
-            }
-            // Single-threaded here: no other thread reads the environment yet.
-            std::env::set_var("XDG_RUNTIME_DIR", &dir);
-            RUNTIME_DIR.with(|r| *r.borrow_mut() = Some(dir));
-        }
+/// Returns the folder it made, for `run` to remove.
+fn runtime_dir() -> Option<std::path::PathBuf> {
+    if std::env::var_os("XDG_RUNTIME_DIR").is_some_and(|d| std::path::Path::new(&d).is_dir()) {
+        return None;
     }
+    let dir = std::env::temp_dir().join(format!("gtex-runtime-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).ok()?;
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let _ = std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700));
+    }
+    // `run` calls this before starting any thread, so no other thread reads the environment.
+    std::env::set_var("XDG_RUNTIME_DIR", &dir);
+    Some(dir)
 }
 
-thread_local! {
-    static RUNTIME_DIR: std::cell::RefCell<Option<std::path::PathBuf>> = const { std::cell::RefCell::new(None) };
+/// The one failure line: `gtex-error <msg>` under `--progress-lines`, else `gtex: error: <msg>`.
+fn print_error(progress_lines: bool, msg: &str) {
+    let msg = msg.replace('\n', " ");
+    if progress_lines {
+        eprintln!("gtex-error {msg}");
+    } else {
+        eprintln!("gtex: error: {msg}");
+    }
 }
 
 /// Exit codes: 0 success, 1 any failure (a bad argument, a bad file, a failed stage), as the README
 /// says; clap's own usage errors are mapped to 1 too, `--help` and `--version` are 0.
 pub fn run() -> ExitCode {
-    gtex_cli_signals::install();
     let cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) if !e.use_stderr() => {
@@ -252,15 +257,13 @@ pub fn run() -> ExitCode {
             let text = e.render().to_string();
             let first = text.lines().next().unwrap_or("bad arguments").trim_start_matches("error: ");
             let progress_lines = std::env::args().any(|a| a == "--progress-lines");
-            if progress_lines {
-                eprintln!("gtex-error {first}");
-            } else {
-                eprintln!("gtex: error: {first} (see gtex --help)");
-            }
+            print_error(progress_lines, &if progress_lines { first.to_string() } else { format!("{first} (see gtex --help)") });
             return ExitCode::FAILURE;
         }
     };
-    runtime_dir();
+    // Before the signal handler's thread: nothing else reads the environment yet.
+    let runtime = runtime_dir();
+    gtex_cli_signals::install();
     let ctx = Ctx { quiet: cli.quiet, progress_lines: cli.progress_lines, budget: cli.max_memory.unwrap_or_default() };
     let result = match cli.command {
         Command::Info(a) => info::run(&ctx, a),
@@ -278,11 +281,9 @@ pub fn run() -> ExitCode {
         Command::Ablation(a) => synth::ablation(&ctx, a),
     };
     // The private runtime folder made by `runtime_dir` goes with the process.
-    RUNTIME_DIR.with(|r| {
-        if let Some(d) = r.borrow_mut().take() {
-            let _ = std::fs::remove_dir_all(d);
-        }
-    });
+    if let Some(d) = runtime {
+        let _ = std::fs::remove_dir_all(d);
+    }
     match result {
         Ok(()) => {
             ctx.stage(1.0, "done");
@@ -290,12 +291,7 @@ pub fn run() -> ExitCode {
         }
         Err(e) => {
             // One line: the library's errors already name the file and the cause.
-            let msg = e.to_string().replace('\n', " ");
-            if ctx.progress_lines {
-                eprintln!("gtex-error {msg}");
-            } else {
-                eprintln!("gtex: error: {msg}");
-            }
+            print_error(ctx.progress_lines, &e.to_string());
             ExitCode::FAILURE
         }
     }

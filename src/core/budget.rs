@@ -2,7 +2,7 @@
 //! for estimates that allocation first and refuses, in one line with the estimate, above the
 //! limit, instead of exhausting the machine.
 
-use crate::error::Error;
+use crate::error::BudgetError;
 
 /// Share of the machine's memory a run may plan to use when no limit is given.
 pub const DEFAULT_SHARE: f64 = 0.5;
@@ -45,12 +45,12 @@ impl std::str::FromStr for MemoryBudget {
 }
 
 impl MemoryBudget {
-    /// Refuses `estimate` bytes for `what` above the limit.
-    pub fn check(&self, what: &str, estimate: f64) -> Result<(), Error> {
+    /// Refuses `estimate` bytes for `what` above the limit (the one budget check every stage uses).
+    pub fn check(&self, what: &str, estimate: f64) -> Result<(), BudgetError> {
         if estimate.is_finite() && estimate <= self.0 as f64 {
             return Ok(());
         }
-        Err(Error::Budget { path: None, what: what.to_string(), estimate: estimate.min(u64::MAX as f64) as u64, limit: self.0 })
+        Err(BudgetError { what: what.to_string(), estimate: estimate.min(u64::MAX as f64) as u64, limit: self.0 })
     }
 }
 

@@ -55,6 +55,9 @@ impl Sh {
     /// Share of the SH energy (DC included) in the bands above `degree`: what truncating to
     /// `degree` drops.
     pub fn dropped_energy(&self, degree: u8) -> f64 {
+        if degree >= self.degree {
+            return 0.0;
+        }
         let band = self.band_energies();
         let total: f64 = band.iter().sum();
         let dropped: f64 = band.iter().skip(degree as usize + 1).sum();

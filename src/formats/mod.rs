@@ -172,9 +172,8 @@ pub fn read(path: &Path) -> Result<Asset> {
     if name.ends_with(".gltf") {
         let dir = path.parent().unwrap_or(Path::new("."));
         let doc = gltf::Document::from_gltf(&read_bytes(path)?, dir).map_err(|m| Error::format(path, m))?;
-        let mut s = gltf::splats::read(&doc).map_err(|m| Error::format(path, m))?;
         let mut report = ReadReport { format: Some(Format::Glb), ..Default::default() };
-        report.finish(&mut s).at(path)?;
+        let s = read_gltf_splats(path, &doc, &mut report)?;
         return Ok(Asset::Splats(s, report));
     }
     let bytes = read_bytes(path)?;
@@ -193,13 +192,18 @@ pub fn read(path: &Path) -> Result<Asset> {
         Format::Spz => spz::read(&bytes, &mut report).at(path)?,
         Format::Glb => {
             let doc = gltf::Document::from_glb(&bytes).map_err(|m| Error::format(path, m))?;
-            let mut s = gltf::splats::read(&doc).map_err(|m| Error::format(path, m))?;
-            report.quantized_rotations = gltf::splats::rotations_quantized(&doc);
-            report.finish(&mut s).at(path)?;
-            s
+            read_gltf_splats(path, &doc, &mut report)?
         }
     };
     Ok(Asset::Splats(splats, report))
+}
+
+/// The splats of a glTF document (GLB or `.gltf`), through the same final pass as every reader.
+fn read_gltf_splats(path: &Path, doc: &gltf::Document, report: &mut ReadReport) -> Result<Splats> {
+    let mut s = gltf::splats::read(doc).map_err(|m| Error::format(path, m))?;
+    report.quantized_rotations = gltf::splats::rotations_quantized(doc);
+    report.finish(&mut s).at(path)?;
+    Ok(s)
 }
 
 /// Reads a file that must hold splats (a texture is turned into its flat-patch splats).
@@ -352,11 +356,11 @@ pub fn write_splats(path: &Path, splats: &Splats, opt: &WriteOptions) -> Result<
     }
     splats.check().map_err(|m| Error::invalid(path, m))?;
     let degree = opt.sh.degree_for(&splats.sh);
-    let dropped = splats.sh.dropped_energy(degree);
+    let mut dropped = 0.0;
     let truncated;
     let splats = if degree < splats.sh.degree {
         let mut t = splats.clone();
-        t.sh.truncate(degree);
+        dropped = t.sh.truncate(degree);
         truncated = t;
         &truncated
     } else {

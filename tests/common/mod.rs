@@ -12,6 +12,11 @@ pub fn splat_file(name: &str) -> PathBuf {
     data().join("splats").join(name)
 }
 
+/// The project's own procedural texture (`samples/`), for tests that need any valid texture.
+pub fn sample_texture() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("samples/grass_texture.gtex.exr")
+}
+
 /// The real captures with the counts and SH degrees stated in ../shared/data/README.md.
 pub const CAPTURES: &[(&str, usize, u8)] = &[
     ("lawn_patch_tiny_5cm.ply", 2_285, 2),
