@@ -150,12 +150,18 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
         pipeline::bake(&m, &a.mesh, &tex, &opt)?
     };
     ctx.stage(0.9, "writing");
-    pipeline::write_bake(&a.output, &out, a.sh_degree)?;
+    let written = pipeline::write_bake(&a.output, &out, a.sh_degree)?;
+    let degree_in = tex.appearance.sh_degree();
+    if written.sh_degree < degree_in && written.dropped_sh_energy > 0.0 {
+        ctx.warn(&format!("SH degree {degree_in} → {} dropped {:.2e} of the SH energy", written.sh_degree, written.dropped_sh_energy));
+    }
     let rep = out.report;
     let mut v = serde_json::to_value(&rep).unwrap_or_default();
     if let Some(o) = v.as_object_mut() {
         o.insert("output".into(), json!(a.output.display().to_string()));
         o.insert("unwrap".into(), json!(unwrap_rep));
+        o.insert("sh_degree".into(), json!(written.sh_degree));
+        o.insert("dropped_sh_energy".into(), json!(written.dropped_sh_energy));
         o.insert("gaussians_per_s".into(), json!(rep.gaussians as f64 / rep.seconds.max(1e-9)));
     }
     if a.json {
