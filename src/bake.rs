@@ -35,7 +35,7 @@ use crate::core::splats::{Sh, Splats};
 use crate::core::texture::{Appearance, GaussianTexture};
 use crate::error::BakeError;
 use crate::synth::{SynthParams, Synthesizer};
-use glam::{DMat3, DQuat, DVec2, DVec3};
+use glam::{DMat3, DQuat, DVec2, DVec3, Quat, Vec3};
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -90,9 +90,33 @@ pub struct BakeReport {
     pub seconds: f64,
 }
 
-/// Bakes `tex` onto `mesh` (which must have UVs).
-pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Splats, BakeReport), BakeError> {
-    let t0 = std::time::Instant::now();
+/// What a bake of one texture on one mesh is laid out on: the virtual texture's resolution and
+/// the mesh's UV scale, computed once and shared by the CPU bake and the GPU's run-time path
+/// (`live`), so both place every Gaussian through the same numbers.
+#[derive(Clone, Debug)]
+pub struct Layout {
+    /// The world length per texel asked for.
+    pub texel_size: f64,
+    /// The mesh's UV scale k (world units per UV unit): the area-weighted median over triangles of
+    /// √(world area / UV area).
+    pub uv_scale: f64,
+    /// Texels per UV unit.
+    pub resolution: usize,
+    /// Whole UV units subtracted from every UV so texel coordinates are ≥ 0.
+    pub shift: DVec2,
+    /// Texture thickness in UV units (L' = L · W / resolution).
+    pub thickness: f64,
+    /// Total UV area of the triangles.
+    pub uv_area: f64,
+    /// The mesh's bounding-box diagonal (the scale of the degeneracy test).
+    pub diag: f64,
+}
+
+/// Lays a bake out: the texel size (default √(surface area) / 256), the mesh's UV scale and the
+/// resolution, with every check that refuses a bake before work starts (no UVs or surface, a
+/// resolution outside 1..=65536 texels per UV unit, a triangle spanning more than
+/// [`MAX_UV_BOX_TEXELS`]).
+pub fn layout(mesh: &Mesh, tex: &GaussianTexture, texel_size: Option<f64>) -> Result<Layout, BakeError> {
     let uvt = mesh.uv_triangles.as_ref().ok_or(BakeError::NoUvs)?;
     let world_area = mesh.area();
     let uv_area: f64 = uvt
@@ -105,7 +129,7 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
     if !(world_area > 0.0 && uv_area > 0.0) {
         return Err(BakeError::NoSurface);
     }
-    let texel_size = opt.texel_size.unwrap_or(world_area.sqrt() / 256.0);
+    let texel_size = texel_size.unwrap_or(world_area.sqrt() / 256.0);
     if !(texel_size > 0.0 && texel_size.is_finite()) {
         return Err(BakeError::TexelSize(texel_size));
     }
@@ -113,7 +137,7 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
     // per-triangle √(world area / UV area). A plain ratio of totals is dominated by a few
     // triangles with outsized UV area (overlapping or badly mapped charts; the Khronos Duck's
     // total is 5× off its median).
-    let mut per_tri: Vec<(f64, f64)> = (0..mesh.triangles.len())
+    let per_tri: Vec<(f64, f64)> = (0..mesh.triangles.len())
         .filter_map(|t| {
             let [a, b, c] = uvt[t].map(|i| mesh.uvs[i as usize]);
             let ua = (b - a).perp_dot(c - a).abs() * 0.5;
@@ -121,7 +145,7 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
             (ua > 0.0 && wa > 0.0).then(|| ((wa / ua).sqrt(), wa))
         })
         .collect();
-    let k = crate::frame::weighted_quantile(std::mem::take(&mut per_tri), 0.5);
+    let k = crate::frame::weighted_quantile(per_tri, 0.5);
     if !(k > 0.0 && k.is_finite()) {
         return Err(BakeError::UvScale);
     }
@@ -130,20 +154,8 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
         return Err(BakeError::Resolution { texel_size, resolution: res_f });
     }
     let res = (res_f.round() as usize).max(1);
-    let syn = Synthesizer::new(tex, opt.synth.clone(), res)?;
-    // UVs may be negative (tiling): shift by whole UV units so texel coordinates are ≥ 0.
-    let umin = mesh.uvs.iter().fold(DVec2::splat(f64::INFINITY), |m, p| m.min(*p));
-    let shift = DVec2::new(umin.x.floor().min(0.0), umin.y.floor().min(0.0));
     let rf = res as f64;
-    let layers = tex.layers;
-    let per = crate::core::convention::sh_coeffs(tex.appearance.sh_degree());
-    let grid = tex.grid();
-    let thickness = grid.uv_thickness(res);
-    let (lo, hi) = mesh.bounds();
-    let diag = (hi - lo).length().max(1e-300);
-    // Bound the work before doing it: no triangle may span an unbounded UV box, and the expected
-    // output (covered texels × layers × the exemplar's share of texels opaque enough to keep) must
-    // fit the memory budget.
+    // No triangle may span an unbounded UV box.
     for (ti, tri) in uvt.iter().enumerate() {
         let t = tri.map(|i| mesh.uvs[i as usize]);
         let (a, b) = (t[0].min(t[1]).min(t[2]), t[0].max(t[1]).max(t[2]));
@@ -152,130 +164,251 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
             return Err(BakeError::UvBox { triangle: ti, texels, resolution: res, limit: MAX_UV_BOX_TEXELS });
         }
     }
+    // UVs may be negative (tiling): shift by whole UV units so texel coordinates are ≥ 0.
+    let umin = mesh.uvs.iter().fold(DVec2::splat(f64::INFINITY), |m, p| m.min(*p));
+    let shift = DVec2::new(umin.x.floor().min(0.0), umin.y.floor().min(0.0));
+    let (lo, hi) = mesh.bounds();
+    let diag = (hi - lo).length().max(1e-300);
+    Ok(Layout { texel_size, uv_scale: k, resolution: res, shift, thickness: tex.grid().uv_thickness(res), uv_area, diag })
+}
+
+/// One triangle's part of the mapping (eq. 3): its world and (shifted) UV corners, normal, S^t
+/// and R^t.
+#[derive(Clone, Debug)]
+pub struct TriangleMap {
+    /// World corners.
+    pub v: [DVec3; 3],
+    /// UV corners, shifted by [`Layout::shift`] (UV units).
+    pub t: [DVec2; 3],
+    /// Unit world normal n^w.
+    pub normal: DVec3,
+    /// 1 / (UV cross product of the edges).
+    pub inv_cross: f64,
+    /// S^t, clamped to [k/8, 8k].
+    pub st: f64,
+    /// Whether S^t was clamped.
+    pub stretched: bool,
+    /// R^t as a matrix and as a unit quaternion.
+    pub rt: DMat3,
+    pub rq: DQuat,
+}
+
+impl TriangleMap {
+    /// Triangle `ti`'s map, or `None` when its world or UV triangle is degenerate.
+    pub fn new(mesh: &Mesh, lay: &Layout, ti: usize) -> Option<TriangleMap> {
+        let uvt = mesh.uv_triangles.as_ref()?;
+        let (diag, k) = (lay.diag, lay.uv_scale);
+        let v = mesh.triangles[ti].map(|i| mesh.positions[i as usize]);
+        let t = uvt[ti].map(|i| mesh.uvs[i as usize] - lay.shift);
+        let nw = (v[1] - v[0]).cross(v[2] - v[0]);
+        let uv_cross = (t[1] - t[0]).perp_dot(t[2] - t[0]);
+        let wper = (v[1] - v[0]).length() + (v[2] - v[1]).length() + (v[0] - v[2]).length();
+        let uper = (t[1] - t[0]).length() + (t[2] - t[1]).length() + (t[0] - t[2]).length();
+        if nw.length() <= 1e-12 * diag * diag || uv_cross.abs() <= 1e-14 || uper <= 1e-12 || wper <= 0.0 {
+            return None;
+        }
+        let nw = nw.normalize();
+        // S^t far from the mesh's mean scale k means a (nearly) collapsed UV triangle: its
+        // Gaussians would be blown up. Clamp to [k/8, 8k] and count it.
+        let st_raw = wper / uper;
+        let st = st_raw.clamp(k / 8.0, 8.0 * k);
+        let e = (v[1] - v[0]).normalize();
+        let fw = DMat3::from_cols(e, e.cross(nw), nw);
+        let tt = (t[1] - t[0]).normalize().extend(0.0);
+        let ft = DMat3::from_cols(tt, tt.cross(DVec3::Z), DVec3::Z);
+        let rt = fw * ft.transpose();
+        let rq = DQuat::from_mat3(&rt).normalize();
+        Some(TriangleMap { v, t, normal: nw, inv_cross: 1.0 / uv_cross, st, stretched: st != st_raw, rt, rq })
+    }
+
+    /// Maps a texel Gaussian (its texel centre `c` in UV units and height, offset, scale and
+    /// rotation in texture units) onto the surface: world mean, scale and rotation, or `None` if
+    /// any is not finite.
+    pub fn place(&self, c: DVec3, off: Vec3, sc: Vec3, rot: Quat) -> Option<(DVec3, DVec3, DQuat)> {
+        let t = &self.t;
+        let uv = DVec2::new(c.x + off.x as f64, c.y + off.y as f64);
+        // Barycentrics of uv in the UV triangle.
+        let b1 = (uv - t[0]).perp_dot(t[2] - t[0]) * self.inv_cross;
+        let b2 = (t[1] - t[0]).perp_dot(uv - t[0]) * self.inv_cross;
+        // A texel's offset can leave a thin UV triangle, where barycentrics extrapolate without
+        // bound: clamp them onto the triangle.
+        let b = DVec3::new(1.0 - b1 - b2, b1, b2).max(DVec3::ZERO);
+        let (b0, b1, b2) = (b.x / b.element_sum(), b.y / b.element_sum(), b.z / b.element_sum());
+        let mz = c.z + off.z as f64;
+        let p = self.v[0] * b0 + self.v[1] * b1 + self.v[2] * b2 + self.normal * (self.st * mz);
+        let scale = sc.as_dvec3() * self.st;
+        let q = (self.rq * rot.as_dquat()).normalize();
+        (p.is_finite() && scale.is_finite() && q.is_finite()).then_some((p, scale, q))
+    }
+}
+
+/// Bakes `tex` onto `mesh` (which must have UVs).
+pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Splats, BakeReport), BakeError> {
+    let t0 = std::time::Instant::now();
+    let lay = layout(mesh, tex, opt.texel_size)?;
+    let res = lay.resolution;
+    let syn = Synthesizer::new(tex, opt.synth.clone(), res)?;
+    let rf = res as f64;
+    let layers = tex.layers;
+    let per = crate::core::convention::sh_coeffs(tex.appearance.sh_degree());
+    let grid = tex.grid();
+    // Bound the work before doing it: the expected output (covered texels × layers × the
+    // exemplar's share of texels opaque enough to keep) must fit the memory budget.
     let kept = tex.opacities.iter().filter(|&&o| o >= opt.min_opacity).count() as f64 / tex.texel_count().max(1) as f64;
-    let gaussians = uv_area * rf * rf * kept * layers as f64;
+    let gaussians = lay.uv_area * rf * rf * kept * layers as f64;
     let bytes = gaussians * crate::core::budget::splat_bytes(tex.appearance.sh_degree());
     MemoryBudget(opt.max_bytes).check(&format!("the bake's {gaussians:.3e} Gaussians"), bytes)?;
+    // Layers outside a texel's occupancy mask are skipped unsynthesized (exact for a positive
+    // cut, see `Synthesizer::sources`).
+    let skip_empty = opt.min_opacity > 1e-5;
+    let latent = matches!(tex.appearance, Appearance::Latent(_));
 
-    struct Part {
-        splats: Splats,
-        covered: usize,
-        dropped: usize,
-        degenerate: bool,
-        stretched: bool,
-        aniso: f64,
-        height: f64,
+    // Two passes over the triangles, both parallel. The first maps each triangle, lists the
+    // texels it covers and counts the Gaussians it will keep (opacity only); the output is then
+    // allocated once, exactly, and cut into one disjoint slice per triangle, which the second
+    // pass fills in place: no per-Gaussian allocation, no copy of the result.
+    struct Plan {
+        map: Option<TriangleMap>,
+        /// Covered texels (row, column) and the layers kept there (bit l; layers past 64 are
+        /// decided again in the second pass).
+        cells: Vec<(usize, usize, u64)>,
+        kept: usize,
     }
-    let parts: Vec<Part> = (0..mesh.triangles.len())
+    let plans: Vec<Plan> = (0..mesh.triangles.len())
         .into_par_iter()
         .map(|ti| {
-            let mut part = Part {
-                splats: Splats::with_capacity(0, tex.appearance.sh_degree()),
-                covered: 0,
-                dropped: 0,
-                degenerate: false,
-                stretched: false,
-                aniso: 1.0,
-                height: 0.0,
-            };
-            let v = mesh.triangles[ti].map(|i| mesh.positions[i as usize]);
-            let t = uvt[ti].map(|i| mesh.uvs[i as usize] - shift);
-            let nw = (v[1] - v[0]).cross(v[2] - v[0]);
-            let uv_cross = (t[1] - t[0]).perp_dot(t[2] - t[0]);
-            let wper = (v[1] - v[0]).length() + (v[2] - v[1]).length() + (v[0] - v[2]).length();
-            let uper = (t[1] - t[0]).length() + (t[2] - t[1]).length() + (t[0] - t[2]).length();
-            if nw.length() <= 1e-12 * diag * diag || uv_cross.abs() <= 1e-14 || uper <= 1e-12 || wper <= 0.0 {
-                part.degenerate = true;
-                return part;
-            }
-            let nw = nw.normalize();
-            // S^t far from the mesh's mean scale k means a (nearly) collapsed UV triangle: its
-            // Gaussians would be blown up. Clamp to [k/8, 8k] and count it.
-            let st_raw = wper / uper;
-            let st = st_raw.clamp(k / 8.0, 8.0 * k);
-            part.stretched = st != st_raw;
-            part.height = st * thickness;
-            let e = (v[1] - v[0]).normalize();
-            let fw = DMat3::from_cols(e, e.cross(nw), nw);
-            let tt = (t[1] - t[0]).normalize().extend(0.0);
-            let ft = DMat3::from_cols(tt, tt.cross(DVec3::Z), DVec3::Z);
-            let rt = fw * ft.transpose();
-            let rq = DQuat::from_mat3(&rt).normalize();
-            let shr = ShRotation::new(rt);
-            let mut cells = Vec::new();
-            raster(t.map(|p| p * rf), &mut cells);
-            part.covered = cells.len();
-            let inv = 1.0 / uv_cross;
-            let mut colour = [[0.0f32; 3]; 16];
-            let mut latent = [0.0f32; crate::core::texture::LATENT_DIM];
-            for &(i, j) in &cells {
-                if i < 0 || j < 0 {
-                    continue;
-                }
-                let patch = syn.patch(i as usize, j as usize);
+            let Some(map) = TriangleMap::new(mesh, &lay, ti) else { return Plan { map: None, cells: Vec::new(), kept: 0 } };
+            let mut raw = Vec::new();
+            raster(map.t.map(|p| p * rf), &mut raw);
+            let mut cells: Vec<(usize, usize, u64)> =
+                raw.into_iter().filter(|&(i, j)| i >= 0 && j >= 0).map(|(i, j)| (i as usize, j as usize, 0)).collect();
+            let mut kept = 0;
+            for (i, j, keep) in &mut cells {
+                let patch = syn.patch(*i, *j);
+                let src = syn.sources(&patch, *i, *j);
+                let mask = if skip_empty { src.mask } else { u64::MAX };
                 for l in 0..layers {
-                    let Some((off, sc, rot, op)) =
-                        syn.texel_with_patch(&patch, l, i as usize, j as usize, opt.min_opacity, &mut colour[..per], &mut latent)
-                    else {
-                        part.dropped += 1;
-                        continue;
-                    };
-                    let c = grid.uv_center(l, i as usize, j as usize, res);
-                    let uv = DVec2::new(c.x + off.x as f64, c.y + off.y as f64);
-                    // Barycentrics of uv in the UV triangle.
-                    let b1 = (uv - t[0]).perp_dot(t[2] - t[0]) * inv;
-                    let b2 = (t[1] - t[0]).perp_dot(uv - t[0]) * inv;
-                    // A texel's offset can leave a thin UV triangle, where barycentrics
-                    // extrapolate without bound: clamp them onto the triangle.
-                    let b = DVec3::new(1.0 - b1 - b2, b1, b2).max(DVec3::ZERO);
-                    let (b0, b1, b2) = (b.x / b.element_sum(), b.y / b.element_sum(), b.z / b.element_sum());
-                    let mz = c.z + off.z as f64;
-                    let p = v[0] * b0 + v[1] * b1 + v[2] * b2 + nw * (st * mz);
-                    let scale = sc.as_dvec3() * st;
-                    let q = (rq * rot.as_dquat()).normalize();
-                    if !(p.is_finite() && scale.is_finite() && q.is_finite()) {
-                        part.dropped += 1;
-                        continue;
+                    if (l >= 64 || mask & (1 << l) != 0) && syn.opacity_with_sources(&patch, &src, l) >= opt.min_opacity {
+                        kept += 1;
+                        *keep |= 1u64.checked_shl(l as u32).unwrap_or(0);
                     }
-                    part.aniso = part.aniso.max(scale.max_element() / scale.min_element().max(scale.max_element() * 1e-12));
-                    part.splats.positions.push(p.as_vec3());
-                    part.splats.scales.push(scale);
-                    part.splats.rotations.push(q.as_quat());
-                    part.splats.opacities.push(op as f64);
-                    let start = part.splats.sh.coeffs.len();
-                    match &tex.appearance {
-                        Appearance::Sh(_) => part.splats.sh.coeffs.extend_from_slice(&colour[..per]),
-                        Appearance::Latent(_) => part.splats.sh.coeffs.extend(std::iter::repeat_n([0.0; 3], per)),
-                    }
-                    shr.apply(&mut part.splats.sh.coeffs[start..]);
                 }
             }
-            part
+            Plan { map: Some(map), cells, kept }
         })
         .collect();
-    let total: usize = parts.iter().map(|p| p.splats.len()).sum();
-    let mut out = Splats::with_capacity(total, tex.appearance.sh_degree());
-    out.sh = Sh { degree: tex.appearance.sh_degree(), coeffs: Vec::with_capacity(total * per) };
+    let total: usize = plans.iter().map(|p| p.kept).sum();
+    let degree = tex.appearance.sh_degree();
+    let mut out = Splats {
+        positions: vec![glam::Vec3::ZERO; total],
+        scales: vec![DVec3::ZERO; total],
+        rotations: vec![Quat::IDENTITY; total],
+        opacities: vec![0.0; total],
+        sh: Sh { degree, coeffs: vec![[0.0; 3]; total * per] },
+        ..Splats::with_capacity(0, degree)
+    };
+    struct Slot<'s> {
+        pos: &'s mut [glam::Vec3],
+        scale: &'s mut [DVec3],
+        rot: &'s mut [Quat],
+        op: &'s mut [f64],
+        sh: &'s mut [[f32; 3]],
+    }
+    let mut slots = Vec::with_capacity(plans.len());
+    {
+        let (mut pos, mut scale, mut rot) = (&mut out.positions[..], &mut out.scales[..], &mut out.rotations[..]);
+        let (mut op, mut sh) = (&mut out.opacities[..], &mut out.sh.coeffs[..]);
+        for p in &plans {
+            let n = p.kept;
+            let (a, r) = std::mem::take(&mut pos).split_at_mut(n);
+            pos = r;
+            let (b, r) = std::mem::take(&mut scale).split_at_mut(n);
+            scale = r;
+            let (c, r) = std::mem::take(&mut rot).split_at_mut(n);
+            rot = r;
+            let (d, r) = std::mem::take(&mut op).split_at_mut(n);
+            op = r;
+            let (e, r) = std::mem::take(&mut sh).split_at_mut(n * per);
+            sh = r;
+            slots.push(Slot { pos: a, scale: b, rot: c, op: d, sh: e });
+        }
+    }
+    struct Stats {
+        dropped: usize,
+        aniso: f64,
+    }
+    let stats: Vec<Stats> = plans
+        .par_iter()
+        .zip(slots.into_par_iter())
+        .map(|(plan, slot)| {
+            let mut st = Stats { dropped: 0, aniso: 1.0 };
+            let Some(map) = &plan.map else { return st };
+            let shr = (per > 1).then(|| ShRotation::new(map.rt));
+            let mut colour = [[0.0f32; 3]; 16];
+            let mut lat = [0.0f32; crate::core::texture::LATENT_DIM];
+            let mut k = 0;
+            for &(i, j, keep) in &plan.cells {
+                let patch = syn.patch(i, j);
+                let src = syn.sources(&patch, i, j);
+                for l in 0..layers {
+                    if l < 64 && keep & (1 << l) == 0 {
+                        continue;
+                    }
+                    let Some((off, sc, rot, o)) = syn.texel_with_sources(&patch, &src, l, opt.min_opacity, &mut colour[..per], &mut lat)
+                    else {
+                        continue;
+                    };
+                    // Counted as kept in the first pass; a non-finite mapping (which finite inputs
+                    // do not produce) is marked with opacity −1 and removed after this pass.
+                    let (p, scale, q, o) = match map.place(grid.uv_center(l, i, j, res), off, sc, rot) {
+                        Some((p, scale, q)) => (p, scale, q, o as f64),
+                        None => {
+                            st.dropped += 1;
+                            (map.v[0], DVec3::ONE, DQuat::IDENTITY, -1.0)
+                        }
+                    };
+                    st.aniso = st.aniso.max(scale.max_element() / scale.min_element().max(scale.max_element() * 1e-12));
+                    slot.pos[k] = p.as_vec3();
+                    slot.scale[k] = scale;
+                    slot.rot[k] = q.as_quat();
+                    slot.op[k] = o;
+                    let c = &mut slot.sh[k * per..(k + 1) * per];
+                    if !latent {
+                        c.copy_from_slice(&colour[..per]);
+                        if let Some(r) = &shr {
+                            r.apply(c);
+                        }
+                    }
+                    k += 1;
+                }
+            }
+            debug_assert_eq!(k, plan.kept);
+            st
+        })
+        .collect();
     let mut rep = BakeReport {
         triangles: mesh.triangles.len(),
-        texel_size,
-        effective_texel_size: k / res as f64,
+        texel_size: lay.texel_size,
+        effective_texel_size: lay.uv_scale / res as f64,
         resolution: res,
         layers,
         ..Default::default()
     };
-    for p in parts {
-        rep.texels_covered += p.covered;
-        rep.dropped_transparent += p.dropped;
-        rep.degenerate_triangles += p.degenerate as usize;
-        rep.stretched_triangles += p.stretched as usize;
-        rep.max_anisotropy = rep.max_anisotropy.max(p.aniso);
-        rep.max_height = rep.max_height.max(p.height);
-        out.positions.extend(p.splats.positions);
-        out.scales.extend(p.splats.scales);
-        out.rotations.extend(p.splats.rotations);
-        out.opacities.extend(p.splats.opacities);
-        out.sh.coeffs.extend(p.splats.sh.coeffs);
+    for (p, st) in plans.iter().zip(&stats) {
+        rep.texels_covered += p.cells.len();
+        rep.dropped_transparent += p.cells.len() * layers - p.kept + st.dropped;
+        match &p.map {
+            None => rep.degenerate_triangles += 1,
+            Some(m) => {
+                rep.stretched_triangles += m.stretched as usize;
+                rep.max_height = rep.max_height.max(m.st * lay.thickness);
+            }
+        }
+        rep.max_anisotropy = rep.max_anisotropy.max(st.aniso);
+    }
+    if stats.iter().any(|s| s.dropped > 0) {
+        let keep: Vec<usize> = (0..out.len()).filter(|&i| out.opacities[i] >= 0.0).collect();
+        out = out.select(&keep);
     }
     rep.texel_layers = rep.texels_covered * layers;
     rep.gaussians = out.len();

@@ -35,6 +35,9 @@ pub mod formats;
 
 pub mod bake;
 pub mod frame;
+/// The run-time path: synthesis and mapping on the GPU (feature `gpu`).
+#[cfg(feature = "gpu")]
+pub mod live;
 pub mod mesh;
 pub mod render;
 pub mod synth;

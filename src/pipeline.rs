@@ -82,8 +82,13 @@ pub fn bake<'a>(mesh: &'a Mesh, mesh_path: &Path, tex: &'a GaussianTexture, opt:
         BakeError::NoUvs | BakeError::NoSurface | BakeError::UvScale | BakeError::UvBox { .. } => Error::bake(mesh_path, e),
         other => Error::from(other),
     })?;
-    let extension =
-        gltf::TextureExtension { texture: tex, synthesis: opt.synth.clone(), resolution: report.resolution, texel_size: report.texel_size };
+    let extension = gltf::TextureExtension {
+        texture: tex,
+        synthesis: opt.synth.clone(),
+        resolution: report.resolution,
+        texel_size: report.texel_size,
+        min_opacity: opt.min_opacity,
+    };
     Ok(BakeOutput { splats, report, mesh, extension })
 }
 
@@ -99,6 +104,52 @@ pub fn write_bake(path: &Path, out: &BakeOutput, sh: crate::core::splats::ShPoli
         return Ok(formats::WriteReport { splats: r.splats, sh_degree: r.sh_degree, dropped_sh_energy: r.dropped_sh_energy });
     }
     formats::write_splats(path, &out.splats, &formats::WriteOptions { sh, ..Default::default() })
+}
+
+/// What the run-time path (`live`) renders from: a bake GLB's base mesh and its
+/// `GTEX_gaussian_texture` (the unbaked texture, the synthesis and the density).
+pub struct LiveInput {
+    pub mesh: Mesh,
+    pub extension: gltf::TextureExtensionData,
+}
+
+impl LiveInput {
+    /// The bake options that reproduce the file's bake.
+    pub fn bake_options(&self) -> crate::bake::BakeOptions {
+        crate::bake::BakeOptions {
+            texel_size: Some(self.extension.texel_size),
+            synth: self.extension.synthesis.clone(),
+            min_opacity: self.extension.min_opacity,
+            ..Default::default()
+        }
+    }
+}
+
+/// Reads a bake's `.glb` (or `.gltf`) for the run-time path: its base mesh and
+/// `GTEX_gaussian_texture`, which it must have.
+pub fn read_live(path: &Path) -> Result<LiveInput> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let name = path.to_string_lossy().to_ascii_lowercase();
+    let doc = if name.ends_with(".gltf") {
+        gltf::Document::from_gltf(&bytes, path.parent().unwrap_or(Path::new(".")))
+    } else {
+        gltf::Document::from_glb(&bytes)
+    }
+    .map_err(|m| Error::format(path, m))?;
+    let extension = gltf::extension::read(&doc).map_err(|m| Error::format(path, m))?.ok_or_else(|| {
+        Error::invalid(
+            path,
+            format!("no {} extension (the run-time path needs a bake written with `gtex bake … -o FILE.glb`)", gltf::extension::NAME),
+        )
+    })?;
+    if extension.resolution == 0 || !(extension.texel_size > 0.0) {
+        return Err(Error::invalid(path, format!("{}: no resolution or texel size", gltf::extension::NAME)));
+    }
+    let mesh = gltf::mesh::read(&doc).map_err(|m| Error::format(path, m))?;
+    if mesh.uv_triangles.is_none() {
+        return Err(Error::invalid(path, "the base mesh has no TEXCOORD_0"));
+    }
+    Ok(LiveInput { mesh, extension })
 }
 
 /// One run of the synthesis ablation (the paper's Fig. 7–8 study).

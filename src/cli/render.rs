@@ -54,6 +54,16 @@ pub struct Args {
     /// fails without one; `--gpu auto` falls back to the CPU reference renderer.
     #[arg(long, num_args = 0..=1, default_missing_value = "on", default_value = "off", value_name = "on|auto|off")]
     gpu: GpuMode,
+    /// The run-time path: synthesize and map the Gaussians on the GPU from a bake GLB's
+    /// `GTEX_gaussian_texture` and base mesh (ignoring its baked splats), then render them.
+    #[arg(long)]
+    live: bool,
+    /// With --live: synthesize with this seed instead of the bake's.
+    #[arg(long, requires = "live")]
+    seed: Option<u32>,
+    /// With --live: synthesize at this texel size (world units) instead of the bake's.
+    #[arg(long, requires = "live")]
+    texel_size: Option<f64>,
     #[arg(long)]
     json: bool,
 }
@@ -95,6 +105,9 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
     }
     if !(a.near > 0.0 && a.near.is_finite()) {
         return Err(Error::Usage(format!("--near {}: give a positive distance", a.near)));
+    }
+    if a.live {
+        return live(ctx, &a);
     }
     let scene = read_scene(ctx, &a.input, a.up)?;
     let (splats, up) = (&scene.splats, scene.up);
@@ -139,6 +152,89 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
         eprintln!("wrote {} ({}×{}, {} splats, {ms:.0} ms, {renderer})", out.display(), cam.width, cam.height, splats.len());
     }
     Ok(())
+}
+
+/// `render --live`: the GPU's run-time path from a bake GLB.
+#[cfg(feature = "gpu")]
+fn live(ctx: &Ctx, a: &Args) -> gtex::Result<()> {
+    use gtex::render::gpu::Gpu;
+    let input = pipeline::read_live(&a.input)?;
+    let mut opt = input.bake_options();
+    let mut resolution = Some(input.extension.resolution);
+    if let Some(s) = a.seed {
+        opt.synth.seed = s;
+    }
+    if let Some(t) = a.texel_size {
+        opt.texel_size = Some(t);
+        resolution = None;
+    }
+    let mut gpu = Gpu::new().map_err(|e| match e {
+        gtex::error::GpuError::NoAdapter(_) => Error::Usage(format!("{e}: --live runs on the GPU")),
+        e => e.into(),
+    })?;
+    let t0 = std::time::Instant::now();
+    let source = gtex::live::prepare(&mut gpu, &input.mesh, &input.extension.texture, &opt, resolution).map_err(|e| match e {
+        Error::Bake { path: None, source } => Error::bake(&a.input, source),
+        e => e,
+    })?;
+    let (scene, report) = {
+        let _p = ctx.progress(&format!("synthesizing {} texel-layers on the GPU", source.report().texel_layers));
+        source.synthesize(&mut gpu)?
+    };
+    let height = a.height.unwrap_or(a.width);
+    let cam = match &a.camera_json {
+        Some(p) => pipeline::read_camera_json(p)?,
+        None => {
+            let (positions, opacities) = gpu.read_positions(&scene)?;
+            let mut framing = gtex::Splats::with_capacity(0, 0);
+            framing.positions = positions;
+            framing.opacities = opacities;
+            a.camera.build(&framing, a.up, a.width, height)
+        }
+    };
+    cam.validate()?;
+    if a.print_camera {
+        super::print_line(&serde_json::to_string_pretty(&cam).unwrap_or_default());
+    }
+    let Some(out) = &a.output else { return Ok(()) };
+    ctx.budget.check(&format!("a {}×{} render", cam.width, cam.height), cam.width as f64 * cam.height as f64 * 40.0)?;
+    let ropt = RenderOptions { dilation: a.dilation, background: a.background, near: a.near };
+    let t1 = std::time::Instant::now();
+    let frame = gpu.render(&scene, &cam, &ropt)?;
+    let render_ms = t1.elapsed().as_secs_f64() * 1e3;
+    let bits = if a.bits == 16 { img::BitDepth::Sixteen } else { img::BitDepth::Eight };
+    img::save(&frame, out, bits, img::Extras { alpha: a.alpha, depth: a.depth })?;
+    let total_ms = t0.elapsed().as_secs_f64() * 1e3;
+    if a.json {
+        print_json(&json!({
+            "input": a.input.display().to_string(),
+            "output": out.display().to_string(),
+            "width": cam.width,
+            "height": cam.height,
+            "splats": scene.len(),
+            "renderer": format!("live: {}", gpu.adapter_name()),
+            "live": report,
+            "render_ms": render_ms,
+            "ms": total_ms,
+            "camera": cam,
+        }));
+    } else if !ctx.quiet {
+        eprintln!(
+            "wrote {} ({}×{}, {} Gaussians synthesized and mapped on the GPU in {:.0} ms, rendered in {render_ms:.0} ms, {})",
+            out.display(),
+            cam.width,
+            cam.height,
+            scene.len(),
+            report.synth_ms,
+            gpu.adapter_name()
+        );
+    }
+    Ok(())
+}
+
+#[cfg(not(feature = "gpu"))]
+fn live(_ctx: &Ctx, _a: &Args) -> gtex::Result<()> {
+    Err(Error::Usage("this gtex was built without the GPU renderer (feature `gpu`), which --live needs".into()))
 }
 
 #[derive(clap::Args)]

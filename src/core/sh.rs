@@ -149,6 +149,11 @@ impl ShRotation {
         ShRotation { bands }
     }
 
+    /// The band matrices of bands 1, 2 and 3 (3², 5² and 7² entries, row-major), concatenated.
+    pub fn band_matrices(&self) -> Vec<f64> {
+        self.bands.iter().flatten().copied().collect()
+    }
+
     /// Rotates one splat's coefficients in place (any degree ≤ 3).
     pub fn apply(&self, coeffs: &mut [[f32; 3]]) {
         let per = coeffs.len();
@@ -158,7 +163,8 @@ impl ShRotation {
                 break;
             }
             let m = &self.bands[l - 1];
-            let src: Vec<[f32; 3]> = coeffs[lo..lo + n].to_vec();
+            let mut src = [[0.0f32; 3]; 7];
+            src[..n].copy_from_slice(&coeffs[lo..lo + n]);
             for i in 0..n {
                 let mut acc = [0.0f64; 3];
                 for j in 0..n {

@@ -193,11 +193,12 @@ pub fn render(s: &Splats, cam: &Camera, opt: &RenderOptions) -> Frame {
                 for ly in 0..TILE.min(h - by) {
                     for lx in 0..TILE.min(w - bx) {
                         let (src, dst) = (ly * TILE + lx, ly * w + bx + lx);
-                        let tr = tile.trans[src];
+                        let tr = Tile::at(&tile.trans, src);
                         let a = 1.0 - tr;
-                        rgb[dst] = [0, 1, 2].map(|c| tile.rgb[src][c] + tr * opt.background[c]);
+                        let c = [&tile.r, &tile.g, &tile.b].map(|v| Tile::at(v, src));
+                        rgb[dst] = [0, 1, 2].map(|k| c[k] + tr * opt.background[k]);
                         alpha[dst] = a;
-                        depth[dst] = if a > 0.0 { tile.depth[src] / a } else { 0.0 };
+                        depth[dst] = if a > 0.0 { Tile::at(&tile.depth, src) / a } else { 0.0 };
                     }
                 }
             }
@@ -206,88 +207,171 @@ pub fn render(s: &Splats, cam: &Camera, opt: &RenderOptions) -> Frame {
     f
 }
 
-/// Per-tile accumulators, reused across the tiles of a strip.
+/// Pixels per lane group: one half of a tile row.
+const LANES: usize = 8;
+/// How many list entries ahead the tile loop prefetches.
+const PREFETCH: usize = 24;
+/// Lane groups per tile.
+const GROUPS: usize = TILE * TILE / LANES;
+
+/// Per-tile accumulators, reused across the tiles of a strip: struct-of-arrays, one group of 8
+/// lanes per half tile row (group `2·row + h` holds pixels `8h..8h + 8` of that row).
 struct Tile {
-    trans: [f32; TILE * TILE],
-    rgb: [[f32; 3]; TILE * TILE],
-    depth: [f32; TILE * TILE],
+    trans: [[f32; LANES]; GROUPS],
+    r: [[f32; LANES]; GROUPS],
+    g: [[f32; LANES]; GROUPS],
+    b: [[f32; LANES]; GROUPS],
+    depth: [[f32; LANES]; GROUPS],
     /// One bit per pixel, per tile row: the pixel has stopped (T would fall below 1e-4).
     done: [u16; TILE],
 }
 
 impl Tile {
     fn new() -> Tile {
-        Tile { trans: [1.0; TILE * TILE], rgb: [[0.0; 3]; TILE * TILE], depth: [0.0; TILE * TILE], done: [0; TILE] }
+        let z = [[0.0; LANES]; GROUPS];
+        Tile { trans: [[1.0; LANES]; GROUPS], r: z, g: z, b: z, depth: z, done: [0; TILE] }
+    }
+
+    /// Pixel `li` (row-major within the tile) of a lane array.
+    fn at(v: &[[f32; LANES]; GROUPS], li: usize) -> f32 {
+        v[li / LANES][li % LANES]
     }
 
     /// Composites `list` (front to back) over tile (tx, ty).
     fn raster(&mut self, tx: usize, ty: usize, w: usize, h: usize, list: &[u32], proj: &[Projected]) {
-        self.trans = [1.0; TILE * TILE];
-        self.rgb = [[0.0; 3]; TILE * TILE];
-        self.depth = [0.0; TILE * TILE];
-        self.done = [0; TILE];
-        let (trans, rgb, dep, done) = (&mut self.trans, &mut self.rgb, &mut self.depth, &mut self.done);
-        let (x_lo, y_lo) = (tx * TILE, ty * TILE);
-        let (x_hi, y_hi) = ((x_lo + TILE).min(w), (y_lo + TILE).min(h));
-        let mut remaining = (x_hi - x_lo) * (y_hi - y_lo);
-        // Columns past the image edge count as done, so a row's mask fills up.
-        let outside = if x_hi - x_lo == TILE { 0 } else { !((1u16 << (x_hi - x_lo)) - 1) };
-        *done = [outside; TILE];
-        for &k in list {
-            if remaining == 0 {
-                break;
+        raster_tile(self, tx, ty, w, h, list, proj)
+    }
+}
+
+/// A cache hint for `r`'s line (no effect on results).
+#[inline(always)]
+fn prefetch<T>(r: &T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: a prefetch is only a hint: it reads nothing, faults on no address, and SSE (which
+    // provides it) is part of the x86-64 baseline.
+    unsafe {
+        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>((r as *const T).cast());
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = r;
+}
+
+/// ⌊v⌋ without a libm call (the x86-64 baseline has no rounding instruction), for |v| < 2³¹.
+#[inline(always)]
+fn floor_i(v: f32) -> i32 {
+    let t = v as i32;
+    t - ((t as f32) > v) as i32
+}
+
+/// eˣ for x ≤ 0 (inputs below −80 are treated as −80), the Cephes single-precision polynomial
+/// (≈ 1 ulp), written without branches or libm calls so a loop over 8 lanes vectorizes.
+#[inline(always)]
+fn exp_neg(x: f32) -> f32 {
+    let x = x.max(-80.0);
+    // Round to nearest through the 1.5·2²³ magic constant (exact for |v| < 2²²).
+    let fx = (x * std::f32::consts::LOG2_E + 12_582_912.0) - 12_582_912.0;
+    let r = x - fx * 0.693_359_4 - fx * -2.121_944_4e-4;
+    let z = r * r;
+    let p = ((((1.987_569_1e-4 * r + 1.398_199_9e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r + 0.166_666_65) * r + 0.5;
+    let y = p * z + r + 1.0;
+    y * f32::from_bits(((fx as i32 + 127) as u32) << 23)
+}
+
+/// The tile loop. Each row of a splat's footprint is solved for its exact span of pixels (a bit
+/// mask); the pixels of a half row are evaluated as 8 lanes with the same formulas, thresholds
+/// and early stop as a per-pixel loop, lane masks instead of branches, so the compiler emits
+/// vector code. Compiled for AVX2+FMA and SSE4.1 besides the baseline and picked at run time;
+/// no multiply-add is ever fused (Rust does not contract), so every version gives the same bits.
+/// Each tile is composited by one thread in list order: the result does not depend on the thread
+/// count.
+#[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+sse4.1"))]
+fn raster_tile(tile: &mut Tile, tx: usize, ty: usize, w: usize, h: usize, list: &[u32], proj: &[Projected]) {
+    *tile = Tile::new();
+    let (x_lo, y_lo) = (tx * TILE, ty * TILE);
+    let (x_hi, y_hi) = ((x_lo + TILE).min(w), (y_lo + TILE).min(h));
+    let mut remaining = (x_hi - x_lo) * (y_hi - y_lo);
+    // Columns past the image edge count as done, so a row's mask fills up.
+    let outside = if x_hi - x_lo == TILE { 0 } else { !((1u16 << (x_hi - x_lo)) - 1) };
+    tile.done = [outside; TILE];
+    let xl = x_lo as i32;
+    for (n, &k) in list.iter().enumerate() {
+        if remaining == 0 {
+            break;
+        }
+        // A tile's list is a sparse, increasing walk through the depth-sorted splats (thousands
+        // apart), which the hardware prefetcher cannot follow: ask for a splat a few entries
+        // ahead so its cache line is there when it is reached.
+        if let Some(&ahead) = list.get(n + PREFETCH) {
+            prefetch(&proj[ahead as usize]);
+        }
+        let g = &proj[k as usize];
+        let min_power = g.min_power;
+        // Inside the footprint q = a dx² + 2 b dx dy + c dy² ≤ k; per row, the span of dx where
+        // that holds is solved exactly, so no pixel outside the ellipse is evaluated.
+        let [ca, cb, cc] = g.conic;
+        let kk = -2.0 * min_power;
+        let (xa, xb) = (g.rect[0].max(x_lo as u32) as i32, g.rect[2].min(x_hi as u32) as i32);
+        let (ya, yb) = (g.rect[1].max(y_lo as u32) as usize, g.rect[3].min(y_hi as u32) as usize);
+        let (na, nc) = (-0.5 * ca, -0.5 * cc);
+        let inv_a = 1.0 / ca;
+        let (o, [cr, cg, cbl], d) = (g.opacity, g.color, g.depth);
+        for py in ya..yb {
+            let ly = py - y_lo;
+            if tile.done[ly] == u16::MAX {
+                continue;
             }
-            let g = &proj[k as usize];
-            let min_power = g.min_power;
-            // Inside the footprint q = a dx² + 2 b dx dy + c dy² ≤ k; per row, the span of dx where
-            // that holds is solved exactly, so no pixel outside the ellipse is evaluated.
-            let [ca, cb, cc] = g.conic;
-            let k = -2.0 * min_power;
-            let (xa, xb) = (g.rect[0].max(x_lo as u32) as usize, g.rect[2].min(x_hi as u32) as usize);
-            let (ya, yb) = (g.rect[1].max(y_lo as u32) as usize, g.rect[3].min(y_hi as u32) as usize);
-            for py in ya..yb {
-                let dy = py as f32 + 0.5 - g.mean[1];
-                let disc = (cb * dy) * (cb * dy) - ca * (cc * dy * dy - k);
-                if disc < 0.0 {
+            let dy = py as f32 + 0.5 - g.mean[1];
+            let disc = (cb * dy) * (cb * dy) - ca * (cc * dy * dy - kk);
+            if !(disc >= 0.0) {
+                continue;
+            }
+            let (xc, half) = (g.mean[0] - cb * dy * inv_a, disc.sqrt() * inv_a + 0.01);
+            // Pixel centres (px + 0.5) within [xc − half, xc + half].
+            let lo = (-floor_i((-(xc - half - 0.5)).clamp(-1e9, 1e9))).max(xa);
+            let hi = (floor_i((xc + half - 0.5).clamp(-1e9, 1e9)) + 1).min(xb);
+            if hi <= lo {
+                continue;
+            }
+            // The span and the pixels still running, as tile-local bits.
+            let span = ((1u32 << (hi - xl)) - 1) & !((1u32 << (lo - xl)) - 1);
+            let active = span & !(tile.done[ly] as u32);
+            if active == 0 {
+                continue;
+            }
+            let cdy2 = nc * dy * dy;
+            let bdy = cb * dy;
+            for half8 in 0..2 {
+                let bits = (active >> (LANES * half8)) & 0xFF;
+                if bits == 0 {
                     continue;
                 }
-                let inv_a = 1.0 / ca;
-                let (xc, half) = (g.mean[0] - cb * dy * inv_a, disc.sqrt() * inv_a + 0.01);
-                let lo = ((xc - half - 0.5).ceil().max(xa as f32)) as usize;
-                let hi = ((xc + half - 0.5).floor() + 1.0).min(xb as f32).max(0.0) as usize;
-                let ly = py - y_lo;
-                if done[ly] == u16::MAX {
-                    continue;
+                let gi = 2 * ly + half8;
+                let x0 = (xl + (LANES * half8) as i32) as f32 + 0.5 - g.mean[0];
+                let (t, r, gg, b, dep) = (&mut tile.trans[gi], &mut tile.r[gi], &mut tile.g[gi], &mut tile.b[gi], &mut tile.depth[gi]);
+                // Stops are rare (once per pixel): collected as lane flags, turned into bits
+                // only when there is one.
+                let mut stops = [0u32; LANES];
+                for l in 0..LANES {
+                    let dx = x0 + l as f32;
+                    let power = na * dx * dx + cdy2 - bdy * dx;
+                    let alpha = (o * exp_neg(power)).min(0.99);
+                    let valid = (bits >> l) & 1 != 0 && power <= 0.0 && power >= min_power && alpha >= 1.0 / 255.0;
+                    let tl = t[l];
+                    let next = tl * (1.0 - alpha);
+                    let stop = valid && next < 1e-4;
+                    let contrib = valid && !stop;
+                    let wgt = if contrib { alpha * tl } else { 0.0 };
+                    r[l] += cr * wgt;
+                    gg[l] += cg * wgt;
+                    b[l] += cbl * wgt;
+                    dep[l] += d * wgt;
+                    t[l] = if contrib { next } else { tl };
+                    stops[l] = stop as u32;
                 }
-                let row = ly * TILE;
-                for px in lo..hi {
-                    let bit = 1u16 << (px - x_lo);
-                    if done[ly] & bit != 0 {
-                        continue;
-                    }
-                    let li = row + px - x_lo;
-                    let dx = px as f32 + 0.5 - g.mean[0];
-                    let power = -0.5 * (ca * dx * dx + cc * dy * dy) - cb * dx * dy;
-                    if power > 0.0 || power < min_power {
-                        continue;
-                    }
-                    let alpha = (g.opacity * power.exp()).min(0.99);
-                    if alpha < 1.0 / 255.0 {
-                        continue;
-                    }
-                    let t = trans[li];
-                    let next = t * (1.0 - alpha);
-                    if next < 1e-4 {
-                        done[ly] |= bit;
-                        remaining -= 1;
-                        continue;
-                    }
-                    let wgt = alpha * t;
-                    for c in 0..3 {
-                        rgb[li][c] += g.color[c] * wgt;
-                    }
-                    dep[li] += g.depth * wgt;
-                    trans[li] = next;
+                if stops.iter().fold(0, |a, &s| a | s) != 0 {
+                    let stopped = (0..LANES).fold(0u32, |m, l| m | stops[l] << l);
+                    tile.done[ly] |= (stopped << (LANES * half8)) as u16;
+                    remaining -= stopped.count_ones() as usize;
                 }
             }
         }

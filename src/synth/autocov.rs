@@ -119,6 +119,39 @@ impl LagSampler {
         LagSampler { lags, cdf }
     }
 
+    /// The lags, and for each the first word `u` for which [`Self::sample`] draws beyond it
+    /// (`u32::MAX` when none does below 2³² − 1), so a port without f64 draws identically:
+    /// `sample(u) = lags[min(#{k : thresholds[k] ≤ u}, max_index)]`, where `max_index` (also
+    /// returned) is the index `sample(u32::MAX)` gives.
+    pub fn integer_table(&self) -> (Vec<[i32; 2]>, Vec<u32>, u32) {
+        let index = |u: u32| {
+            let total = *self.cdf.last().unwrap_or(&1.0);
+            let t = (u as f64 + 0.5) / 4_294_967_296.0 * total;
+            self.cdf.partition_point(|&c| c < t).min(self.lags.len() - 1)
+        };
+        // Predicate "u draws beyond k" = cdf[k] < t(u) is monotone in u: bisect for its first u.
+        let thresholds = (0..self.lags.len())
+            .map(|k| {
+                let total = *self.cdf.last().unwrap_or(&1.0);
+                let beyond = |u: u32| self.cdf[k] < (u as f64 + 0.5) / 4_294_967_296.0 * total;
+                if !beyond(u32::MAX) {
+                    return u32::MAX;
+                }
+                let (mut lo, mut hi) = (0u32, u32::MAX);
+                while lo < hi {
+                    let mid = lo + (hi - lo) / 2;
+                    if beyond(mid) {
+                        hi = mid;
+                    } else {
+                        lo = mid + 1;
+                    }
+                }
+                lo
+            })
+            .collect();
+        (self.lags.clone(), thresholds, index(u32::MAX) as u32)
+    }
+
     /// The lag for uniform word `u`.
     pub fn sample(&self, u: u32) -> [i32; 2] {
         let total = *self.cdf.last().unwrap_or(&1.0);
@@ -141,6 +174,24 @@ mod tests {
         assert!((a.at(8, 0) - 0.25).abs() < 1e-9, "period 8: {}", a.at(8, 0));
         assert!((a.at(4, 0) + 0.25).abs() < 1e-9, "half period anti-correlated: {}", a.at(4, 0));
         assert!((a.at(0, 5) - 0.25).abs() < 1e-9, "constant along y");
+    }
+
+    #[test]
+    fn integer_table_draws_like_the_sampler() {
+        let (w, h) = (24, 20);
+        let map: Vec<f32> = (0..w * h).map(|i| ((i % w) as f32 * 0.7).sin() + ((i / w) as f32 * 0.4).cos()).collect();
+        let s = LagSampler::from_maps(&[map], w, h, 5);
+        let (lags, thr, max_index) = s.integer_table();
+        let port = |u: u32| lags[(thr.partition_point(|&t| t <= u)).min(max_index as usize).min(lags.len() - 1)];
+        let mut words: Vec<u32> = (0..20_000u32).map(|k| k.wrapping_mul(2_654_435_761)).collect();
+        // Every threshold and its neighbours, where rounding would show first.
+        for &t in &thr {
+            words.extend([t.saturating_sub(1), t, t.saturating_add(1)]);
+        }
+        words.extend([0, 1, u32::MAX - 1, u32::MAX]);
+        for u in words {
+            assert_eq!(port(u), s.sample(u), "word {u}");
+        }
     }
 
     #[test]

@@ -68,6 +68,41 @@ pub struct Patch {
     pub n: usize,
 }
 
+/// A synthesizer's precomputed tables in plain arrays (see [`Synthesizer::port_tables`]).
+#[derive(Clone, Debug)]
+pub struct PortTables {
+    pub repeat: bool,
+    pub autocov: bool,
+    pub variance_preserving: bool,
+    /// Every non-anchor vertex draws a uniform offset (randomness = 1).
+    pub random_all: bool,
+    /// Otherwise, those whose hash word is below this do.
+    pub random_below: u32,
+    /// The lag sampler as integer thresholds (see `autocov::LagSampler::integer_table`).
+    pub lags: Vec<[i32; 2]>,
+    pub lag_thresholds: Vec<u32>,
+    pub lag_max: u32,
+    /// Per layer, per batch (transparent, opaque): opacity, ln scale xyz, then `per` RGB means.
+    pub means: Vec<f32>,
+    /// ln of every exemplar scale.
+    pub log_scales: Vec<Vec3>,
+    pub patch: f32,
+    pub unit: f32,
+    pub half: Vec3,
+    pub limit: f32,
+    /// SH coefficients per texel.
+    pub per: usize,
+}
+
+/// The exemplar columns a texel reads (see [`Synthesizer::sources`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sources {
+    /// Texel index within a layer of each of the patch's (first `n`) sources.
+    pub cols: [usize; 3],
+    /// Bit l: layer l may be non-empty.
+    pub mask: u64,
+}
+
 /// One synthesized texel.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Texel {
@@ -96,6 +131,9 @@ pub struct Synthesizer<'a> {
     per: usize,
     /// ln of the exemplar's scales, computed once.
     log_scales: Vec<Vec3>,
+    /// Per exemplar column (row-major texel of a layer), bit l set when layer l's texel there has
+    /// a positive opacity; all bits when the exemplar has more than 64 layers.
+    occupancy: Vec<u64>,
 }
 
 impl<'a> Synthesizer<'a> {
@@ -158,7 +196,69 @@ impl<'a> Synthesizer<'a> {
             .collect();
         let unit = ex.grid().unit_to(size);
         let log_scales = ex.scales.iter().map(|&v| log3(v)).collect();
-        Ok(Synthesizer { ex, params, patch, lags, means, out_size: size, unit, out_grid: ex.grid().resized(size), per, log_scales })
+        let occupancy = (0..per_layer)
+            .map(|c| {
+                if ex.layers > 64 {
+                    return u64::MAX;
+                }
+                (0..ex.layers).fold(0u64, |m, l| m | (((ex.opacities[l * per_layer + c] > 0.0) as u64) << l))
+            })
+            .collect();
+        Ok(Synthesizer {
+            ex,
+            params,
+            patch,
+            lags,
+            means,
+            out_size: size,
+            unit,
+            out_grid: ex.grid().resized(size),
+            per,
+            log_scales,
+            occupancy,
+        })
+    }
+
+    /// Everything a port of [`Self::texel_with_patch`] to another processor needs besides the
+    /// exemplar itself (the GPU's run-time path uploads it as is).
+    pub fn port_tables(&self) -> PortTables {
+        let (lags, lag_thresholds, lag_max) = match &self.lags {
+            Some(l) => l.integer_table(),
+            None => (vec![[0, 0]], vec![u32::MAX], 0),
+        };
+        // A non-anchor vertex draws uniformly when its word a satisfies a / 2³² < randomness, i.e.
+        // a < ⌈randomness · 2³²⌉ (both sides exact in f64).
+        let r = (self.params.randomness as f64 * 4_294_967_296.0).ceil();
+        let (random_all, random_below) = if r >= 4_294_967_296.0 { (true, 0) } else { (false, r as u32) };
+        let means = self
+            .means
+            .iter()
+            .flat_map(|b| {
+                b.iter().flat_map(|m| {
+                    [m.opacity, m.log_scale.x, m.log_scale.y, m.log_scale.z]
+                        .into_iter()
+                        .chain(m.colour.iter().flatten().copied())
+                        .collect::<Vec<f32>>()
+                })
+            })
+            .collect();
+        PortTables {
+            repeat: self.params.method == Method::Repeat,
+            autocov: self.lags.is_some(),
+            variance_preserving: self.params.method.variance_preserving(),
+            random_all,
+            random_below,
+            lags,
+            lag_thresholds,
+            lag_max,
+            means,
+            log_scales: self.log_scales.clone(),
+            patch: self.patch,
+            unit: self.unit,
+            half: self.out_grid.half_extent(),
+            limit: self.out_grid.scale_limit(),
+            per: self.per,
+        }
     }
 
     /// The effective patch size in texels.
@@ -256,23 +356,58 @@ impl<'a> Synthesizer<'a> {
         Patch { offsets, weights: w, n: 3 }
     }
 
-    /// [`Self::texel_if_visible`] with the texel's [`Patch`] already computed.
+    /// The exemplar columns (texel index within a layer) that output texel (·, i, j) reads through
+    /// its patch, and which layers can be non-empty there.
+    ///
+    /// **Why the mask is exact.** A layer whose three source texels all have opacity 0 blends to
+    /// opacity ≤ 0: plainly Σ wᵢ·0 = 0, and variance-preserving `m (1 − Σwᵢ / √Σwᵢ²) ≤ 0` because
+    /// Σwᵢ = 1 ≥ √Σwᵢ² (up to rounding, ~1e-7·m). So a caller that drops opacities below some
+    /// `min_opacity > 1e-5` may skip every layer outside the mask without synthesizing it, which
+    /// is what makes a bake's cost follow the Gaussians it keeps rather than the texel-layers it
+    /// covers (85–90 % of real textures' texel-layers are empty).
+    pub fn sources(&self, p: &Patch, i: usize, j: usize) -> Sources {
+        let (w, h) = (self.ex.width as i64, self.ex.height as i64);
+        let mut cols = [0usize; 3];
+        let mut mask = 0u64;
+        for k in 0..p.n {
+            let o = p.offsets[k];
+            let si = (i as i64 + o[1] as i64).rem_euclid(h) as usize;
+            let sj = (j as i64 + o[0] as i64).rem_euclid(w) as usize;
+            cols[k] = si * self.ex.width + sj;
+            mask |= self.occupancy[cols[k]];
+        }
+        Sources { cols, mask }
+    }
+
+    /// [`Self::texel_with_patch`] with the source columns already found by [`Self::sources`].
     #[allow(clippy::too_many_arguments)]
-    pub fn texel_with_patch(
+    pub fn texel_with_sources(
         &self,
         p: &Patch,
+        s: &Sources,
         l: usize,
-        i: usize,
-        j: usize,
         min_opacity: f32,
         colour: &mut [[f32; 3]],
         latent: &mut [f32; LATENT_DIM],
     ) -> Option<(Vec3, Vec3, Quat, f32)> {
+        let base = l * self.ex.width * self.ex.height;
+        let src: [usize; 3] = std::array::from_fn(|k| if k < p.n { base + s.cols[k] } else { 0 });
+        self.blend_sources(p, src, l, min_opacity, colour, latent)
+    }
+
+    /// The blended opacity of layer `l` of a texel whose sources are `s` (what a caller that
+    /// counts the Gaussians it will keep needs, without blending the rest).
+    pub fn opacity_with_sources(&self, p: &Patch, s: &Sources, l: usize) -> f32 {
+        let base = l * self.ex.width * self.ex.height;
+        let src: [usize; 3] = std::array::from_fn(|k| if k < p.n { base + s.cols[k] } else { 0 });
+        self.weights(p, src, l).opacity
+    }
+
+    /// The opacity-aware (eq. 1) weights of sources `src` of layer `l`, and the blended opacity.
+    fn weights(&self, p: &Patch, src: [usize; 3], l: usize) -> Weights {
         let ex = self.ex;
         let n = p.n;
         let mut w = p.weights;
-        let src: [usize; 3] = std::array::from_fn(|k| if k < n { self.source(l, i, j, p.offsets[k]) } else { 0 });
-        // Opacity-aware weights (eq. 1).
         let om = self.params.opacity_threshold;
         let mut batch = 1usize;
         if om >= 0.0 && n > 1 {
@@ -290,26 +425,51 @@ impl<'a> Synthesizer<'a> {
         let vp = self.params.method.variance_preserving() && n > 1;
         let norm2: f32 = (0..n).map(|k| w[k] * w[k]).sum::<f32>().sqrt().max(1e-6);
         let m = &self.means[l][batch];
-        // x* = Σ wᵢ (xᵢ − m) / √(Σ wᵢ²) + m, or Σ wᵢ xᵢ.
-        #[inline(always)]
-        fn blend(vp: bool, w: &[f32; 3], n: usize, norm2: f32, x: [f32; 3], mean: f32) -> f32 {
-            if vp {
-                (0..n).map(|k| w[k] * (x[k] - mean)).sum::<f32>() / norm2 + mean
-            } else {
-                (0..n).map(|k| w[k] * x[k]).sum::<f32>()
-            }
-        }
-        let pick = |f: &dyn Fn(usize) -> f32| [f(src[0]), f(src[1]), f(src[2])];
-        let opacity = blend(vp, &w, n, norm2, pick(&|t| ex.opacities[t]), m.opacity).clamp(0.0, 1.0);
+        let x = [ex.opacities[src[0]], ex.opacities[src[1]], ex.opacities[src[2]]];
+        let opacity = blend(vp, &w, n, norm2, x, m.opacity).clamp(0.0, 1.0);
+        Weights { w, n, vp, norm2, batch, opacity }
+    }
+
+    /// [`Self::texel_if_visible`] with the texel's [`Patch`] already computed.
+    #[allow(clippy::too_many_arguments)]
+    pub fn texel_with_patch(
+        &self,
+        p: &Patch,
+        l: usize,
+        i: usize,
+        j: usize,
+        min_opacity: f32,
+        colour: &mut [[f32; 3]],
+        latent: &mut [f32; LATENT_DIM],
+    ) -> Option<(Vec3, Vec3, Quat, f32)> {
+        let src: [usize; 3] = std::array::from_fn(|k| if k < p.n { self.source(l, i, j, p.offsets[k]) } else { 0 });
+        self.blend_sources(p, src, l, min_opacity, colour, latent)
+    }
+
+    /// Blends the exemplar texel-layers `src` (the first `p.n`) of layer `l` with the patch's
+    /// weights: the paper's rules listed in the module docs.
+    fn blend_sources(
+        &self,
+        p: &Patch,
+        src: [usize; 3],
+        l: usize,
+        min_opacity: f32,
+        colour: &mut [[f32; 3]],
+        latent: &mut [f32; LATENT_DIM],
+    ) -> Option<(Vec3, Vec3, Quat, f32)> {
+        let ex = self.ex;
+        let Weights { w, n, vp, norm2, batch, opacity } = self.weights(p, src, l);
+        let m = &self.means[l][batch];
+        let blend = |w: &[f32; 3], x: [f32; 3], mean: f32| blend(vp, w, n, norm2, x, mean);
         if opacity < min_opacity {
             return None;
         }
         let offset = (0..n).fold(Vec3::ZERO, |a, k| a + ex.offsets[src[k]] * w[k]) * self.unit;
         let lsv = [self.log_scales[src[0]], self.log_scales[src[1]], self.log_scales[src[2]]];
         let ls = Vec3::new(
-            blend(vp, &w, n, norm2, lsv.map(|v| v.x), m.log_scale.x),
-            blend(vp, &w, n, norm2, lsv.map(|v| v.y), m.log_scale.y),
-            blend(vp, &w, n, norm2, lsv.map(|v| v.z), m.log_scale.z),
+            blend(&w, lsv.map(|v| v.x), m.log_scale.x),
+            blend(&w, lsv.map(|v| v.y), m.log_scale.y),
+            blend(&w, lsv.map(|v| v.z), m.log_scale.z),
         );
         let q0 = Vec4::from(ex.rotations[src[0]]);
         let qsum = (0..n).fold(Vec4::ZERO, |a, k| {
@@ -326,16 +486,26 @@ impl<'a> Synthesizer<'a> {
                     &sh.coeffs[src[1] * per..src[1] * per + per],
                     &sh.coeffs[src[2] * per..src[2] * per + per],
                 ];
-                for (k, c) in colour.iter_mut().enumerate().take(per) {
-                    for ch in 0..3 {
-                        c[ch] = blend(vp, &w, n, norm2, [c3[0][k][ch], c3[1][k][ch], c3[2][k][ch]], m.colour[k][ch]);
+                if vp && n == 3 {
+                    // The common case, written out flat over the coefficients so it vectorizes;
+                    // the same operations in the same order as `blend`.
+                    let (x0, x1, x2) = (c3[0].as_flattened(), c3[1].as_flattened(), c3[2].as_flattened());
+                    let mc = m.colour[..per].as_flattened();
+                    for (o, (((a, b), c), mm)) in colour[..per].as_flattened_mut().iter_mut().zip(x0.iter().zip(x1).zip(x2).zip(mc)) {
+                        *o = (w[0] * (a - mm) + w[1] * (b - mm) + w[2] * (c - mm)) / norm2 + mm;
+                    }
+                } else {
+                    for (k, c) in colour.iter_mut().enumerate().take(per) {
+                        for ch in 0..3 {
+                            c[ch] = blend(&w, [c3[0][k][ch], c3[1][k][ch], c3[2][k][ch]], m.colour[k][ch]);
+                        }
                     }
                 }
             }
             Appearance::Latent(lm) => {
                 let f3 = [&lm.features[src[0]], &lm.features[src[1]], &lm.features[src[2]]];
                 for (k, v) in latent.iter_mut().enumerate() {
-                    *v = blend(vp, &w, n, norm2, [f3[0][k], f3[1][k], f3[2][k]], m.latent[k]);
+                    *v = blend(&w, [f3[0][k], f3[1][k], f3[2][k]], m.latent[k]);
                 }
             }
         }
@@ -407,6 +577,27 @@ impl<'a> Synthesizer<'a> {
                 self.params.method, self.params.seed, self.ex.layers, self.ex.height, self.ex.width, self.ex.source
             ),
         }
+    }
+}
+
+/// A texel-layer's blend weights after the opacity-aware rule, and its opacity.
+struct Weights {
+    w: [f32; 3],
+    n: usize,
+    vp: bool,
+    norm2: f32,
+    /// 0 = the transparent batch was blended, 1 = the opaque one.
+    batch: usize,
+    opacity: f32,
+}
+
+/// x* = Σ wᵢ (xᵢ − m) / √(Σ wᵢ²) + m (variance-preserving), or Σ wᵢ xᵢ.
+#[inline(always)]
+fn blend(vp: bool, w: &[f32; 3], n: usize, norm2: f32, x: [f32; 3], mean: f32) -> f32 {
+    if vp {
+        (0..n).map(|k| w[k] * (x[k] - mean)).sum::<f32>() / norm2 + mean
+    } else {
+        (0..n).map(|k| w[k] * x[k]).sum::<f32>()
     }
 }
 

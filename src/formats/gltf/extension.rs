@@ -25,6 +25,8 @@ pub struct TextureExtension<'a> {
     pub resolution: usize,
     /// World size of one texel.
     pub texel_size: f64,
+    /// The opacity below which the bake dropped Gaussians.
+    pub min_opacity: f32,
 }
 
 /// The `GTEX_gaussian_texture` object: exemplar texel data as accessors (layer-major, row-major
@@ -70,6 +72,7 @@ pub(crate) fn write(t: &TextureExtension, b: &mut Builder) -> Value {
         },
         "resolution": t.resolution,
         "texelSize": t.texel_size,
+        "minOpacity": t.min_opacity,
         "node": 1,
         "texCoord": 0,
     })
@@ -89,6 +92,8 @@ pub struct TextureExtensionData {
     pub resolution: usize,
     /// World size of one texel.
     pub texel_size: f64,
+    /// The opacity below which the bake dropped Gaussians (1/255 when the file does not say).
+    pub min_opacity: f32,
 }
 
 fn read_inner(doc: &Document) -> Result<Option<TextureExtensionData>, String> {
@@ -147,5 +152,6 @@ fn read_inner(doc: &Document) -> Result<Option<TextureExtensionData>, String> {
         synthesis: params,
         resolution: e["resolution"].as_u64().unwrap_or(0) as usize,
         texel_size: e["texelSize"].as_f64().unwrap_or(0.0),
+        min_opacity: e["minOpacity"].as_f64().map(|v| v as f32).filter(|v| v.is_finite()).unwrap_or(1.0 / 255.0),
     }))
 }

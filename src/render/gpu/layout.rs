@@ -1,4 +1,4 @@
-//! Rust twins of the structs in `shaders/common.wgsl` and `shaders/blit.wgsl`: the one
+//! Rust twins of the structs in `shaders/common.wgsl`, `shaders/blit.wgsl` and `shaders/live.wgsl`: the one
 //! description of what the host uploads. `#[repr(C)]` with only 4-byte scalars and 16-byte
 //! aligned groups, so the C layout equals WGSL's uniform/storage layout; the test
 //! `wgsl_layouts_match` parses the shaders with naga and compares every member offset and size.
@@ -27,6 +27,38 @@ pub struct FrameUniform {
     pub near: f32,
     pub dilation: f32,
     pub background: [f32; 4],
+}
+
+/// Parameters of the run-time path's synthesis and mapping (`Live` in `shaders/live.wgsl`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct LiveUniform {
+    pub ex_w: u32,
+    pub ex_h: u32,
+    pub layers: u32,
+    pub per: u32,
+    /// 1: repeat; 2: autocovariance lags; 4: variance-preserving; 8: every non-anchor vertex
+    /// draws a uniform offset.
+    pub flags: u32,
+    pub seed: u32,
+    pub n_lags: u32,
+    pub texels: u32,
+    pub lag_max: u32,
+    pub random_below: u32,
+    pub groups_x: u32,
+    pub _pad0: u32,
+    pub patch_size: f32,
+    pub sharpness: f32,
+    pub om: f32,
+    pub min_opacity: f32,
+    pub unit: f32,
+    pub half_x: f32,
+    pub half_y: f32,
+    pub half_z: f32,
+    pub limit: f32,
+    pub res: f32,
+    pub layer_height: f32,
+    pub _pad1: f32,
 }
 
 /// A projected splat (`Projected` in WGSL; the GPU twin of `render::cpu::Projected`).
@@ -119,5 +151,11 @@ pub fn described() -> Vec<StructLayout> {
         ("Projected", size_of::<ProjectedGpu>(), members!(ProjectedGpu; mean, opacity, min_power, conic_depth, color, rect)),
         ("Pass", size_of::<PassUniform>(), members!(PassUniform; n, shift, blocks, _pad)),
         ("Blit", size_of::<BlitUniform>(), members!(BlitUniform; width, height, srgb_surface, text_len, text)),
+        (
+            "Live",
+            size_of::<LiveUniform>(),
+            members!(LiveUniform; ex_w, ex_h, layers, per, flags, seed, n_lags, texels, lag_max, random_below, groups_x, _pad0,
+                patch_size, sharpness, om, min_opacity, unit, half_x, half_y, half_z, limit, res, layer_height, _pad1),
+        ),
     ]
 }

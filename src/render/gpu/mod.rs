@@ -48,12 +48,12 @@ use wgpu::util::DeviceExt;
 pub use crate::error::GpuError;
 
 /// Threads per 1-D workgroup and elements per scan/sort block (`WG`, `BLOCK` in common.wgsl).
-const WG: u32 = 256;
+pub(crate) const WG: u32 = 256;
 const BLOCK: u32 = 1024;
 /// Elements per radix-sort block (`RADIX_BLOCK` in radix.wgsl).
 const RADIX_BLOCK: u32 = 4096;
 /// Workgroups per row of a folded 2-D dispatch (`GROUPS_X` in common.wgsl).
-const GROUPS_X: u32 = 65535;
+pub(crate) const GROUPS_X: u32 = 65535;
 
 struct Pipelines {
     preprocess: wgpu::ComputePipeline,
@@ -84,18 +84,20 @@ pub struct Gpu {
     /// With `GTEX_GPU_TIMINGS=1`: each stage is submitted and waited for on its own and its
     /// wall time printed on stderr (slower overall; for finding where a frame's time goes).
     timings: Option<std::time::Instant>,
+    /// Pipelines compiled on first use (see [`Gpu::pipeline`]).
+    lazy: HashMap<(&'static str, &'static str), wgpu::ComputePipeline>,
 }
 
 /// Splats resident on the GPU.
 pub struct GpuScene {
-    count: u32,
-    sh_dim: u32,
+    pub(crate) count: u32,
+    pub(crate) sh_dim: u32,
     /// World position subtracted from every splat before the f32 upload.
-    origin: DVec3,
-    pos_opacity: wgpu::Buffer,
-    rotation: wgpu::Buffer,
-    scale: wgpu::Buffer,
-    sh: wgpu::Buffer,
+    pub(crate) origin: DVec3,
+    pub(crate) pos_opacity: wgpu::Buffer,
+    pub(crate) rotation: wgpu::Buffer,
+    pub(crate) scale: wgpu::Buffer,
+    pub(crate) sh: wgpu::Buffer,
 }
 
 impl GpuScene {
@@ -118,12 +120,12 @@ pub(crate) struct GpuImage {
     pub height: u32,
 }
 
-fn storage_usage() -> wgpu::BufferUsages {
+pub(crate) fn storage_usage() -> wgpu::BufferUsages {
     wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC
 }
 
 /// Workgroup grid for `groups` 1-D groups, folded into y past the per-dimension limit.
-fn grid(groups: u32) -> (u32, u32) {
+pub(crate) fn grid(groups: u32) -> (u32, u32) {
     if groups <= GROUPS_X {
         (groups, 1)
     } else {
@@ -168,7 +170,9 @@ impl Gpu {
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let modules: HashMap<&str, wgpu::ShaderModule> = Shader::ALL
             .iter()
-            .filter(|s| **s != Shader::Blit)
+            // The viewer's presentation shader is compiled by the viewer, the run-time path's on
+            // first use.
+            .filter(|s| !matches!(**s, Shader::Blit | Shader::Live))
             .map(|s| {
                 let m = device.create_shader_module(wgpu::ShaderModuleDescriptor {
                     label: Some(s.name()),
@@ -203,7 +207,33 @@ impl Gpu {
             return Err(GpuError::Wgpu(format!("shader compilation on '{}': {e}", info.name)));
         }
         let timings = std::env::var_os("GTEX_GPU_TIMINGS").filter(|v| v != "0").map(|_| std::time::Instant::now());
-        Ok(Gpu { device, queue, instance, adapter, info, pipes, scratch: HashMap::new(), uncaptured, timings })
+        Ok(Gpu { device, queue, instance, adapter, info, pipes, scratch: HashMap::new(), uncaptured, timings, lazy: HashMap::new() })
+    }
+
+    /// The compute pipeline of `entry` in `shader`, compiled on first use (shaders the renderer
+    /// itself does not need, such as the run-time path's).
+    pub(crate) fn pipeline(&mut self, shader: Shader, entry: &'static str) -> Result<wgpu::ComputePipeline, GpuError> {
+        if let Some(p) = self.lazy.get(&(shader.name(), entry)) {
+            return Ok(p.clone());
+        }
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some(shader.name()),
+            source: wgpu::ShaderSource::Wgsl(shader.source().into()),
+        });
+        let p = self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(entry),
+            layout: None,
+            module: &module,
+            entry_point: Some(entry),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(GpuError::Wgpu(format!("shader compilation on '{}': {e}", self.info.name)));
+        }
+        self.lazy.insert((shader.name(), entry), p.clone());
+        Ok(p)
     }
 
     /// "name (backend, device type)" of the adapter in use.
@@ -268,7 +298,7 @@ impl Gpu {
     }
 
     /// A scratch buffer of at least `bytes` bytes, reused across frames (grown, never shrunk).
-    fn scratch(&mut self, name: &'static str, bytes: u64, usage: wgpu::BufferUsages) -> wgpu::Buffer {
+    pub(crate) fn scratch(&mut self, name: &'static str, bytes: u64, usage: wgpu::BufferUsages) -> wgpu::Buffer {
         let bytes = bytes.max(16).next_multiple_of(16);
         if let Some(b) = self.scratch.get(name) {
             if b.size() >= bytes {
@@ -280,7 +310,7 @@ impl Gpu {
         b
     }
 
-    fn uniform<T: bytemuck::Pod>(&self, v: &T) -> wgpu::Buffer {
+    pub(crate) fn uniform<T: bytemuck::Pod>(&self, v: &T) -> wgpu::Buffer {
         self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: None,
             contents: bytemuck::bytes_of(v),
@@ -290,7 +320,13 @@ impl Gpu {
 
     /// Records one dispatch of `pipe` with `(binding, buffer)` bound in group 0. Each dispatch
     /// gets its own pass, so every read sees the previous dispatch's writes.
-    fn dispatch(&self, enc: &mut wgpu::CommandEncoder, pipe: &wgpu::ComputePipeline, bind: &[(u32, &wgpu::Buffer)], groups: (u32, u32)) {
+    pub(crate) fn dispatch(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        pipe: &wgpu::ComputePipeline,
+        bind: &[(u32, &wgpu::Buffer)],
+        groups: (u32, u32),
+    ) {
         if groups.0 == 0 || groups.1 == 0 {
             return;
         }
@@ -308,7 +344,7 @@ impl Gpu {
     }
 
     /// Exclusive prefix sum of `data[..n]` in place (one level per factor of BLOCK).
-    fn scan(&mut self, enc: &mut wgpu::CommandEncoder, data: &wgpu::Buffer, n: u32, level: usize) {
+    pub(crate) fn scan(&mut self, enc: &mut wgpu::CommandEncoder, data: &wgpu::Buffer, n: u32, level: usize) {
         const LEVELS: [&str; 4] = ["scan sums 0", "scan sums 1", "scan sums 2", "scan sums 3"];
         if n == 0 {
             return;
@@ -348,7 +384,7 @@ impl Gpu {
     }
 
     /// Profiling only (see `timings`): runs what `enc` holds and prints how long it took.
-    fn checkpoint(&mut self, enc: &mut wgpu::CommandEncoder, stage: &str) {
+    pub(crate) fn checkpoint(&mut self, enc: &mut wgpu::CommandEncoder, stage: &str) {
         if self.timings.is_none() {
             return;
         }
@@ -359,7 +395,7 @@ impl Gpu {
     }
 
     /// Profiling only: prints the time since the last stage ended, and starts the next.
-    fn lap(&mut self, stage: &str, detail: &str) {
+    pub(crate) fn lap(&mut self, stage: &str, detail: &str) {
         if let Some(t0) = self.timings {
             eprintln!("gpu stage {stage:<12} {:8.2} ms{detail}", t0.elapsed().as_secs_f64() * 1e3);
             self.timings = Some(std::time::Instant::now());
@@ -367,7 +403,7 @@ impl Gpu {
     }
 
     /// Blocks until the queue is idle; reports errors wgpu raised outside a scope.
-    fn wait(&self) -> Result<(), GpuError> {
+    pub(crate) fn wait(&self) -> Result<(), GpuError> {
         self.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| GpuError::Wgpu(e.to_string()))?;
         if let Some(e) = self.uncaptured.lock().unwrap_or_else(|p| p.into_inner()).take() {
             return Err(GpuError::Wgpu(e));
@@ -375,8 +411,39 @@ impl Gpu {
         Ok(())
     }
 
+    /// Reads a scene's positions (in world units, the origin added back) and opacities back, e.g.
+    /// to frame a camera on splats made on the GPU.
+    pub fn read_positions(&mut self, scene: &GpuScene) -> Result<(Vec<glam::Vec3>, Vec<f64>), GpuError> {
+        if scene.count == 0 {
+            return Ok((Vec::new(), Vec::new()));
+        }
+        let back = self.read_back_at(&scene.pos_opacity, 0, scene.count as u64 * 16)?;
+        let v: Vec<f32> = bytemuck::pod_collect_to_vec(&back);
+        let o = scene.origin;
+        Ok(v.chunks_exact(4)
+            .map(|c| (glam::DVec3::new(c[0] as f64 + o.x, c[1] as f64 + o.y, c[2] as f64 + o.z).as_vec3(), c[3] as f64))
+            .unzip())
+    }
+
+    /// Reads `bytes` bytes of `src` from `offset` (both multiples of 4) back to the host.
+    pub(crate) fn read_back_at(&mut self, src: &wgpu::Buffer, offset: u64, bytes: u64) -> Result<Vec<u8>, GpuError> {
+        let staging = self.scratch("readback at", bytes, wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST);
+        let mut enc = self.device.create_command_encoder(&Default::default());
+        enc.copy_buffer_to_buffer(src, offset, &staging, 0, bytes);
+        self.queue.submit([enc.finish()]);
+        let (tx, rx) = std::sync::mpsc::channel();
+        staging.map_async(wgpu::MapMode::Read, 0..bytes, move |r| {
+            let _ = tx.send(r);
+        });
+        self.wait()?;
+        rx.recv().map_err(|e| GpuError::Wgpu(e.to_string()))?.map_err(|e| GpuError::Wgpu(e.to_string()))?;
+        let out = staging.get_mapped_range(0..bytes).map_err(|e| GpuError::Wgpu(e.to_string()))?.to_vec();
+        staging.unmap();
+        Ok(out)
+    }
+
     /// Reads the first `bytes` bytes of each buffer back to the host, in one submission.
-    fn read_back(&mut self, srcs: &[(&wgpu::Buffer, u64)]) -> Result<Vec<Vec<u8>>, GpuError> {
+    pub(crate) fn read_back(&mut self, srcs: &[(&wgpu::Buffer, u64)]) -> Result<Vec<Vec<u8>>, GpuError> {
         const STAGING: [&str; 2] = ["readback 0", "readback 1"];
         let mut enc = self.device.create_command_encoder(&Default::default());
         let mut staged = Vec::with_capacity(srcs.len());
@@ -581,15 +648,16 @@ mod tests {
     /// Every struct the host uploads has the same member offsets and size in Rust and in WGSL.
     #[test]
     fn wgsl_layouts_match() {
-        for shader in [Shader::Preprocess, Shader::Blit] {
+        let mut found = std::collections::HashSet::new();
+        for shader in [Shader::Preprocess, Shader::Blit, Shader::Live] {
             let module = naga::front::wgsl::parse_str(&shader.source()).expect("WGSL parses");
             let mut layouter = naga::proc::Layouter::default();
             layouter.update(module.to_ctx()).expect("layout");
             for (name, size, members) in layout::described() {
                 let Some((handle, ty)) = module.types.iter().find(|(_, t)| t.name.as_deref() == Some(name)) else {
-                    assert!(shader == Shader::Blit || name == "Blit", "{name} missing from {}", shader.name());
                     continue;
                 };
+                found.insert(name);
                 let naga::TypeInner::Struct { members: wm, span } = &ty.inner else { panic!("{name} is not a struct") };
                 assert_eq!(*span as usize, size, "{name}: WGSL size {span} vs Rust {size}");
                 assert_eq!(layouter[handle].size as usize, size);
@@ -599,6 +667,9 @@ mod tests {
                     assert_eq!(w.offset as usize, *off, "{name}.{rname}: WGSL offset {} vs Rust {off}", w.offset);
                 }
             }
+        }
+        for (name, _, _) in layout::described() {
+            assert!(found.contains(name), "{name} is in no shader");
         }
     }
 

@@ -13,11 +13,12 @@ pub enum Shader {
     Ranges,
     Raster,
     Blit,
+    Live,
 }
 
 impl Shader {
-    pub const ALL: [Shader; 7] =
-        [Shader::Preprocess, Shader::Scan, Shader::Radix, Shader::Tiles, Shader::Ranges, Shader::Raster, Shader::Blit];
+    pub const ALL: [Shader; 8] =
+        [Shader::Preprocess, Shader::Scan, Shader::Radix, Shader::Tiles, Shader::Ranges, Shader::Raster, Shader::Blit, Shader::Live];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -28,6 +29,7 @@ impl Shader {
             Shader::Ranges => "ranges.wgsl",
             Shader::Raster => "raster.wgsl",
             Shader::Blit => "blit.wgsl",
+            Shader::Live => "live.wgsl",
         }
     }
 
@@ -40,6 +42,7 @@ impl Shader {
             Shader::Ranges => include_str!("../../../shaders/ranges.wgsl"),
             Shader::Raster => include_str!("../../../shaders/raster.wgsl"),
             Shader::Blit => include_str!("../../../shaders/blit.wgsl"),
+            Shader::Live => include_str!("../../../shaders/live.wgsl"),
         }
     }
 

@@ -1,0 +1,331 @@
+//! The run-time path (the paper's real-time claim): synthesis (Sec. 3.3) and mapping (eq. 3) of a
+//! bake's Gaussians on the GPU, straight from the unbaked texture and the base mesh, feeding the
+//! renderer's sort and raster passes with no CPU bake in between.
+//!
+//! **What stays on the CPU, once per mesh and density.** [`bake::layout`] (the resolution and UV
+//! scale, with every check the CPU bake makes), each triangle's [`bake::TriangleMap`] (corners,
+//! normal, S^t, R^t and, for SH degree ≥ 1, the SH rotation's band matrices), and the texel list:
+//! the covered texels of every triangle in the CPU bake's order (the same top-left rasterization).
+//! The exemplar is uploaded as it is stored, with the synthesizer's tables
+//! ([`Synthesizer::port_tables`]: layer means, the lag sampler as integer thresholds).
+//!
+//! **What the GPU does** (`shaders/live.wgsl`): one thread per listed texel computes its patch
+//! (the same PCG2D hash and triangle grid), blends each layer with the paper's rules and maps it;
+//! a first dispatch counts the Gaussians each texel keeps (opacity ≥ the cut), an exclusive scan
+//! gives their offsets, and a second dispatch writes them, so the splats come out in exactly the
+//! CPU bake's order, transparent ones never written. Texel parameters equal the CPU's to f32
+//! rounding (the CPU maps in f64), and every patch choice is identical (integer hash and
+//! thresholds). Changing the seed or the synthesis parameters re-runs only the two dispatches;
+//! changing the density rebuilds the texel list.
+//!
+//! With `GTEX_GPU_TIMINGS=1` the stages (`live count`, `live scan`, `live emit`) print their
+//! times like the renderer's.
+
+use crate::bake::{self, BakeOptions, TriangleMap};
+use crate::core::convention::sh_coeffs;
+use crate::core::geometry::raster;
+use crate::core::mesh::Mesh;
+use crate::core::sh::ShRotation;
+use crate::core::texture::{Appearance, GaussianTexture};
+use crate::error::{Error, GpuError};
+use crate::render::gpu::layout::LiveUniform;
+use crate::render::gpu::shaders::Shader;
+use crate::render::gpu::{grid, storage_usage, Gpu, GpuScene, WG};
+use crate::synth::{Method, Synthesizer};
+use glam::{DVec2, DVec3};
+use serde::Serialize;
+use wgpu::util::DeviceExt;
+
+/// Floats per triangle in the SH rotation table (bands 1–3: 9 + 25 + 49).
+const SH_ROT: usize = 83;
+
+/// Counts and times of one run of the run-time path.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct LiveReport {
+    pub triangles: usize,
+    pub degenerate_triangles: usize,
+    /// Texels per UV unit.
+    pub resolution: usize,
+    pub layers: usize,
+    /// Entries of the texel list (covered texels).
+    pub texels: usize,
+    /// Texel-layers synthesized (texels × layers).
+    pub texel_layers: usize,
+    /// Gaussians written (opacity ≥ the cut).
+    pub gaussians: usize,
+    /// Building the texel list and triangle tables on the CPU, and uploading them.
+    pub prepare_ms: f64,
+    /// Synthesis and mapping on the GPU (both dispatches, the scan and the count's read-back).
+    pub synth_ms: f64,
+}
+
+/// A texture laid out on a mesh, resident on the GPU: what [`LiveSource::synthesize`] runs on.
+pub struct LiveSource {
+    uniform: LiveUniform,
+    exemplar: [wgpu::Buffer; 2],
+    tables: [wgpu::Buffer; 3],
+    texels: wgpu::Buffer,
+    tris: wgpu::Buffer,
+    sh_rot: wgpu::Buffer,
+    origin: DVec3,
+    report: LiveReport,
+}
+
+/// Lays `tex` out on `mesh` (which must have UVs) as the CPU bake with `opt` would, and uploads
+/// everything the GPU needs. `resolution` overrides the resolution the texel size gives (a bake
+/// GLB stores the one its bake used).
+pub fn prepare(
+    gpu: &mut Gpu,
+    mesh: &Mesh,
+    tex: &GaussianTexture,
+    opt: &BakeOptions,
+    resolution: Option<usize>,
+) -> Result<LiveSource, Error> {
+    let t0 = std::time::Instant::now();
+    let Appearance::Sh(sh) = &tex.appearance else {
+        return Err(Error::Usage("the run-time path synthesizes SH textures only (this one has latent appearance)".into()));
+    };
+    let mut lay = bake::layout(mesh, tex, opt.texel_size)?;
+    if let Some(r) = resolution.filter(|&r| r > 0 && r != lay.resolution) {
+        lay.resolution = r;
+        lay.thickness = tex.grid().uv_thickness(r);
+    }
+    let res = lay.resolution;
+    let syn = Synthesizer::new(tex, opt.synth.clone(), res)?;
+    let pt = syn.port_tables();
+    let per = sh_coeffs(sh.degree);
+    let (lo, hi) = mesh.bounds();
+    let origin = (lo + hi) * 0.5;
+    // Texel list and triangle tables, in the CPU bake's order.
+    let rf = res as f64;
+    let maps: Vec<Option<TriangleMap>> = (0..mesh.triangles.len()).map(|t| TriangleMap::new(mesh, &lay, t)).collect();
+    let mut texels: Vec<[u32; 4]> = Vec::new();
+    let mut tris: Vec<[f32; 4]> = Vec::new();
+    let mut sh_rot: Vec<f32> = Vec::new();
+    let mut cells = Vec::new();
+    let mut report = LiveReport { triangles: mesh.triangles.len(), resolution: res, layers: tex.layers, ..Default::default() };
+    for map in &maps {
+        let Some(m) = map else {
+            report.degenerate_triangles += 1;
+            continue;
+        };
+        cells.clear();
+        raster(m.t.map(|p| p * rf), &mut cells);
+        let id = (tris.len() / 8) as u32;
+        let mut any = false;
+        for &(i, j) in &cells {
+            if i < 0 || j < 0 || i > u32::MAX as i64 || j > u32::MAX as i64 {
+                continue;
+            }
+            texels.push([id, i as u32, j as u32, 0]);
+            any = true;
+        }
+        if !any {
+            continue;
+        }
+        let v = |p: DVec3| {
+            let d = p - origin;
+            [d.x as f32, d.y as f32, d.z as f32, 0.0]
+        };
+        let n = m.normal;
+        let q = m.rq;
+        let t = |p: DVec2| [p.x as f32, p.y as f32];
+        let [t0, t1, t2] = m.t.map(t);
+        tris.extend([
+            v(m.v[0]),
+            v(m.v[1]),
+            v(m.v[2]),
+            [n.x as f32, n.y as f32, n.z as f32, m.st as f32],
+            [q.x as f32, q.y as f32, q.z as f32, q.w as f32],
+            [t0[0], t0[1], t1[0], t1[1]],
+            [t2[0], t2[1], m.inv_cross as f32, 0.0],
+            [0.0; 4],
+        ]);
+        if per > 1 {
+            let bands = ShRotation::new(m.rt).band_matrices();
+            debug_assert_eq!(bands.len(), SH_ROT);
+            sh_rot.extend(bands.iter().map(|&x| x as f32));
+        }
+    }
+    report.texels = texels.len();
+    report.texel_layers = texels.len() * tex.layers;
+    let n_texels = u32::try_from(texels.len()).map_err(|_| GpuError::TooLarge(format!("{} texels", texels.len())))?;
+    // Exemplar: per texel-layer [offset, opacity], [ln scale, 0], rotation; SH as stored.
+    let geom: Vec<[f32; 4]> = (0..tex.texel_count())
+        .flat_map(|k| {
+            let (o, s, r) = (tex.offsets[k], pt.log_scales[k], tex.rotations[k]);
+            [[o.x, o.y, o.z, tex.opacities[k]], [s.x, s.y, s.z, 0.0], r.to_array()]
+        })
+        .collect();
+    let p = &opt.synth;
+    let flags = pt.repeat as u32 | (pt.autocov as u32) << 1 | (pt.variance_preserving as u32) << 2 | (pt.random_all as u32) << 3;
+    let uniform = LiveUniform {
+        ex_w: tex.width as u32,
+        ex_h: tex.height as u32,
+        layers: tex.layers as u32,
+        per: per as u32,
+        flags,
+        seed: p.seed,
+        n_lags: pt.lags.len() as u32,
+        texels: n_texels,
+        lag_max: pt.lag_max,
+        random_below: pt.random_below,
+        groups_x: 0,
+        _pad0: 0,
+        patch_size: pt.patch,
+        sharpness: p.sharpness,
+        om: p.opacity_threshold,
+        min_opacity: opt.min_opacity,
+        unit: pt.unit,
+        half_x: pt.half.x,
+        half_y: pt.half.y,
+        half_z: pt.half.z,
+        limit: pt.limit,
+        res: res as f32,
+        layer_height: (lay.thickness / tex.layers as f64) as f32,
+        _pad1: 0.0,
+    };
+    debug_assert!(p.method == Method::Repeat || !pt.repeat);
+    let limit = gpu.device.limits().max_storage_buffer_binding_size;
+    let make = |label: &str, bytes: &[u8]| -> Result<wgpu::Buffer, GpuError> {
+        if bytes.len() as u64 > limit {
+            return Err(GpuError::TooLarge(format!(
+                "{label}: {} bytes exceeds the adapter's storage binding limit of {limit} bytes",
+                bytes.len()
+            )));
+        }
+        let pad = [0u8; 16];
+        let contents = if bytes.is_empty() { &pad[..] } else { bytes };
+        Ok(gpu.device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents, usage: storage_usage() }))
+    };
+    let thresholds: Vec<u32> = pt.lag_thresholds.clone();
+    let source = LiveSource {
+        uniform,
+        exemplar: [make("live exemplar", bytemuck::cast_slice(&geom))?, make("live exemplar sh", bytemuck::cast_slice(&sh.coeffs))?],
+        tables: [
+            make("live means", bytemuck::cast_slice(&pt.means))?,
+            make("live lags", bytemuck::cast_slice(&pt.lags))?,
+            make("live lag thresholds", bytemuck::cast_slice(&thresholds))?,
+        ],
+        texels: make("live texels", bytemuck::cast_slice(&texels))?,
+        tris: make("live triangles", bytemuck::cast_slice(&tris))?,
+        sh_rot: make("live sh rotations", bytemuck::cast_slice(&sh_rot))?,
+        origin,
+        report: LiveReport { prepare_ms: t0.elapsed().as_secs_f64() * 1e3, ..report },
+    };
+    Ok(source)
+}
+
+impl LiveSource {
+    /// The counts of the layout (no Gaussians yet).
+    pub fn report(&self) -> &LiveReport {
+        &self.report
+    }
+
+    /// Changes the synthesis seed (the next [`Self::synthesize`] uses it).
+    pub fn set_seed(&mut self, seed: u32) {
+        self.uniform.seed = seed;
+    }
+
+    pub fn seed(&self) -> u32 {
+        self.uniform.seed
+    }
+
+    /// Synthesizes and maps every Gaussian on the GPU: a scene ready for [`Gpu::render`].
+    pub fn synthesize(&self, gpu: &mut Gpu) -> Result<(GpuScene, LiveReport), GpuError> {
+        let t0 = std::time::Instant::now();
+        let validation = gpu.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let oom = gpu.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let result = self.run(gpu);
+        let oom = pollster::block_on(oom.pop());
+        let validation = pollster::block_on(validation.pop());
+        if let Some(e) = oom {
+            return Err(GpuError::Wgpu(format!("out of GPU memory in the run-time path: {e}")));
+        }
+        if let Some(e) = validation {
+            return Err(GpuError::Wgpu(format!("the run-time path: {e}")));
+        }
+        let scene = result?;
+        let report = LiveReport { gaussians: scene.len(), synth_ms: t0.elapsed().as_secs_f64() * 1e3, ..self.report.clone() };
+        Ok((scene, report))
+    }
+
+    fn run(&self, gpu: &mut Gpu) -> Result<GpuScene, GpuError> {
+        let n = self.uniform.texels;
+        let per = self.uniform.per as u64;
+        let count_pipe = gpu.pipeline(Shader::Live, "count")?;
+        let emit_pipe = gpu.pipeline(Shader::Live, "emit")?;
+        let u = gpu.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("live uniform"),
+            contents: bytemuck::bytes_of(&self.uniform),
+            usage: wgpu::BufferUsages::UNIFORM,
+        });
+        // One more count than texels, left 0: after the exclusive scan it holds the total.
+        let counts = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("live counts"),
+            size: ((n as u64 + 1) * 4).next_multiple_of(16),
+            usage: storage_usage(),
+            mapped_at_creation: false,
+        });
+        let groups = grid(n.div_ceil(WG));
+        let bind = |counts: &wgpu::Buffer, out: [&wgpu::Buffer; 4]| -> Vec<(u32, wgpu::Buffer)> {
+            vec![
+                (0, u.clone()),
+                (1, self.exemplar[0].clone()),
+                (2, self.exemplar[1].clone()),
+                (3, self.tables[0].clone()),
+                (4, self.tables[1].clone()),
+                (5, self.tables[2].clone()),
+                (6, self.texels.clone()),
+                (7, self.tris.clone()),
+                (8, self.sh_rot.clone()),
+                (9, counts.clone()),
+                (10, out[0].clone()),
+                (11, out[1].clone()),
+                (12, out[2].clone()),
+                (13, out[3].clone()),
+            ]
+        };
+        let mut enc = gpu.device.create_command_encoder(&Default::default());
+        let b = bind(&counts, [&counts, &counts, &counts, &counts]);
+        // `count` reads neither the colours nor the SH rotations and writes no splat: its
+        // (derived) layout has only the bindings it uses.
+        const COUNT_BINDINGS: [u32; 8] = [0, 1, 3, 4, 5, 6, 7, 9];
+        let refs: Vec<(u32, &wgpu::Buffer)> = b.iter().filter(|(k, _)| COUNT_BINDINGS.contains(k)).map(|(k, v)| (*k, v)).collect();
+        gpu.dispatch(&mut enc, &count_pipe, &refs, groups);
+        gpu.checkpoint(&mut enc, "live count");
+        gpu.scan(&mut enc, &counts, n + 1, 0);
+        gpu.checkpoint(&mut enc, "live scan");
+        gpu.queue.submit([enc.finish()]);
+        // One small synchronisation: the total sizes the output.
+        let total_bytes = gpu.read_back_at(&counts, n as u64 * 4, 4)?;
+        let total = u32::from_le_bytes([total_bytes[0], total_bytes[1], total_bytes[2], total_bytes[3]]);
+        let limit = gpu.device.limits().max_storage_buffer_binding_size;
+        let make = |label: &str, bytes: u64| -> Result<wgpu::Buffer, GpuError> {
+            if bytes > limit {
+                return Err(GpuError::TooLarge(format!(
+                    "{label}: {bytes} bytes exceeds the adapter's storage binding limit of {limit} bytes"
+                )));
+            }
+            Ok(gpu.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: bytes.max(16).next_multiple_of(16),
+                usage: storage_usage(),
+                mapped_at_creation: false,
+            }))
+        };
+        let t = total as u64;
+        let pos = make("positions", t * 16)?;
+        let rot = make("rotations", t * 16)?;
+        let scale = make("scales", t * 16)?;
+        let sh = make("sh", t * per * 12)?;
+        let mut enc = gpu.device.create_command_encoder(&Default::default());
+        let b = bind(&counts, [&pos, &rot, &scale, &sh]);
+        let refs: Vec<(u32, &wgpu::Buffer)> = b.iter().map(|(k, v)| (*k, v)).collect();
+        gpu.dispatch(&mut enc, &emit_pipe, &refs, groups);
+        gpu.checkpoint(&mut enc, "live emit");
+        gpu.queue.submit([enc.finish()]);
+        gpu.wait()?;
+        Ok(GpuScene { count: total, sh_dim: per as u32, origin: self.origin, pos_opacity: pos, rotation: rot, scale, sh })
+    }
+}
