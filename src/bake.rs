@@ -34,7 +34,7 @@ use crate::core::sh::ShRotation;
 use crate::core::splats::{Sh, Splats};
 use crate::core::texture::{Appearance, GaussianTexture};
 use crate::error::BakeError;
-use crate::synth::{SynthParams, Synthesizer};
+use crate::synth::{Patch, SynthParams, Synthesizer};
 use glam::{DMat3, DQuat, DVec2, DVec3, Quat, Vec3};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -269,9 +269,9 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
     // pass fills in place: no per-Gaussian allocation, no copy of the result.
     struct Plan {
         map: Option<TriangleMap>,
-        /// Covered texels (row, column) and the layers kept there (bit l; layers past 64 are
-        /// decided again in the second pass).
-        cells: Vec<(usize, usize, u64)>,
+        /// Covered texels (row, column), the layers kept there (bit l; layers past 64 are
+        /// decided again in the second pass) and their patch (computed once).
+        cells: Vec<(usize, usize, u64, Patch)>,
         kept: usize,
     }
     let plans: Vec<Plan> = (0..mesh.triangles.len())
@@ -280,12 +280,14 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
             let Some(map) = TriangleMap::new(mesh, &lay, ti) else { return Plan { map: None, cells: Vec::new(), kept: 0 } };
             let mut raw = Vec::new();
             raster(map.t.map(|p| p * rf), &mut raw);
-            let mut cells: Vec<(usize, usize, u64)> =
-                raw.into_iter().filter(|&(i, j)| i >= 0 && j >= 0).map(|(i, j)| (i as usize, j as usize, 0)).collect();
+            let mut cells: Vec<(usize, usize, u64, Patch)> = raw
+                .into_iter()
+                .filter(|&(i, j)| i >= 0 && j >= 0)
+                .map(|(i, j)| (i as usize, j as usize, 0, syn.patch(i as usize, j as usize)))
+                .collect();
             let mut kept = 0;
-            for (i, j, keep) in &mut cells {
-                let patch = syn.patch(*i, *j);
-                let src = syn.sources(&patch, *i, *j);
+            for (i, j, keep, patch) in &mut cells {
+                let (patch, src) = (*patch, syn.sources(patch, *i, *j));
                 let mask = if skip_empty { src.mask } else { u64::MAX };
                 for l in 0..layers {
                     if (l >= 64 || mask & (1 << l) != 0) && syn.opacity_with_sources(&patch, &src, l) >= opt.min_opacity {
@@ -347,8 +349,7 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
             let mut colour = [[0.0f32; 3]; 16];
             let mut lat = [0.0f32; crate::core::texture::LATENT_DIM];
             let mut k = 0;
-            for &(i, j, keep) in &plan.cells {
-                let patch = syn.patch(i, j);
+            for &(i, j, keep, patch) in &plan.cells {
                 let src = syn.sources(&patch, i, j);
                 for l in 0..layers {
                     if l < 64 && keep & (1 << l) == 0 {

@@ -173,13 +173,14 @@ fn bake_glb_carries_the_unbaked_texture_in_gtex_gaussian_texture() {
     let (doc, _) = gtex::formats::gltf::container::parse(&bytes).unwrap();
     let used: Vec<&str> = doc["extensionsUsed"].as_array().unwrap().iter().filter_map(|x| x.as_str()).collect();
     assert!(used.contains(&"GTEX_gaussian_texture") && doc.get("extensionsRequired").is_none());
-    let gtex::formats::gltf::TextureExtensionData { texture: back, synthesis: params, resolution: res_uv, texel_size: texel } =
+    let gtex::formats::gltf::TextureExtensionData { texture: back, synthesis: params, resolution: res_uv, texel_size: texel, min_opacity } =
         gtex::formats::gltf::read_texture_extension(&bytes).unwrap().unwrap();
     assert!(back.offsets == tex.offsets && back.scales == tex.scales && back.rotations == tex.rotations && back.opacities == tex.opacities);
     assert!(back.appearance == tex.appearance);
     assert_eq!((params.method, params.seed), (gtex::synth::Method::Autocov, 9));
     assert_eq!(res_uv as u64, v["resolution"].as_u64().unwrap());
     assert!((texel - 0.1).abs() < 1e-12);
+    assert_eq!(min_opacity, 1.0 / 255.0, "the bake's default cut travels with it");
     // Re-synthesizing from the extension reproduces the bake exactly.
     let (m, _) = gtex::mesh::load(&out).unwrap();
     let (again, _) =

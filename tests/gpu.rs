@@ -256,3 +256,137 @@ fn hard_splats_match_and_stay_finite() {
         assert!(p >= 90.0, "dilation {dilation}: PSNR {p:.2} (measured: 100, identical)");
     }
 }
+
+/// The run-time path (`gtex::live`) against the CPU bake: the same Gaussians in the same order
+/// (positions and opacities to f32 rounding), for every synthesis method and two seeds, with
+/// SH bands 1–2 rotated per triangle (the lawn texture is SH degree 2), and the same image.
+#[test]
+fn the_live_path_synthesizes_the_cpu_bake() {
+    use gtex::synth::{Method, SynthParams};
+    let (lawn, _) = formats::read_splats(&splat_file("lawn_patch_A_15cm.ply")).unwrap();
+    let (tex, _, _) = texturize::texturize(&lawn, &TexturizeOptions::default()).unwrap();
+    assert_eq!(tex.appearance.sh_degree(), 2);
+    let (m, _) = load(&data().join("meshes/spot.obj")).unwrap();
+    let mut g = gpu();
+    for (method, seed) in
+        [(Method::Full, 1), (Method::Full, 7), (Method::Random, 3), (Method::Repeat, 1), (Method::Variance, 2), (Method::Autocov, 5)]
+    {
+        let opt =
+            bake::BakeOptions { texel_size: Some(0.012), synth: SynthParams { method, seed, ..Default::default() }, ..Default::default() };
+        let (cpu, rep) = bake::bake(&m, &tex, &opt).unwrap();
+        let source = gtex::live::prepare(&mut g, &m, &tex, &opt, None).unwrap();
+        let (scene, live) = source.synthesize(&mut g).unwrap();
+        let label = format!("{method:?} seed {seed}");
+        assert_eq!((live.gaussians, live.texels, live.resolution), (rep.gaussians, rep.texels_covered, rep.resolution), "{label}");
+        let (pos, op) = g.read_positions(&scene).unwrap();
+        let dp = pos.iter().zip(&cpu.positions).map(|(a, b)| (*a - *b).length()).fold(0.0f32, f32::max);
+        let dop = op.iter().zip(&cpu.opacities).map(|(a, b)| (a - b).abs()).fold(0.0f64, f64::max);
+        eprintln!("{label}: {} Gaussians, max |Δ position| {dp:.2e}, max |Δ opacity| {dop:.2e}", live.gaussians);
+        // spot is ~1.5 units across: 2e-5 is f32 rounding of positions and of the blend.
+        assert!(dp < 2e-5 && dop < 1e-5, "{label}: position {dp:.2e}, opacity {dop:.2e}");
+        if method == Method::Full {
+            let centre = m.positions.iter().fold(DVec3::ZERO, |a, p| a + *p) / m.positions.len() as f64;
+            let cam = Camera::look_at(centre + DVec3::new(1.2, 0.9, 2.2), centre, DVec3::Y, 420.0, 320, 320);
+            let opt = RenderOptions::default();
+            let a = render::render(&cpu, &cam, &opt);
+            let b = g.render(&scene, &cam, &opt).unwrap();
+            let p = psnr(&a.rgb, &b.rgb);
+            eprintln!("{label}: live render vs CPU render of the CPU bake {p:.2} dB");
+            assert!(p >= 45.0 && coverage(&a) > 0.05, "{label}: {p:.2} dB");
+        }
+    }
+}
+
+/// `gtex render --live` of a bake GLB (its `GTEX_gaussian_texture` and base mesh, not its
+/// splats) against `gtex render` of the same GLB's baked splats, and a seed override that changes
+/// the grass.
+#[test]
+fn cli_render_live_matches_the_baked_glb() {
+    let dir = tempfile::tempdir().unwrap();
+    let glb = dir.path().join("spot.glb");
+    let out = gtex()
+        .args(["bake", "--texture"])
+        .arg(sample_texture())
+        .arg("--mesh")
+        .arg(data().join("meshes/spot.obj"))
+        .arg("-o")
+        .arg(&glb)
+        .args(["--texel-size", "0.01", "-q"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let cam = dir.path().join("cam.json");
+    let (cpu, live, other) = (dir.path().join("cpu.png"), dir.path().join("live.png"), dir.path().join("seed.png"));
+    let r = gtex()
+        .arg("render")
+        .arg(&glb)
+        .arg("-o")
+        .arg(&cpu)
+        .args(["--camera", "orbit:30,35", "--width", "320", "--print-camera"])
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    std::fs::write(&cam, &r.stdout).unwrap();
+    let _g = gpu(); // one GPU user at a time
+    let r =
+        gtex().arg("render").arg(&glb).arg("--live").arg("-o").arg(&live).arg("--camera-json").arg(&cam).arg("--json").output().unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    assert!(j["live"]["gaussians"].as_u64().unwrap() > 10_000, "{j}");
+    assert!(j["renderer"].as_str().unwrap().starts_with("live"), "{j}");
+    let cmp = |a: &std::path::Path, b: &std::path::Path| -> f64 {
+        let o = gtex().arg("compare").arg(a).arg(b).arg("--json").output().unwrap();
+        serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap()["psnr"].as_f64().unwrap()
+    };
+    let same = cmp(&cpu, &live);
+    let r = gtex()
+        .arg("render")
+        .arg(&glb)
+        .args(["--live", "--seed", "9"])
+        .arg("-o")
+        .arg(&other)
+        .arg("--camera-json")
+        .arg(&cam)
+        .arg("-q")
+        .status()
+        .unwrap();
+    assert!(r.success());
+    let changed = cmp(&cpu, &other);
+    eprintln!("render --live vs render of the baked splats: {same:.2} dB; with --seed 9: {changed:.2} dB");
+    assert!(same >= 45.0, "{same:.2} dB");
+    assert!(changed < 40.0, "another seed should give other grass: {changed:.2} dB");
+    // A GLB without the extension: one line naming it, exit 1.
+    let plain = dir.path().join("plain.glb");
+    assert!(gtex().arg("convert").arg(splat_file("lawn_patch_tiny_5cm.ply")).arg(&plain).arg("-q").status().unwrap().success());
+    let r = gtex().arg("render").arg(&plain).arg("--live").arg("-o").arg(dir.path().join("x.png")).output().unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(1));
+    assert!(err.contains("plain.glb") && err.contains("GTEX_gaussian_texture") && err.lines().count() == 1, "{err}");
+    assert!(!dir.path().join("x.png").exists());
+}
+
+/// The viewer's live source (`gtex view --live`) without a window: `]` re-synthesizes with the
+/// next seed (other grass, same count of texels), `-` coarsens the density (fewer texels), and
+/// other keys change nothing.
+#[test]
+fn the_live_viewer_source_reacts_to_its_keys() {
+    use gtex::render::gpu::view::LiveScene;
+    let tex = formats::read_texture(&sample_texture()).unwrap();
+    let (m, _) = load(&data().join("meshes/spot.obj")).unwrap();
+    let mut g = gpu();
+    let opt = bake::BakeOptions { texel_size: Some(0.02), ..Default::default() };
+    let mut live = gtex::live::LiveView::new(&m, &tex, opt, None);
+    let (a, status) = live.build(&mut g).unwrap();
+    assert!(status.contains("seed 1"), "{status}");
+    assert!(!live.key("x"));
+    assert!(live.key("]"));
+    let (b, status) = live.build(&mut g).unwrap();
+    assert!(status.contains("seed 2"), "{status}");
+    let (pa, _) = g.read_positions(&a).unwrap();
+    let (pb, _) = g.read_positions(&b).unwrap();
+    assert!(pa.len() != pb.len() || pa != pb, "a new seed gives other Gaussians");
+    assert!(live.key("-"));
+    let (c, status) = live.build(&mut g).unwrap();
+    assert!(status.contains("texel 0.0250"), "{status}");
+    assert!(c.len() < b.len() * 8 / 10, "{} vs {}", c.len(), b.len());
+}

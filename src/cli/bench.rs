@@ -28,9 +28,52 @@ pub enum Bench {
     #[command(after_help = "Example:\n  gtex bench texturize --sheet out/sweep.png\n  \
 gtex bench texturize ../shared/data/splats/lawn_patch_A_15cm.ply --res 64,128 --layers 4,16 --json")]
     Texturize(TexturizeArgs),
+    /// Bake throughput: Gaussians/s as the bake reports it, and end to end with the PLY write.
+    #[command(after_help = "Example:\n  gtex bench bake --texel-size 0.004")]
+    Bake(BakeArgs),
+    /// The run-time path on the GPU (synthesis + mapping from the unbaked texture) against the
+    /// CPU bake, same run: times per stage, Gaussians/s, and the PSNR of their renders.
+    #[command(after_help = "Example:\n  gtex bench live --texel-size 0.004 --width 1920 --height 1080")]
+    Live(LiveArgs),
     /// GPU (wgpu) against CPU frame time on random splats, same run, with their PSNR.
     #[command(after_help = "Examples:\n  gtex bench gpu\n  gtex bench gpu --splats 1000000 --width 1920 --height 1080 --no-cpu")]
     Gpu(GpuArgs),
+}
+
+#[derive(clap::Args)]
+pub struct BakeArgs {
+    /// The texture baked (a capture is texturized with the defaults).
+    #[arg(long, default_value = "../shared/data/splats/lawn_patch_A_15cm.ply")]
+    texture: PathBuf,
+    #[arg(long, default_value = "../shared/data/meshes/spot.obj")]
+    mesh: PathBuf,
+    #[arg(long, default_value_t = 0.004)]
+    texel_size: f64,
+    /// Runs (the best is reported).
+    #[arg(long, default_value_t = 3)]
+    runs: usize,
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(clap::Args)]
+pub struct LiveArgs {
+    /// The texture (a capture is texturized with the defaults).
+    #[arg(long, default_value = "../shared/data/splats/lawn_patch_A_15cm.ply")]
+    texture: PathBuf,
+    #[arg(long, default_value = "../shared/data/meshes/spot.obj")]
+    mesh: PathBuf,
+    #[arg(long, default_value_t = 0.004)]
+    texel_size: f64,
+    #[arg(long, default_value_t = 1920)]
+    width: u32,
+    #[arg(long, default_value_t = 1080)]
+    height: u32,
+    /// Runs per measurement (the best is reported; a first run compiles and allocates).
+    #[arg(long, default_value_t = 3)]
+    runs: usize,
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(clap::Args)]
@@ -226,7 +269,111 @@ pub fn run(ctx: &Ctx, b: Bench) -> gtex::Result<()> {
         Bench::Unwrap(a) => unwrap_bench(ctx, a),
         Bench::Export(a) => export_bench(ctx, a),
         Bench::Gpu(a) => gpu_bench(ctx, a),
+        Bench::Bake(a) => bake_bench(ctx, a),
+        Bench::Live(a) => live_bench(ctx, a),
     }
+}
+
+/// The texture a bake benchmark uses (a capture texturized with the defaults) and the mesh.
+fn bench_inputs(texture: &Path, mesh: &Path) -> gtex::Result<(gtex::core::texture::GaussianTexture, gtex::core::mesh::Mesh)> {
+    let tex = gtex::pipeline::read_or_texturize(texture, &TexturizeOptions::default())?;
+    let (mut m, _) = gtex::mesh::load(mesh)?;
+    gtex::mesh::prepare_uvs(&mut m, &Default::default()).map_err(|e| Error::mesh(mesh, e))?;
+    Ok((tex, m))
+}
+
+fn bake_bench(_ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
+    let (tex, m) = bench_inputs(&a.texture, &a.mesh)?;
+    let opt = gtex::bake::BakeOptions { texel_size: Some(a.texel_size), ..Default::default() };
+    let dir = tempfile::tempdir().map_err(|e| Error::io(Path::new("(temporary folder)"), e))?;
+    let out = dir.path().join("bake.ply");
+    let (mut best_bake, mut best_total, mut gaussians, mut bytes) = (f64::INFINITY, f64::INFINITY, 0, 0);
+    for _ in 0..a.runs.max(1) {
+        let t0 = Instant::now();
+        let (s, rep) = gtex::bake::bake(&m, &tex, &opt)?;
+        formats::write_splats(&out, &s, &Default::default())?;
+        best_total = best_total.min(t0.elapsed().as_secs_f64());
+        best_bake = best_bake.min(rep.seconds);
+        gaussians = rep.gaussians;
+        bytes = std::fs::metadata(&out).map(|m| m.len()).unwrap_or(0);
+    }
+    let (rate, total_rate) = (gaussians as f64 / best_bake, gaussians as f64 / best_total);
+    if a.json {
+        print_json(&json!({"mesh": a.mesh.display().to_string(), "texel_size": a.texel_size, "gaussians": gaussians,
+            "bake_seconds": best_bake, "gaussians_per_s": rate, "with_ply_write_seconds": best_total,
+            "end_to_end_gaussians_per_s": total_rate, "ply_bytes": bytes, "threads": rayon::current_num_threads()}));
+        return Ok(());
+    }
+    outln!("bake {} at texel size {}, {} threads, best of {}", a.mesh.display(), a.texel_size, rayon::current_num_threads(), a.runs.max(1));
+    outln!("  bake:          {gaussians} Gaussians in {best_bake:.3} s = {:.2} M Gaussians/s", rate / 1e6);
+    outln!("  + PLY write:   {:.3} s ({:.0} MB) = {:.2} M Gaussians/s end to end", best_total, bytes as f64 / 1e6, total_rate / 1e6);
+    Ok(())
+}
+
+#[cfg(feature = "gpu")]
+fn live_bench(_ctx: &Ctx, a: LiveArgs) -> gtex::Result<()> {
+    use gtex::render::gpu::Gpu;
+    let (tex, m) = bench_inputs(&a.texture, &a.mesh)?;
+    let opt = gtex::bake::BakeOptions { texel_size: Some(a.texel_size), ..Default::default() };
+    let runs = a.runs.max(1);
+    let mut gpu = Gpu::new()?;
+    let (mut prepare_ms, mut synth_ms, mut frame_ms) = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
+    let mut last = None;
+    for _ in 0..runs {
+        let t0 = Instant::now();
+        let src = gtex::live::prepare(&mut gpu, &m, &tex, &opt, None)?;
+        prepare_ms = prepare_ms.min(t0.elapsed().as_secs_f64() * 1e3);
+        let (scene, rep) = src.synthesize(&mut gpu)?;
+        synth_ms = synth_ms.min(rep.synth_ms);
+        last = Some((scene, rep));
+    }
+    let Some((scene, rep)) = last else { unreachable!("runs ≥ 1") };
+    let (mut cpu_ms, mut cpu) = (f64::INFINITY, None);
+    for _ in 0..runs {
+        let (s, r) = gtex::bake::bake(&m, &tex, &opt)?;
+        cpu_ms = cpu_ms.min(r.seconds * 1e3);
+        cpu = Some(s);
+    }
+    let Some(cpu) = cpu else { unreachable!("runs ≥ 1") };
+    let cam = gtex::render::CameraSpec::Orbit { azimuth: 30.0, elevation: 30.0, distance: None }.build(
+        &cpu,
+        gtex::frame::Up::Auto,
+        a.width,
+        a.height,
+    );
+    let ropt = RenderOptions::default();
+    let live_frame = gpu.render(&scene, &cam, &ropt)?;
+    for _ in 0..runs {
+        let t = Instant::now();
+        gpu.draw(&scene, &cam, &ropt)?;
+        frame_ms = frame_ms.min(t.elapsed().as_secs_f64() * 1e3);
+    }
+    let uploaded = gpu.upload(&cpu)?;
+    let cpu_frame = gpu.render(&uploaded, &cam, &ropt)?;
+    let psnr = render::compare::psnr(&live_frame.rgb, &cpu_frame.rgb);
+    let adapter = gpu.adapter_name();
+    if a.json {
+        print_json(&json!({"adapter": adapter, "gaussians": rep.gaussians, "texel_layers": rep.texel_layers,
+            "prepare_ms": prepare_ms, "synth_ms": synth_ms, "gaussians_per_s": rep.gaussians as f64 / synth_ms * 1e3,
+            "cpu_bake_ms": cpu_ms, "frame_ms": frame_ms, "width": a.width, "height": a.height, "psnr_vs_cpu_bake": psnr}));
+        return Ok(());
+    }
+    outln!("run-time path on {adapter}: {} on {}, texel size {}, best of {runs}", a.texture.display(), a.mesh.display(), a.texel_size);
+    outln!("  CPU: texel list and triangle tables {prepare_ms:.1} ms (once per mesh and density)");
+    outln!(
+        "  GPU: synthesis + mapping of {} texel-layers → {} Gaussians in {synth_ms:.1} ms = {:.2} M Gaussians/s",
+        rep.texel_layers,
+        rep.gaussians,
+        rep.gaussians as f64 / synth_ms * 1e3 / 1e6
+    );
+    outln!("  CPU bake of the same: {cpu_ms:.1} ms ({:.2}× the GPU synthesis)", cpu_ms / synth_ms);
+    outln!("  frame {}×{}: {frame_ms:.1} ms; live render vs render of the CPU bake: {psnr:.2} dB", a.width, a.height);
+    Ok(())
+}
+
+#[cfg(not(feature = "gpu"))]
+fn live_bench(_ctx: &Ctx, _a: LiveArgs) -> gtex::Result<()> {
+    Err(Error::Usage("this gtex was built without the GPU renderer (feature `gpu`)".into()))
 }
 
 fn best_ms(frames: usize, mut f: impl FnMut()) -> f64 {

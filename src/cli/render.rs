@@ -250,12 +250,28 @@ pub struct ViewArgs {
     /// Background colour R,G,B in [0, 1].
     #[arg(long, default_value = "0,0,0", value_parser = parse_rgb)]
     background: [f32; 3],
+    /// The run-time path: synthesize a bake GLB's Gaussians on the GPU from its
+    /// `GTEX_gaussian_texture` and base mesh; `[` `]` change the seed, `-` `+` the density.
+    #[arg(long)]
+    live: bool,
 }
 
 pub fn view(ctx: &Ctx, a: ViewArgs) -> gtex::Result<()> {
-    let scene = read_scene(ctx, &a.input, a.up)?;
     let title = a.input.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let opt = RenderOptions { dilation: a.dilation, background: a.background, near: 0.01 };
+    if a.live {
+        #[cfg(feature = "view")]
+        {
+            let input = pipeline::read_live(&a.input)?;
+            let mut framing = gtex::Splats::with_capacity(0, 0);
+            framing.positions = input.mesh.positions.iter().map(|p| p.as_vec3()).collect();
+            framing.opacities = vec![1.0; framing.positions.len()];
+            let mut live =
+                gtex::live::LiveView::new(&input.mesh, &input.extension.texture, input.bake_options(), Some(input.extension.resolution));
+            return Ok(gtex::render::gpu::view::run_live(&mut live, &framing, a.up, &format!("gtex view --live {title}"), opt)?);
+        }
+    }
+    let scene = read_scene(ctx, &a.input, a.up)?;
     #[cfg(feature = "view")]
     return Ok(gtex::render::gpu::view::run(&scene.splats, scene.up, &format!("gtex view {title}"), opt)?);
     #[cfg(not(feature = "view"))]

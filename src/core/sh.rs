@@ -156,24 +156,29 @@ impl ShRotation {
 
     /// Rotates one splat's coefficients in place (any degree ≤ 3).
     pub fn apply(&self, coeffs: &mut [[f32; 3]]) {
-        let per = coeffs.len();
-        for l in 1..=3usize {
-            let (lo, n) = (l * l, 2 * l + 1);
-            if lo + n > per {
-                break;
-            }
-            let m = &self.bands[l - 1];
-            let mut src = [[0.0f32; 3]; 7];
-            src[..n].copy_from_slice(&coeffs[lo..lo + n]);
-            for i in 0..n {
+        /// One band of `N` coefficients (a fixed size, so the loops unroll; f64 sums).
+        #[inline(always)]
+        fn band<const N: usize>(m: &[f64], c: &mut [[f32; 3]]) {
+            let src: [[f64; 3]; N] = std::array::from_fn(|j| c[j].map(|v| v as f64));
+            for i in 0..N {
                 let mut acc = [0.0f64; 3];
-                for j in 0..n {
-                    for c in 0..3 {
-                        acc[c] += m[i * n + j] * src[j][c] as f64;
+                for j in 0..N {
+                    for k in 0..3 {
+                        acc[k] += m[i * N + j] * src[j][k];
                     }
                 }
-                coeffs[lo + i] = acc.map(|v| v as f32);
+                c[i] = acc.map(|v| v as f32);
             }
+        }
+        let per = coeffs.len();
+        if per >= 4 {
+            band::<3>(&self.bands[0], &mut coeffs[1..4]);
+        }
+        if per >= 9 {
+            band::<5>(&self.bands[1], &mut coeffs[4..9]);
+        }
+        if per >= 16 {
+            band::<7>(&self.bands[2], &mut coeffs[9..16]);
         }
     }
 }

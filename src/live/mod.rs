@@ -7,7 +7,7 @@
 //! normal, S^t, R^t and, for SH degree ≥ 1, the SH rotation's band matrices), and the texel list:
 //! the covered texels of every triangle in the CPU bake's order (the same top-left rasterization).
 //! The exemplar is uploaded as it is stored, with the synthesizer's tables
-//! ([`Synthesizer::port_tables`]: layer means, the lag sampler as integer thresholds).
+//! ([`Synthesizer::port_tables`](crate::synth::Synthesizer::port_tables): layer means, the lag sampler as integer thresholds).
 //!
 //! **What the GPU does** (`shaders/live.wgsl`): one thread per listed texel computes its patch
 //! (the same PCG2D hash and triangle grid), blends each layer with the paper's rules and maps it;
@@ -327,5 +327,68 @@ impl LiveSource {
         gpu.queue.submit([enc.finish()]);
         gpu.wait()?;
         Ok(GpuScene { count: total, sh_dim: per as u32, origin: self.origin, pos_opacity: pos, rotation: rot, scale, sh })
+    }
+}
+
+/// The viewer's live source (`gtex view --live`): a texture on a mesh, synthesized on the GPU,
+/// with keys for the seed (`[` and `]`) and the density (`-` coarser, `=` or `+` finer, by 1.25×
+/// in texel size). A seed change re-runs the two dispatches; a density change also rebuilds the
+/// texel list on the CPU.
+#[cfg(feature = "view")]
+pub struct LiveView<'a> {
+    pub mesh: &'a Mesh,
+    pub texture: &'a GaussianTexture,
+    pub options: BakeOptions,
+    /// The resolution to use until the density is changed (a bake GLB's own).
+    pub resolution: Option<usize>,
+    source: Option<LiveSource>,
+}
+
+#[cfg(feature = "view")]
+impl<'a> LiveView<'a> {
+    pub fn new(mesh: &'a Mesh, texture: &'a GaussianTexture, options: BakeOptions, resolution: Option<usize>) -> LiveView<'a> {
+        LiveView { mesh, texture, options, resolution, source: None }
+    }
+
+    /// The texel size in use (the layout's default when none was given).
+    fn texel_size(&self) -> f64 {
+        self.options.texel_size.unwrap_or_else(|| self.mesh.area().sqrt() / 256.0)
+    }
+}
+
+#[cfg(feature = "view")]
+impl crate::render::gpu::view::LiveScene for LiveView<'_> {
+    fn build(&mut self, gpu: &mut Gpu) -> Result<(GpuScene, String), GpuError> {
+        if self.source.is_none() {
+            let s = prepare(gpu, self.mesh, self.texture, &self.options, self.resolution).map_err(|e| GpuError::Wgpu(e.to_string()))?;
+            self.source = Some(s);
+        }
+        let Some(src) = self.source.as_mut() else { unreachable!("prepared above") };
+        src.set_seed(self.options.synth.seed);
+        let (scene, rep) = src.synthesize(gpu)?;
+        let status = format!(
+            "seed {} ([ ]), texel {:.4} (- +), {} texels × {} layers, synthesis {:.1} ms",
+            self.options.synth.seed,
+            self.texel_size(),
+            rep.texels,
+            rep.layers,
+            rep.synth_ms
+        );
+        Ok((scene, status))
+    }
+
+    fn key(&mut self, key: &str) -> bool {
+        match key {
+            "[" => self.options.synth.seed = self.options.synth.seed.wrapping_sub(1),
+            "]" => self.options.synth.seed = self.options.synth.seed.wrapping_add(1),
+            "-" | "=" | "+" => {
+                let t = self.texel_size() * if key == "-" { 1.25 } else { 0.8 };
+                self.options.texel_size = Some(t);
+                self.resolution = None;
+                self.source = None;
+            }
+            _ => return false,
+        }
+        true
     }
 }

@@ -5,6 +5,7 @@
 //! `C(δ) = IFFT(|FFT(x − mean)|²)(δ) / n(δ)` where n(δ) is the number of texel pairs at lag δ
 //! (the overlap), i.e. the unbiased sample autocovariance of a non-periodic map.
 
+use rayon::prelude::*;
 use rustfft::num_complex::Complex;
 use rustfft::FftPlanner;
 
@@ -97,7 +98,9 @@ impl LagSampler {
     /// `p(δ) ∝ max(ρ(δ), 0)` over lags |δ| ≤ `radius`, with ρ the mean over `maps` of their
     /// autocorrelations C(δ)/C(0) (maps of zero variance are skipped).
     pub fn from_maps(maps: &[Vec<f32>], width: usize, height: usize, radius: usize) -> LagSampler {
-        let acs: Vec<Autocov> = maps.iter().map(|m| autocov(m, width, height)).filter(|a| a.var() > 1e-12).collect();
+        // One FFT pair per map, in parallel (an indexed collect keeps the maps' order).
+        let acs: Vec<Autocov> =
+            maps.par_iter().map(|m| autocov(m, width, height)).collect::<Vec<_>>().into_iter().filter(|a| a.var() > 1e-12).collect();
         let r = radius as i64;
         let mut lags = Vec::new();
         let mut cdf = Vec::new();

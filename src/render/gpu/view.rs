@@ -7,6 +7,8 @@
 //! measured from the start of the render to the GPU's completion of the frame.
 //!
 //! Controls: drag with the left button to orbit, the wheel to zoom, R to reset, Esc or Q to quit.
+//! A [`LiveScene`] source (`gtex view --live`) also takes keys that change what is synthesized
+//! (seed, density); the scene is rebuilt on the GPU at once.
 
 use super::layout::BlitUniform;
 use super::shaders::Shader;
@@ -24,12 +26,38 @@ use winit::event_loop::{ActiveEventLoop, EventLoop};
 use winit::keyboard::{Key, NamedKey};
 use winit::window::{Window, WindowId};
 
+/// A scene the viewer builds on the GPU itself and rebuilds when a key asks for it (the run-time
+/// path's synthesis: `live::LiveView`).
+pub trait LiveScene {
+    /// Builds the scene on `gpu`, with a short status line for the window's title.
+    fn build(&mut self, gpu: &mut Gpu) -> Result<(GpuScene, String), GpuError>;
+    /// Handles a key (its text, e.g. "]"); true when the scene must be rebuilt.
+    fn key(&mut self, key: &str) -> bool;
+}
+
+/// What the window shows.
+enum Source<'a> {
+    Splats(&'a Splats),
+    Live(&'a mut dyn LiveScene),
+}
+
 /// Opens a window showing `splats` (oriented by `up`) until it is closed.
 pub fn run(splats: &Splats, up: Up, title: &str, opt: RenderOptions) -> Result<(), GpuError> {
+    run_source(Source::Splats(splats), splats, up, title, opt)
+}
+
+/// Opens a window on a scene the viewer builds with `live` (framed on `framing`, e.g. the base
+/// mesh's vertices), rebuilt whenever [`LiveScene::key`] asks.
+pub fn run_live(live: &mut dyn LiveScene, framing: &Splats, up: Up, title: &str, opt: RenderOptions) -> Result<(), GpuError> {
+    run_source(Source::Live(live), framing, up, title, opt)
+}
+
+fn run_source(source: Source<'_>, framing: &Splats, up: Up, title: &str, opt: RenderOptions) -> Result<(), GpuError> {
     let event_loop = EventLoop::new().map_err(|e| GpuError::Window(format!("cannot open a window: {}", os_message(&e.to_string()))))?;
-    let fr = frame::fit(splats, up);
-    let bounds = camera::local_bounds(&fr, &splats.positions);
-    let mut app = App { splats, title: title.to_string(), fr, bounds, opt, orbit: Orbit::default(), state: None, error: None };
+    let fr = frame::fit(framing, up);
+    let bounds = camera::local_bounds(&fr, &framing.positions);
+    let mut app =
+        App { source, title: title.to_string(), fr, bounds, opt, orbit: Orbit::default(), state: None, error: None, status: String::new() };
     event_loop.run_app(&mut app).map_err(|e| GpuError::Window(e.to_string()))?;
     match app.error {
         Some(e) => Err(e),
@@ -74,7 +102,9 @@ struct State {
 }
 
 struct App<'a> {
-    splats: &'a Splats,
+    source: Source<'a>,
+    /// The live source's status line.
+    status: String,
     title: String,
     fr: PatchFrame,
     bounds: LocalBounds,
@@ -120,7 +150,15 @@ impl App<'_> {
             multiview_mask: None,
             cache: None,
         });
-        let scene = gpu.upload(self.splats)?;
+        let mut gpu = gpu;
+        let scene = match &mut self.source {
+            Source::Splats(s) => gpu.upload(s)?,
+            Source::Live(l) => {
+                let (scene, status) = l.build(&mut gpu)?;
+                self.status = status;
+                scene
+            }
+        };
         Ok(State { window, surface, config, gpu, scene, blit, frame_ms: 0.0 })
     }
 
@@ -181,11 +219,12 @@ impl App<'_> {
         st.window.pre_present_notify();
         st.gpu.queue.present(frame);
         st.window.set_title(&format!(
-            "{} — {} splats — {:.1} ms/frame — {}",
+            "{} — {} splats — {:.1} ms/frame — {}{}",
             self.title,
             st.scene.len(),
             st.frame_ms,
-            st.gpu.adapter_name()
+            st.gpu.adapter_name(),
+            if self.status.is_empty() { String::new() } else { format!(" — {}", self.status) }
         ));
         Ok(())
     }
@@ -220,6 +259,19 @@ impl ApplicationHandler for App<'_> {
                 Key::Named(NamedKey::Escape) => el.exit(),
                 Key::Character(c) if c.eq_ignore_ascii_case("q") => el.exit(),
                 Key::Character(c) if c.eq_ignore_ascii_case("r") => self.orbit = Orbit::default(),
+                Key::Character(c) => {
+                    if let (Source::Live(l), Some(st)) = (&mut self.source, self.state.as_mut()) {
+                        if l.key(c.as_str()) {
+                            match l.build(&mut st.gpu) {
+                                Ok((scene, status)) => {
+                                    st.scene = scene;
+                                    self.status = status;
+                                }
+                                Err(e) => self.fail(el, e),
+                            }
+                        }
+                    }
+                }
                 _ => {}
             },
             WindowEvent::MouseInput { state, button: MouseButton::Left, .. } => {
