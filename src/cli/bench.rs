@@ -40,8 +40,9 @@ gtex bench texturize ../shared/data/splats/lawn_patch_A_15cm.ply --res 64,128 --
     Gpu(GpuArgs),
 }
 
+/// The bake the bake and live benchmarks time.
 #[derive(clap::Args)]
-pub struct BakeArgs {
+pub struct BakeCase {
     /// The texture baked (a capture is texturized with the defaults).
     #[arg(long, default_value = "../shared/data/splats/lawn_patch_A_15cm.ply")]
     texture: PathBuf,
@@ -49,6 +50,12 @@ pub struct BakeArgs {
     mesh: PathBuf,
     #[arg(long, default_value_t = 0.004)]
     texel_size: f64,
+}
+
+#[derive(clap::Args)]
+pub struct BakeArgs {
+    #[command(flatten)]
+    case: BakeCase,
     /// Runs (the best is reported).
     #[arg(long, default_value_t = 3)]
     runs: usize,
@@ -58,13 +65,8 @@ pub struct BakeArgs {
 
 #[derive(clap::Args)]
 pub struct LiveArgs {
-    /// The texture (a capture is texturized with the defaults).
-    #[arg(long, default_value = "../shared/data/splats/lawn_patch_A_15cm.ply")]
-    texture: PathBuf,
-    #[arg(long, default_value = "../shared/data/meshes/spot.obj")]
-    mesh: PathBuf,
-    #[arg(long, default_value_t = 0.004)]
-    texel_size: f64,
+    #[command(flatten)]
+    case: BakeCase,
     #[arg(long, default_value_t = 1920)]
     width: u32,
     #[arg(long, default_value_t = 1080)]
@@ -275,16 +277,15 @@ pub fn run(ctx: &Ctx, b: Bench) -> gtex::Result<()> {
 }
 
 /// The texture a bake benchmark uses (a capture texturized with the defaults) and the mesh.
-fn bench_inputs(texture: &Path, mesh: &Path) -> gtex::Result<(gtex::core::texture::GaussianTexture, gtex::core::mesh::Mesh)> {
-    let tex = gtex::pipeline::read_or_texturize(texture, &TexturizeOptions::default())?;
-    let (mut m, _) = gtex::mesh::load(mesh)?;
-    gtex::mesh::prepare_uvs(&mut m, &Default::default()).map_err(|e| Error::mesh(mesh, e))?;
-    Ok((tex, m))
+fn bench_inputs(c: &BakeCase) -> gtex::Result<(gtex::core::texture::GaussianTexture, gtex::core::mesh::Mesh, gtex::bake::BakeOptions)> {
+    let tex = gtex::pipeline::read_or_texturize(&c.texture, &TexturizeOptions::default())?;
+    let (mut m, _) = gtex::mesh::load(&c.mesh)?;
+    gtex::mesh::prepare_uvs(&mut m, &Default::default()).map_err(|e| Error::mesh(&c.mesh, e))?;
+    Ok((tex, m, gtex::bake::BakeOptions { texel_size: Some(c.texel_size), ..Default::default() }))
 }
 
 fn bake_bench(_ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
-    let (tex, m) = bench_inputs(&a.texture, &a.mesh)?;
-    let opt = gtex::bake::BakeOptions { texel_size: Some(a.texel_size), ..Default::default() };
+    let (tex, m, opt) = bench_inputs(&a.case)?;
     let dir = tempfile::tempdir().map_err(|e| Error::io(Path::new("(temporary folder)"), e))?;
     let out = dir.path().join("bake.ply");
     let (mut best_bake, mut best_total, mut gaussians, mut bytes) = (f64::INFINITY, f64::INFINITY, 0, 0);
@@ -299,12 +300,18 @@ fn bake_bench(_ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
     }
     let (rate, total_rate) = (gaussians as f64 / best_bake, gaussians as f64 / best_total);
     if a.json {
-        print_json(&json!({"mesh": a.mesh.display().to_string(), "texel_size": a.texel_size, "gaussians": gaussians,
+        print_json(&json!({"mesh": a.case.mesh.display().to_string(), "texel_size": a.case.texel_size, "gaussians": gaussians,
             "bake_seconds": best_bake, "gaussians_per_s": rate, "with_ply_write_seconds": best_total,
             "end_to_end_gaussians_per_s": total_rate, "ply_bytes": bytes, "threads": rayon::current_num_threads()}));
         return Ok(());
     }
-    outln!("bake {} at texel size {}, {} threads, best of {}", a.mesh.display(), a.texel_size, rayon::current_num_threads(), a.runs.max(1));
+    outln!(
+        "bake {} at texel size {}, {} threads, best of {}",
+        a.case.mesh.display(),
+        a.case.texel_size,
+        rayon::current_num_threads(),
+        a.runs.max(1)
+    );
     outln!("  bake:          {gaussians} Gaussians in {best_bake:.3} s = {:.2} M Gaussians/s", rate / 1e6);
     outln!("  + PLY write:   {:.3} s ({:.0} MB) = {:.2} M Gaussians/s end to end", best_total, bytes as f64 / 1e6, total_rate / 1e6);
     Ok(())
@@ -313,8 +320,7 @@ fn bake_bench(_ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
 #[cfg(feature = "gpu")]
 fn live_bench(_ctx: &Ctx, a: LiveArgs) -> gtex::Result<()> {
     use gtex::render::gpu::Gpu;
-    let (tex, m) = bench_inputs(&a.texture, &a.mesh)?;
-    let opt = gtex::bake::BakeOptions { texel_size: Some(a.texel_size), ..Default::default() };
+    let (tex, m, opt) = bench_inputs(&a.case)?;
     let runs = a.runs.max(1);
     let mut gpu = Gpu::new()?;
     let (mut prepare_ms, mut synth_ms, mut frame_ms) = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
@@ -358,7 +364,12 @@ fn live_bench(_ctx: &Ctx, a: LiveArgs) -> gtex::Result<()> {
             "cpu_bake_ms": cpu_ms, "frame_ms": frame_ms, "width": a.width, "height": a.height, "psnr_vs_cpu_bake": psnr}));
         return Ok(());
     }
-    outln!("run-time path on {adapter}: {} on {}, texel size {}, best of {runs}", a.texture.display(), a.mesh.display(), a.texel_size);
+    outln!(
+        "run-time path on {adapter}: {} on {}, texel size {}, best of {runs}",
+        a.case.texture.display(),
+        a.case.mesh.display(),
+        a.case.texel_size
+    );
     outln!("  CPU: texel list and triangle tables {prepare_ms:.1} ms (once per mesh and density)");
     outln!(
         "  GPU: synthesis + mapping of {} texel-layers → {} Gaussians in {synth_ms:.1} ms = {:.2} M Gaussians/s",

@@ -112,17 +112,7 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
     let scene = read_scene(ctx, &a.input, a.up)?;
     let (splats, up) = (&scene.splats, scene.up);
     let height = a.height.unwrap_or(a.width);
-    let cam = match &a.camera_json {
-        Some(p) => pipeline::read_camera_json(p)?,
-        None => a.camera.build(splats, up, a.width, height),
-    };
-    cam.validate()?;
-    if a.print_camera {
-        super::print_line(&serde_json::to_string_pretty(&cam).unwrap_or_default());
-    }
-    let Some(out) = &a.output else { return Ok(()) };
-    // RGB, alpha and depth in f32, the tile buffers, and the encoded image.
-    ctx.budget.check(&format!("a {}×{} render", cam.width, cam.height), cam.width as f64 * cam.height as f64 * 40.0)?;
+    let Some((cam, out)) = camera_and_output(ctx, &a, || Ok(a.camera.build(splats, up, a.width, height)))? else { return Ok(()) };
     let opt = RenderOptions { dilation: a.dilation, background: a.background, near: a.near };
     let t0 = std::time::Instant::now();
     let (frame, renderer) = {
@@ -135,8 +125,7 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
         })?
     };
     let ms = t0.elapsed().as_secs_f64() * 1e3;
-    let bits = if a.bits == 16 { img::BitDepth::Sixteen } else { img::BitDepth::Eight };
-    img::save(&frame, out, bits, img::Extras { alpha: a.alpha, depth: a.depth })?;
+    save(&a, &frame, out)?;
     if a.json {
         print_json(&json!({
             "input": a.input.display().to_string(),
@@ -152,6 +141,34 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
         eprintln!("wrote {} ({}×{}, {} splats, {ms:.0} ms, {renderer})", out.display(), cam.width, cam.height, splats.len());
     }
     Ok(())
+}
+
+/// The camera of a render (the `--camera-json` file, or `build`), printed with `--print-camera`,
+/// and the output it goes to once the render's size passes the memory budget; `None` when only
+/// the camera was asked for.
+fn camera_and_output<'a>(
+    ctx: &Ctx,
+    a: &'a Args,
+    build: impl FnOnce() -> gtex::Result<gtex::render::Camera>,
+) -> gtex::Result<Option<(gtex::render::Camera, &'a PathBuf)>> {
+    let cam = match &a.camera_json {
+        Some(p) => pipeline::read_camera_json(p)?,
+        None => build()?,
+    };
+    cam.validate()?;
+    if a.print_camera {
+        super::print_line(&serde_json::to_string_pretty(&cam).unwrap_or_default());
+    }
+    let Some(out) = &a.output else { return Ok(None) };
+    // RGB, alpha and depth in f32, the tile buffers, and the encoded image.
+    ctx.budget.check(&format!("a {}×{} render", cam.width, cam.height), cam.width as f64 * cam.height as f64 * 40.0)?;
+    Ok(Some((cam, out)))
+}
+
+/// Writes a render as `--bits`, `--alpha` and `--depth` ask.
+fn save(a: &Args, frame: &gtex::render::Frame, out: &Path) -> gtex::Result<()> {
+    let bits = if a.bits == 16 { img::BitDepth::Sixteen } else { img::BitDepth::Eight };
+    img::save(frame, out, bits, img::Extras { alpha: a.alpha, depth: a.depth })
 }
 
 /// `render --live`: the GPU's run-time path from a bake GLB.
@@ -182,28 +199,20 @@ fn live(ctx: &Ctx, a: &Args) -> gtex::Result<()> {
         source.synthesize(&mut gpu)?
     };
     let height = a.height.unwrap_or(a.width);
-    let cam = match &a.camera_json {
-        Some(p) => pipeline::read_camera_json(p)?,
-        None => {
-            let (positions, opacities) = gpu.read_positions(&scene)?;
-            let mut framing = gtex::Splats::with_capacity(0, 0);
-            framing.positions = positions;
-            framing.opacities = opacities;
-            a.camera.build(&framing, a.up, a.width, height)
-        }
+    // Framed on the Gaussians made on the GPU, as `render` frames the baked ones.
+    let framed = || -> gtex::Result<gtex::render::Camera> {
+        let (positions, opacities) = gpu.read_positions(&scene)?;
+        let mut framing = gtex::Splats::with_capacity(0, 0);
+        framing.positions = positions;
+        framing.opacities = opacities;
+        Ok(a.camera.build(&framing, a.up, a.width, height))
     };
-    cam.validate()?;
-    if a.print_camera {
-        super::print_line(&serde_json::to_string_pretty(&cam).unwrap_or_default());
-    }
-    let Some(out) = &a.output else { return Ok(()) };
-    ctx.budget.check(&format!("a {}×{} render", cam.width, cam.height), cam.width as f64 * cam.height as f64 * 40.0)?;
+    let Some((cam, out)) = camera_and_output(ctx, a, framed)? else { return Ok(()) };
     let ropt = RenderOptions { dilation: a.dilation, background: a.background, near: a.near };
     let t1 = std::time::Instant::now();
     let frame = gpu.render(&scene, &cam, &ropt)?;
     let render_ms = t1.elapsed().as_secs_f64() * 1e3;
-    let bits = if a.bits == 16 { img::BitDepth::Sixteen } else { img::BitDepth::Eight };
-    img::save(&frame, out, bits, img::Extras { alpha: a.alpha, depth: a.depth })?;
+    save(a, &frame, out)?;
     let total_ms = t0.elapsed().as_secs_f64() * 1e3;
     if a.json {
         print_json(&json!({

@@ -30,7 +30,7 @@ use crate::core::texture::{Appearance, GaussianTexture};
 use crate::error::{Error, GpuError};
 use crate::render::gpu::layout::LiveUniform;
 use crate::render::gpu::shaders::Shader;
-use crate::render::gpu::{grid, storage_usage, Gpu, GpuScene, WG};
+use crate::render::gpu::{grid, Gpu, GpuScene, WG};
 use crate::synth::{Method, Synthesizer};
 use glam::{DVec2, DVec3};
 use serde::Serialize;
@@ -186,18 +186,7 @@ pub fn prepare(
         _pad1: 0.0,
     };
     debug_assert!(p.method == Method::Repeat || !pt.repeat);
-    let limit = gpu.device.limits().max_storage_buffer_binding_size;
-    let make = |label: &str, bytes: &[u8]| -> Result<wgpu::Buffer, GpuError> {
-        if bytes.len() as u64 > limit {
-            return Err(GpuError::TooLarge(format!(
-                "{label}: {} bytes exceeds the adapter's storage binding limit of {limit} bytes",
-                bytes.len()
-            )));
-        }
-        let pad = [0u8; 16];
-        let contents = if bytes.is_empty() { &pad[..] } else { bytes };
-        Ok(gpu.device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents, usage: storage_usage() }))
-    };
+    let make = |label: &str, bytes: &[u8]| gpu.storage_buffer(label, bytes);
     let thresholds: Vec<u32> = pt.lag_thresholds.clone();
     let source = LiveSource {
         uniform,
@@ -261,12 +250,7 @@ impl LiveSource {
             usage: wgpu::BufferUsages::UNIFORM,
         });
         // One more count than texels, left 0: after the exclusive scan it holds the total.
-        let counts = gpu.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("live counts"),
-            size: ((n as u64 + 1) * 4).next_multiple_of(16),
-            usage: storage_usage(),
-            mapped_at_creation: false,
-        });
+        let counts = gpu.storage_buffer_sized("live counts", (n as u64 + 1) * 4)?;
         let groups = grid(n.div_ceil(WG));
         let bind = |counts: &wgpu::Buffer, out: [&wgpu::Buffer; 4]| -> Vec<(u32, wgpu::Buffer)> {
             vec![
@@ -300,25 +284,11 @@ impl LiveSource {
         // One small synchronisation: the total sizes the output.
         let total_bytes = gpu.read_back_at(&counts, n as u64 * 4, 4)?;
         let total = u32::from_le_bytes([total_bytes[0], total_bytes[1], total_bytes[2], total_bytes[3]]);
-        let limit = gpu.device.limits().max_storage_buffer_binding_size;
-        let make = |label: &str, bytes: u64| -> Result<wgpu::Buffer, GpuError> {
-            if bytes > limit {
-                return Err(GpuError::TooLarge(format!(
-                    "{label}: {bytes} bytes exceeds the adapter's storage binding limit of {limit} bytes"
-                )));
-            }
-            Ok(gpu.device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some(label),
-                size: bytes.max(16).next_multiple_of(16),
-                usage: storage_usage(),
-                mapped_at_creation: false,
-            }))
-        };
         let t = total as u64;
-        let pos = make("positions", t * 16)?;
-        let rot = make("rotations", t * 16)?;
-        let scale = make("scales", t * 16)?;
-        let sh = make("sh", t * per * 12)?;
+        let pos = gpu.storage_buffer_sized("positions", t * 16)?;
+        let rot = gpu.storage_buffer_sized("rotations", t * 16)?;
+        let scale = gpu.storage_buffer_sized("scales", t * 16)?;
+        let sh = gpu.storage_buffer_sized("sh", t * per * 12)?;
         let mut enc = gpu.device.create_command_encoder(&Default::default());
         let b = bind(&counts, [&pos, &rot, &scale, &sh]);
         let refs: Vec<(u32, &wgpu::Buffer)> = b.iter().map(|(k, v)| (*k, v)).collect();

@@ -268,33 +268,44 @@ impl Gpu {
         let scale: Vec<[f32; 4]> = s.scales.iter().map(|v| [v.x as f32, v.y as f32, v.z as f32, 0.0]).collect();
         let sh_dim = s.sh.per_splat() as u32;
         let sh: &[f32] = bytemuck::cast_slice(&s.sh.coeffs);
-        let limit = self.device.limits().max_storage_buffer_binding_size;
-        let make = |label: &str, bytes: &[u8]| -> Result<wgpu::Buffer, GpuError> {
-            if bytes.len() as u64 > limit {
-                return Err(GpuError::TooLarge(format!(
-                    "{label}: {} bytes exceeds the adapter's storage binding limit of {limit} bytes",
-                    bytes.len()
-                )));
-            }
-            // Zero-sized bindings are invalid: an empty scene gets one unused element.
-            let padded;
-            let contents = if bytes.is_empty() {
-                padded = [0u8; 16];
-                &padded[..]
-            } else {
-                bytes
-            };
-            Ok(self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents, usage: storage_usage() }))
-        };
         Ok(GpuScene {
             count,
             sh_dim,
             origin,
-            pos_opacity: make("positions", bytemuck::cast_slice(&pos))?,
-            rotation: make("rotations", bytemuck::cast_slice(&rot))?,
-            scale: make("scales", bytemuck::cast_slice(&scale))?,
-            sh: make("sh", bytemuck::cast_slice(sh))?,
+            pos_opacity: self.storage_buffer("positions", bytemuck::cast_slice(&pos))?,
+            rotation: self.storage_buffer("rotations", bytemuck::cast_slice(&rot))?,
+            scale: self.storage_buffer("scales", bytemuck::cast_slice(&scale))?,
+            sh: self.storage_buffer("sh", bytemuck::cast_slice(sh))?,
         })
+    }
+
+    /// A storage buffer holding `bytes` (one unused element when empty: zero-sized bindings are
+    /// invalid), refused beyond the adapter's binding limit.
+    pub(crate) fn storage_buffer(&self, label: &str, bytes: &[u8]) -> Result<wgpu::Buffer, GpuError> {
+        self.check_binding(label, bytes.len() as u64)?;
+        let padded = [0u8; 16];
+        let contents = if bytes.is_empty() { &padded[..] } else { bytes };
+        Ok(self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents, usage: storage_usage() }))
+    }
+
+    /// An uninitialised storage buffer of `bytes` bytes (at least 16), refused beyond the
+    /// adapter's binding limit.
+    pub(crate) fn storage_buffer_sized(&self, label: &str, bytes: u64) -> Result<wgpu::Buffer, GpuError> {
+        self.check_binding(label, bytes)?;
+        Ok(self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: bytes.max(16).next_multiple_of(16),
+            usage: storage_usage(),
+            mapped_at_creation: false,
+        }))
+    }
+
+    fn check_binding(&self, label: &str, bytes: u64) -> Result<(), GpuError> {
+        let limit = self.device.limits().max_storage_buffer_binding_size;
+        if bytes > limit {
+            return Err(GpuError::TooLarge(format!("{label}: {bytes} bytes exceeds the adapter's storage binding limit of {limit} bytes")));
+        }
+        Ok(())
     }
 
     /// A scratch buffer of at least `bytes` bytes, reused across frames (grown, never shrunk).
