@@ -92,7 +92,17 @@ pub fn autocov(map: &[f32], width: usize, height: usize) -> Autocov {
 pub struct LagSampler {
     lags: Vec<[i32; 2]>,
     cdf: Vec<f64>,
+    /// The draw as integers (see [`LagSampler::integer_table`]): `thresholds[k]` is the first
+    /// word that draws beyond lag k, `max_index` what the last word draws, and `buckets[b]` the
+    /// number of thresholds ≤ b·2²⁰, where a draw's search starts.
+    thresholds: Vec<u32>,
+    max_index: u32,
+    buckets: Vec<u32>,
 }
+
+/// Buckets of the integer draw: the top 12 bits of the word.
+const BUCKET_SHIFT: u32 = 20;
+const BUCKETS: u64 = 1 << (32 - BUCKET_SHIFT);
 
 impl LagSampler {
     /// `p(δ) ∝ max(ρ(δ), 0)` over lags |δ| ≤ `radius`, with ρ the mean over `maps` of their
@@ -119,7 +129,12 @@ impl LagSampler {
             lags.push([0, 0]);
             cdf.push(1.0);
         }
-        LagSampler { lags, cdf }
+        let mut s = LagSampler { lags, cdf, thresholds: Vec::new(), max_index: 0, buckets: Vec::new() };
+        let (_, thresholds, max_index) = s.integer_table();
+        s.buckets = (0..BUCKETS).map(|b| thresholds.partition_point(|&t| t <= (b << BUCKET_SHIFT) as u32) as u32).collect();
+        s.thresholds = thresholds;
+        s.max_index = max_index;
+        s
     }
 
     /// The lags, and for each the first word `u` for which [`Self::sample`] draws beyond it
@@ -155,8 +170,20 @@ impl LagSampler {
         (self.lags.clone(), thresholds, index(u32::MAX) as u32)
     }
 
-    /// The lag for uniform word `u`.
+    /// The lag for uniform word `u`: the first lag whose cumulative weight reaches
+    /// `(u + ½) / 2³² · total` (in f64). Drawn through the integer thresholds, which give exactly
+    /// that lag (`integer_table_draws_like_the_sampler`), starting from `u`'s bucket: a step or two
+    /// instead of a binary search over every lag.
     pub fn sample(&self, u: u32) -> [i32; 2] {
+        let mut k = self.buckets[(u >> BUCKET_SHIFT) as usize] as usize;
+        while k < self.thresholds.len() && self.thresholds[k] <= u {
+            k += 1;
+        }
+        self.lags[k.min(self.max_index as usize).min(self.lags.len() - 1)]
+    }
+
+    /// [`Self::sample`] by the f64 definition (a binary search over the cumulative weights).
+    pub fn sample_f64(&self, u: u32) -> [i32; 2] {
         let total = *self.cdf.last().unwrap_or(&1.0);
         let t = (u as f64 + 0.5) / 4_294_967_296.0 * total;
         let k = self.cdf.partition_point(|&c| c < t).min(self.lags.len() - 1);
@@ -193,7 +220,8 @@ mod tests {
         }
         words.extend([0, 1, u32::MAX - 1, u32::MAX]);
         for u in words {
-            assert_eq!(port(u), s.sample(u), "word {u}");
+            assert_eq!(port(u), s.sample_f64(u), "word {u}");
+            assert_eq!(s.sample(u), s.sample_f64(u), "word {u}");
         }
     }
 
