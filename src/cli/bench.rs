@@ -406,6 +406,7 @@ fn random_scene(n: usize, width: u32, height: u32) -> (gtex::Splats, Camera) {
     (s, cam)
 }
 
+#[cfg(feature = "gpu")]
 fn gpu_bench(_ctx: &Ctx, a: GpuArgs) -> gtex::Result<()> {
     let opt = RenderOptions::default();
     let mut gpu = render::gpu::Gpu::new()?;
@@ -463,6 +464,11 @@ fn gpu_bench(_ctx: &Ctx, a: GpuArgs) -> gtex::Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(not(feature = "gpu"))]
+fn gpu_bench(_ctx: &Ctx, _a: GpuArgs) -> gtex::Result<()> {
+    Err(Error::Usage("this gtex was built without the GPU renderer (feature `gpu`)".into()))
 }
 
 fn render_bench(_ctx: &Ctx, a: RenderArgs) -> gtex::Result<()> {

@@ -33,6 +33,7 @@
 
 pub mod layout;
 pub mod shaders;
+#[cfg(feature = "view")]
 pub mod view;
 
 use self::layout::{FrameUniform, PassUniform, ProjectedGpu};
@@ -75,6 +76,7 @@ pub struct Gpu {
     /// Held for as long as the device (and the viewer's surface) lives.
     #[allow(dead_code)]
     pub(crate) instance: wgpu::Instance,
+    #[cfg_attr(not(feature = "view"), allow(dead_code))]
     pub(crate) adapter: wgpu::Adapter,
     info: wgpu::AdapterInfo,
     pipes: Pipelines,
