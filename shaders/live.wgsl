@@ -165,7 +165,9 @@ fn make_patch(i: u32, j: u32) -> Patch {
         p.o1 = vertex_offset(b + vec2<i32>(1, 0));
         p.o2 = vertex_offset(b + vec2<i32>(0, 1));
     }
-    var w = pow(max(bw, vec3<f32>(0.0)), vec3<f32>(P.sharpness));
+    // pow(0, s) is not defined in WGSL: exact zeros (lattice edges) stay 0, as on the CPU.
+    let bc = max(bw, vec3<f32>(0.0));
+    var w = select(pow(bc, vec3<f32>(P.sharpness)), vec3<f32>(0.0), bc <= vec3<f32>(0.0));
     let s = w.x + w.y + w.z;
     if (s > 0.0) {
         w = w / s;
@@ -377,7 +379,13 @@ fn emit(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid:
     let tx = texels[e];
     let p = make_patch(tx.y, tx.z);
     var out = counts[e];
+    // What `count` kept: never write past it, should a driver evaluate a borderline test
+    // differently in the two pipelines.
+    let end = counts[e + 1u];
     for (var l = 0u; l < P.layers; l++) {
+        if (out >= end) {
+            break;
+        }
         let g = gaussian(p, tx.x, l, tx.y, tx.z);
         if (!g.keep) {
             continue;

@@ -2,7 +2,9 @@
 // of 4 rows (so every splat read from workgroup memory serves 4 pixels), the tile's list (front
 // to back, ties by splat index) staged through workgroup memory WG splats at a time. As on the
 // CPU, a splat is evaluated only at pixels inside its footprint box (whole columns are skipped).
-// The per-pixel arithmetic is `render::cpu`'s, in the same order: α = min(0.99, o·exp(power)),
+// The per-pixel arithmetic is `render::cpu`'s formulas (the CPU hoists the per-row terms out of
+// its 8-lane loop and uses a Cephes polynomial `exp`, so the two agree to ~1 ulp per pixel, not to
+// the bit): α = min(0.99, o·exp(power)),
 // skipped when power > 0, power < min_power or α < 1/255; a pixel stops before the splat that
 // would bring T·(1 − α) below 1e-4. The workgroup stops when all its pixels have.
 

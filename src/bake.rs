@@ -256,7 +256,8 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
     // exemplar's share of texels opaque enough to keep) must fit the memory budget.
     let kept = tex.opacities.iter().filter(|&&o| o >= opt.min_opacity).count() as f64 / tex.texel_count().max(1) as f64;
     let gaussians = lay.uv_area * rf * rf * kept * layers as f64;
-    let bytes = gaussians * crate::core::budget::splat_bytes(tex.appearance.sh_degree());
+    // The output, and the first pass's list of covered texels (24 bytes each).
+    let bytes = gaussians * crate::core::budget::splat_bytes(tex.appearance.sh_degree()) + lay.uv_area * rf * rf * 24.0;
     MemoryBudget(opt.max_bytes).check(&format!("the bake's {gaussians:.3e} Gaussians"), bytes)?;
     // Layers outside a texel's occupancy mask are skipped unsynthesized (exact for a positive
     // cut, see `Synthesizer::sources`).
@@ -290,6 +291,7 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
                 let (patch, src) = (*patch, syn.sources(patch, *i, *j));
                 let mask = if skip_empty { src.mask } else { u64::MAX };
                 for l in 0..layers {
+                    // The same predicate as `texel_with_sources`' cut (`!(o < cut)` would keep NaN).
                     if (l >= 64 || mask & (1 << l) != 0) && syn.opacity_with_sources(&patch, &src, l) >= opt.min_opacity {
                         kept += 1;
                         *keep |= 1u64.checked_shl(l as u32).unwrap_or(0);
@@ -359,6 +361,10 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
                     else {
                         continue;
                     };
+                    if k == plan.kept {
+                        // Cannot happen (both passes apply one predicate); never write past the slice.
+                        break;
+                    }
                     // Counted as kept in the first pass; a non-finite mapping (which finite inputs
                     // do not produce) is marked with opacity −1 and removed after this pass.
                     let (p, scale, q, o) = match map.place(grid.uv_center(l, i, j, res), off, sc, rot) {

@@ -86,9 +86,12 @@ pub fn prepare(
         return Err(Error::Usage("the run-time path synthesizes SH textures only (this one has latent appearance)".into()));
     };
     let mut lay = bake::layout(mesh, tex, opt.texel_size)?;
-    if let Some(r) = resolution.filter(|&r| r > 0 && r != lay.resolution) {
-        lay.resolution = r;
-        lay.thickness = tex.grid().uv_thickness(r);
+    if let Some(r) = resolution.filter(|&r| r != lay.resolution) {
+        // Laid out again at the texel size that gives exactly `r`, so every check of the layout
+        // (resolution range, UV box bound) applies to the stored resolution too.
+        lay = bake::layout(mesh, tex, Some(lay.uv_scale / r.max(1) as f64))?;
+        lay.resolution = r.max(1);
+        lay.thickness = tex.grid().uv_thickness(lay.resolution);
     }
     let res = lay.resolution;
     let syn = Synthesizer::new(tex, opt.synth.clone(), res)?;

@@ -461,7 +461,8 @@ impl<'a> Synthesizer<'a> {
         let Weights { w, n, vp, norm2, batch, opacity } = self.weights(p, src, l);
         let m = &self.means[l][batch];
         let blend = |w: &[f32; 3], x: [f32; 3], mean: f32| blend(vp, w, n, norm2, x, mean);
-        if opacity < min_opacity {
+        // `!(≥)` so a NaN opacity (from a corrupt exemplar) is dropped, as the bake's count has it.
+        if !(opacity >= min_opacity) {
             return None;
         }
         let offset = (0..n).fold(Vec3::ZERO, |a, k| a + ex.offsets[src[k]] * w[k]) * self.unit;
