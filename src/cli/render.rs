@@ -127,16 +127,7 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
     let ms = t0.elapsed().as_secs_f64() * 1e3;
     save(&a, &frame, out)?;
     if a.json {
-        print_json(&json!({
-            "input": a.input.display().to_string(),
-            "output": out.display().to_string(),
-            "width": cam.width,
-            "height": cam.height,
-            "splats": splats.len(),
-            "ms": ms,
-            "renderer": renderer,
-            "camera": cam,
-        }));
+        print_json(&render_json(&a, out, &cam, splats.len(), ms, &renderer, json!({})));
     } else if !ctx.quiet {
         eprintln!("wrote {} ({}×{}, {} splats, {ms:.0} ms, {renderer})", out.display(), cam.width, cam.height, splats.len());
     }
@@ -163,6 +154,32 @@ fn camera_and_output<'a>(
     // RGB, alpha and depth in f32, the tile buffers, and the encoded image.
     ctx.budget.check(&format!("a {}×{} render", cam.width, cam.height), cam.width as f64 * cam.height as f64 * 40.0)?;
     Ok(Some((cam, out)))
+}
+
+/// `render --json`'s object: what was rendered where, how, and in how long, plus `extra` keys.
+fn render_json(
+    a: &Args,
+    out: &Path,
+    cam: &gtex::render::Camera,
+    splats: usize,
+    ms: f64,
+    renderer: &str,
+    extra: serde_json::Value,
+) -> serde_json::Value {
+    let mut j = json!({
+        "input": a.input.display().to_string(),
+        "output": out.display().to_string(),
+        "width": cam.width,
+        "height": cam.height,
+        "splats": splats,
+        "ms": ms,
+        "renderer": renderer,
+        "camera": cam,
+    });
+    if let (Some(o), serde_json::Value::Object(e)) = (j.as_object_mut(), extra) {
+        o.extend(e);
+    }
+    j
 }
 
 /// Writes a render as `--bits`, `--alpha` and `--depth` ask.
@@ -215,18 +232,8 @@ fn live(ctx: &Ctx, a: &Args) -> gtex::Result<()> {
     save(a, &frame, out)?;
     let total_ms = t0.elapsed().as_secs_f64() * 1e3;
     if a.json {
-        print_json(&json!({
-            "input": a.input.display().to_string(),
-            "output": out.display().to_string(),
-            "width": cam.width,
-            "height": cam.height,
-            "splats": scene.len(),
-            "renderer": format!("live: {}", gpu.adapter_name()),
-            "live": report,
-            "render_ms": render_ms,
-            "ms": total_ms,
-            "camera": cam,
-        }));
+        let renderer = format!("live: {}", gpu.adapter_name());
+        print_json(&render_json(a, out, &cam, scene.len(), total_ms, &renderer, json!({"live": report, "render_ms": render_ms})));
     } else if !ctx.quiet {
         eprintln!(
             "wrote {} ({}×{}, {} Gaussians synthesized and mapped on the GPU in {:.0} ms, rendered in {render_ms:.0} ms, {})",
