@@ -128,14 +128,7 @@ impl LiveInput {
 /// Reads a bake's `.glb` (or `.gltf`) for the run-time path: its base mesh and
 /// `GTEX_gaussian_texture`, which it must have.
 pub fn read_live(path: &Path) -> Result<LiveInput> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let name = path.to_string_lossy().to_ascii_lowercase();
-    let doc = if name.ends_with(".gltf") {
-        gltf::Document::from_gltf(&bytes, path.parent().unwrap_or(Path::new(".")))
-    } else {
-        gltf::Document::from_glb(&bytes)
-    }
-    .map_err(|m| Error::format(path, m))?;
+    let doc = formats::read_gltf_document(path)?;
     let extension = gltf::extension::read(&doc).map_err(|m| Error::format(path, m))?.ok_or_else(|| {
         Error::invalid(
             path,

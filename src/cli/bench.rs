@@ -206,12 +206,7 @@ fn unwrap_bench(_ctx: &Ctx, a: UnwrapArgs) -> gtex::Result<()> {
         let r = gtex::mesh::unwrap::unwrap(&mut m, Default::default(), Default::default())?;
         rows.push(json!({"triangles": t, "seconds": r.seconds, "charts": r.charts, "area_distortion": r.area_distortion, "phase_seconds": r.phase_seconds}));
     }
-    let tex = match formats::read(&a.texture)? {
-        formats::Asset::Texture(t) => t,
-        formats::Asset::Splats(s, _) => {
-            texturize::texturize(&s, &TexturizeOptions::default()).map_err(|m| Error::invalid(&a.texture, m))?.0
-        }
-    };
+    let tex = gtex::pipeline::read_or_texturize(&a.texture, &TexturizeOptions::default())?;
     let (m, _) = gtex::mesh::load(&a.mesh)?;
     let (_, rep) = gtex::bake::bake(&m, &tex, &Default::default())?;
     let rate = rep.gaussians as f64 / rep.seconds;

@@ -405,6 +405,14 @@ pub fn write_glb(path: &Path, splats: &Splats, mesh: Option<&Mesh>, opt: &gltf::
     rep.ok_or_else(|| Error::invalid(path, "GLB export produced no report"))
 }
 
+/// Opens a glTF document: `.gltf` (with the files beside it) by extension, else a GLB.
+pub fn read_gltf_document(path: &Path) -> Result<gltf::Document> {
+    let bytes = read_bytes(path)?;
+    let gltf_json = path.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.to_ascii_lowercase().ends_with(".gltf"));
+    if gltf_json { gltf::Document::from_gltf(&bytes, path.parent().unwrap_or(Path::new("."))) } else { gltf::Document::from_glb(&bytes) }
+        .map_err(|m| Error::format(path, m))
+}
+
 /// Reads a triangle mesh: `.obj`, `.ply` (faces as lists) or `.gltf`/`.glb`, by extension. The
 /// mesh is as the file has it (n-gons triangulated, counted in the report); cleaning is the mesh
 /// stage's (`mesh::load`).
@@ -416,13 +424,8 @@ pub fn read_mesh(path: &Path, report: &mut CleanReport) -> Result<Mesh> {
         let bytes = read_bytes(path)?;
         let h = ply::parse_header(&bytes).at(path)?;
         ply::read_mesh(&bytes, &h, report).at(path)
-    } else if name.ends_with(".glb") {
-        let doc = gltf::Document::from_glb(&read_bytes(path)?).map_err(|m| Error::format(path, m))?;
-        gltf::mesh::read(&doc).map_err(|m| Error::format(path, m))
-    } else if name.ends_with(".gltf") {
-        let dir = path.parent().unwrap_or(Path::new("."));
-        let doc = gltf::Document::from_gltf(&read_bytes(path)?, dir).map_err(|m| Error::format(path, m))?;
-        gltf::mesh::read(&doc).map_err(|m| Error::format(path, m))
+    } else if name.ends_with(".glb") || name.ends_with(".gltf") {
+        gltf::mesh::read(&read_gltf_document(path)?).map_err(|m| Error::format(path, m))
     } else {
         Err(Error::unsupported(path, "unknown mesh format (use .obj, .ply, .glb or .gltf)"))
     }

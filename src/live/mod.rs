@@ -31,7 +31,7 @@ use crate::error::{Error, GpuError};
 use crate::render::gpu::layout::LiveUniform;
 use crate::render::gpu::shaders::Shader;
 use crate::render::gpu::{grid, Gpu, GpuScene, WG};
-use crate::synth::{Method, Synthesizer};
+use crate::synth::Synthesizer;
 use glam::{DVec2, DVec3};
 use serde::Serialize;
 use wgpu::util::DeviceExt;
@@ -46,6 +46,8 @@ pub struct LiveReport {
     pub degenerate_triangles: usize,
     /// Texels per UV unit.
     pub resolution: usize,
+    /// The world length per texel asked for (the layout's default when none was).
+    pub texel_size: f64,
     pub layers: usize,
     /// Entries of the texel list (covered texels).
     pub texels: usize,
@@ -86,6 +88,7 @@ pub fn prepare(
         return Err(Error::Usage("the run-time path synthesizes SH textures only (this one has latent appearance)".into()));
     };
     let mut lay = bake::layout(mesh, tex, opt.texel_size)?;
+    let texel_size = lay.texel_size;
     if let Some(r) = resolution.filter(|&r| r != lay.resolution) {
         // Laid out again at the texel size that gives exactly `r`, so every check of the layout
         // (resolution range, UV box bound) applies to the stored resolution too.
@@ -101,14 +104,13 @@ pub fn prepare(
     let origin = (lo + hi) * 0.5;
     // Texel list and triangle tables, in the CPU bake's order.
     let rf = res as f64;
-    let maps: Vec<Option<TriangleMap>> = (0..mesh.triangles.len()).map(|t| TriangleMap::new(mesh, &lay, t)).collect();
     let mut texels: Vec<[u32; 4]> = Vec::new();
     let mut tris: Vec<[f32; 4]> = Vec::new();
     let mut sh_rot: Vec<f32> = Vec::new();
     let mut cells = Vec::new();
-    let mut report = LiveReport { triangles: mesh.triangles.len(), resolution: res, layers: tex.layers, ..Default::default() };
-    for map in &maps {
-        let Some(m) = map else {
+    let mut report = LiveReport { triangles: mesh.triangles.len(), resolution: res, texel_size, layers: tex.layers, ..Default::default() };
+    for ti in 0..mesh.triangles.len() {
+        let Some(m) = TriangleMap::new(mesh, &lay, ti) else {
             report.degenerate_triangles += 1;
             continue;
         };
@@ -188,16 +190,14 @@ pub fn prepare(
         layer_height: (lay.thickness / tex.layers as f64) as f32,
         _pad1: 0.0,
     };
-    debug_assert!(p.method == Method::Repeat || !pt.repeat);
     let make = |label: &str, bytes: &[u8]| gpu.storage_buffer(label, bytes);
-    let thresholds: Vec<u32> = pt.lag_thresholds.clone();
     let source = LiveSource {
         uniform,
         exemplar: [make("live exemplar", bytemuck::cast_slice(&geom))?, make("live exemplar sh", bytemuck::cast_slice(&sh.coeffs))?],
         tables: [
             make("live means", bytemuck::cast_slice(&pt.means))?,
             make("live lags", bytemuck::cast_slice(&pt.lags))?,
-            make("live lag thresholds", bytemuck::cast_slice(&thresholds))?,
+            make("live lag thresholds", bytemuck::cast_slice(&pt.lag_thresholds))?,
         ],
         texels: make("live texels", bytemuck::cast_slice(&texels))?,
         tris: make("live triangles", bytemuck::cast_slice(&tris))?,
@@ -285,8 +285,8 @@ impl LiveSource {
         gpu.checkpoint(&mut enc, "live scan");
         gpu.queue.submit([enc.finish()]);
         // One small synchronisation: the total sizes the output.
-        let total_bytes = gpu.read_back_at(&counts, n as u64 * 4, 4)?;
-        let total = u32::from_le_bytes([total_bytes[0], total_bytes[1], total_bytes[2], total_bytes[3]]);
+        let back = gpu.read_back(&[(&counts, n as u64 * 4, 4)])?;
+        let total = u32::from_le_bytes([back[0][0], back[0][1], back[0][2], back[0][3]]);
         let t = total as u64;
         let pos = gpu.storage_buffer_sized("positions", t * 16)?;
         let rot = gpu.storage_buffer_sized("rotations", t * 16)?;
@@ -323,9 +323,9 @@ impl<'a> LiveView<'a> {
         LiveView { mesh, texture, options, resolution, source: None }
     }
 
-    /// The texel size in use (the layout's default when none was given).
+    /// The texel size in use: the prepared layout's.
     fn texel_size(&self) -> f64 {
-        self.options.texel_size.unwrap_or_else(|| self.mesh.area().sqrt() / 256.0)
+        self.source.as_ref().map_or(self.options.texel_size.unwrap_or(0.0), |s| s.report.texel_size)
     }
 }
 

@@ -291,14 +291,6 @@ impl<'a> Synthesizer<'a> {
         }
     }
 
-    /// The exemplar texel index that output texel (l, i, j) reads through offset `o`.
-    fn source(&self, l: usize, i: usize, j: usize, o: [i32; 2]) -> usize {
-        let (w, h) = (self.ex.width as i64, self.ex.height as i64);
-        let si = (i as i64 + o[1] as i64).rem_euclid(h) as usize;
-        let sj = (j as i64 + o[0] as i64).rem_euclid(w) as usize;
-        self.ex.index(l, si, sj)
-    }
-
     /// The output texel (layer, row, column), with its offset and scale in *output* texture
     /// units.
     pub fn texel(&self, l: usize, i: usize, j: usize) -> Texel {
@@ -390,17 +382,19 @@ impl<'a> Synthesizer<'a> {
         colour: &mut [[f32; 3]],
         latent: &mut [f32; LATENT_DIM],
     ) -> Option<(Vec3, Vec3, Quat, f32)> {
+        self.blend_sources(p, self.layer_sources(p, s, l), l, min_opacity, colour, latent)
+    }
+
+    /// The exemplar texel-layers of layer `l` that a texel with sources `s` reads (0 past `p.n`).
+    fn layer_sources(&self, p: &Patch, s: &Sources, l: usize) -> [usize; 3] {
         let base = l * self.ex.width * self.ex.height;
-        let src: [usize; 3] = std::array::from_fn(|k| if k < p.n { base + s.cols[k] } else { 0 });
-        self.blend_sources(p, src, l, min_opacity, colour, latent)
+        std::array::from_fn(|k| if k < p.n { base + s.cols[k] } else { 0 })
     }
 
     /// The blended opacity of layer `l` of a texel whose sources are `s` (what a caller that
     /// counts the Gaussians it will keep needs, without blending the rest).
     pub fn opacity_with_sources(&self, p: &Patch, s: &Sources, l: usize) -> f32 {
-        let base = l * self.ex.width * self.ex.height;
-        let src: [usize; 3] = std::array::from_fn(|k| if k < p.n { base + s.cols[k] } else { 0 });
-        self.weights(p, src, l).opacity
+        self.weights(p, self.layer_sources(p, s, l), l).opacity
     }
 
     /// The opacity-aware (eq. 1) weights of sources `src` of layer `l`, and the blended opacity.
@@ -442,8 +436,7 @@ impl<'a> Synthesizer<'a> {
         colour: &mut [[f32; 3]],
         latent: &mut [f32; LATENT_DIM],
     ) -> Option<(Vec3, Vec3, Quat, f32)> {
-        let src: [usize; 3] = std::array::from_fn(|k| if k < p.n { self.source(l, i, j, p.offsets[k]) } else { 0 });
-        self.blend_sources(p, src, l, min_opacity, colour, latent)
+        self.texel_with_sources(p, &self.sources(p, i, j), l, min_opacity, colour, latent)
     }
 
     /// Blends the exemplar texel-layers `src` (the first `p.n`) of layer `l` with the patch's

@@ -430,40 +430,24 @@ impl Gpu {
         if scene.count == 0 {
             return Ok((Vec::new(), Vec::new()));
         }
-        let back = self.read_back_at(&scene.pos_opacity, 0, scene.count as u64 * 16)?;
-        let v: Vec<f32> = bytemuck::pod_collect_to_vec(&back);
+        let back = self.read_back(&[(&scene.pos_opacity, 0, scene.count as u64 * 16)])?;
+        let v: Vec<f32> = bytemuck::pod_collect_to_vec(&back[0]);
         let o = scene.origin;
         Ok(v.chunks_exact(4)
             .map(|c| (glam::DVec3::new(c[0] as f64 + o.x, c[1] as f64 + o.y, c[2] as f64 + o.z).as_vec3(), c[3] as f64))
             .unzip())
     }
 
-    /// Reads `bytes` bytes of `src` from `offset` (both multiples of 4) back to the host.
-    pub(crate) fn read_back_at(&mut self, src: &wgpu::Buffer, offset: u64, bytes: u64) -> Result<Vec<u8>, GpuError> {
-        let staging = self.scratch("readback at", bytes, wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST);
-        let mut enc = self.device.create_command_encoder(&Default::default());
-        enc.copy_buffer_to_buffer(src, offset, &staging, 0, bytes);
-        self.queue.submit([enc.finish()]);
-        let (tx, rx) = std::sync::mpsc::channel();
-        staging.map_async(wgpu::MapMode::Read, 0..bytes, move |r| {
-            let _ = tx.send(r);
-        });
-        self.wait()?;
-        rx.recv().map_err(|e| GpuError::Wgpu(e.to_string()))?.map_err(|e| GpuError::Wgpu(e.to_string()))?;
-        let out = staging.get_mapped_range(0..bytes).map_err(|e| GpuError::Wgpu(e.to_string()))?.to_vec();
-        staging.unmap();
-        Ok(out)
-    }
-
-    /// Reads the first `bytes` bytes of each buffer back to the host, in one submission.
-    pub(crate) fn read_back(&mut self, srcs: &[(&wgpu::Buffer, u64)]) -> Result<Vec<Vec<u8>>, GpuError> {
+    /// Reads `bytes` bytes of each buffer from `offset` (both multiples of 4) back to the host,
+    /// in one submission.
+    pub(crate) fn read_back(&mut self, srcs: &[(&wgpu::Buffer, u64, u64)]) -> Result<Vec<Vec<u8>>, GpuError> {
         const STAGING: [&str; 2] = ["readback 0", "readback 1"];
         let mut enc = self.device.create_command_encoder(&Default::default());
         let mut staged = Vec::with_capacity(srcs.len());
-        for (k, &(src, bytes)) in srcs.iter().enumerate() {
+        for (k, &(src, offset, bytes)) in srcs.iter().enumerate() {
             let bytes = bytes.next_multiple_of(4).max(4);
             let staging = self.scratch(STAGING[k], bytes, wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST);
-            enc.copy_buffer_to_buffer(src, 0, &staging, 0, bytes);
+            enc.copy_buffer_to_buffer(src, offset, &staging, 0, bytes);
             staged.push((staging, bytes));
         }
         self.queue.submit([enc.finish()]);
@@ -492,7 +476,7 @@ impl Gpu {
     pub fn render(&mut self, scene: &GpuScene, cam: &Camera, opt: &RenderOptions) -> Result<Frame, GpuError> {
         let img = self.render_to_gpu(scene, cam, opt)?;
         let (w, h) = (img.width as usize, img.height as usize);
-        let back = self.read_back(&[(&img.color, (w * h * 16) as u64), (&img.depth, (w * h * 4) as u64)])?;
+        let back = self.read_back(&[(&img.color, 0, (w * h * 16) as u64), (&img.depth, 0, (w * h * 4) as u64)])?;
         // Copied into f32 vectors: the byte vectors carry no alignment guarantee for a cast.
         let color: Vec<f32> = bytemuck::pod_collect_to_vec(&back[0][..w * h * 16]);
         let depth: Vec<f32> = bytemuck::pod_collect_to_vec(&back[1][..w * h * 4]);
@@ -601,7 +585,7 @@ impl Gpu {
             self.scan(&mut enc, &offsets, n, 0);
             self.dispatch(&mut enc, &self.pipes.total, &[(1, &p), (3, sv), (4, &touched), (5, &offsets), (8, &total)], (1, 1));
             self.queue.submit([enc.finish()]);
-            let back = self.read_back(&[(&total, 4)])?;
+            let back = self.read_back(&[(&total, 0, 4)])?;
             entries = u32::from_le_bytes([back[0][0], back[0][1], back[0][2], back[0][3]]);
             if self.timings.is_some() {
                 self.lap("count tiles", &format!(" ({entries} entries)"));
