@@ -390,3 +390,46 @@ fn the_live_viewer_source_reacts_to_its_keys() {
     assert!(status.contains("texel 0.0250"), "{status}");
     assert!(c.len() < b.len() * 8 / 10, "{} vs {}", c.len(), b.len());
 }
+
+/// SH band 3 on the run-time path: the lawn texture given synthetic degree-3 coefficients (the
+/// real captures' band 3 is zero or absent) bakes to the same image on the GPU as on the CPU, so
+/// the 7×7 band rotation per triangle is the CPU's.
+#[test]
+fn the_live_path_rotates_sh_band_3_like_the_cpu() {
+    use gtex::core::texture::Appearance;
+    let (lawn, _) = formats::read_splats(&splat_file("lawn_patch_A_15cm.ply")).unwrap();
+    let (mut tex, _, _) = texturize::texturize(&lawn, &TexturizeOptions::default()).unwrap();
+    let Appearance::Sh(sh) = &tex.appearance else { panic!("SH texture") };
+    let per = sh.per_splat();
+    let coeffs: Vec<[f32; 3]> = (0..tex.texel_count())
+        .flat_map(|t| {
+            let own = &sh.coeffs[t * per..(t + 1) * per];
+            (0..16).map(
+                move |k| {
+                    if k < own.len() {
+                        own[k]
+                    } else {
+                        [0, 1, 2].map(|c| 0.3 * ((t * 16 + k) as f32 * 0.37 + c as f32).sin())
+                    }
+                },
+            )
+        })
+        .collect();
+    tex.appearance = Appearance::Sh(gtex::Sh { degree: 3, coeffs });
+    let (m, _) = load(&data().join("meshes/spot.obj")).unwrap();
+    let opt = bake::BakeOptions { texel_size: Some(0.012), ..Default::default() };
+    let (cpu, _) = bake::bake(&m, &tex, &opt).unwrap();
+    let mut g = gpu();
+    let (scene, live) = gtex::live::prepare(&mut g, &m, &tex, &opt, None).unwrap().synthesize(&mut g).unwrap();
+    assert_eq!(live.gaussians, cpu.len());
+    let centre = m.positions.iter().fold(DVec3::ZERO, |a, p| a + *p) / m.positions.len() as f64;
+    let mut worst = f64::INFINITY;
+    for eye in [DVec3::new(1.2, 0.9, 2.2), DVec3::new(-2.0, 0.4, -0.8)] {
+        let cam = Camera::look_at(centre + eye, centre, DVec3::Y, 420.0, 320, 320);
+        let a = render::render(&cpu, &cam, &RenderOptions::default());
+        let b = g.render(&scene, &cam, &RenderOptions::default()).unwrap();
+        worst = worst.min(psnr(&a.rgb, &b.rgb));
+    }
+    eprintln!("SH degree 3: live vs CPU bake, worst of two views {worst:.2} dB");
+    assert!(worst >= 45.0, "{worst:.2} dB");
+}
