@@ -107,8 +107,8 @@ pub struct RenderArgs {
     width: u32,
     #[arg(long, default_value_t = 1080)]
     height: u32,
-    /// Frames per measurement (the best is reported).
-    #[arg(long, default_value_t = 3)]
+    /// Frames per measurement (the best and the median are reported).
+    #[arg(long, default_value_t = 5)]
     frames: usize,
     /// Real captures to time too (top camera at the same size).
     #[arg(long, num_args = 0..)]
@@ -382,14 +382,22 @@ fn live_bench(_ctx: &Ctx, _a: LiveArgs) -> gtex::Result<()> {
     Err(Error::Usage("this gtex was built without the GPU renderer (feature `gpu`)".into()))
 }
 
-fn best_ms(frames: usize, mut f: impl FnMut()) -> f64 {
-    (0..frames.max(1))
+fn best_ms(frames: usize, f: impl FnMut()) -> f64 {
+    frame_ms(frames, f).0
+}
+
+/// Times `frames` calls of `f`: (best, median) in ms.
+fn frame_ms(frames: usize, mut f: impl FnMut()) -> (f64, f64) {
+    let mut t: Vec<f64> = (0..frames.max(1))
         .map(|_| {
             let t = Instant::now();
             f();
             t.elapsed().as_secs_f64() * 1e3
         })
-        .fold(f64::INFINITY, f64::min)
+        .collect();
+    t.sort_by(f64::total_cmp);
+    let n = t.len();
+    (t[0], if n % 2 == 1 { t[n / 2] } else { 0.5 * (t[n / 2 - 1] + t[n / 2]) })
 }
 
 /// The render benchmark's scene: random splats filling the view of an identity camera.
@@ -470,32 +478,32 @@ fn render_bench(_ctx: &Ctx, a: RenderArgs) -> gtex::Result<()> {
     let opt = RenderOptions::default();
     let mut rows = Vec::new();
     let (s, cam) = random_scene(a.splats, a.width, a.height);
-    let ms = best_ms(a.frames, || {
+    let row = |scene: String, n: usize, (ms, median): (f64, f64)| json!({"scene": scene, "splats": n, "ms": ms, "median_ms": median, "splats_per_s": n as f64 / ms * 1e3});
+    let times = frame_ms(a.frames, || {
         render::render(&s, &cam, &opt);
     });
-    rows.push(
-        json!({"scene": format!("{} random splats", a.splats), "splats": a.splats, "ms": ms, "splats_per_s": a.splats as f64 / ms * 1e3}),
-    );
+    rows.push(row(format!("{} random splats", a.splats), a.splats, times));
     for p in &a.captures {
         let (s, _) = formats::read_splats(p)?;
         let cam = gtex::render::CameraSpec::Top.build(&s, gtex::frame::Up::Auto, a.width, a.height);
-        let ms = best_ms(a.frames, || {
+        let times = frame_ms(a.frames, || {
             render::render(&s, &cam, &opt);
         });
-        rows.push(json!({"scene": p.display().to_string(), "splats": s.len(), "ms": ms, "splats_per_s": s.len() as f64 / ms * 1e3}));
+        rows.push(row(p.display().to_string(), s.len(), times));
     }
     let threads = rayon::current_num_threads();
     if a.json {
         print_json(&json!({"width": a.width, "height": a.height, "threads": threads, "rows": rows}));
     } else {
-        outln!("CPU renderer, {}×{}, {threads} threads, best of {} frames", a.width, a.height, a.frames);
-        outln!("{:<60} {:>9} {:>10} {:>12}", "scene", "splats", "ms/frame", "Msplats/s");
+        outln!("CPU renderer, {}×{}, {threads} threads, {} frames", a.width, a.height, a.frames);
+        outln!("{:<60} {:>9} {:>10} {:>10} {:>12}", "scene", "splats", "best ms", "median ms", "Msplats/s");
         for r in &rows {
             outln!(
-                "{:<60} {:>9} {:>10.1} {:>12.2}",
+                "{:<60} {:>9} {:>10.1} {:>10.1} {:>12.2}",
                 r["scene"].as_str().unwrap_or(""),
                 r["splats"],
                 r["ms"].as_f64().unwrap_or(0.0),
+                r["median_ms"].as_f64().unwrap_or(0.0),
                 r["splats_per_s"].as_f64().unwrap_or(0.0) / 1e6
             );
         }

@@ -2,9 +2,9 @@
 //! deterministic whatever the thread count.
 //!
 //! Per splat (in f64): camera-space mean; cull `z ≤ near`; 3-D covariance Σ = R S Sᵀ Rᵀ;
-//! EWA projection `cov2d = J W Σ Wᵀ Jᵀ` with the Jacobian's x/z, y/z clamped to ±1.3·tan(fov/2);
-//! `+dilation` on the diagonal (0.3 px by default, 0 for verification); colour from SH at the
-//! view direction (camera centre → mean), `max(0, 0.5 + Σ)`.
+//! EWA projection `cov2d = J W Σ Wᵀ Jᵀ` (evaluated as `(J W R S)(J W R S)ᵀ`) with the Jacobian's
+//! x/z, y/z clamped to ±1.3·tan(fov/2); `+dilation` on the diagonal (0.3 px by default, 0 for
+//! verification); colour from SH at the view direction (camera centre → mean), `max(0, 0.5 + Σ)`.
 //!
 //! Per pixel (centre at (i + 0.5, j + 0.5)), front to back by view depth (ties by splat index):
 //! `α = min(0.99, o·exp(−½ dᵀ cov2d⁻¹ d))`, skipped when `α < 1/255`; the pixel stops before a
@@ -47,8 +47,11 @@ impl Default for RenderOptions {
 
 pub use crate::core::image::Frame;
 
-/// A splat after projection.
+/// A splat after projection. Aligned to one 64-byte cache line: the tile loop reads splats far
+/// apart in the depth-sorted list, so each read is a miss, and a splat straddling two lines
+/// would cost two misses (the prefetch fetches one line).
 #[derive(Clone, Copy, Debug)]
+#[repr(C, align(64))]
 pub(crate) struct Projected {
     pub mean: [f32; 2],
     /// Inverse 2-D covariance (a, b, c) for `a dx² + 2 b dx dy + c dy²`.
@@ -62,15 +65,18 @@ pub(crate) struct Projected {
     pub rect: [u32; 4],
 }
 
+impl Projected {
+    /// The stand-in for a splat that reaches no pixel (an empty rect).
+    const CULLED: Projected =
+        Projected { mean: [0.0; 2], conic: [0.0; 3], color: [0.0; 3], opacity: 0.0, min_power: 0.0, depth: 0.0, rect: [0; 4] };
+
+    fn is_culled(&self) -> bool {
+        self.rect[2] <= self.rect[0]
+    }
+}
+
 /// Projects one splat, or `None` if it cannot contribute to any pixel.
-pub(crate) fn project(
-    s: &Splats,
-    i: usize,
-    cam: &Camera,
-    opt: &RenderOptions,
-    centre: DVec3,
-    buf: &mut Vec<[f32; 3]>,
-) -> Option<Projected> {
+pub(crate) fn project(s: &Splats, i: usize, cam: &Camera, opt: &RenderOptions, centre: DVec3) -> Option<Projected> {
     let o = s.opacities[i] as f32;
     if !(o * 255.0 > 1.0) {
         return None;
@@ -81,9 +87,10 @@ pub(crate) fn project(
     if !(t.z > opt.near) || !t.is_finite() {
         return None;
     }
-    let sigma = crate::core::splats::covariance(s.rotations[i], s.scales[i]);
-    let w = DMat3::from_mat4(w2c);
-    let sc_cam = w * sigma * w.transpose();
+    // Σ = R S Sᵀ Rᵀ, so J W Σ Wᵀ Jᵀ = (J M)(J M)ᵀ with M = W R S: two dot-product rows
+    // instead of four 3×3 products, and positive semi-definite by construction.
+    let m = DMat3::from_mat4(w2c) * DMat3::from_quat(s.rotations[i].as_dquat()) * DMat3::from_diagonal(s.scales[i]);
+    let mt = m.transpose();
     let (fx, fy) = (cam.fx, cam.fy);
     let limx = 1.3 * 0.5 * cam.width as f64 / fx;
     let limy = 1.3 * 0.5 * cam.height as f64 / fy;
@@ -93,9 +100,10 @@ pub(crate) fn project(
     // J (2×3): rows (fx/z, 0, -fx tx/z²), (0, fy/z, -fy ty/z²).
     let j0 = DVec3::new(fx / z, 0.0, -fx * tx / z2);
     let j1 = DVec3::new(0.0, fy / z, -fy * ty / z2);
-    let a = j0.dot(sc_cam * j0) + opt.dilation as f64;
-    let b = j0.dot(sc_cam * j1);
-    let c = j1.dot(sc_cam * j1) + opt.dilation as f64;
+    let (t0, t1) = (mt * j0, mt * j1);
+    let a = t0.dot(t0) + opt.dilation as f64;
+    let b = t0.dot(t1);
+    let c = t1.dot(t1) + opt.dilation as f64;
     let det = a * c - b * b;
     if !(det > 1e-30) || !det.is_finite() {
         return None;
@@ -120,9 +128,7 @@ pub(crate) fn project(
         return None;
     }
     let dir = (p - centre).normalize_or_zero().as_vec3();
-    buf.clear();
-    buf.extend_from_slice(s.sh.of(i));
-    let color = crate::core::sh::eval(buf, dir.to_array());
+    let color = crate::core::sh::eval(s.sh.of(i), dir.to_array());
     Some(Projected {
         mean: [mx as f32, my as f32],
         conic: conic.map(|v| v as f32),
@@ -138,48 +144,28 @@ pub(crate) fn project(
 pub fn render(s: &Splats, cam: &Camera, opt: &RenderOptions) -> Frame {
     let (w, h) = (cam.width as usize, cam.height as usize);
     let centre = cam.center();
-    // Project in parallel; an indexed collect keeps splat order, so the stable filter below and
-    // the (depth, index) sort key give a total order independent of the thread count.
-    let projected: Vec<Option<Projected>> =
-        (0..s.len()).into_par_iter().map_init(Vec::new, |buf, i| project(s, i, cam, opt, centre, buf)).collect();
-    let mut order: Vec<(u32, u32)> =
-        projected.iter().enumerate().filter_map(|(i, p)| p.as_ref().map(|p| (p.depth.to_bits(), i as u32))).collect();
-    // Depths are positive floats, so their bit patterns sort like the values; the index breaks ties.
+    let mut laps = Laps::new();
+    // Project in parallel into an array in splat order; culled splats keep an empty rect. The
+    // tile loop reads this array at random, so it asks for huge pages (fewer TLB misses).
+    let mut projected: Vec<Projected> = Vec::with_capacity(s.len());
+    advise_huge_pages(&mut projected);
+    (0..s.len()).into_par_iter().map(|i| project(s, i, cam, opt, centre).unwrap_or(Projected::CULLED)).collect_into_vec(&mut projected);
+    laps.lap("project");
+    // Sort keys: depth bits above, splat index below. Depths are positive floats, so their bit
+    // patterns sort like the values; the index breaks ties: a total order, whatever the thread
+    // count.
+    let mut order: Vec<u64> = projected
+        .par_iter()
+        .enumerate()
+        .filter(|(_, p)| !p.is_culled())
+        .map(|(i, p)| (p.depth.to_bits() as u64) << 32 | i as u64)
+        .collect();
     order.par_sort_unstable();
-    // The visible splats in compositing order: binning and rasterization then read them mostly
-    // sequentially.
-    let vis: Vec<Projected> = order.par_iter().filter_map(|&(_, i)| projected[i as usize]).collect();
-    drop(projected);
+    laps.lap("sort");
     let (tx, ty) = (w.div_ceil(TILE), h.div_ceil(TILE));
-    let tile_range = |p: &Projected| {
-        let r = p.rect;
-        (r[0] as usize / TILE, (r[2] as usize - 1) / TILE, r[1] as usize / TILE, (r[3] as usize - 1) / TILE)
-    };
-    // Counting sort into per-tile lists; scattering in depth order keeps each list sorted.
-    let mut counts = vec![0u32; tx * ty + 1];
-    for p in &vis {
-        let (a, b, c, d) = tile_range(p);
-        for yy in c..=d {
-            for xx in a..=b {
-                counts[yy * tx + xx + 1] += 1;
-            }
-        }
-    }
-    for k in 1..counts.len() {
-        counts[k] += counts[k - 1];
-    }
-    let mut cursor = counts.clone();
-    let mut lists = vec![0u32; counts[tx * ty] as usize];
-    for (i, p) in vis.iter().enumerate() {
-        let (a, b, c, d) = tile_range(p);
-        for yy in c..=d {
-            for xx in a..=b {
-                let t = yy * tx + xx;
-                lists[cursor[t] as usize] = i as u32;
-                cursor[t] += 1;
-            }
-        }
-    }
+    let (counts, lists) = bin(&order, &projected, tx, ty);
+    drop(order);
+    laps.lap("bin");
     // Each strip of 16 rows is one task writing straight into its slice of the frame.
     let mut f = Frame { width: w, height: h, rgb: vec![[0.0; 3]; w * h], alpha: vec![0.0; w * h], depth: vec![0.0; w * h] };
     f.rgb.par_chunks_mut(w * TILE).zip(f.alpha.par_chunks_mut(w * TILE)).zip(f.depth.par_chunks_mut(w * TILE)).enumerate().for_each(
@@ -188,7 +174,7 @@ pub fn render(s: &Splats, cam: &Camera, opt: &RenderOptions) -> Frame {
             for col in 0..tx {
                 let t = row * tx + col;
                 let list = &lists[counts[t] as usize..counts[t + 1] as usize];
-                tile.raster(col, row, w, h, list, &vis);
+                tile.raster(col, row, w, h, list, &projected);
                 let (bx, by) = (col * TILE, row * TILE);
                 for ly in 0..TILE.min(h - by) {
                     for lx in 0..TILE.min(w - bx) {
@@ -204,43 +190,189 @@ pub fn render(s: &Splats, cam: &Camera, opt: &RenderOptions) -> Frame {
             }
         },
     );
+    laps.lap("raster");
     f
 }
 
-/// Pixels per lane group: one half of a tile row.
-const LANES: usize = 8;
+/// Per-tile lists of splat indices, each in compositing order: `lists[counts[t]..counts[t + 1]]`
+/// for tile `t` (row-major). A counting sort of `order` (depth-sorted) into the tiles each
+/// footprint touches, in parallel over chunks of `order`: each chunk writes its entries after
+/// those of the chunks before it, so every list comes out in `order`'s order, whatever the
+/// chunking.
+fn bin(order: &[u64], proj: &[Projected], tx: usize, ty: usize) -> (Vec<u32>, Vec<u32>) {
+    // Each splat's tile range, gathered once in order (one random read per splat) so both passes
+    // below read sequentially.
+    let ranges: Vec<[u32; 4]> = order
+        .par_iter()
+        .map(|&k| {
+            let r = proj[k as u32 as usize].rect;
+            [r[0] / TILE as u32, (r[2] - 1) / TILE as u32, r[1] / TILE as u32, (r[3] - 1) / TILE as u32]
+        })
+        .collect();
+    let tiles = |r: &[u32; 4]| {
+        let [a, b, c, d] = r.map(|v| v as usize);
+        (c..=d).flat_map(move |yy| (a..=b).map(move |xx| yy * tx + xx))
+    };
+    let n = tx * ty;
+    let chunk = order.len().div_ceil(rayon::current_num_threads() * 4).max(4096);
+    let per_chunk: Vec<Vec<u32>> = ranges
+        .par_chunks(chunk)
+        .map(|c| {
+            let mut k = vec![0u32; n];
+            for r in c {
+                tiles(r).for_each(|t| k[t] += 1);
+            }
+            k
+        })
+        .collect();
+    // Cut the lists into one slice per (tile, chunk), in that order: chunk j fills its slice of
+    // each tile after the slices of chunks 0..j.
+    let mut counts = vec![0u32; n + 1];
+    for t in 0..n {
+        counts[t + 1] = counts[t] + per_chunk.iter().map(|k| k[t]).sum::<u32>();
+    }
+    let mut lists = vec![0u32; counts[n] as usize];
+    let mut slices: Vec<Vec<&mut [u32]>> = per_chunk.iter().map(|_| Vec::with_capacity(n)).collect();
+    let mut rest = lists.as_mut_slice();
+    for t in 0..n {
+        for (k, sl) in per_chunk.iter().zip(slices.iter_mut()) {
+            let (head, tail) = rest.split_at_mut(k[t] as usize);
+            sl.push(head);
+            rest = tail;
+        }
+    }
+    order.par_chunks(chunk).zip(ranges.par_chunks(chunk)).zip(slices.par_iter_mut()).for_each(|((c, rs), sl)| {
+        for (&k, r) in c.iter().zip(rs) {
+            tiles(r).for_each(|t| {
+                let (first, tail) = std::mem::take(&mut sl[t]).split_first_mut().expect("counted above");
+                *first = k as u32;
+                sl[t] = tail;
+            });
+        }
+    });
+    drop(slices);
+    (counts, lists)
+}
+
+/// Asks the kernel to back `v`'s spare capacity with transparent huge pages (Linux; a hint that
+/// changes no contents — elsewhere, or when refused, nothing happens).
+fn advise_huge_pages<T>(v: &mut Vec<T>) {
+    #[cfg(target_os = "linux")]
+    {
+        const HUGE: usize = 1 << 21;
+        let start = v.as_mut_ptr() as usize;
+        let end = start + v.capacity() * std::mem::size_of::<T>();
+        let (a, e) = (start.next_multiple_of(HUGE), end & !(HUGE - 1));
+        if e > a {
+            // SAFETY: [a, e) lies inside `v`'s own allocation; MADV_HUGEPAGE is advice about
+            // how to back those pages and reads or writes no memory.
+            unsafe { libc::madvise(a as *mut libc::c_void, e - a, libc::MADV_HUGEPAGE) };
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = v;
+}
+
+/// With `GTEX_CPU_TIMINGS=1`, prints each stage's wall time to stderr (profiling only).
+struct Laps(Option<std::time::Instant>);
+
+impl Laps {
+    fn new() -> Laps {
+        Laps(std::env::var_os("GTEX_CPU_TIMINGS").filter(|v| v != "0").map(|_| std::time::Instant::now()))
+    }
+
+    fn lap(&mut self, stage: &str) {
+        if let Some(t0) = self.0 {
+            eprintln!("cpu stage {stage:<8} {:8.2} ms", t0.elapsed().as_secs_f64() * 1e3);
+            self.0 = Some(std::time::Instant::now());
+        }
+    }
+}
+
 /// How many list entries ahead the tile loop prefetches.
 const PREFETCH: usize = 24;
-/// Lane groups per tile.
-const GROUPS: usize = TILE * TILE / LANES;
 
-/// Per-tile accumulators, reused across the tiles of a strip: struct-of-arrays, one group of 8
-/// lanes per half tile row (group `2·row + h` holds pixels `8h..8h + 8` of that row).
+/// One tile row of a per-pixel quantity.
+type Row = [f32; TILE];
+
+/// Per-tile accumulators, reused across the tiles of a strip: struct-of-arrays, one row of 16
+/// lanes per tile row, so a row (or one half of it) is one vector.
 struct Tile {
-    trans: [[f32; LANES]; GROUPS],
-    r: [[f32; LANES]; GROUPS],
-    g: [[f32; LANES]; GROUPS],
-    b: [[f32; LANES]; GROUPS],
-    depth: [[f32; LANES]; GROUPS],
+    trans: [Row; TILE],
+    r: [Row; TILE],
+    g: [Row; TILE],
+    b: [Row; TILE],
+    depth: [Row; TILE],
     /// One bit per pixel, per tile row: the pixel has stopped (T would fall below 1e-4).
     done: [u16; TILE],
 }
 
 impl Tile {
     fn new() -> Tile {
-        let z = [[0.0; LANES]; GROUPS];
-        Tile { trans: [[1.0; LANES]; GROUPS], r: z, g: z, b: z, depth: z, done: [0; TILE] }
+        let z = [[0.0; TILE]; TILE];
+        Tile { trans: [[1.0; TILE]; TILE], r: z, g: z, b: z, depth: z, done: [0; TILE] }
     }
 
     /// Pixel `li` (row-major within the tile) of a lane array.
-    fn at(v: &[[f32; LANES]; GROUPS], li: usize) -> f32 {
-        v[li / LANES][li % LANES]
+    fn at(v: &[Row; TILE], li: usize) -> f32 {
+        v[li / TILE][li % TILE]
     }
 
     /// Composites `list` (front to back) over tile (tx, ty).
     fn raster(&mut self, tx: usize, ty: usize, w: usize, h: usize, list: &[u32], proj: &[Projected]) {
         raster_tile(self, tx, ty, w, h, list, proj)
     }
+}
+
+/// What the lane kernel needs of one splat on one row.
+struct RowSplat {
+    /// −a/2, the row's −c dy²/2 and b dy: the exponent is `na dx² + cdy2 − bdy dx`.
+    na: f32,
+    cdy2: f32,
+    bdy: f32,
+    min_power: f32,
+    opacity: f32,
+    color: [f32; 3],
+    depth: f32,
+}
+
+/// Composites one splat over `N` consecutive pixels of a tile row (`x0` = the first pixel
+/// centre's dx; `bits` = which of them are in the span and still running), with the per-pixel
+/// loop's formulas, thresholds and early stop, lane masks instead of branches, so it compiles to
+/// vector code. Returns the bits of the pixels that stopped.
+#[inline(always)]
+fn composite<const N: usize>(t: &mut [f32; N], acc: [&mut [f32; N]; 4], x0: f32, bits: u32, s: &RowSplat) -> u32 {
+    let [r, g, b, dep] = acc;
+    // Stops are rare (once per pixel): collected as lane flags, turned into bits only when
+    // there is one.
+    let mut stops = [0u32; N];
+    for l in 0..N {
+        let dx = x0 + l as f32;
+        let power = s.na * dx * dx + s.cdy2 - s.bdy * dx;
+        let alpha = (s.opacity * exp_neg(power)).min(0.99);
+        let valid = (bits >> l) & 1 != 0 && power <= 0.0 && power >= s.min_power && alpha >= 1.0 / 255.0;
+        let tl = t[l];
+        let next = tl * (1.0 - alpha);
+        let stop = valid && next < 1e-4;
+        let contrib = valid && !stop;
+        let wgt = if contrib { alpha * tl } else { 0.0 };
+        r[l] += s.color[0] * wgt;
+        g[l] += s.color[1] * wgt;
+        b[l] += s.color[2] * wgt;
+        dep[l] += s.depth * wgt;
+        t[l] = if contrib { next } else { tl };
+        stops[l] = stop as u32;
+    }
+    if stops.iter().fold(0, |a, &s| a | s) == 0 {
+        return 0;
+    }
+    (0..N).fold(0u32, |m, l| m | stops[l] << l)
+}
+
+/// The `N` lanes of `row` from `at`.
+#[inline(always)]
+fn lanes<const N: usize>(row: &mut Row, at: usize) -> &mut [f32; N] {
+    (&mut row[at..at + N]).try_into().expect("within the row")
 }
 
 /// A cache hint for `r`'s line (no effect on results).
@@ -256,25 +388,23 @@ fn prefetch<T>(r: &T) {
     let _ = r;
 }
 
-/// ⌊v⌋ without a libm call (the x86-64 baseline has no rounding instruction), for |v| < 2³¹.
-#[inline(always)]
-fn floor_i(v: f32) -> i32 {
-    let t = v as i32;
-    t - ((t as f32) > v) as i32
-}
-
 /// eˣ for x ≤ 0 (inputs below −80 are treated as −80), the Cephes single-precision polynomial
 /// (≈ 1 ulp), written without branches or libm calls so a loop over 8 lanes vectorizes.
 #[inline(always)]
 fn exp_neg(x: f32) -> f32 {
+    const MAGIC: f32 = 12_582_912.0;
     let x = x.max(-80.0);
-    // Round to nearest through the 1.5·2²³ magic constant (exact for |v| < 2²²).
-    let fx = (x * std::f32::consts::LOG2_E + 12_582_912.0) - 12_582_912.0;
+    // Round to nearest through the 1.5·2²³ magic constant (exact for |v| < 2²²): the sum's low
+    // mantissa bits then hold the integer itself, read with integer ops that vectorize (an
+    // `as i32` conversion saturates and is emitted lane by lane).
+    let t = x * std::f32::consts::LOG2_E + MAGIC;
+    let n = t.to_bits() as i32 - MAGIC.to_bits() as i32;
+    let fx = t - MAGIC;
     let r = x - fx * 0.693_359_4 - fx * -2.121_944_4e-4;
     let z = r * r;
     let p = ((((1.987_569_1e-4 * r + 1.398_199_9e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r + 0.166_666_65) * r + 0.5;
     let y = p * z + r + 1.0;
-    y * f32::from_bits(((fx as i32 + 127) as u32) << 23)
+    y * f32::from_bits(((n + 127) as u32) << 23)
 }
 
 /// The tile loop. Each row of a splat's footprint is solved for its exact span of pixels (a bit
@@ -284,7 +414,7 @@ fn exp_neg(x: f32) -> f32 {
 /// no multiply-add is ever fused (Rust does not contract), so every version gives the same bits.
 /// Each tile is composited by one thread in list order: the result does not depend on the thread
 /// count.
-#[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+sse4.1"))]
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl+avx2+fma", "x86_64+avx2+fma", "x86_64+sse4.1"))]
 fn raster_tile(tile: &mut Tile, tx: usize, ty: usize, w: usize, h: usize, list: &[u32], proj: &[Projected]) {
     *tile = Tile::new();
     let (x_lo, y_lo) = (tx * TILE, ty * TILE);
@@ -315,64 +445,46 @@ fn raster_tile(tile: &mut Tile, tx: usize, ty: usize, w: usize, h: usize, list: 
         let (na, nc) = (-0.5 * ca, -0.5 * cc);
         let inv_a = 1.0 / ca;
         let (o, [cr, cg, cbl], d) = (g.opacity, g.color, g.depth);
-        for py in ya..yb {
-            let ly = py - y_lo;
-            if tile.done[ly] == u16::MAX {
-                continue;
-            }
+        // The exact span of every tile row at once (lanes = rows, so it vectorizes): pixel
+        // centres (px + 0.5) within [xc − half, xc + half], as tile-local bits; 0 for rows
+        // outside the footprint.
+        let mut spans = [0u32; TILE];
+        let (xa_f, xb_f) = (xa as f32, xb as f32);
+        for (ly, span) in spans.iter_mut().enumerate() {
+            let py = y_lo + ly;
             let dy = py as f32 + 0.5 - g.mean[1];
             let disc = (cb * dy) * (cb * dy) - ca * (cc * dy * dy - kk);
-            if !(disc >= 0.0) {
-                continue;
-            }
-            let (xc, half) = (g.mean[0] - cb * dy * inv_a, disc.sqrt() * inv_a + 0.01);
-            // Pixel centres (px + 0.5) within [xc − half, xc + half].
-            let lo = (-floor_i((-(xc - half - 0.5)).clamp(-1e9, 1e9))).max(xa);
-            let hi = (floor_i((xc + half - 0.5).clamp(-1e9, 1e9)) + 1).min(xb);
-            if hi <= lo {
-                continue;
-            }
-            // The span and the pixels still running, as tile-local bits.
-            let span = ((1u32 << (hi - xl)) - 1) & !((1u32 << (lo - xl)) - 1);
-            let active = span & !(tile.done[ly] as u32);
+            let (xc, half) = (g.mean[0] - cb * dy * inv_a, disc.max(0.0).sqrt() * inv_a + 0.01);
+            let lo = (xc - half - 0.5).clamp(-1e9, 1e9).ceil().max(xa_f);
+            let hi = ((xc + half - 0.5).clamp(-1e9, 1e9).floor() + 1.0).min(xb_f);
+            // Tile-local and within 0..=16 (NaN-free after max/min), so the casts are exact.
+            let (lo, hi) = ((lo - xl as f32).clamp(0.0, 16.0), (hi - xl as f32).clamp(0.0, 16.0));
+            // SAFETY: both values are integers in [0, 16].
+            let (lo, hi) = unsafe { (lo.to_int_unchecked::<u32>(), hi.to_int_unchecked::<u32>()) };
+            let bits = ((1u32 << hi) - 1) & !((1u32 << lo) - 1);
+            *span = if disc >= 0.0 && py >= ya && py < yb { bits } else { 0 };
+        }
+        for ly in ya - y_lo..yb - y_lo {
+            let active = spans[ly] & !(tile.done[ly] as u32);
             if active == 0 {
                 continue;
             }
-            let cdy2 = nc * dy * dy;
-            let bdy = cb * dy;
-            for half8 in 0..2 {
-                let bits = (active >> (LANES * half8)) & 0xFF;
-                if bits == 0 {
-                    continue;
-                }
-                let gi = 2 * ly + half8;
-                let x0 = (xl + (LANES * half8) as i32) as f32 + 0.5 - g.mean[0];
-                let (t, r, gg, b, dep) = (&mut tile.trans[gi], &mut tile.r[gi], &mut tile.g[gi], &mut tile.b[gi], &mut tile.depth[gi]);
-                // Stops are rare (once per pixel): collected as lane flags, turned into bits
-                // only when there is one.
-                let mut stops = [0u32; LANES];
-                for l in 0..LANES {
-                    let dx = x0 + l as f32;
-                    let power = na * dx * dx + cdy2 - bdy * dx;
-                    let alpha = (o * exp_neg(power)).min(0.99);
-                    let valid = (bits >> l) & 1 != 0 && power <= 0.0 && power >= min_power && alpha >= 1.0 / 255.0;
-                    let tl = t[l];
-                    let next = tl * (1.0 - alpha);
-                    let stop = valid && next < 1e-4;
-                    let contrib = valid && !stop;
-                    let wgt = if contrib { alpha * tl } else { 0.0 };
-                    r[l] += cr * wgt;
-                    gg[l] += cg * wgt;
-                    b[l] += cbl * wgt;
-                    dep[l] += d * wgt;
-                    t[l] = if contrib { next } else { tl };
-                    stops[l] = stop as u32;
-                }
-                if stops.iter().fold(0, |a, &s| a | s) != 0 {
-                    let stopped = (0..LANES).fold(0u32, |m, l| m | stops[l] << l);
-                    tile.done[ly] |= (stopped << (LANES * half8)) as u16;
-                    remaining -= stopped.count_ones() as usize;
-                }
+            let dy = (y_lo + ly) as f32 + 0.5 - g.mean[1];
+            let rs = RowSplat { na, cdy2: nc * dy * dy, bdy: cb * dy, min_power, opacity: o, color: [cr, cg, cbl], depth: d };
+            let x0 = xl as f32 + 0.5 - g.mean[0];
+            let t = &mut *tile;
+            let stopped = if active & 0xFF != 0 && active >> 8 != 0 {
+                // Both halves: the whole row as one 16-lane vector (two 8-lane ones without AVX-512).
+                let acc = [&mut t.r[ly], &mut t.g[ly], &mut t.b[ly], &mut t.depth[ly]];
+                composite::<TILE>(&mut t.trans[ly], acc, x0, active, &rs)
+            } else {
+                let at = if active & 0xFF != 0 { 0 } else { 8 };
+                let acc = [lanes::<8>(&mut t.r[ly], at), lanes(&mut t.g[ly], at), lanes(&mut t.b[ly], at), lanes(&mut t.depth[ly], at)];
+                composite::<8>(lanes(&mut t.trans[ly], at), acc, x0 + at as f32, active >> at, &rs) << at
+            };
+            if stopped != 0 {
+                tile.done[ly] |= stopped as u16;
+                remaining -= stopped.count_ones() as usize;
             }
         }
     }
