@@ -245,9 +245,12 @@ impl TriangleMap {
 /// Bakes `tex` onto `mesh` (which must have UVs).
 pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Splats, BakeReport), BakeError> {
     let t0 = std::time::Instant::now();
+    let mut laps = crate::core::timing::Laps::new("bake");
     let lay = layout(mesh, tex, opt.texel_size)?;
     let res = lay.resolution;
+    laps.lap("layout");
     let syn = Synthesizer::new(tex, opt.synth.clone(), res)?;
+    laps.lap("synthesizer");
     let rf = res as f64;
     let layers = tex.layers;
     let per = crate::core::convention::sh_coeffs(tex.appearance.sh_degree());
@@ -302,13 +305,15 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
         })
         .collect();
     let total: usize = plans.iter().map(|p| p.kept).sum();
+    laps.lap("plan");
     let degree = tex.appearance.sh_degree();
+    use crate::core::memory::filled;
     let mut out = Splats {
-        positions: vec![glam::Vec3::ZERO; total],
-        scales: vec![DVec3::ZERO; total],
-        rotations: vec![Quat::IDENTITY; total],
-        opacities: vec![0.0; total],
-        sh: Sh { degree, coeffs: vec![[0.0; 3]; total * per] },
+        positions: filled(total, glam::Vec3::ZERO),
+        scales: filled(total, DVec3::ZERO),
+        rotations: filled(total, Quat::IDENTITY),
+        opacities: filled(total, 0.0),
+        sh: Sh { degree, coeffs: filled(total * per, [0.0; 3]) },
         ..Splats::with_capacity(0, degree)
     };
     struct Slot<'s> {
@@ -393,6 +398,7 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
             st
         })
         .collect();
+    laps.lap("fill");
     let mut rep = BakeReport {
         triangles: mesh.triangles.len(),
         texel_size: lay.texel_size,

@@ -156,30 +156,39 @@ impl ShRotation {
 
     /// Rotates one splat's coefficients in place (any degree ≤ 3).
     pub fn apply(&self, coeffs: &mut [[f32; 3]]) {
-        /// One band of `N` coefficients (a fixed size, so the loops unroll; f64 sums).
-        #[inline(always)]
-        fn band<const N: usize>(m: &[f64], c: &mut [[f32; 3]]) {
-            let src: [[f64; 3]; N] = std::array::from_fn(|j| c[j].map(|v| v as f64));
-            for i in 0..N {
-                let mut acc = [0.0f64; 3];
-                for j in 0..N {
-                    for k in 0..3 {
-                        acc[k] += m[i * N + j] * src[j][k];
-                    }
+        rotate(&self.bands, coeffs)
+    }
+}
+
+/// [`ShRotation::apply`]: per band, `c'ᵢ = Σⱼ Mᵢⱼ cⱼ` in f64, the three channels (padded to four)
+/// as one vector. Compiled for AVX2 besides the baseline and picked at run time; every version
+/// does the same operations in the same order (no fused multiply-add), so gives the same bits.
+#[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+sse4.1"))]
+fn rotate(bands: &[Vec<f64>; 3], coeffs: &mut [[f32; 3]]) {
+    /// One band of `N` coefficients (a fixed size, so the loops unroll).
+    #[inline(always)]
+    fn band<const N: usize>(m: &[f64], c: &mut [[f32; 3]]) {
+        let (m, c) = (&m[..N * N], &mut c[..N]);
+        let src: [[f64; 4]; N] = std::array::from_fn(|j| [c[j][0] as f64, c[j][1] as f64, c[j][2] as f64, 0.0]);
+        for i in 0..N {
+            let mut acc = [0.0f64; 4];
+            for j in 0..N {
+                for k in 0..4 {
+                    acc[k] += m[i * N + j] * src[j][k];
                 }
-                c[i] = acc.map(|v| v as f32);
             }
+            c[i] = [acc[0] as f32, acc[1] as f32, acc[2] as f32];
         }
-        let per = coeffs.len();
-        if per >= 4 {
-            band::<3>(&self.bands[0], &mut coeffs[1..4]);
-        }
-        if per >= 9 {
-            band::<5>(&self.bands[1], &mut coeffs[4..9]);
-        }
-        if per >= 16 {
-            band::<7>(&self.bands[2], &mut coeffs[9..16]);
-        }
+    }
+    let per = coeffs.len();
+    if per >= 4 {
+        band::<3>(&bands[0], &mut coeffs[1..4]);
+    }
+    if per >= 9 {
+        band::<5>(&bands[1], &mut coeffs[4..9]);
+    }
+    if per >= 16 {
+        band::<7>(&bands[2], &mut coeffs[9..16]);
     }
 }
 

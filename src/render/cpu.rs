@@ -144,11 +144,11 @@ pub(crate) fn project(s: &Splats, i: usize, cam: &Camera, opt: &RenderOptions, c
 pub fn render(s: &Splats, cam: &Camera, opt: &RenderOptions) -> Frame {
     let (w, h) = (cam.width as usize, cam.height as usize);
     let centre = cam.center();
-    let mut laps = Laps::new();
+    let mut laps = crate::core::timing::Laps::new("cpu render");
     // Project in parallel into an array in splat order; culled splats keep an empty rect. The
     // tile loop reads this array at random, so it asks for huge pages (fewer TLB misses).
     let mut projected: Vec<Projected> = Vec::with_capacity(s.len());
-    advise_huge_pages(&mut projected);
+    crate::core::memory::advise_huge_pages(&mut projected);
     (0..s.len()).into_par_iter().map(|i| project(s, i, cam, opt, centre).unwrap_or(Projected::CULLED)).collect_into_vec(&mut projected);
     laps.lap("project");
     // Sort keys: depth bits above, splat index below. Depths are positive floats, so their bit
@@ -252,41 +252,6 @@ fn bin(order: &[u64], proj: &[Projected], tx: usize, ty: usize) -> (Vec<u32>, Ve
     });
     drop(slices);
     (counts, lists)
-}
-
-/// Asks the kernel to back `v`'s spare capacity with transparent huge pages (Linux; a hint that
-/// changes no contents — elsewhere, or when refused, nothing happens).
-fn advise_huge_pages<T>(v: &mut Vec<T>) {
-    #[cfg(target_os = "linux")]
-    {
-        const HUGE: usize = 1 << 21;
-        let start = v.as_mut_ptr() as usize;
-        let end = start + v.capacity() * std::mem::size_of::<T>();
-        let (a, e) = (start.next_multiple_of(HUGE), end & !(HUGE - 1));
-        if e > a {
-            // SAFETY: [a, e) lies inside `v`'s own allocation; MADV_HUGEPAGE is advice about
-            // how to back those pages and reads or writes no memory.
-            unsafe { libc::madvise(a as *mut libc::c_void, e - a, libc::MADV_HUGEPAGE) };
-        }
-    }
-    #[cfg(not(target_os = "linux"))]
-    let _ = v;
-}
-
-/// With `GTEX_CPU_TIMINGS=1`, prints each stage's wall time to stderr (profiling only).
-struct Laps(Option<std::time::Instant>);
-
-impl Laps {
-    fn new() -> Laps {
-        Laps(std::env::var_os("GTEX_CPU_TIMINGS").filter(|v| v != "0").map(|_| std::time::Instant::now()))
-    }
-
-    fn lap(&mut self, stage: &str) {
-        if let Some(t0) = self.0 {
-            eprintln!("cpu stage {stage:<8} {:8.2} ms", t0.elapsed().as_secs_f64() * 1e3);
-            self.0 = Some(std::time::Instant::now());
-        }
-    }
 }
 
 /// How many list entries ahead the tile loop prefetches.

@@ -31,14 +31,16 @@ impl Autocov {
     }
 }
 
-fn fft2(data: &mut [Complex<f64>], w: usize, h: usize, inverse: bool) {
+/// In-place 2-D FFT of a row-major `h × w` array whose rows from `rows` on are zero (their row
+/// transforms are zero too, so they are skipped).
+fn fft2(data: &mut [Complex<f64>], w: usize, h: usize, rows: usize, inverse: bool) {
     let mut planner = FftPlanner::new();
     let (fr, fc) = if inverse {
         (planner.plan_fft_inverse(w), planner.plan_fft_inverse(h))
     } else {
         (planner.plan_fft_forward(w), planner.plan_fft_forward(h))
     };
-    for row in data.chunks_exact_mut(w) {
+    for row in data.chunks_exact_mut(w).take(rows) {
         fr.process(row);
     }
     let mut col = vec![Complex::new(0.0, 0.0); h];
@@ -64,11 +66,11 @@ pub fn autocov(map: &[f32], width: usize, height: usize) -> Autocov {
             a[y * w2 + x] = Complex::new(map[y * width + x] as f64 - mean, 0.0);
         }
     }
-    fft2(&mut a, w2, h2, false);
+    fft2(&mut a, w2, h2, height, false);
     for v in a.iter_mut() {
         *v = Complex::new(v.norm_sqr(), 0.0);
     }
-    fft2(&mut a, w2, h2, true);
+    fft2(&mut a, w2, h2, h2, true);
     // The inverse FFT is unnormalised (× 2W·2H); the overlap at lag δ is (W − |δx|)(H − |δy|).
     let scale = (w2 * h2) as f64;
     let c = (0..w2 * h2)
@@ -85,6 +87,86 @@ pub fn autocov(map: &[f32], width: usize, height: usize) -> Autocov {
         })
         .collect();
     Autocov { width, height, c }
+}
+
+/// The mean over `maps` (row-major `height × width` each) of their autocorrelations C(δ)/C(0),
+/// maps of variance C(0) ≤ 1e-12 left out; `None` when every map is.
+///
+/// **Why one inverse FFT.** Each C is `IFFT(|FFT(x − mean)|²) / n(δ)` and the inverse FFT is
+/// linear, so the mean of the C/C(0) is the inverse FFT of the mean of the `|FFT|² / C(0)`: the
+/// spectra are summed and transformed back once. And since the maps are real, two of them go
+/// through one complex FFT (one as the real part, one as the imaginary part) and are separated
+/// by conjugate symmetry: ⌈maps/2⌉ + 1 transforms instead of 2·maps.
+pub fn mean_autocorrelation(maps: &[Vec<f32>], width: usize, height: usize) -> Option<Autocov> {
+    let (w2, h2) = (2 * width, 2 * height);
+    let n = (width * height).max(1) as f64;
+    // Mean-free maps and their variances, computed directly (C(0) = Σ (x − mean)² / n).
+    let centred: Vec<(Vec<f64>, f64)> = maps
+        .par_iter()
+        .filter_map(|m| {
+            let mean = m.iter().map(|&v| v as f64).sum::<f64>() / n;
+            let x: Vec<f64> = m.iter().map(|&v| v as f64 - mean).collect();
+            let var = x.iter().map(|v| v * v).sum::<f64>() / n;
+            (var > 1e-12).then_some((x, var))
+        })
+        .collect();
+    if centred.is_empty() {
+        return None;
+    }
+    // Each group of pairs accumulates its share of the spectrum Σ |FFT(x)|² / var, in
+    // parallel; the groups are fixed (not per thread) and summed in order, so the result does
+    // not depend on the thread count.
+    let spectrum = |group: &[(Vec<f64>, f64)]| {
+        let mut acc = vec![0.0f64; w2 * h2];
+        let mut z = vec![Complex::new(0.0, 0.0); w2 * h2];
+        for pair in group.chunks(2) {
+            z.fill(Complex::new(0.0, 0.0));
+            for y in 0..height {
+                for x in 0..width {
+                    let k = y * width + x;
+                    z[y * w2 + x] = Complex::new(pair[0].0[k], pair.get(1).map_or(0.0, |b| b.0[k]));
+                }
+            }
+            fft2(&mut z, w2, h2, height, false);
+            let (va, vb) = (pair[0].1, pair.get(1).map_or(f64::INFINITY, |b| b.1));
+            for y in 0..h2 {
+                let my = if y == 0 { 0 } else { h2 - y };
+                for x in 0..w2 {
+                    let (k, mirror) = (y * w2 + x, z[my * w2 + if x == 0 { 0 } else { w2 - x }].conj());
+                    // A = (Z_k + conj Z_−k) / 2 and B = (Z_k − conj Z_−k) / 2i are the two
+                    // maps' spectra (a lone map has B = 0, weighted 1/∞).
+                    let (a, b) = ((z[k] + mirror) * 0.5, (z[k] - mirror) * 0.5);
+                    acc[k] += a.norm_sqr() / va + b.norm_sqr() / vb;
+                }
+            }
+        }
+        acc
+    };
+    const GROUP: usize = 8;
+    let shares: Vec<Vec<f64>> = centred.par_chunks(GROUP).map(spectrum).collect();
+    let mut a: Vec<Complex<f64>> = vec![Complex::new(0.0, 0.0); w2 * h2];
+    for share in &shares {
+        for (v, s) in a.iter_mut().zip(share) {
+            v.re += s;
+        }
+    }
+    fft2(&mut a, w2, h2, h2, true);
+    // As in `autocov`: unnormalised inverse (× 2W·2H), then the overlap at each lag.
+    let scale = (w2 * h2) as f64 * centred.len() as f64;
+    let c = (0..w2 * h2)
+        .map(|k| {
+            let (x, y) = ((k % w2) as i64, (k / w2) as i64);
+            let dx = if x >= width as i64 { x - w2 as i64 } else { x };
+            let dy = if y >= height as i64 { y - h2 as i64 } else { y };
+            let overlap = (width as i64 - dx.abs()) * (height as i64 - dy.abs());
+            if overlap > 0 {
+                a[k].re / scale / overlap as f64
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    Some(Autocov { width, height, c })
 }
 
 /// A discrete distribution over lags, sampled by inverse CDF from a 32-bit uniform word.
@@ -108,16 +190,14 @@ impl LagSampler {
     /// `p(δ) ∝ max(ρ(δ), 0)` over lags |δ| ≤ `radius`, with ρ the mean over `maps` of their
     /// autocorrelations C(δ)/C(0) (maps of zero variance are skipped).
     pub fn from_maps(maps: &[Vec<f32>], width: usize, height: usize, radius: usize) -> LagSampler {
-        // One FFT pair per map, in parallel (an indexed collect keeps the maps' order).
-        let acs: Vec<Autocov> =
-            maps.par_iter().map(|m| autocov(m, width, height)).collect::<Vec<_>>().into_iter().filter(|a| a.var() > 1e-12).collect();
+        let rho = mean_autocorrelation(maps, width, height);
         let r = radius as i64;
         let mut lags = Vec::new();
         let mut cdf = Vec::new();
         let mut acc = 0.0;
         for dy in -r..=r {
             for dx in -r..=r {
-                let rho = if acs.is_empty() { 0.0 } else { acs.iter().map(|a| a.at(dx, dy) / a.var()).sum::<f64>() / acs.len() as f64 };
+                let rho = rho.as_ref().map_or(0.0, |a| a.at(dx, dy));
                 if rho > 0.0 {
                     acc += rho;
                     lags.push([dx as i32, dy as i32]);
@@ -204,6 +284,28 @@ mod tests {
         assert!((a.at(8, 0) - 0.25).abs() < 1e-9, "period 8: {}", a.at(8, 0));
         assert!((a.at(4, 0) + 0.25).abs() < 1e-9, "half period anti-correlated: {}", a.at(4, 0));
         assert!((a.at(0, 5) - 0.25).abs() < 1e-9, "constant along y");
+    }
+
+    #[test]
+    fn mean_autocorrelation_is_the_mean_of_the_maps_autocorrelations() {
+        let (w, h) = (20, 12);
+        let maps: Vec<Vec<f32>> = (0..5)
+            .map(|m| {
+                (0..w * h).map(|i| ((i % w) as f32 * (0.3 + 0.2 * m as f32)).sin() + ((i / w) as f32 * 0.5 * m as f32).cos()).collect()
+            })
+            .chain([vec![0.25; w * h]])
+            .collect();
+        let one: Vec<Autocov> = maps.iter().map(|m| autocov(m, w, h)).filter(|a| a.var() > 1e-12).collect();
+        assert_eq!(one.len(), 5, "the constant map has no variance");
+        let mean = mean_autocorrelation(&maps, w, h).expect("five maps vary");
+        for dy in -(h as i64) + 1..h as i64 {
+            for dx in -(w as i64) + 1..w as i64 {
+                let want = one.iter().map(|a| a.at(dx, dy) / a.var()).sum::<f64>() / 5.0;
+                assert!((mean.at(dx, dy) - want).abs() < 1e-12, "lag ({dx}, {dy}): {} vs {want}", mean.at(dx, dy));
+            }
+        }
+        assert!((mean.at(0, 0) - 1.0).abs() < 1e-12);
+        assert!(mean_autocorrelation(&[vec![1.0; w * h]], w, h).is_none());
     }
 
     #[test]

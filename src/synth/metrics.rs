@@ -18,6 +18,7 @@
 use super::autocov::{autocov, Autocov};
 use crate::core::convention::dc_to_color;
 use crate::core::texture::{Appearance, GaussianTexture};
+use rayon::prelude::*;
 use serde::Serialize;
 
 /// The three measures (see the module docs).
@@ -32,6 +33,7 @@ pub struct Metrics {
 pub fn feature_maps(t: &GaussianTexture) -> Vec<Vec<Vec<f32>>> {
     let per_layer = t.width * t.height;
     (0..t.layers)
+        .into_par_iter()
         .map(|l| {
             let r = l * per_layer..(l + 1) * per_layer;
             let mut maps = vec![t.opacities[r.clone()].to_vec()];

@@ -157,7 +157,9 @@ impl<'a> Synthesizer<'a> {
         });
         let om = params.opacity_threshold;
         let per_layer = ex.width * ex.height;
+        let log_scales: Vec<Vec3> = ex.scales.par_iter().map(|&v| log3(v)).collect();
         let means = (0..ex.layers)
+            .into_par_iter()
             .map(|l| {
                 let mut m: [Means; 2] = [
                     Means { colour: vec![[0.0; 3]; per], ..Default::default() },
@@ -168,7 +170,7 @@ impl<'a> Synthesizer<'a> {
                     let b = (ex.opacities[t] >= om) as usize;
                     n[b] += 1;
                     m[b].opacity += ex.opacities[t];
-                    m[b].log_scale += log3(ex.scales[t]);
+                    m[b].log_scale += log_scales[t];
                     match &ex.appearance {
                         Appearance::Sh(sh) => {
                             for (k, c) in sh.of(t).iter().enumerate() {
@@ -195,7 +197,6 @@ impl<'a> Synthesizer<'a> {
             })
             .collect();
         let unit = ex.grid().unit_to(size);
-        let log_scales = ex.scales.iter().map(|&v| log3(v)).collect();
         let occupancy = (0..per_layer)
             .map(|c| {
                 if ex.layers > 64 {
