@@ -83,7 +83,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
         cull(i);
         return;
     }
-    // Σ = (R S)(R S)ᵀ with R from the unit quaternion (glam's from_quat).
+    // R from the unit quaternion (glam's from_quat).
     let q = rotation[i];
     let s = scale[i].xyz;
     let x2 = q.x + q.x;
@@ -103,10 +103,10 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
         vec3<f32>(xy - wz, 1.0 - (xx + zz), yz + wx),
         vec3<f32>(xz + wy, yz - wx, 1.0 - (xx + yy)),
     );
-    let m = mat3x3<f32>(r[0] * s.x, r[1] * s.y, r[2] * s.z);
-    let sigma = m * transpose(m);
+    // Σ = (R S)(R S)ᵀ, so J W Σ Wᵀ Jᵀ = (J M)(J M)ᵀ with M = W R S: positive semi-definite
+    // by construction, which f32 needs for thin splats (the expanded product can lose it).
     let w = mat3x3<f32>(frame.view[0].xyz, frame.view[1].xyz, frame.view[2].xyz);
-    let sc = w * sigma * transpose(w);
+    let mt = transpose(w * mat3x3<f32>(r[0] * s.x, r[1] * s.y, r[2] * s.z));
     let fx = frame.focal.x;
     let fy = frame.focal.y;
     let tx = clamp(t.x / t.z, -frame.lim_x, frame.lim_x) * t.z;
@@ -115,9 +115,11 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
     let z2t = t.z * t.z;
     let j0 = vec3<f32>(fx / z, 0.0, -fx * tx / z2t);
     let j1 = vec3<f32>(0.0, fy / z, -fy * ty / z2t);
-    let a = dot(j0, sc * j0) + frame.dilation;
-    let b = dot(j0, sc * j1);
-    let c = dot(j1, sc * j1) + frame.dilation;
+    let t0 = mt * j0;
+    let t1 = mt * j1;
+    let a = dot(t0, t0) + frame.dilation;
+    let b = dot(t0, t1);
+    let c = dot(t1, t1) + frame.dilation;
     let det = a * c - b * b;
     if !(det > 1e-30) || !finite(det) {
         cull(i);
