@@ -34,18 +34,119 @@ var<workgroup> done_count: atomic<u32>;
 // done_count as last seen by thread 0, for a uniform loop exit.
 var<workgroup> s_done: u32;
 
-@compute @workgroup_size(16, 4)
-fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) l: vec3<u32>,
-        @builtin(local_invocation_index) lid: u32) {
-    let px = wg.x * TILE + l.x;
-    // This thread's rows: py0 .. py0 + ROWS.
-    let py0 = wg.y * TILE + l.y * ROWS;
-    let tile = wg.y * frame.tiles_x + wg.x;
-    if lid == 0u {
-        s_range = ranges[tile];
-        atomicStore(&done_count, 0u);
+// One pixel's compositing state.
+struct Row {
+    t: f32,
+    rgb: vec3<f32>,
+    depth: f32,
+    done: bool,
+}
+
+// This invocation's column of ROWS = 4 rows, as four values rather than arrays (no indexing, so
+// they stay in registers), and how many of them still composite.
+struct Column {
+    r0: Row,
+    r1: Row,
+    r2: Row,
+    r3: Row,
+    live: u32,
+}
+
+// **Loops.** llvmpipe (lavapipe, the Vulkan driver CI renders with) ends every loop of an
+// invocation once the invocation has run 65535 loop iterations in all, the output loop
+// included: a tile with a list of ~64k splats came back black. Lists up to SHORT_LIST entries
+// (nearly every tile) take `short_list`, one splat per iteration with the state in arrays, the
+// fastest form there; longer ones take `long_list`, which walks the list four splats per
+// iteration and has no loop per row or per staged splat: about 0.27 iterations per entry, so
+// tiles of up to ~240k splats stay exact there. Both do the same arithmetic in the same order.
+// Real GPUs have no such limit.
+
+// Stages entry `k` (< WG) of the batch starting at `start` into workgroup memory.
+fn stage(k: u32, start: u32, end: u32) {
+    let idx = start + k;
+    if idx < end {
+        let g = projected[tile_values[idx]];
+        s_mean[k] = vec4<f32>(g.mean, g.opacity, g.min_power);
+        s_conic[k] = g.conic_depth;
+        s_color[k] = g.color;
+        s_rect[k] = vec2<u32>(g.rect.x | (g.rect.z << 16u), g.rect.y | (g.rect.w << 16u));
     }
-    workgroupBarrier();
+}
+
+// Composites staged splat `j` over pixel row `py` of this invocation's column (offset `dx`).
+fn blend_row(j: u32, py: u32, dx: f32, y_lo: u32, y_hi: u32, row: Row) -> Row {
+    var r = row;
+    if r.done || py < y_lo || py >= y_hi {
+        return r;
+    }
+    let m = s_mean[j];
+    let co = s_conic[j];
+    let dy = f32(py) + 0.5 - m.y;
+    let power = -0.5 * (co.x * dx * dx + co.z * dy * dy) - co.y * dx * dy;
+    if power > 0.0 || power < m.w {
+        return r;
+    }
+    let alpha = min(m.z * exp(power), 0.99);
+    if alpha < 1.0 / 255.0 {
+        return r;
+    }
+    let next = r.t * (1.0 - alpha);
+    if next < 1e-4 {
+        r.done = true;
+        atomicAdd(&done_count, 1u);
+        return r;
+    }
+    let w = alpha * r.t;
+    r.rgb += s_color[j].xyz * w;
+    r.depth += co.w * w;
+    r.t = next;
+    return r;
+}
+
+// Composites staged splat `j` (if `j < n`) over the column at `px`, rows `py0 ..`.
+fn blend_splat(j: u32, n: u32, px: u32, py0: u32, column: Column) -> Column {
+    var c = column;
+    if j >= n || c.live == 0u {
+        return c;
+    }
+    // Only pixels inside the splat's footprint box, as on the CPU: a whole column of this
+    // invocation's rows is skipped at once.
+    let rect = s_rect[j];
+    if px < (rect.x & 0xffffu) || px >= (rect.x >> 16u) {
+        return c;
+    }
+    let y_lo = rect.y & 0xffffu;
+    let y_hi = rect.y >> 16u;
+    if py0 + ROWS <= y_lo || py0 >= y_hi {
+        return c;
+    }
+    let dx = f32(px) + 0.5 - s_mean[j].x;
+    c.r0 = blend_row(j, py0, dx, y_lo, y_hi, c.r0);
+    c.r1 = blend_row(j, py0 + 1u, dx, y_lo, y_hi, c.r1);
+    c.r2 = blend_row(j, py0 + 2u, dx, y_lo, y_hi, c.r2);
+    c.r3 = blend_row(j, py0 + 3u, dx, y_lo, y_hi, c.r3);
+    c.live = u32(!c.r0.done) + u32(!c.r1.done) + u32(!c.r2.done) + u32(!c.r3.done);
+    return c;
+}
+
+fn new_row(px: u32, py: u32) -> Row {
+    return Row(1.0, vec3<f32>(0.0), 0.0, px >= frame.width || py >= frame.height);
+}
+
+fn write_row(px: u32, py: u32, r: Row) {
+    if px < frame.width && py < frame.height {
+        let a = 1.0 - r.t;
+        let o = py * frame.width + px;
+        out_color[o] = vec4<f32>(r.rgb + r.t * frame.background.xyz, a);
+        out_depth[o] = select(0.0, r.depth / a, a > 0.0);
+    }
+}
+
+// Tiles with lists short enough for llvmpipe's loop limit (see "Loops"): one splat per
+// iteration, state in arrays, the fastest form there.
+const SHORT_LIST: u32 = 60000u;
+
+fn short_list(px: u32, py0: u32, lid: u32, range: vec2<u32>) {
     var done: array<bool, ROWS>;
     var t: array<f32, ROWS>;
     var rgb: array<vec3<f32>, ROWS>;
@@ -61,7 +162,6 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) l: v
     if live < ROWS {
         atomicAdd(&done_count, ROWS - live);
     }
-    let range = workgroupUniformLoad(&s_range);
     let fx = f32(px) + 0.5;
     for (var start = range.x; start < range.y; start += WG) {
         if lid == 0u {
@@ -135,5 +235,63 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) l: v
             out_color[o] = vec4<f32>(rgb[r] + t[r] * frame.background.xyz, a);
             out_depth[o] = select(0.0, depth[r] / a, a > 0.0);
         }
+    }
+}
+
+// Longer lists: four splats per iteration (see "Loops").
+fn long_list(px: u32, py0: u32, lid: u32, range: vec2<u32>) {
+    var c = Column(new_row(px, py0), new_row(px, py0 + 1u), new_row(px, py0 + 2u), new_row(px, py0 + 3u), 0u);
+    c.live = u32(!c.r0.done) + u32(!c.r1.done) + u32(!c.r2.done) + u32(!c.r3.done);
+    if c.live < ROWS {
+        atomicAdd(&done_count, ROWS - c.live);
+    }
+    for (var start = range.x; start < range.y; start += WG) {
+        if lid == 0u {
+            s_done = atomicLoad(&done_count);
+        }
+        if workgroupUniformLoad(&s_done) == TILE * TILE {
+            break;
+        }
+        // WG = 4 · THREADS entries per batch.
+        stage(lid, start, range.y);
+        stage(lid + THREADS, start, range.y);
+        stage(lid + 2u * THREADS, start, range.y);
+        stage(lid + 3u * THREADS, start, range.y);
+        workgroupBarrier();
+        if c.live > 0u {
+            let n = min(WG, range.y - start);
+            for (var j = 0u; j < n && c.live > 0u; j += 4u) {
+                c = blend_splat(j, n, px, py0, c);
+                c = blend_splat(j + 1u, n, px, py0, c);
+                c = blend_splat(j + 2u, n, px, py0, c);
+                c = blend_splat(j + 3u, n, px, py0, c);
+            }
+        }
+        workgroupBarrier();
+    }
+    write_row(px, py0, c.r0);
+    write_row(px, py0 + 1u, c.r1);
+    write_row(px, py0 + 2u, c.r2);
+    write_row(px, py0 + 3u, c.r3);
+}
+
+@compute @workgroup_size(16, 4)
+fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) l: vec3<u32>,
+        @builtin(local_invocation_index) lid: u32) {
+    let px = wg.x * TILE + l.x;
+    // This invocation's rows: py0 .. py0 + ROWS.
+    let py0 = wg.y * TILE + l.y * ROWS;
+    let tile = wg.y * frame.tiles_x + wg.x;
+    if lid == 0u {
+        s_range = ranges[tile];
+        atomicStore(&done_count, 0u);
+    }
+    workgroupBarrier();
+    let range = workgroupUniformLoad(&s_range);
+    // Uniform over the workgroup, so both branches may hold barriers.
+    if range.y - range.x <= SHORT_LIST {
+        short_list(px, py0, lid, range);
+    } else {
+        long_list(px, py0, lid, range);
     }
 }

@@ -164,6 +164,24 @@ fn many_splats_exercise_multi_level_scans() {
     assert_matches("300k random", &s, &cam, &RenderOptions::default(), 0.2);
 }
 
+/// One tile with a 100k-splat list: 100k faint splats on one pixel in front of an opaque one
+/// that fills the view. Every pixel of that tile walks the whole list to reach the opaque splat,
+/// past the 65535 loop iterations after which lavapipe ends an invocation's loops (the tile came
+/// back black: 16.2 dB before the raster walked its list four splats per iteration).
+#[test]
+fn a_tile_with_a_100k_splat_list() {
+    let cam = identity_camera(64, 64, 64.0);
+    let at = |px: f64, z: f64| ((px - 32.0) / 64.0 * z) as f32;
+    let mut items = vec![(Vec3::new(at(40.5, 2.0), at(40.5, 2.0), 2.0), 1e-3, 0.0045, [0.0, 0.0, 0.0]); 100_000];
+    items.push((Vec3::new(0.0, 0.0, 3.0), 2.0, 0.99, [1.0, 0.5, 0.2]));
+    let s = splats(&items);
+    let (c, g) = both(&s, &cam, &RenderOptions::default());
+    let (p, d) = scores(&c, &g);
+    eprintln!("100k-splat tile: PSNR {p:.2} dB, max |Δ| {d:.2e}");
+    assert!(coverage(&c) > 0.99);
+    assert!(p >= 90.0, "GPU vs CPU PSNR {p:.2} dB < 90");
+}
+
 #[test]
 fn empty_and_fully_culled_scenes_show_the_background() {
     let opt = RenderOptions { background: [0.25, 0.5, 0.75], ..Default::default() };
