@@ -70,9 +70,16 @@ pub fn autocov(map: &[f32], width: usize, height: usize) -> Autocov {
     for v in a.iter_mut() {
         *v = Complex::new(v.norm_sqr(), 0.0);
     }
+    from_power_spectrum(a, width, height, 1.0)
+}
+
+/// The autocovariance from the (summed) power spectrum `a` of maps zero-padded to 2H × 2W,
+/// divided by `count`: the inverse FFT, which is unnormalised (× 2W·2H), then divided at each lag
+/// δ by the overlap (W − |δx|)(H − |δy|).
+fn from_power_spectrum(mut a: Vec<Complex<f64>>, width: usize, height: usize, count: f64) -> Autocov {
+    let (w2, h2) = (2 * width, 2 * height);
     fft2(&mut a, w2, h2, h2, true);
-    // The inverse FFT is unnormalised (× 2W·2H); the overlap at lag δ is (W − |δx|)(H − |δy|).
-    let scale = (w2 * h2) as f64;
+    let scale = (w2 * h2) as f64 * count;
     let c = (0..w2 * h2)
         .map(|k| {
             let (x, y) = ((k % w2) as i64, (k / w2) as i64);
@@ -150,23 +157,7 @@ pub fn mean_autocorrelation(maps: &[Vec<f32>], width: usize, height: usize) -> O
             v.re += s;
         }
     }
-    fft2(&mut a, w2, h2, h2, true);
-    // As in `autocov`: unnormalised inverse (× 2W·2H), then the overlap at each lag.
-    let scale = (w2 * h2) as f64 * centred.len() as f64;
-    let c = (0..w2 * h2)
-        .map(|k| {
-            let (x, y) = ((k % w2) as i64, (k / w2) as i64);
-            let dx = if x >= width as i64 { x - w2 as i64 } else { x };
-            let dy = if y >= height as i64 { y - h2 as i64 } else { y };
-            let overlap = (width as i64 - dx.abs()) * (height as i64 - dy.abs());
-            if overlap > 0 {
-                a[k].re / scale / overlap as f64
-            } else {
-                0.0
-            }
-        })
-        .collect();
-    Some(Autocov { width, height, c })
+    Some(from_power_spectrum(a, width, height, centred.len() as f64))
 }
 
 /// A discrete distribution over lags, sampled by inverse CDF from a 32-bit uniform word.
