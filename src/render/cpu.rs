@@ -47,9 +47,9 @@ impl Default for RenderOptions {
 
 pub use crate::core::image::Frame;
 
-/// A splat after projection. Aligned to one 64-byte cache line: the tile loop reads splats far
-/// apart in the depth-sorted list, so each read is a miss, and a splat straddling two lines
-/// would cost two misses (the prefetch fetches one line).
+/// A splat after projection. Aligned to one 64-byte cache line: the tile loop reads the
+/// projected array at random, so each read is a miss, and a splat straddling two lines would
+/// cost two misses (the prefetch fetches one line).
 #[derive(Clone, Copy, Debug)]
 #[repr(C, align(64))]
 pub(crate) struct Projected {
@@ -354,7 +354,7 @@ fn prefetch<T>(r: &T) {
 }
 
 /// eˣ for x ≤ 0 (inputs below −80 are treated as −80), the Cephes single-precision polynomial
-/// (≈ 1 ulp), written without branches or libm calls so a loop over 8 lanes vectorizes.
+/// (≈ 1 ulp), written without branches or libm calls so a loop over lanes vectorizes.
 #[inline(always)]
 fn exp_neg(x: f32) -> f32 {
     const MAGIC: f32 = 12_582_912.0;
@@ -373,10 +373,11 @@ fn exp_neg(x: f32) -> f32 {
 }
 
 /// The tile loop. Each row of a splat's footprint is solved for its exact span of pixels (a bit
-/// mask); the pixels of a half row are evaluated as 8 lanes with the same formulas, thresholds
-/// and early stop as a per-pixel loop, lane masks instead of branches, so the compiler emits
-/// vector code. Compiled for AVX2+FMA and SSE4.1 besides the baseline and picked at run time;
-/// no multiply-add is ever fused (Rust does not contract), so every version gives the same bits.
+/// mask, all 16 rows at once); the span's pixels are evaluated as one 16-lane row, or 8 lanes
+/// when it lies in one half, with the same formulas, thresholds and early stop as a per-pixel
+/// loop, lane masks instead of branches, so the compiler emits vector code. Compiled for
+/// AVX-512, AVX2+FMA and SSE4.1 besides the baseline and picked at run time; no multiply-add is
+/// ever fused (Rust does not contract), so every version gives the same bits.
 /// Each tile is composited by one thread in list order: the result does not depend on the thread
 /// count.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl+avx2+fma", "x86_64+avx2+fma", "x86_64+sse4.1"))]
@@ -393,7 +394,7 @@ fn raster_tile(tile: &mut Tile, tx: usize, ty: usize, w: usize, h: usize, list: 
         if remaining == 0 {
             break;
         }
-        // A tile's list is a sparse, increasing walk through the depth-sorted splats (thousands
+        // A tile's list jumps around the projected array (splat order, thousands of entries
         // apart), which the hardware prefetcher cannot follow: ask for a splat a few entries
         // ahead so its cache line is there when it is reached.
         if let Some(&ahead) = list.get(n + PREFETCH) {
@@ -422,9 +423,10 @@ fn raster_tile(tile: &mut Tile, tx: usize, ty: usize, w: usize, h: usize, list: 
             let (xc, half) = (g.mean[0] - cb * dy * inv_a, disc.max(0.0).sqrt() * inv_a + 0.01);
             let lo = (xc - half - 0.5).clamp(-1e9, 1e9).ceil().max(xa_f);
             let hi = ((xc + half - 0.5).clamp(-1e9, 1e9).floor() + 1.0).min(xb_f);
-            // Tile-local and within 0..=16 (NaN-free after max/min), so the casts are exact.
-            let (lo, hi) = ((lo - xl as f32).clamp(0.0, 16.0), (hi - xl as f32).clamp(0.0, 16.0));
-            // SAFETY: both values are integers in [0, 16].
+            // Tile-local and within 0..=TILE (NaN-free after max/min), so the casts are exact.
+            let edge = TILE as f32;
+            let (lo, hi) = ((lo - xl as f32).clamp(0.0, edge), (hi - xl as f32).clamp(0.0, edge));
+            // SAFETY: both values are integers in [0, TILE].
             let (lo, hi) = unsafe { (lo.to_int_unchecked::<u32>(), hi.to_int_unchecked::<u32>()) };
             let bits = ((1u32 << hi) - 1) & !((1u32 << lo) - 1);
             *span = if disc >= 0.0 && py >= ya && py < yb { bits } else { 0 };
@@ -437,15 +439,19 @@ fn raster_tile(tile: &mut Tile, tx: usize, ty: usize, w: usize, h: usize, list: 
             let dy = (y_lo + ly) as f32 + 0.5 - g.mean[1];
             let rs = RowSplat { na, cdy2: nc * dy * dy, bdy: cb * dy, min_power, opacity: o, color: [cr, cg, cbl], depth: d };
             let x0 = xl as f32 + 0.5 - g.mean[0];
-            let t = &mut *tile;
             let stopped = if active & 0xFF != 0 && active >> 8 != 0 {
                 // Both halves: the whole row as one 16-lane vector (two 8-lane ones without AVX-512).
-                let acc = [&mut t.r[ly], &mut t.g[ly], &mut t.b[ly], &mut t.depth[ly]];
-                composite::<TILE>(&mut t.trans[ly], acc, x0, active, &rs)
+                let acc = [&mut tile.r[ly], &mut tile.g[ly], &mut tile.b[ly], &mut tile.depth[ly]];
+                composite::<TILE>(&mut tile.trans[ly], acc, x0, active, &rs)
             } else {
                 let at = if active & 0xFF != 0 { 0 } else { 8 };
-                let acc = [lanes::<8>(&mut t.r[ly], at), lanes(&mut t.g[ly], at), lanes(&mut t.b[ly], at), lanes(&mut t.depth[ly], at)];
-                composite::<8>(lanes(&mut t.trans[ly], at), acc, x0 + at as f32, active >> at, &rs) << at
+                let acc = [
+                    lanes::<8>(&mut tile.r[ly], at),
+                    lanes(&mut tile.g[ly], at),
+                    lanes(&mut tile.b[ly], at),
+                    lanes(&mut tile.depth[ly], at),
+                ];
+                composite::<8>(lanes(&mut tile.trans[ly], at), acc, x0 + at as f32, active >> at, &rs) << at
             };
             if stopped != 0 {
                 tile.done[ly] |= stopped as u16;
