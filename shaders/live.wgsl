@@ -16,7 +16,8 @@ struct Live {
     // SH coefficients per Gaussian (1, 4, 9 or 16).
     per: u32,
     // bit 0: `repeat` (one patch, no offsets); bit 1: autocovariance lags; bit 2: variance-preserving
-    // blending; bit 3: every non-anchor vertex draws a uniform offset (randomness = 1).
+    // blending; bit 3: every non-anchor vertex draws a uniform offset (randomness = 1); bit 4: offsets
+    // are snapped to the exemplar's periodic structure (the table behind the lags).
     flags: u32,
     seed: u32,
     n_lags: u32,
@@ -53,7 +54,8 @@ struct Live {
 @group(0) @binding(2) var<storage, read> ex_sh: array<f32>;
 // Per layer and batch (transparent, opaque): opacity, ln scale xyz, then `per` RGB means.
 @group(0) @binding(3) var<storage, read> means: array<f32>;
-// The lag sampler: lag k (dx, dy) and the first hash word that draws beyond k.
+// The lag sampler: lag k (dx, dy) and the first hash word that draws beyond k. With flag bit 4,
+// entries n_lags + y·ex_w + x are the structure snap of offset (x, y) (`synth::structure`).
 @group(0) @binding(4) var<storage, read> lags: array<vec2<i32>>;
 @group(0) @binding(5) var<storage, read> lag_thresholds: array<u32>;
 // Texel list: triangle, row i, column j.
@@ -117,14 +119,24 @@ fn vertex_offset(v: vec2<i32>) -> vec2<i32> {
     // v − v.rem_euclid(2): arithmetic shifts floor towards −∞.
     let anchor = (v >> vec2<u32>(1u)) << vec2<u32>(1u);
     let base = uniform_offset(anchor, 0u);
-    if (all(anchor == v)) {
-        return base;
+    var o = base;
+    if (any(anchor != v)) {
+        let h = vertex_hash(v, 1u);
+        if ((P.flags & 8u) != 0u || h.x < P.random_below) {
+            o = uniform_offset(v, 2u);
+        } else {
+            o = base + sample_lag(h.y);
+        }
     }
-    let h = vertex_hash(v, 1u);
-    if ((P.flags & 8u) != 0u || h.x < P.random_below) {
-        return uniform_offset(v, 2u);
+    if ((P.flags & 16u) != 0u) {
+        // rem_euclid onto the exemplar, then the table.
+        let w = i32(P.ex_w);
+        let h = i32(P.ex_h);
+        let x = ((o.x % w) + w) % w;
+        let y = ((o.y % h) + h) % h;
+        return lags[P.n_lags + u32(y * w + x)];
     }
-    return base + sample_lag(h.y);
+    return o;
 }
 
 struct Patch {

@@ -163,14 +163,16 @@ pub struct AblationRow {
 
 /// The synthesis ablation: every method on `multi`, the paper's method without its opacity-aware
 /// weights, and (given `single`, the same capture texturized with one layer) the paper's method on
-/// a single-layer exemplar; each at `size`², measured against its exemplar. Returns the exemplar's top
-/// view and the rows, in that order.
+/// a single-layer exemplar; each at `size`², measured against its exemplar, with the metrics
+/// averaged over `seeds` seeds from `base.seed` on (a row's texture, top view and time are those of
+/// the first seed). Returns the exemplar's top view and the rows, in that order.
 pub fn ablation(
     multi: &GaussianTexture,
     single: Option<&GaussianTexture>,
     size: usize,
     base: &crate::synth::SynthParams,
     render_size: u32,
+    seeds: u32,
 ) -> Result<(crate::render::Frame, Vec<AblationRow>)> {
     use crate::synth::{metrics, Method, SynthParams, Synthesizer};
     let mut runs: Vec<(String, &GaussianTexture, SynthParams)> =
@@ -185,7 +187,15 @@ pub fn ablation(
         let t0 = std::time::Instant::now();
         let out = syn.synthesize();
         let ms = t0.elapsed().as_secs_f64() * 1e3;
-        let m = metrics::measure(ex, &out)?;
+        let mut m = metrics::measure(ex, &out)?;
+        if seeds > 1 {
+            let mut all = vec![m];
+            for k in 1..seeds {
+                let q = SynthParams { seed: p.seed.wrapping_add(k), ..p.clone() };
+                all.push(metrics::measure(ex, &Synthesizer::new(ex, q, size)?.synthesize())?);
+            }
+            m = metrics::Metrics::mean(&all);
+        }
         let top = top_view(&out, render_size);
         rows.push(AblationRow {
             name,

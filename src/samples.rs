@@ -105,6 +105,175 @@ pub fn grass_texture(seed: u32, res: usize) -> GaussianTexture {
     t
 }
 
+/// The structured exemplars: patterns whose structure a synthesis either keeps or visibly
+/// breaks (paper Sec. 3.3), the opposite of the stochastic grass. Each repeats a whole number of
+/// times across its texture, so the texture is seamless on its own torus (which is how
+/// synthesis reads an exemplar) and its structure is exactly periodic there.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Pattern {
+    /// Parallel rows of plants (along x, one every 16 texels) on soil.
+    Rows,
+    /// A square grid of round tufts, 16 texels apart, on soil.
+    Grid,
+    /// Running-bond bricks (32 × 16 texels, every other course shifted by half a brick) in mortar.
+    Bricks,
+    /// A plain weave: strands along x and y, 8 texels apart, each over one and under the next.
+    Weave,
+}
+
+impl Pattern {
+    pub fn all() -> [Pattern; 4] {
+        [Pattern::Rows, Pattern::Grid, Pattern::Bricks, Pattern::Weave]
+    }
+    /// The lowercase name (the sample's file stem, with `_jitter` for the jittered one).
+    pub fn name(self) -> &'static str {
+        match self {
+            Pattern::Rows => "rows",
+            Pattern::Grid => "grid",
+            Pattern::Bricks => "bricks",
+            Pattern::Weave => "weave",
+        }
+    }
+}
+
+/// Smooth periodic noise in [−1, 1]: `cells` hashed values around a circle of period `cells`,
+/// joined by smoothstep (integer hash and polynomials only, so the same on every platform).
+fn periodic_noise(seed: u32, x: f32, cells: u32) -> f32 {
+    let c = x.floor();
+    let f = x - c;
+    let k = (c as i64).rem_euclid(cells as i64) as u32;
+    let (a, b) = (uniform(seed, k) * 2.0 - 1.0, uniform(seed, (k + 1) % cells) * 2.0 - 1.0);
+    let t = f * f * (3.0 - 2.0 * f);
+    a + (b - a) * t
+}
+
+/// A structured 3-layer texture of `res`² texels (`res` a multiple of 32): ground in layer 0, the
+/// pattern's raised parts in layers 1 and 2. With `jitter`, every element (row, tuft, brick,
+/// strand) is displaced, resized and recoloured at random, as real materials are, while the
+/// pattern's period stays the same. Every texel within the paper's invariants.
+pub fn structured_texture(pattern: Pattern, jitter: bool, seed: u32, res: usize) -> GaussianTexture {
+    assert!(res >= 32 && res % 32 == 0, "structured samples are made at multiples of 32 texels");
+    let layers = 3;
+    let mut t = GaussianTexture::empty(layers, res, res, 6.0 / res as f32, 0);
+    let half = t.texel_extent() * 0.5;
+    let smax = t.scale_limit();
+    let texel = t.texel_extent().x;
+    let j = if jitter { 1.0 } else { 0.0 };
+    let n = res as u32;
+    // Per element k (of a family f), a jitter value in [−1, 1] (0 without jitter).
+    let jit = |f: u32, k: u32| j * (uniform(seed ^ 0x5bd1_e995, f * 4096 + k) * 2.0 - 1.0);
+    for idx in 0..t.texel_count() {
+        let (l, i, jj) = t.coords(idx);
+        let (x, y) = (jj as f32 + 0.5, i as f32 + 0.5);
+        let r = |k: u32| uniform(seed, ((i * res + jj) as u32) * 16 + l as u32 * 5 + k);
+        // What this texel-layer holds: None (empty), or a colour, a flatness and an orientation.
+        let here: Option<([f32; 3], f32, f32)> = match pattern {
+            Pattern::Rows => {
+                let period = 16.0;
+                let rows = n / 16;
+                // Each row's centre line wobbles along x; its width varies along it. The distance
+                // is to the nearest of the three rows around y.
+                let row = |k: u32| {
+                    let wobble = j * 1.5 * periodic_noise(seed ^ (k * 7919), x / 16.0, n / 16);
+                    let centre = (k as f32 + 0.5) * period + wobble + jit(0, k);
+                    let width = 4.5 + periodic_noise(seed ^ (k * 104_729), x / 8.0, n / 8).abs() * j;
+                    (centre, width)
+                };
+                let k0 = (y / period).floor() as i64;
+                let (k, centre, width) = (k0 - 1..=k0 + 1)
+                    .map(|k| {
+                        let kk = k.rem_euclid(rows as i64) as u32;
+                        let (c, w) = row(kk);
+                        (kk, c + (k - kk as i64) as f32 * period, w)
+                    })
+                    .min_by(|a, b| (y - a.1).abs().total_cmp(&(y - b.1).abs()))
+                    .unwrap_or((0, 0.0, 0.0));
+                let d = (y - centre).abs();
+                // Plants grow in clumps along the row (stochastic along x, structured across).
+                let clump = periodic_noise(seed ^ (k * 31), x / 4.0, n / 4) * 0.5 + 0.5;
+                match l {
+                    0 => Some(([0.36, 0.25, 0.15].map(|c| c * (0.8 + 0.3 * r(0))), 0.25, r(1))),
+                    1 if d < width && r(0) < 0.55 + 0.45 * clump => Some(([0.16, 0.48, 0.12].map(|c| c * (0.75 + 0.4 * r(1))), 0.9, r(2))),
+                    2 if d < width * 0.6 && r(0) < 0.3 + 0.5 * clump => {
+                        Some(([0.35, 0.68, 0.2].map(|c| c * (0.8 + 0.3 * r(1))), 0.9, r(2)))
+                    }
+                    _ => None,
+                }
+            }
+            Pattern::Grid => {
+                let period = 16.0;
+                let (a, b) = ((x / period).floor() as u32 % (n / 16), (y / period).floor() as u32 % (n / 16));
+                let e = b * 64 + a;
+                let (cx, cy) = ((a as f32 + 0.5) * period + 2.0 * jit(1, e), (b as f32 + 0.5) * period + 2.0 * jit(2, e));
+                let radius = 5.0 + jit(3, e);
+                let d = ((x - cx).powi(2) + (y - cy).powi(2)).sqrt();
+                let tint = 0.85 + 0.15 * jit(4, e);
+                match l {
+                    0 => Some(([0.3, 0.22, 0.14].map(|c| c * (0.8 + 0.3 * r(0))), 0.25, r(1))),
+                    1 if d < radius => Some(([0.2, 0.5, 0.1].map(|c| c * tint * (0.8 + 0.3 * r(1))), 0.9, r(2))),
+                    2 if d < radius * 0.55 => Some(([0.5, 0.72, 0.22].map(|c| c * tint * (0.8 + 0.25 * r(1))), 0.9, r(2))),
+                    _ => None,
+                }
+            }
+            Pattern::Bricks => {
+                let (bw, bh) = (32.0, 16.0);
+                let course = (y / bh).floor() as u32 % (n / 16);
+                let shift = if course % 2 == 1 { bw / 2.0 } else { 0.0 } + 2.0 * jit(5, course);
+                let xs = (x - shift).rem_euclid(res as f32);
+                let brick = (xs / bw).floor() as u32 % (n / 32);
+                let e = course * 64 + brick;
+                let (u, v) = (xs - brick as f32 * bw, y - course as f32 * bh);
+                let mortar = 1.5 + 0.6 * jit(6, e).abs();
+                let in_brick = u > mortar && u < bw - mortar && v > mortar && v < bh - mortar;
+                let red = [0.55, 0.2, 0.12].map(|c| c * (0.9 + 0.25 * jit(7, e)));
+                match l {
+                    0 => Some(([0.62, 0.6, 0.55].map(|c| c * (0.85 + 0.2 * r(0))), 0.2, r(1))),
+                    1 if in_brick => Some((red.map(|c| c * (0.85 + 0.25 * r(1))), 0.2, r(2))),
+                    _ => None,
+                }
+            }
+            Pattern::Weave => {
+                let period = 8.0;
+                let (a, b) = ((x / period).floor() as u32, (y / period).floor() as u32);
+                // Strand centre lines wobble a little with jitter.
+                let wx = 0.8 * j * periodic_noise(seed ^ (a * 131), y / 8.0, n / 8);
+                let wy = 0.8 * j * periodic_noise(seed ^ (b * 137), x / 8.0, n / 8);
+                let dx = (x - (a as f32 + 0.5) * period - wx).abs();
+                let dy = (y - (b as f32 + 0.5) * period - wy).abs();
+                let on_warp = dx < 3.0; // a strand along y
+                let on_weft = dy < 3.0; // a strand along x
+                let warp_over = (a + b) % 2 == 0;
+                let warp = [0.72, 0.58, 0.34].map(|c| c * (0.9 + 0.15 * jit(8, a % (n / 8))));
+                let weft = [0.45, 0.3, 0.16].map(|c| c * (0.9 + 0.15 * jit(9, b % (n / 8))));
+                let shade = |c: [f32; 3]| c.map(|v| v * (0.85 + 0.2 * r(1)));
+                // Layer 2: the strand on top at a crossing, or a lone strand; layer 1: the one under.
+                match l {
+                    0 => Some(([0.12, 0.09, 0.06], 0.3, r(2))),
+                    1 if on_warp && on_weft => Some((shade(if warp_over { weft } else { warp }), 0.3, if warp_over { 0.0 } else { 0.25 })),
+                    2 if on_warp && (!on_weft || warp_over) => Some((shade(warp), 0.3, 0.25)),
+                    2 if on_weft && (!on_warp || !warp_over) => Some((shade(weft), 0.3, 0.0)),
+                    _ => None,
+                }
+            }
+        };
+        let Some((rgb, flat, turn)) = here else { continue };
+        t.offsets[idx] = Vec3::new((r(3) - 0.5) * half.x, (r(4) - 0.5) * half.y, (r(5) - 0.5) * half.z);
+        // Flat, overlapping Gaussians: ~0.7 texel across, `flat` of that in height; strands
+        // (turn 0 or ¼) are elongated along their direction.
+        let across = 0.7 * texel;
+        let elong = if matches!(pattern, Pattern::Weave) && l > 0 { 1.8 } else { 1.0 };
+        t.scales[idx] = Vec3::new(across * elong, across, across * flat).min(Vec3::splat(smax));
+        t.rotations[idx] = Quat::from_rotation_z(turn * std::f32::consts::TAU);
+        t.opacities[idx] = 0.9;
+        if let Appearance::Sh(sh) = &mut t.appearance {
+            sh.coeffs[idx] = rgb.map(crate::core::convention::color_to_dc);
+        }
+    }
+    t.source =
+        format!("gtex structured sample {}{}, seed {seed}, {res}x{res}x{layers}", pattern.name(), if jitter { " (jittered)" } else { "" });
+    t
+}
+
 /// A torus (major radius 1, minor radius `r`) with a seamless-per-chart UV map: u around the
 /// ring (tiled `tiles`× so texels stay roughly square), v around the tube. Y up.
 pub fn torus(r: f64, rings: usize, sides: usize) -> crate::core::mesh::Mesh {
@@ -174,6 +343,14 @@ mod tests {
         assert_eq!(a, grass_patch(7, 100, 0.1));
         let t = grass_texture(7, 32);
         assert!(t.validate().unwrap().is_empty());
+        for p in Pattern::all() {
+            for jitter in [false, true] {
+                let t = structured_texture(p, jitter, 1, 64);
+                assert!(t.validate().unwrap().is_empty(), "{p:?}");
+                assert_eq!(t, structured_texture(p, jitter, 1, 64));
+                assert!(t.opacities.iter().filter(|&&o| o > 0.0).count() > 64 * 64 * 3 / 2, "{p:?}: mostly filled");
+            }
+        }
         assert_eq!(t, grass_texture(7, 32));
         let m = torus(0.35, 48, 24);
         assert_eq!((m.positions.len(), m.triangles.len()), (48 * 24, 2 * 48 * 24));

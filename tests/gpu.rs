@@ -315,6 +315,30 @@ fn the_live_path_synthesizes_the_cpu_bake() {
     }
 }
 
+#[test]
+fn the_live_path_snaps_offsets_to_a_structured_exemplar_like_the_cpu() {
+    // The bricks' lattice makes the structure snap active (the lawn above has none), so this is
+    // the check that the GPU's table lookup picks every offset the CPU picks.
+    let tex = formats::read_texture(&Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/bricks.gtex.exr")).unwrap();
+    let (m, _) = load(&data().join("meshes/spot.obj")).unwrap();
+    let mut g = gpu();
+    for seed in [1, 4] {
+        let opt = bake::BakeOptions {
+            texel_size: Some(0.006),
+            synth: gtex::synth::SynthParams { seed, ..Default::default() },
+            ..Default::default()
+        };
+        let (cpu, rep) = bake::bake(&m, &tex, &opt).unwrap();
+        let source = gtex::live::prepare(&mut g, &m, &tex, &opt, None).unwrap();
+        let (scene, live) = source.synthesize(&mut g).unwrap();
+        assert_eq!((live.gaussians, live.texels), (rep.gaussians, rep.texels_covered), "seed {seed}");
+        let (pos, op) = g.read_positions(&scene).unwrap();
+        let dp = pos.iter().zip(&cpu.positions).map(|(a, b)| (*a - *b).length()).fold(0.0f32, f32::max);
+        let dop = op.iter().zip(&cpu.opacities).map(|(a, b)| (a - b).abs()).fold(0.0f64, f64::max);
+        assert!(dp < 2e-5 && dop < 1e-5, "seed {seed}: position {dp:.2e}, opacity {dop:.2e}");
+    }
+}
+
 /// `gtex render --live` of a bake GLB (its `GTEX_gaussian_texture` and base mesh, not its
 /// splats) against `gtex render` of the same GLB's baked splats, and a seed override that changes
 /// the grass.

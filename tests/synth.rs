@@ -127,6 +127,7 @@ fn same_seed_same_bytes_with_one_and_two_threads() {
     for k in ["autocov_distance", "wasserstein", "repetition"] {
         assert!(v[k].is_number(), "metrics lacks {k}");
     }
+    assert!(v["structure"].is_null(), "the sunflower tile has no periodic structure to keep");
     assert!(v["flip"].is_null(), "96² output is not aligned with the 16² exemplar");
     // Aligned: repeat at the exemplar's own size renders identically.
     let same = dir.path().join("same.gtex.exr");
@@ -149,4 +150,86 @@ fn same_seed_same_bytes_with_one_and_two_threads() {
     let res = gtex().arg("synth").arg(&tex).arg("-o").arg(&bad).args(["--size", "64x32"]).output().unwrap();
     assert_ne!(res.status.code(), Some(0));
     assert!(!bad.exists());
+}
+
+/// The project's structured samples (`samples/`), as committed.
+fn structured_samples() -> Vec<(String, GaussianTexture)> {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("samples");
+    gtex::samples::Pattern::all()
+        .into_iter()
+        .flat_map(|p| [false, true].map(move |j| (p, j)))
+        .map(|(p, j)| {
+            let name = format!("{}{}", p.name(), if j { "_jitter" } else { "" });
+            let t = formats::read_texture(&dir.join(format!("{name}.gtex.exr"))).unwrap();
+            // What is committed is what the generator makes (the demo regenerates it when missing).
+            assert!(t == gtex::samples::structured_texture(p, j, 1, 64), "samples/{name}.gtex.exr is not the generator's output");
+            (name, t)
+        })
+        .collect()
+}
+
+#[test]
+fn full_keeps_the_structure_of_every_structured_sample_and_random_breaks_it() {
+    for (name, ex) in structured_samples() {
+        let found = gtex::synth::structure::of_texture(&ex);
+        assert!(!found.peaks.is_empty(), "{name}: no structure found");
+        let mean = |method: Method| {
+            let runs: Vec<metrics::Metrics> = (1..=3)
+                .map(|seed| {
+                    let out = Synthesizer::new(&ex, SynthParams { method, seed, ..Default::default() }, 192).unwrap().synthesize();
+                    assert!(out.validate().unwrap().is_empty(), "{name} {method:?}");
+                    metrics::measure(&ex, &out).unwrap()
+                })
+                .collect();
+            metrics::Metrics::mean(&runs).structure.unwrap()
+        };
+        let (full, random, repeat) = (mean(Method::Full), mean(Method::Random), mean(Method::Repeat));
+        eprintln!("{name}: structure full {full:.3}, random {random:.3}, repeat {repeat:.3}");
+        assert!(full >= 0.9 && full >= random + 0.15, "{name}: full {full:.3}, random {random:.3}");
+        assert!(repeat >= 0.9, "{name}: tiling keeps the structure ({repeat:.3})");
+    }
+}
+
+#[test]
+fn no_capture_has_a_periodic_structure_so_their_synthesis_is_unchanged() {
+    // The snap applies only to sharp spectral peaks; a stochastic capture has none, so its offsets
+    // are those of the autocovariance sampler alone (and `structure` is null, not a number).
+    for name in ["lawn_patch_A_15cm.ply", "lawn_patch_D_8cm.ply", "lawn_patch_G_18cm.ply", "lod4_tile_0.ply", "lod2_tile_0.ply"] {
+        let ex = if name == "lawn_patch_A_15cm.ply" { lawn().clone() } else { exemplar(name) };
+        let found = gtex::synth::structure::of_texture(&ex);
+        assert!(found.peaks.is_empty(), "{name}: {:?}", found.peaks);
+        assert_eq!(found.allowed_count(), ex.width * ex.height);
+        let out = Synthesizer::new(&ex, SynthParams::default(), 2 * ex.width).unwrap().synthesize();
+        assert_eq!(metrics::measure(&ex, &out).unwrap().structure, None, "{name}");
+    }
+}
+
+#[test]
+fn structure_snap_keeps_offsets_in_phase() {
+    // Every patch offset of `full` on the bricks is an element of the bond's lattice (so every
+    // pair of patches is in phase), and the table maps each allowed offset to itself.
+    let (_, ex) = structured_samples().into_iter().find(|(n, _)| n == "bricks").unwrap();
+    let found = gtex::synth::structure::of_texture(&ex);
+    assert_eq!(found.allowed_count(), 8, "running bond at 32 × 16 on a 64² torus: (32a + 16b, 16b)");
+    for (x, y) in [(0, 0), (16, 16), (32, 0), (48, 16), (0, 32)] {
+        assert!(found.allowed(x, y), "({x}, {y})");
+    }
+    for (x, y) in [(16, 0), (8, 0), (0, 16), (0, 8)] {
+        assert!(!found.allowed(x, y), "({x}, {y})");
+    }
+    let snap = found.snap.as_ref().unwrap();
+    for (k, s) in snap.iter().enumerate() {
+        assert!(found.allowed(s[0] as i64, s[1] as i64));
+        if found.allowed((k % 64) as i64, (k / 64) as i64) {
+            assert_eq!((s[0] as usize, s[1] as usize), (k % 64, k / 64));
+        }
+    }
+    let syn = Synthesizer::new(&ex, SynthParams::default(), 256).unwrap();
+    for i in (0..256).step_by(7) {
+        for j in (0..256).step_by(5) {
+            for o in syn.patch(i, j).offsets {
+                assert!(found.allowed(o[0] as i64, o[1] as i64), "texel ({i}, {j}): offset {o:?}");
+            }
+        }
+    }
 }

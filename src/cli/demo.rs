@@ -22,11 +22,24 @@ const TEXTURE: &str = "grass_texture.gtex.exr";
 pub fn write_samples(dir: &Path) -> gtex::Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| gtex::Error::io(dir, e))?;
     formats::write_splats(&dir.join(PATCH), &gtex::samples::grass_patch(1, 800, 0.1), &Default::default())?;
-    formats::write_texture(&dir.join(TEXTURE), &gtex::samples::grass_texture(1, 64), Default::default())
+    formats::write_texture(&dir.join(TEXTURE), &gtex::samples::grass_texture(1, 64), Default::default())?;
+    for (name, pattern, jitter) in structured() {
+        formats::write_texture(&dir.join(name), &gtex::samples::structured_texture(pattern, jitter, 1, 64), Default::default())?;
+    }
+    Ok(())
+}
+
+/// The structured samples' file names, patterns and jitter.
+pub fn structured() -> Vec<(String, gtex::samples::Pattern, bool)> {
+    gtex::samples::Pattern::all()
+        .into_iter()
+        .flat_map(|p| [false, true].map(|j| (format!("{}{}.gtex.exr", p.name(), if j { "_jitter" } else { "" }), p, j)))
+        .collect()
 }
 
 pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
-    if !a.samples.join(PATCH).exists() || !a.samples.join(TEXTURE).exists() {
+    let names = [PATCH.to_string(), TEXTURE.to_string()].into_iter().chain(structured().into_iter().map(|s| s.0));
+    if names.into_iter().any(|n| !a.samples.join(n).exists()) {
         if !ctx.quiet {
             eprintln!("generating samples in {}", a.samples.display());
         }

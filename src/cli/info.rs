@@ -64,6 +64,11 @@ pub fn describe(path: &std::path::Path, asset: &Asset) -> serde_json::Value {
         Asset::Texture(t) => {
             let splats = t.to_splats();
             let st = splats.stats();
+            let found = gtex::synth::structure::of_texture(t);
+            let structure = json!({
+                "peaks": found.peaks.iter().map(|p| json!({"bin": p.bin, "share": p.share})).collect::<Vec<_>>(),
+                "in_phase_offsets": found.allowed_count(),
+            });
             let (violations, error) = match t.validate() {
                 Ok(v) => (serde_json::to_value(v).unwrap_or_default(), None),
                 Err(e) => (serde_json::Value::Null, Some(e.to_string())),
@@ -87,6 +92,7 @@ pub fn describe(path: &std::path::Path, asset: &Asset) -> serde_json::Value {
                 "scale_min": st.scale_min,
                 "scale_max": st.scale_max,
                 "scale_limit": t.scale_limit(),
+                "structure": structure,
                 "violations": violations,
                 "invalid": error,
                 "source": t.source,

@@ -114,6 +114,10 @@ pub struct BakeArgs {
     sh_degree: ShPolicy,
     #[command(flatten)]
     xatlas: XatlasArgs,
+    /// Also measure the bake across the mesh's UV seams: density, colour and orientation of the
+    /// Gaussians within 2 texels of a seam against the rest (JSON key "seams").
+    #[arg(long)]
+    seams: bool,
     #[arg(long)]
     json: bool,
 }
@@ -156,6 +160,10 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
         ctx.warn(&format!("SH degree {degree_in} → {} dropped {:.2e} of the SH energy", written.sh_degree, written.dropped_sh_energy));
     }
     let rep = out.report;
+    let seams = a.seams.then(|| {
+        let _p = ctx.progress("measuring seams");
+        gtex::bake::seams::measure(&m, &out.splats, 2.0 * rep.effective_texel_size)
+    });
     let mut v = serde_json::to_value(&rep).unwrap_or_default();
     if let Some(o) = v.as_object_mut() {
         o.insert("output".into(), json!(a.output.display().to_string()));
@@ -163,6 +171,9 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
         o.insert("sh_degree".into(), json!(written.sh_degree));
         o.insert("dropped_sh_energy".into(), json!(written.dropped_sh_energy));
         o.insert("gaussians_per_s".into(), json!(rep.gaussians as f64 / rep.seconds.max(1e-9)));
+        if let Some(s) = &seams {
+            o.insert("seams".into(), json!(s));
+        }
     }
     if a.json {
         print_json(&v);
@@ -178,6 +189,19 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
             rep.max_anisotropy,
             rep.seconds
         );
+        if let Some(s) = &seams {
+            eprintln!(
+                "seams: {} edges; band/interior density {:.3}, colour {:.3} {:.3} {:.3}; orientation jump {:.1}° across seams ({} edges), {:.1}° across other edges",
+                s.seam_edges,
+                s.density_ratio,
+                s.colour_ratio[0],
+                s.colour_ratio[1],
+                s.colour_ratio[2],
+                s.direction_jump_deg,
+                s.jump_edges,
+                s.interior_jump_deg
+            );
+        }
     }
     Ok(())
 }

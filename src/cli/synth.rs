@@ -114,7 +114,13 @@ pub fn synth(ctx: &Ctx, a: SynthArgs) -> gtex::Result<()> {
     } else if !ctx.quiet {
         eprintln!("wrote {} ({}×{}×{} texels, {:?}, {ms:.0} ms)", a.output.display(), out.layers, a.size, a.size, a.knobs.method);
         if let Some(m) = m {
-            eprintln!("autocov_distance {:.4}  wasserstein {:.4}  repetition {:.4}", m.autocov_distance, m.wasserstein, m.repetition);
+            eprintln!(
+                "autocov_distance {:.4}  wasserstein {:.4}  repetition {:.4}  structure {}",
+                m.autocov_distance,
+                m.wasserstein,
+                m.repetition,
+                structure_text(m.structure)
+            );
         }
     }
     Ok(())
@@ -147,10 +153,17 @@ pub fn metrics_cmd(_ctx: &Ctx, a: MetricsArgs) -> gtex::Result<()> {
     if a.json {
         print_json(&json!({
             "autocov_distance": m.autocov_distance, "wasserstein": m.wasserstein, "repetition": m.repetition,
+            "structure": m.structure,
             "flip": images.map(|s| s.flip), "ssim": images.map(|s| s.ssim), "psnr": images.map(|s| s.psnr),
         }));
     } else {
-        outln!("autocov_distance {:.4}  wasserstein {:.4}  repetition {:.4}", m.autocov_distance, m.wasserstein, m.repetition);
+        outln!(
+            "autocov_distance {:.4}  wasserstein {:.4}  repetition {:.4}  structure {}",
+            m.autocov_distance,
+            m.wasserstein,
+            m.repetition,
+            structure_text(m.structure)
+        );
         match images {
             Some(s) => outln!("top views: FLIP {:.4}  SSIM {:.4}  PSNR {:.2} dB", s.flip, s.ssim, s.psnr),
             None => outln!("top views: not compared (the textures are not aligned: different sizes)"),
@@ -175,6 +188,9 @@ pub struct AblationArgs {
     /// Size of the top-view renders.
     #[arg(long, default_value_t = 256)]
     render_size: u32,
+    /// Average the metrics over this many seeds (from --seed on).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=100))]
+    seeds: u32,
     #[command(flatten)]
     knobs: Knobs,
 }
@@ -202,18 +218,22 @@ pub fn ablation(ctx: &Ctx, a: AblationArgs) -> gtex::Result<()> {
     let base = a.knobs.params();
     let (exemplar_top, study) = {
         let _pr = ctx.progress("ablation");
-        gtex::pipeline::ablation(&multi, single.as_ref(), size, &base, a.render_size).map_err(|e| match e {
+        gtex::pipeline::ablation(&multi, single.as_ref(), size, &base, a.render_size, a.seeds).map_err(|e| match e {
             Error::Synth { path: None, source: e @ gtex::error::SynthError::NotSquare { .. } } => Error::synth(&a.input, e),
             e => e,
         })?
     };
     let mut tiles = vec![Some(exemplar_top)];
-    let mut table = String::from("| run | exemplar | autocov_distance | wasserstein | repetition | ms |\n|---|---|---|---|---|---|\n");
+    let mut table =
+        String::from("| run | exemplar | structure | autocov_distance | wasserstein | repetition | ms |\n|---|---|---|---|---|---|---|\n");
     let mut rows = Vec::new();
     for r in study {
         let (name, exdesc, m, ms) = (&r.name, &r.exemplar, &r.metrics, r.ms);
-        table += &format!("| {name} | {exdesc} | {:.4} | {:.4} | {:.4} | {ms:.0} |\n", m.autocov_distance, m.wasserstein, m.repetition);
-        rows.push(json!({"run": name, "exemplar": exdesc, "autocov_distance": m.autocov_distance, "wasserstein": m.wasserstein, "repetition": m.repetition, "ms": ms}));
+        let st = m.structure.map_or("–".to_string(), |v| format!("{v:.3}"));
+        table +=
+            &format!("| {name} | {exdesc} | {st} | {:.4} | {:.4} | {:.4} | {ms:.0} |\n", m.autocov_distance, m.wasserstein, m.repetition);
+        rows.push(json!({"run": name, "exemplar": exdesc, "structure": m.structure, "autocov_distance": m.autocov_distance,
+            "wasserstein": m.wasserstein, "repetition": m.repetition, "ms": ms}));
         let file = a.output.join(format!("{}.gtex.exr", name.replace([',', ' '], "_").replace("__", "_")));
         formats::write_texture(&file, &r.texture, Default::default())?;
         tiles.push(Some(r.top));
@@ -223,22 +243,34 @@ pub fn ablation(ctx: &Ctx, a: AblationArgs) -> gtex::Result<()> {
     let names: Vec<String> =
         std::iter::once("exemplar".to_string()).chain(rows.iter().filter_map(|r| r["run"].as_str().map(String::from))).collect();
     let md = format!(
-        "# Synthesis ablation: {}\n\nExemplar {}×{}×{}, output {size}², seed {}, patch size {} texels.\n\n{table}\n\
+        "# Synthesis ablation: {}\n\nExemplar {}×{}×{}, output {size}², {}, patch size {} texels.\n\n{table}\n\
 Contact sheet `ablation.png`, top views left to right: {}.\n",
         a.input.display(),
         multi.layers,
         multi.height,
         multi.width,
-        base.seed,
+        if a.seeds > 1 {
+            format!("metrics the mean of seeds {}–{}", base.seed, base.seed + a.seeds - 1)
+        } else {
+            format!("seed {}", base.seed)
+        },
         if base.patch_size > 0.0 { base.patch_size } else { (multi.width as f32 / 3.0).max(2.0) },
         names.join(", ")
     );
     write_text(&a.output.join("ablation.md"), &md)?;
-    write_text(&a.output.join("ablation.json"), &serde_json::to_string_pretty(&json!({"size": size, "rows": rows})).unwrap_or_default())?;
+    write_text(
+        &a.output.join("ablation.json"),
+        &serde_json::to_string_pretty(&json!({"size": size, "seeds": a.seeds, "rows": rows})).unwrap_or_default(),
+    )?;
     if !ctx.quiet {
         outln!("{md}");
     }
     Ok(())
+}
+
+/// `structure` for people: the value, or why there is none.
+fn structure_text(s: Option<f64>) -> String {
+    s.map_or("- (the exemplar has no periodic structure)".into(), |v| format!("{v:.4}"))
 }
 
 fn write_text(path: &Path, text: &str) -> gtex::Result<()> {

@@ -163,7 +163,13 @@ pub fn prepare(
         })
         .collect();
     let p = &opt.synth;
-    let flags = pt.repeat as u32 | (pt.autocov as u32) << 1 | (pt.variance_preserving as u32) << 2 | (pt.random_all as u32) << 3;
+    let flags = pt.repeat as u32
+        | (pt.autocov as u32) << 1
+        | (pt.variance_preserving as u32) << 2
+        | (pt.random_all as u32) << 3
+        | (!pt.snap.is_empty() as u32) << 4;
+    // The structure snap travels behind the lags in the same buffer (entry n_lags + y·W + x).
+    let lags_and_snap: Vec<[i32; 2]> = pt.lags.iter().chain(&pt.snap).copied().collect();
     let uniform = LiveUniform {
         ex_w: tex.width as u32,
         ex_h: tex.height as u32,
@@ -196,7 +202,7 @@ pub fn prepare(
         exemplar: [make("live exemplar", bytemuck::cast_slice(&geom))?, make("live exemplar sh", bytemuck::cast_slice(&sh.coeffs))?],
         tables: [
             make("live means", bytemuck::cast_slice(&pt.means))?,
-            make("live lags", bytemuck::cast_slice(&pt.lags))?,
+            make("live lags", bytemuck::cast_slice(&lags_and_snap))?,
             make("live lag thresholds", bytemuck::cast_slice(&pt.lag_thresholds))?,
         ],
         texels: make("live texels", bytemuck::cast_slice(&texels))?,

@@ -33,7 +33,7 @@ impl Autocov {
 
 /// In-place 2-D FFT of a row-major `h × w` array whose rows from `rows` on are zero (their row
 /// transforms are zero too, so they are skipped).
-fn fft2(data: &mut [Complex<f64>], w: usize, h: usize, rows: usize, inverse: bool) {
+pub(super) fn fft2(data: &mut [Complex<f64>], w: usize, h: usize, rows: usize, inverse: bool) {
     let mut planner = FftPlanner::new();
     let (fr, fc) = if inverse {
         (planner.plan_fft_inverse(w), planner.plan_fft_inverse(h))

@@ -12,6 +12,10 @@
 //!   exemplar's size along x or y (with at least a quarter of the output overlapping): 1 for
 //!   plain tiling, near 0 for no visible repetition.
 //!
+//! - `structure`: how much of the exemplar's periodic structure (the sharp peaks of its
+//!   spectrum) the output keeps, 1 = all of it, 0 = none; `None` when the exemplar has none
+//!   (definition in [`super::structure`]).
+//!
 //! `gtex metrics` adds FLIP and SSIM of top-view renders when the two textures are aligned
 //! (same size), e.g. a `repeat` or seed comparison at the exemplar's size.
 
@@ -27,6 +31,21 @@ pub struct Metrics {
     pub autocov_distance: f64,
     pub wasserstein: f64,
     pub repetition: f64,
+    pub structure: Option<f64>,
+}
+
+impl Metrics {
+    /// The mean of each measure over `runs` (e.g. seeds); `structure` is `None` if it is in any.
+    pub fn mean(runs: &[Metrics]) -> Metrics {
+        let n = runs.len().max(1) as f64;
+        let avg = |f: fn(&Metrics) -> f64| runs.iter().map(f).sum::<f64>() / n;
+        Metrics {
+            autocov_distance: avg(|m| m.autocov_distance),
+            wasserstein: avg(|m| m.wasserstein),
+            repetition: avg(|m| m.repetition),
+            structure: runs.iter().map(|m| m.structure).sum::<Option<f64>>().map(|s| s / n),
+        }
+    }
 }
 
 /// Feature maps of every layer: `maps[l][f]` is row-major `height × width`.
@@ -115,5 +134,9 @@ pub fn measure(ex: &GaussianTexture, out: &GaussianTexture) -> Result<Metrics, c
             }
         }
     }
-    Ok(Metrics { autocov_distance: acd / n.max(1) as f64, wasserstein: wd / n.max(1) as f64, repetition })
+    let (ex_maps, out_maps): (Vec<&[f32]>, Vec<&[f32]>) =
+        fe.iter().flatten().zip(fo.iter().flatten()).map(|(a, b)| (&a[..], &b[..])).unzip();
+    let found = super::structure::Structure::find(&ex_maps, ex.width, ex.height);
+    let structure = super::structure::structure_score(&found.peaks, &ex_maps, ex.width, ex.height, &out_maps, out.width, out.height);
+    Ok(Metrics { autocov_distance: acd / n.max(1) as f64, wasserstein: wd / n.max(1) as f64, repetition, structure })
 }

@@ -35,10 +35,19 @@
 //! a block are therefore displaced by structure-preserving lags (δ, or a difference of two),
 //! while blocks stay independent, so nothing repeats. With probability `randomness` a vertex
 //! draws a uniform offset instead, the knob between structure and variety.
+//!
+//! **Periodic structure** (`autocov`, `full`). The lags above keep what is correlated over short
+//! distances; a pattern that repeats (rows, a grid, bricks, a weave) needs more: every pair of
+//! patches in phase, or its elements are cut into staggered pieces at every patch border. So the
+//! offset chosen above is finally *snapped* to the nearest offset that is in phase with the
+//! exemplar's own lattice, found from the sharp peaks of its spectrum ([`structure`]: the maths,
+//! the detection and the table). Without peaks (every stochastic capture we have) the snap is the
+//! identity and is skipped.
 
 pub mod autocov;
 pub mod grid;
 pub mod metrics;
+pub mod structure;
 
 use crate::core::convention::sh_coeffs;
 use crate::core::splats::Sh;
@@ -82,6 +91,9 @@ pub struct PortTables {
     pub lags: Vec<[i32; 2]>,
     pub lag_thresholds: Vec<u32>,
     pub lag_max: u32,
+    /// The structure snap, `snap[y·W + x]` for the offset (x, y) wrapped onto the exemplar; empty
+    /// when offsets are not snapped.
+    pub snap: Vec<[i32; 2]>,
     /// Per layer, per batch (transparent, opaque): opacity, ln scale xyz, then `per` RGB means.
     pub means: Vec<f32>,
     /// ln of every exemplar scale.
@@ -122,6 +134,9 @@ pub struct Synthesizer<'a> {
     params: SynthParams,
     patch: f32,
     lags: Option<LagSampler>,
+    /// The structure-keeping snap of every offset (see [`structure`]); `None` when the exemplar
+    /// has no periodic structure or the method does not keep it.
+    snap: Option<Vec<[i32; 2]>>,
     means: Vec<[Means; 2]>,
     /// Output side in texels, and the factor from exemplar to output texture units.
     out_size: usize,
@@ -151,10 +166,17 @@ impl<'a> Synthesizer<'a> {
         }
         let patch = if params.patch_size > 0.0 { params.patch_size } else { (ex.width as f32 / 3.0).max(2.0) };
         let per = sh_coeffs(ex.appearance.sh_degree());
-        let lags = params.method.autocov().then(|| {
+        let (lags, snap) = if params.method.autocov() {
             let maps: Vec<Vec<f32>> = metrics::feature_maps(ex).into_iter().flatten().collect();
-            LagSampler::from_maps(&maps, ex.width, ex.height, (ex.width / 4).max(1))
-        });
+            let refs: Vec<&[f32]> = maps.iter().map(|m| &m[..]).collect();
+            let (lags, structure) = rayon::join(
+                || LagSampler::from_maps(&maps, ex.width, ex.height, (ex.width / 4).max(1)),
+                || structure::Structure::find(&refs, ex.width, ex.height),
+            );
+            (Some(lags), structure.snap)
+        } else {
+            (None, None)
+        };
         let om = params.opacity_threshold;
         let per_layer = ex.width * ex.height;
         let log_scales: Vec<Vec3> = ex.scales.par_iter().map(|&v| log3(v)).collect();
@@ -210,6 +232,7 @@ impl<'a> Synthesizer<'a> {
             params,
             patch,
             lags,
+            snap,
             means,
             out_size: size,
             unit,
@@ -252,6 +275,7 @@ impl<'a> Synthesizer<'a> {
             lags,
             lag_thresholds,
             lag_max,
+            snap: self.snap.clone().unwrap_or_default(),
             means,
             log_scales: self.log_scales.clone(),
             patch: self.patch,
@@ -279,15 +303,21 @@ impl<'a> Synthesizer<'a> {
             Some(lags) => {
                 let anchor = [v[0] - v[0].rem_euclid(2), v[1] - v[1].rem_euclid(2)];
                 let base = uniform(anchor, 0);
-                if anchor == v {
-                    return base;
+                let o = if anchor == v {
+                    base
+                } else {
+                    let (a, b) = grid::vertex_hash(v, self.params.seed, 1);
+                    if (a as f64 / 4_294_967_296.0) < self.params.randomness as f64 {
+                        uniform(v, 2)
+                    } else {
+                        let d = lags.sample(b);
+                        [base[0] + d[0], base[1] + d[1]]
+                    }
+                };
+                match &self.snap {
+                    None => o,
+                    Some(t) => t[o[1].rem_euclid(h as i32) as usize * w as usize + o[0].rem_euclid(w as i32) as usize],
                 }
-                let (a, b) = grid::vertex_hash(v, self.params.seed, 1);
-                if (a as f64 / 4_294_967_296.0) < self.params.randomness as f64 {
-                    return uniform(v, 2);
-                }
-                let d = lags.sample(b);
-                [base[0] + d[0], base[1] + d[1]]
             }
         }
     }

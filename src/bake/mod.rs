@@ -27,6 +27,8 @@
 //! triangle, so no Gaussian is blown up or flung off the surface; world positions are computed in f64 relative to nothing
 //! but the mesh's own f64 vertices; every output value is checked finite.
 
+pub mod seams;
+
 use crate::core::budget::MemoryBudget;
 use crate::core::geometry::raster;
 use crate::core::mesh::Mesh;

@@ -1,0 +1,301 @@
+//! How a bake behaves across UV seams, measured on its output: the density, colour and
+//! orientation of the Gaussians in a band along the seams against the rest of the surface.
+//!
+//! **Seams.** A mesh edge shared by two triangles whose UVs differ at either end: the two sides
+//! come from different places of the virtual texture (different charts, or a cut through one).
+//!
+//! **Band.** A Gaussian is in the band when its distance to the nearest seam edge, measured in
+//! the surface's tangent plane (its height above the surface, up to the texture's thickness,
+//! taken out), is below `band` (default 2 texels). The band's area is measured the same way on
+//! an area-weighted, hash-placed sampling of the surface (64 samples per band-width², at least one
+//! per triangle), so the density ratio compares like with like.
+//!
+//! - `density_ratio`: (Gaussians per unit area in the band) / (the same outside it); 1 = no gap
+//!   and no pile-up at seams.
+//! - `colour_ratio`: the band's mean display colour (0.5 + C0·DC, per channel) over the
+//!   interior's; `colour_deviation` the largest |ratio − 1|.
+//! - `direction_jump_deg`: for every seam edge with enough Gaussians on both sides, the angle
+//!   between the two sides' mean directions of the Gaussians' longest axes, projected on the
+//!   tangent plane and averaged as axes (doubled angles), weighted by the Gaussians counted; and
+//!   `interior_jump_deg`, the same across ordinary (non-seam) edges: the value a continuous
+//!   field has at this sample size. A seam whose jump stays near the interior's carries the
+//!   orientation across.
+
+use crate::core::convention::dc_to_color;
+use crate::core::mesh::Mesh;
+use crate::core::splats::Splats;
+use glam::{DVec3, Vec3};
+use serde::Serialize;
+use std::collections::HashMap;
+
+/// See the module docs.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct SeamReport {
+    pub seam_edges: usize,
+    /// Band half-width, world units.
+    pub band: f64,
+    pub band_area: f64,
+    pub interior_area: f64,
+    pub band_gaussians: usize,
+    pub interior_gaussians: usize,
+    pub density_ratio: f64,
+    pub colour_ratio: [f64; 3],
+    pub colour_deviation: f64,
+    /// Seam edges with at least [`MIN_SIDE`] Gaussians on each side, and their mean jump.
+    pub jump_edges: usize,
+    pub direction_jump_deg: f64,
+    pub interior_jump_deg: f64,
+}
+
+/// Gaussians a side of an edge needs before its mean direction counts.
+pub const MIN_SIDE: usize = 8;
+
+struct Edge {
+    a: DVec3,
+    b: DVec3,
+    /// Unit normals and in-plane inward perpendiculars of the two triangles.
+    n: [DVec3; 2],
+    m: [DVec3; 2],
+}
+
+impl Edge {
+    /// Closest point on the segment to p, and the tangent-plane distance.
+    fn distance(&self, p: DVec3) -> (f64, DVec3) {
+        let ab = self.b - self.a;
+        let t = ((p - self.a).dot(ab) / ab.length_squared().max(1e-300)).clamp(0.0, 1.0);
+        let q = self.a + ab * t;
+        let n = (self.n[0] + self.n[1]).normalize_or_zero();
+        let d = p - q;
+        let h = n.dot(d);
+        ((d.length_squared() - h * h).max(0.0).sqrt(), q)
+    }
+}
+
+/// The seam (and, separately, ordinary interior) edges of a mesh with UVs.
+fn edges(mesh: &Mesh) -> (Vec<Edge>, Vec<Edge>) {
+    let Some(uvt) = mesh.uv_triangles.as_ref() else { return (Vec::new(), Vec::new()) };
+    let mut by_edge: HashMap<(u32, u32), Vec<(usize, usize)>> = HashMap::new();
+    for (t, tri) in mesh.triangles.iter().enumerate() {
+        for k in 0..3 {
+            let (a, b) = (tri[k], tri[(k + 1) % 3]);
+            by_edge.entry((a.min(b), a.max(b))).or_default().push((t, k));
+        }
+    }
+    let mut keys: Vec<_> = by_edge.keys().copied().collect();
+    keys.sort_unstable();
+    let (mut seams, mut inner) = (Vec::new(), Vec::new());
+    for key in keys {
+        let sides = &by_edge[&key];
+        if sides.len() != 2 {
+            continue;
+        }
+        let uv_of = |t: usize, vertex: u32| {
+            let k = (0..3).find(|&k| mesh.triangles[t][k] == vertex).unwrap_or(0);
+            mesh.uvs[uvt[t][k] as usize]
+        };
+        let (t0, t1) = (sides[0].0, sides[1].0);
+        let same = |v: u32| (uv_of(t0, v) - uv_of(t1, v)).length() <= 1e-9;
+        let (a, b) = (mesh.positions[key.0 as usize], mesh.positions[key.1 as usize]);
+        let frame = |t: usize| {
+            let n = mesh.cross(t).normalize_or_zero();
+            let third = mesh.triangles[t].iter().map(|&i| mesh.positions[i as usize]).fold(DVec3::ZERO, |s, p| s + p) / 3.0;
+            let e = (b - a).normalize_or_zero();
+            let mut m = n.cross(e);
+            if m.dot(third - a) < 0.0 {
+                m = -m;
+            }
+            (n, m)
+        };
+        let ((n0, m0), (n1, m1)) = (frame(t0), frame(t1));
+        let edge = Edge { a, b, n: [n0, n1], m: [m0, m1] };
+        if same(key.0) && same(key.1) {
+            inner.push(edge);
+        } else {
+            seams.push(edge);
+        }
+    }
+    (seams, inner)
+}
+
+/// A uniform grid over edges for "nearest edge within r" queries.
+struct EdgeGrid<'e> {
+    edges: &'e [Edge],
+    cell: f64,
+    cells: HashMap<(i64, i64, i64), Vec<u32>>,
+}
+
+impl<'e> EdgeGrid<'e> {
+    fn new(edges: &'e [Edge], cell: f64) -> EdgeGrid<'e> {
+        let mut cells: HashMap<(i64, i64, i64), Vec<u32>> = HashMap::new();
+        let key = |p: DVec3| ((p.x / cell).floor() as i64, (p.y / cell).floor() as i64, (p.z / cell).floor() as i64);
+        for (i, e) in edges.iter().enumerate() {
+            let (lo, hi) = (key(e.a.min(e.b) - DVec3::splat(cell)), key(e.a.max(e.b) + DVec3::splat(cell)));
+            // Long edges cover many cells; cap the work per edge (a coarse edge just lands in more).
+            let count = (hi.0 - lo.0 + 1) * (hi.1 - lo.1 + 1) * (hi.2 - lo.2 + 1);
+            if count > 1 << 16 {
+                continue;
+            }
+            for x in lo.0..=hi.0 {
+                for y in lo.1..=hi.1 {
+                    for z in lo.2..=hi.2 {
+                        cells.entry((x, y, z)).or_default().push(i as u32);
+                    }
+                }
+            }
+        }
+        EdgeGrid { edges, cell, cells }
+    }
+
+    /// The nearest edge within the grid's cell size (tangent-plane distance), if any.
+    fn nearest(&self, p: DVec3) -> Option<(usize, f64, DVec3)> {
+        let k = ((p.x / self.cell).floor() as i64, (p.y / self.cell).floor() as i64, (p.z / self.cell).floor() as i64);
+        let list = self.cells.get(&k)?;
+        let mut best: Option<(usize, f64, DVec3)> = None;
+        for &i in list {
+            let (d, q) = self.edges[i as usize].distance(p);
+            if d < self.cell && best.is_none_or(|b| d < b.1) {
+                best = Some((i as usize, d, q));
+            }
+        }
+        best
+    }
+}
+
+/// Uniform in [0, 1) from an index (synthesis' integer hash).
+fn unit(k: u64) -> f64 {
+    crate::synth::grid::pcg2d(k as u32, (k >> 32) as u32).0 as f64 / 4_294_967_296.0
+}
+
+/// Measures `splats` (a bake of `mesh`) against the mesh's UV seams with a band of half-width
+/// `band` (world units).
+pub fn measure(mesh: &Mesh, splats: &Splats, band: f64) -> SeamReport {
+    let (seams, inner) = edges(mesh);
+    let mut rep = SeamReport { seam_edges: seams.len(), band, ..Default::default() };
+    if seams.is_empty() || !(band > 0.0) {
+        return rep;
+    }
+    let grid = EdgeGrid::new(&seams, band);
+    // Areas, from a hash-placed area-weighted sampling of the surface.
+    let per_area = 64.0 / (band * band);
+    for t in 0..mesh.triangles.len() {
+        let area = mesh.cross(t).length() * 0.5;
+        if !(area > 0.0) {
+            continue;
+        }
+        let n = ((area * per_area).ceil() as usize).clamp(1, 1 << 16);
+        let [a, b, c] = mesh.triangles[t].map(|i| mesh.positions[i as usize]);
+        for s in 0..n {
+            let key = ((t as u64) << 20) ^ s as u64;
+            let (r1, r2) = (unit(2 * key).sqrt(), unit(2 * key + 1));
+            let p = a * (1.0 - r1) + b * (r1 * (1.0 - r2)) + c * (r1 * r2);
+            let w = area / n as f64;
+            if grid.nearest(p).is_some_and(|(_, d, _)| d < band) {
+                rep.band_area += w;
+            } else {
+                rep.interior_area += w;
+            }
+        }
+    }
+    // Gaussians: band or interior, colour, and each band Gaussian's side and axis.
+    let per = splats.sh.per_splat();
+    let (mut cb, mut ci) = ([0.0f64; 3], [0.0f64; 3]);
+    let mut sides: HashMap<usize, [[f64; 3]; 2]> = HashMap::new();
+    let axis = |i: usize| {
+        let s = splats.scales[i];
+        let k = if s.x >= s.y && s.x >= s.z {
+            Vec3::X
+        } else if s.y >= s.z {
+            Vec3::Y
+        } else {
+            Vec3::Z
+        };
+        (splats.rotations[i] * k).as_dvec3()
+    };
+    for i in 0..splats.len() {
+        let p = splats.positions[i].as_dvec3();
+        let c = splats.sh.coeffs[i * per].map(|v| dc_to_color(v) as f64);
+        match grid.nearest(p) {
+            Some((e, d, q)) if d < band => {
+                rep.band_gaussians += 1;
+                (0..3).for_each(|k| cb[k] += c[k]);
+                let edge = &seams[e];
+                let side = ((p - q).dot(edge.m[0]) < 0.0) as usize;
+                let (n, m) = (edge.n[side], edge.m[0]);
+                let ed = (edge.b - edge.a).normalize_or_zero();
+                let ax = axis(i);
+                let ax = ax - n * n.dot(ax);
+                let (x, y) = (ax.dot(ed), ax.dot(m));
+                let (r2, ang) = (x * x + y * y, 2.0 * y.atan2(x));
+                let acc = sides.entry(e).or_default();
+                acc[side][0] += r2.sqrt() * ang.cos();
+                acc[side][1] += r2.sqrt() * ang.sin();
+                acc[side][2] += 1.0;
+            }
+            _ => {
+                rep.interior_gaussians += 1;
+                (0..3).for_each(|k| ci[k] += c[k]);
+            }
+        }
+    }
+    let db = rep.band_gaussians as f64 / rep.band_area.max(1e-300);
+    let di = rep.interior_gaussians as f64 / rep.interior_area.max(1e-300);
+    rep.density_ratio = if di > 0.0 { db / di } else { 0.0 };
+    for k in 0..3 {
+        let (b, i) = (cb[k] / rep.band_gaussians.max(1) as f64, ci[k] / rep.interior_gaussians.max(1) as f64);
+        rep.colour_ratio[k] = if i > 0.0 { b / i } else { 0.0 };
+    }
+    rep.colour_deviation = rep.colour_ratio.iter().map(|r| (r - 1.0).abs()).fold(0.0, f64::max);
+    let (jump, n) = jumps(&sides);
+    rep.jump_edges = n;
+    rep.direction_jump_deg = jump;
+    // The same statistic across ordinary edges, for the baseline.
+    let igrid = EdgeGrid::new(&inner, band);
+    let mut isides: HashMap<usize, [[f64; 3]; 2]> = HashMap::new();
+    for i in 0..splats.len() {
+        let p = splats.positions[i].as_dvec3();
+        if let Some((e, d, q)) = igrid.nearest(p) {
+            if d >= band {
+                continue;
+            }
+            let edge = &inner[e];
+            let side = ((p - q).dot(edge.m[0]) < 0.0) as usize;
+            let n = edge.n[side];
+            let ed = (edge.b - edge.a).normalize_or_zero();
+            let ax = axis(i);
+            let ax = ax - n * n.dot(ax);
+            let (x, y) = (ax.dot(ed), ax.dot(edge.m[0]));
+            let ang = 2.0 * y.atan2(x);
+            let r = (x * x + y * y).sqrt();
+            let acc = isides.entry(e).or_default();
+            acc[side][0] += r * ang.cos();
+            acc[side][1] += r * ang.sin();
+            acc[side][2] += 1.0;
+        }
+    }
+    rep.interior_jump_deg = jumps(&isides).0;
+    rep
+}
+
+/// The count-weighted mean over edges (with [`MIN_SIDE`] Gaussians a side) of the angle between
+/// the two sides' mean axes, in degrees, and how many edges counted.
+fn jumps(sides: &HashMap<usize, [[f64; 3]; 2]>) -> (f64, usize) {
+    let mut keys: Vec<usize> = sides.keys().copied().collect();
+    keys.sort_unstable();
+    let (mut sum, mut weight, mut n) = (0.0, 0.0, 0);
+    for k in keys {
+        let s = sides[&k];
+        if s[0][2] < MIN_SIDE as f64 || s[1][2] < MIN_SIDE as f64 {
+            continue;
+        }
+        let (a0, a1) = (s[0][1].atan2(s[0][0]), s[1][1].atan2(s[1][0]));
+        let mut d = (a0 - a1).abs() % std::f64::consts::TAU;
+        if d > std::f64::consts::PI {
+            d = std::f64::consts::TAU - d;
+        }
+        let w = s[0][2].min(s[1][2]);
+        sum += w * d.to_degrees() / 2.0;
+        weight += w;
+        n += 1;
+    }
+    (if weight > 0.0 { sum / weight } else { 0.0 }, n)
+}
