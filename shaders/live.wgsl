@@ -61,8 +61,8 @@ struct Live {
 // Texel list: triangle, row i, column j.
 @group(0) @binding(6) var<storage, read> texels: array<vec4<u32>>;
 // Per triangle, 8 vec4s: v0, v1, v2 (shifted world, w unused), n^w (w = S^t), R^t as a
-// quaternion, (t0.xy, t1.xy) and (t2.xy, 1/cross, 0) in UV units, and the first band of the
-// SH rotation is in `sh_rot`.
+// quaternion, (t0.xy, t1.xy) and (t2.xy, 1/cross, 0) in UV units, and (m.xy, 1, 0) for a mirrored
+// triangle (m the texture-plane reflection's normal) or zeros.
 @group(0) @binding(7) var<storage, read> tris: array<vec4<f32>>;
 // Per triangle, the SH rotation's bands 1–3 (9 + 25 + 49 row-major floats; absent for degree 0).
 @group(0) @binding(8) var<storage, read> sh_rot: array<f32>;
@@ -217,6 +217,12 @@ fn blend(vp: bool, w: vec3<f32>, n: u32, norm2: f32, x: vec3<f32>, m: f32) -> f3
     return acc;
 }
 
+// v rotated by unit quaternion q (xyzw).
+fn qrot(q: vec4<f32>, v: vec3<f32>) -> vec3<f32> {
+    let t = 2.0 * cross(q.xyz, v);
+    return v + q.w * t + cross(q.xyz, t);
+}
+
 fn qmul(a: vec4<f32>, b: vec4<f32>) -> vec4<f32> {
     return vec4<f32>(
         a.w * b.x + a.x * b.w + a.y * b.z - a.z * b.y,
@@ -343,7 +349,15 @@ fn gaussian(p: Patch, t: u32, l: u32, i: u32, j: u32) -> Gaussian {
     let mz = c.z + off.z;
     let pos = tris[tb].xyz * (b.x / bs) + tris[tb + 1u].xyz * (b.y / bs) + tris[tb + 2u].xyz * (b.z / bs) + nw.xyz * (nw.w * mz);
     let scl = sc * nw.w;
-    let q = normalize(qmul(tris[tb + 4u], rot));
+    // A mirrored triangle (`bake::TriangleMap::unmirror`): (m ⊗ n) · rot, n = rot · ẑ.
+    let mir = tris[tb + 7u];
+    var r = rot;
+    if (mir.z != 0.0) {
+        let m = vec3<f32>(mir.xy, 0.0);
+        let n = qrot(rot, vec3<f32>(0.0, 0.0, 1.0));
+        r = qmul(vec4<f32>(cross(m, n), -dot(m, n)), rot);
+    }
+    let q = normalize(qmul(tris[tb + 4u], r));
     if (!(finite3(pos) && finite3(scl) && finite3(q.xyz) && abs(q.w) <= 3.4e38)) {
         return g;
     }

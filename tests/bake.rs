@@ -240,3 +240,54 @@ fn huge_and_tiny_meshes_bake_alike() {
         assert!(rb.max_height > 0.0 && rb.max_height.is_finite());
     }
 }
+
+#[test]
+fn seams_keep_density_colour_and_a_consistent_texture_frame() {
+    // The procedural grass (a stochastic texture without thickness to speak of) on the three
+    // meshes of the issue: the band within 2 texels of a UV seam holds as many Gaussians per texel
+    // as the rest, of the same colour; and the texture frame (R^t, with the reflection of mirrored
+    // UV triangles) is continuous across every ordinary edge, so a direction held by the texture
+    // turns only where the chart does.
+    let tex = formats::read_texture(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/grass_texture.gtex.exr")).unwrap();
+    let torus = gtex::samples::torus(0.35, 96, 48);
+    for (name, mesh) in [("spot", prepared("spot.obj")), ("bunny_2k", prepared("bunny_2k.ply")), ("torus", torus)] {
+        let (out, rep) = bake::bake(&mesh, &tex, &BakeOptions::default()).unwrap();
+        let s = bake::seams::measure(&mesh, &out, 2.0 * rep.effective_texel_size, rep.max_height);
+        eprintln!("{name}: {s:?}");
+        assert!(s.seam_edges > 0 && s.band_gaussians > 1000, "{name}: {s:?}");
+        assert!((0.9..=1.1).contains(&s.density_ratio), "{name}: density {}", s.density_ratio);
+        assert!(s.colour_deviation <= 0.02, "{name}: colour {:?}", s.colour_ratio);
+        assert!(s.interior_frame_jump_deg < 10.0, "{name}: the texture frame turns {}° across ordinary edges", s.interior_frame_jump_deg);
+    }
+}
+
+#[test]
+fn a_mirrored_uv_triangle_maps_every_gaussian_through_the_reflection() {
+    // The same flat triangle with its UVs wound both ways: a Gaussian's world covariance must be
+    // M Σ Mᵀ with M the triangle's linear map (a reflection of the texture plane for the
+    // mirrored one), and for the mirrored one R^t alone would give a different, wrong one.
+    use glam::{DMat3, DVec2, Quat, Vec3};
+    let mut m = Mesh::default();
+    m.positions = vec![DVec3::ZERO, DVec3::X, DVec3::Y];
+    m.triangles = vec![[0, 1, 2]];
+    for flip in [1.0, -1.0] {
+        m.uvs = vec![DVec2::ZERO, DVec2::new(1.0, 0.0), DVec2::new(0.0, flip)];
+        m.uv_triangles = Some(vec![[0, 1, 2]]);
+        let lay = bake::layout(&m, grass(), Some(0.01)).unwrap();
+        let map = bake::TriangleMap::new(&m, &lay, 0).unwrap();
+        assert_eq!(map.mirror.is_some(), flip < 0.0);
+        // UV (u, v) lands at world (u, flip·v): the linear map is diag(1, flip, 1).
+        let lin = DMat3::from_diagonal(DVec3::new(1.0, flip, 1.0));
+        let rot = Quat::from_euler(glam::EulerRot::XYZ, 0.3, -0.7, 1.1);
+        let sc = Vec3::new(0.004, 0.001, 0.002);
+        let (_, scale, q) = map.place(DVec3::new(0.3, 0.2, 0.0), Vec3::ZERO, sc, rot).unwrap();
+        let cov = |r: DMat3, s: DVec3| r * DMat3::from_diagonal(s * s) * r.transpose();
+        let want = lin * cov(DMat3::from_quat(rot.as_dquat()), sc.as_dvec3() * map.st) * lin.transpose();
+        let got = cov(DMat3::from_quat(q), scale);
+        let err = (0..3).map(|c| (got.col(c) - want.col(c)).abs().max_element()).fold(0.0, f64::max);
+        assert!(err < 1e-12, "flip {flip}: covariance off by {err:e}");
+        // What SH coefficients are transformed by: a rotation, or a reflection for the mirrored one.
+        assert!((map.rt.determinant() - flip).abs() < 1e-9, "flip {flip}: det {}", map.rt.determinant());
+        assert!((map.rq.length() - 1.0).abs() < 1e-12);
+    }
+}

@@ -319,7 +319,7 @@ fn the_live_path_synthesizes_the_cpu_bake() {
 fn the_live_path_snaps_offsets_to_a_structured_exemplar_like_the_cpu() {
     // The bricks' lattice makes the structure snap active (the lawn above has none), so this is
     // the check that the GPU's table lookup picks every offset the CPU picks.
-    let tex = formats::read_texture(&Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/bricks.gtex.exr")).unwrap();
+    let tex = formats::read_texture(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/bricks.gtex.exr")).unwrap();
     let (m, _) = load(&data().join("meshes/spot.obj")).unwrap();
     let mut g = gpu();
     for seed in [1, 4] {

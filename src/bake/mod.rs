@@ -174,6 +174,35 @@ pub fn layout(mesh: &Mesh, tex: &GaussianTexture, texel_size: Option<f64>) -> Re
     Ok(Layout { texel_size, uv_scale: k, resolution: res, shift, thickness: tex.grid().uv_thickness(res), uv_area, diag })
 }
 
+/// R^t of eq. 3 for a triangle with world corners `v`, UV corners `t` and unit normal `nw`: the
+/// rotation taking the UV frame `[t̂, t̂ × z, z]` (t̂ the first UV edge) onto the surface frame
+/// `[ê, ê × n, n]` (ê the first world edge).
+pub fn frame_rotation(v: [DVec3; 3], t: [DVec2; 3], nw: DVec3) -> DMat3 {
+    let e = (v[1] - v[0]).normalize();
+    let fw = DMat3::from_cols(e, e.cross(nw), nw);
+    let tt = (t[1] - t[0]).normalize().extend(0.0);
+    let ft = DMat3::from_cols(tt, tt.cross(DVec3::Z), DVec3::Z);
+    fw * ft.transpose()
+}
+
+/// The reflection across the plane of unit normal `m`, I − 2mmᵀ.
+fn reflection(m: DVec3) -> DMat3 {
+    DMat3::IDENTITY - 2.0 * DMat3::from_cols(m * m.x, m * m.y, m * m.z)
+}
+
+/// The linear part of the mapping of a triangle (world corners `v`, UV corners `t`, unit normal
+/// `nw`) from texture directions to world directions: R^t ([`frame_rotation`]), times the
+/// texture-plane reflection across t̂ when the UV triangle is mirrored (wound the other way).
+pub fn texture_frame(v: [DVec3; 3], t: [DVec2; 3], nw: DVec3) -> DMat3 {
+    let rt = frame_rotation(v, t, nw);
+    if (t[1] - t[0]).perp_dot(t[2] - t[0]) < 0.0 {
+        let tt = (t[1] - t[0]).normalize();
+        rt * reflection(DVec3::new(tt.y, -tt.x, 0.0))
+    } else {
+        rt
+    }
+}
+
 /// One triangle's part of the mapping (eq. 3): its world and (shifted) UV corners, normal, S^t
 /// and R^t.
 #[derive(Clone, Debug)]
@@ -191,8 +220,15 @@ pub struct TriangleMap {
     /// Whether S^t was clamped.
     pub stretched: bool,
     /// R^t as a matrix and as a unit quaternion.
+    /// The linear part of the mapping's frame change: R^t, or R^t · F for a mirrored triangle (F
+    /// the reflection of the texture plane across t̂); what SH coefficients are transformed by.
     pub rt: DMat3,
+    /// R^t as a unit quaternion (always a rotation).
     pub rq: DQuat,
+    /// For a mirrored triangle (its UV winding opposite to its world winding, as on every
+    /// triangle of a UV map laid out clockwise): the unit normal m = t̂ × z of the texture-plane
+    /// reflection, in texture space.
+    pub mirror: Option<DVec3>,
 }
 
 impl TriangleMap {
@@ -214,13 +250,34 @@ impl TriangleMap {
         // Gaussians would be blown up. Clamp to [k/8, 8k] and count it.
         let st_raw = wper / uper;
         let st = st_raw.clamp(k / 8.0, 8.0 * k);
-        let e = (v[1] - v[0]).normalize();
-        let fw = DMat3::from_cols(e, e.cross(nw), nw);
-        let tt = (t[1] - t[0]).normalize().extend(0.0);
-        let ft = DMat3::from_cols(tt, tt.cross(DVec3::Z), DVec3::Z);
-        let rt = fw * ft.transpose();
+        let rt = frame_rotation(v, t, nw);
         let rq = DQuat::from_mat3(&rt).normalize();
-        Some(TriangleMap { v, t, normal: nw, inv_cross: 1.0 / uv_cross, st, stretched: st != st_raw, rt, rq })
+        // A mirrored UV triangle maps the texture through a reflection: positions follow it through
+        // the barycentrics, so every direction a Gaussian holds must follow it too (else its
+        // orientation jumps at every edge of a mirrored chart; see `place`).
+        let tt = (t[1] - t[0]).normalize();
+        let mirror = (uv_cross < 0.0).then(|| DVec3::new(tt.y, -tt.x, 0.0));
+        let rt = match mirror {
+            Some(m) => rt * reflection(m),
+            None => rt,
+        };
+        Some(TriangleMap { v, t, normal: nw, inv_cross: 1.0 / uv_cross, st, stretched: st != st_raw, rt, rq, mirror })
+    }
+
+    /// The texture-space rotation that, followed by R^t, maps a Gaussian with rotation `q` as the
+    /// triangle maps the texture: `q` itself, or for a mirrored triangle F·q·D (F the texture-plane
+    /// reflection, D the flip of the Gaussian's own z axis, which leaves its ellipsoid unchanged),
+    /// a rotation since both reflect: F·q·D = F·Refl(n)·q = (m ⊗ n)·q with n = q·ẑ, the two
+    /// reflections composed as the product of the pure quaternions of their normals.
+    pub fn unmirror(&self, q: DQuat) -> DQuat {
+        match self.mirror {
+            None => q,
+            Some(m) => {
+                let n = q * DVec3::Z;
+                let c = m.cross(n);
+                DQuat::from_xyzw(c.x, c.y, c.z, -m.dot(n)) * q
+            }
+        }
     }
 
     /// Maps a texel Gaussian (its texel centre `c` in UV units and height, offset, scale and
@@ -239,7 +296,7 @@ impl TriangleMap {
         let mz = c.z + off.z as f64;
         let p = self.v[0] * b0 + self.v[1] * b1 + self.v[2] * b2 + self.normal * (self.st * mz);
         let scale = sc.as_dvec3() * self.st;
-        let q = (self.rq * rot.as_dquat()).normalize();
+        let q = (self.rq * self.unmirror(rot.as_dquat())).normalize();
         (p.is_finite() && scale.is_finite() && q.is_finite()).then_some((p, scale, q))
     }
 }

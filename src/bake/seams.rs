@@ -4,14 +4,16 @@
 //! **Seams.** A mesh edge shared by two triangles whose UVs differ at either end: the two sides
 //! come from different places of the virtual texture (different charts, or a cut through one).
 //!
-//! **Band.** A Gaussian is in the band when its distance to the nearest seam edge, measured in
-//! the surface's tangent plane (its height above the surface, up to the texture's thickness,
-//! taken out), is below `band` (default 2 texels). The band's area is measured the same way on
+//! **Band.** A Gaussian is in the band when its footpoint (the nearest point of the surface: its
+//! height above the surface, up to the texture's thickness, taken out) lies within `band` (the CLI
+//! uses 2 texels) of a seam edge. The band's area is measured the same way on
 //! an area-weighted, hash-placed sampling of the surface (64 samples per band-width², at least one
-//! per triangle), so the density ratio compares like with like.
+//! per triangle), each sample counting for its share of its triangle's *UV* area: densities are
+//! Gaussians per texel, so a UV map's distortion (which sets how many texels a world area gets,
+//! seam or not) does not count as a seam effect.
 //!
-//! - `density_ratio`: (Gaussians per unit area in the band) / (the same outside it); 1 = no gap
-//!   and no pile-up at seams.
+//! - `density_ratio`: (Gaussians per unit UV area in the band) / (the same outside it); 1 = no
+//!   gap and no pile-up at seams.
 //! - `colour_ratio`: the band's mean display colour (0.5 + C0·DC, per channel) over the
 //!   interior's; `colour_deviation` the largest |ratio − 1|.
 //! - `direction_jump_deg`: for every seam edge with enough Gaussians on both sides, the angle
@@ -34,6 +36,7 @@ pub struct SeamReport {
     pub seam_edges: usize,
     /// Band half-width, world units.
     pub band: f64,
+    /// UV areas (UV units²) of the band and of the rest.
     pub band_area: f64,
     pub interior_area: f64,
     pub band_gaussians: usize,
@@ -45,6 +48,12 @@ pub struct SeamReport {
     pub jump_edges: usize,
     pub direction_jump_deg: f64,
     pub interior_jump_deg: f64,
+    /// The texture frame's own jump: the mean over seam edges (and over other edges) of the angle
+    /// between the two triangles' texture x axes on the surface (R^t · x̂, eq. 3), in the edge's
+    /// tangent plane. Every direction a texture holds (a blade's lean, a row, a strand) turns by
+    /// this much across the edge.
+    pub frame_jump_deg: f64,
+    pub interior_frame_jump_deg: f64,
 }
 
 /// Gaussians a side of an edge needs before its mean direction counts.
@@ -53,6 +62,8 @@ pub const MIN_SIDE: usize = 8;
 struct Edge {
     a: DVec3,
     b: DVec3,
+    /// The angle between the two triangles' texture x axes on the surface, degrees.
+    frame_jump: f64,
     /// Unit normals and in-plane inward perpendiculars of the two triangles.
     n: [DVec3; 2],
     m: [DVec3; 2],
@@ -107,7 +118,21 @@ fn edges(mesh: &Mesh) -> (Vec<Edge>, Vec<Edge>) {
             (n, m)
         };
         let ((n0, m0), (n1, m1)) = (frame(t0), frame(t1));
-        let edge = Edge { a, b, n: [n0, n1], m: [m0, m1] };
+        let x_axis = |t: usize, n: DVec3| {
+            let v = mesh.triangles[t].map(|i| mesh.positions[i as usize]);
+            let uv = uvt[t].map(|i| mesh.uvs[i as usize]);
+            let ok = n.length_squared() > 0.0 && (uv[1] - uv[0]).length_squared() > 0.0 && (v[1] - v[0]).length_squared() > 0.0;
+            ok.then(|| super::texture_frame(v, uv, n) * DVec3::X)
+        };
+        let frame_jump = match (x_axis(t0, n0), x_axis(t1, n1)) {
+            (Some(x0), Some(x1)) => {
+                let n = (n0 + n1).normalize_or_zero();
+                let (p0, p1) = ((x0 - n * n.dot(x0)).normalize_or_zero(), (x1 - n * n.dot(x1)).normalize_or_zero());
+                p0.dot(p1).clamp(-1.0, 1.0).acos().to_degrees()
+            }
+            _ => f64::NAN,
+        };
+        let edge = Edge { a, b, frame_jump, n: [n0, n1], m: [m0, m1] };
         if same(key.0) && same(key.1) {
             inner.push(edge);
         } else {
@@ -161,24 +186,121 @@ impl<'e> EdgeGrid<'e> {
     }
 }
 
+/// The mesh's triangles in a uniform grid, for the footpoint of a Gaussian (its nearest surface
+/// point): cells at least as large as the largest height above the surface a Gaussian can have, so
+/// a point's own cell holds every triangle that can be nearest.
+struct TriangleGrid<'m> {
+    mesh: &'m Mesh,
+    cell: f64,
+    cells: HashMap<(i64, i64, i64), Vec<u32>>,
+}
+
+impl<'m> TriangleGrid<'m> {
+    fn new(mesh: &'m Mesh, cell: f64) -> TriangleGrid<'m> {
+        let (lo, hi) = mesh.bounds();
+        // No more than ~2M cells whatever the mesh's extent.
+        let cell = cell.max(((hi - lo).max_element() / 128.0).max(1e-12));
+        let key = |p: DVec3| ((p.x / cell).floor() as i64, (p.y / cell).floor() as i64, (p.z / cell).floor() as i64);
+        let mut cells: HashMap<(i64, i64, i64), Vec<u32>> = HashMap::new();
+        for (t, tri) in mesh.triangles.iter().enumerate() {
+            let v = tri.map(|i| mesh.positions[i as usize]);
+            let (a, b) = (key(v[0].min(v[1]).min(v[2]) - DVec3::splat(cell)), key(v[0].max(v[1]).max(v[2]) + DVec3::splat(cell)));
+            for x in a.0..=b.0 {
+                for y in a.1..=b.1 {
+                    for z in a.2..=b.2 {
+                        cells.entry((x, y, z)).or_default().push(t as u32);
+                    }
+                }
+            }
+        }
+        TriangleGrid { mesh, cell, cells }
+    }
+
+    /// The nearest point of the surface to `p` and its triangle.
+    fn footpoint(&self, p: DVec3) -> Option<(DVec3, usize)> {
+        let c = self.cell;
+        let list = self.cells.get(&((p.x / c).floor() as i64, (p.y / c).floor() as i64, (p.z / c).floor() as i64))?;
+        let mut best: Option<(f64, DVec3, usize)> = None;
+        for &t in list {
+            let v = self.mesh.triangles[t as usize].map(|i| self.mesh.positions[i as usize]);
+            let q = closest_on_triangle(p, v);
+            let d = (q - p).length_squared();
+            if best.is_none_or(|b| d < b.0) {
+                best = Some((d, q, t as usize));
+            }
+        }
+        best.map(|b| (b.1, b.2))
+    }
+}
+
+/// The point of triangle `v` nearest to `p` (Ericson, Real-Time Collision Detection, 5.1.5).
+fn closest_on_triangle(p: DVec3, v: [DVec3; 3]) -> DVec3 {
+    let [a, b, c] = v;
+    let (ab, ac, ap) = (b - a, c - a, p - a);
+    let (d1, d2) = (ab.dot(ap), ac.dot(ap));
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return a;
+    }
+    let bp = p - b;
+    let (d3, d4) = (ab.dot(bp), ac.dot(bp));
+    if d3 >= 0.0 && d4 <= d3 {
+        return b;
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        return a + ab * (d1 / (d1 - d3));
+    }
+    let cp = p - c;
+    let (d5, d6) = (ab.dot(cp), ac.dot(cp));
+    if d6 >= 0.0 && d5 <= d6 {
+        return c;
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        return a + ac * (d2 / (d2 - d6));
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
+    }
+    let denom = 1.0 / (va + vb + vc);
+    a + ab * (vb * denom) + ac * (vc * denom)
+}
+
 /// Uniform in [0, 1) from an index (synthesis' integer hash).
 fn unit(k: u64) -> f64 {
     crate::synth::grid::pcg2d(k as u32, (k >> 32) as u32).0 as f64 / 4_294_967_296.0
 }
 
-/// Measures `splats` (a bake of `mesh`) against the mesh's UV seams with a band of half-width
-/// `band` (world units).
-pub fn measure(mesh: &Mesh, splats: &Splats, band: f64) -> SeamReport {
+/// Measures `splats` (a bake of `mesh` whose Gaussians sit at most `max_height` above the
+/// surface, `BakeReport::max_height`) against the mesh's UV seams with a band of half-width `band`
+/// (world units). Every Gaussian is measured at its footpoint, the nearest point of the surface.
+pub fn measure(mesh: &Mesh, splats: &Splats, band: f64, max_height: f64) -> SeamReport {
     let (seams, inner) = edges(mesh);
-    let mut rep = SeamReport { seam_edges: seams.len(), band, ..Default::default() };
+    let mean_jump = |e: &[Edge]| {
+        let v: Vec<f64> = e.iter().map(|e| e.frame_jump).filter(|j| j.is_finite()).collect();
+        v.iter().sum::<f64>() / v.len().max(1) as f64
+    };
+    let mut rep = SeamReport {
+        seam_edges: seams.len(),
+        band,
+        frame_jump_deg: mean_jump(&seams),
+        interior_frame_jump_deg: mean_jump(&inner),
+        ..Default::default()
+    };
     if seams.is_empty() || !(band > 0.0) {
         return rep;
     }
     let grid = EdgeGrid::new(&seams, band);
     // Areas, from a hash-placed area-weighted sampling of the surface.
     let per_area = 64.0 / (band * band);
+    let uvt = mesh.uv_triangles.as_ref();
     for t in 0..mesh.triangles.len() {
         let area = mesh.cross(t).length() * 0.5;
+        let uv_area = uvt.map_or(0.0, |u| {
+            let [a, b, c] = u[t].map(|i| mesh.uvs[i as usize]);
+            (b - a).perp_dot(c - a).abs() * 0.5
+        });
         if !(area > 0.0) {
             continue;
         }
@@ -188,7 +310,8 @@ pub fn measure(mesh: &Mesh, splats: &Splats, band: f64) -> SeamReport {
             let key = ((t as u64) << 20) ^ s as u64;
             let (r1, r2) = (unit(2 * key).sqrt(), unit(2 * key + 1));
             let p = a * (1.0 - r1) + b * (r1 * (1.0 - r2)) + c * (r1 * r2);
-            let w = area / n as f64;
+            // Each sample stands for its share of the triangle's UV area.
+            let w = uv_area / n as f64;
             if grid.nearest(p).is_some_and(|(_, d, _)| d < band) {
                 rep.band_area += w;
             } else {
@@ -196,6 +319,16 @@ pub fn measure(mesh: &Mesh, splats: &Splats, band: f64) -> SeamReport {
             }
         }
     }
+    // Footpoints, in parallel.
+    use rayon::prelude::*;
+    let tris = TriangleGrid::new(mesh, 1.05 * max_height.max(band));
+    let feet: Vec<DVec3> = (0..splats.len())
+        .into_par_iter()
+        .map(|i| {
+            let p = splats.positions[i].as_dvec3();
+            tris.footpoint(p).map_or(p, |f| f.0)
+        })
+        .collect();
     // Gaussians: band or interior, colour, and each band Gaussian's side and axis.
     let per = splats.sh.per_splat();
     let (mut cb, mut ci) = ([0.0f64; 3], [0.0f64; 3]);
@@ -212,7 +345,7 @@ pub fn measure(mesh: &Mesh, splats: &Splats, band: f64) -> SeamReport {
         (splats.rotations[i] * k).as_dvec3()
     };
     for i in 0..splats.len() {
-        let p = splats.positions[i].as_dvec3();
+        let p = feet[i];
         let c = splats.sh.coeffs[i * per].map(|v| dc_to_color(v) as f64);
         match grid.nearest(p) {
             Some((e, d, q)) if d < band => {
@@ -251,8 +384,7 @@ pub fn measure(mesh: &Mesh, splats: &Splats, band: f64) -> SeamReport {
     // The same statistic across ordinary edges, for the baseline.
     let igrid = EdgeGrid::new(&inner, band);
     let mut isides: HashMap<usize, [[f64; 3]; 2]> = HashMap::new();
-    for i in 0..splats.len() {
-        let p = splats.positions[i].as_dvec3();
+    for (i, &p) in feet.iter().enumerate() {
         if let Some((e, d, q)) = igrid.nearest(p) {
             if d >= band {
                 continue;

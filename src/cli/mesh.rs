@@ -162,7 +162,7 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
     let rep = out.report;
     let seams = a.seams.then(|| {
         let _p = ctx.progress("measuring seams");
-        gtex::bake::seams::measure(&m, &out.splats, 2.0 * rep.effective_texel_size)
+        gtex::bake::seams::measure(&m, &out.splats, 2.0 * rep.effective_texel_size, rep.max_height)
     });
     let mut v = serde_json::to_value(&rep).unwrap_or_default();
     if let Some(o) = v.as_object_mut() {
@@ -191,12 +191,15 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
         );
         if let Some(s) = &seams {
             eprintln!(
-                "seams: {} edges; band/interior density {:.3}, colour {:.3} {:.3} {:.3}; orientation jump {:.1}° across seams ({} edges), {:.1}° across other edges",
+                "seams: {} edges; band/interior density {:.3}, colour {:.3} {:.3} {:.3}; texture frame turns {:.1}° across seams, {:.1}° across other edges; \
+                 mean Gaussian axis jumps {:.1}° across seams ({} edges), {:.1}° across other edges",
                 s.seam_edges,
                 s.density_ratio,
                 s.colour_ratio[0],
                 s.colour_ratio[1],
                 s.colour_ratio[2],
+                s.frame_jump_deg,
+                s.interior_frame_jump_deg,
                 s.direction_jump_deg,
                 s.jump_edges,
                 s.interior_jump_deg

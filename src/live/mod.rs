@@ -144,7 +144,10 @@ pub fn prepare(
             [q.x as f32, q.y as f32, q.z as f32, q.w as f32],
             [t0[0], t0[1], t1[0], t1[1]],
             [t2[0], t2[1], m.inv_cross as f32, 0.0],
-            [0.0; 4],
+            match m.mirror {
+                Some(r) => [r.x as f32, r.y as f32, 1.0, 0.0],
+                None => [0.0; 4],
+            },
         ]);
         if per > 1 {
             let bands = ShRotation::new(m.rt).band_matrices();
