@@ -267,9 +267,7 @@ fn a_mirrored_uv_triangle_maps_every_gaussian_through_the_reflection() {
     // M Σ Mᵀ with M the triangle's linear map (a reflection of the texture plane for the
     // mirrored one), and for the mirrored one R^t alone would give a different, wrong one.
     use glam::{DMat3, DVec2, Quat, Vec3};
-    let mut m = Mesh::default();
-    m.positions = vec![DVec3::ZERO, DVec3::X, DVec3::Y];
-    m.triangles = vec![[0, 1, 2]];
+    let mut m = Mesh { positions: vec![DVec3::ZERO, DVec3::X, DVec3::Y], triangles: vec![[0, 1, 2]], ..Default::default() };
     for flip in [1.0, -1.0] {
         m.uvs = vec![DVec2::ZERO, DVec2::new(1.0, 0.0), DVec2::new(0.0, flip)];
         m.uv_triangles = Some(vec![[0, 1, 2]]);

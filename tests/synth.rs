@@ -233,3 +233,30 @@ fn structure_snap_keeps_offsets_in_phase() {
         }
     }
 }
+
+#[test]
+fn structured_synthesis_is_the_same_bytes_with_one_and_two_threads() {
+    let dir = tempfile::tempdir().unwrap();
+    let tex = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/bricks_jitter.gtex.exr");
+    let outputs: Vec<Vec<u8>> = ["1", "2"]
+        .iter()
+        .map(|threads| {
+            let out = dir.path().join(format!("out{threads}.gtex.exr"));
+            let res = gtex()
+                .env("RAYON_NUM_THREADS", threads)
+                .arg("synth")
+                .arg(&tex)
+                .arg("-o")
+                .arg(&out)
+                .args(["--size", "160", "--seed", "3", "--metrics", "--json"])
+                .output()
+                .unwrap();
+            assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+            let v: serde_json::Value = serde_json::from_slice(&res.stdout).unwrap();
+            assert_eq!(v["violations"], 0);
+            assert!(v["metrics"]["structure"].as_f64().unwrap() >= 0.9, "{v}");
+            std::fs::read(&out).unwrap()
+        })
+        .collect();
+    assert!(outputs[0] == outputs[1], "1 and 2 threads wrote different bytes");
+}

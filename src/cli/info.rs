@@ -144,6 +144,16 @@ fn print_text(v: &serde_json::Value) {
             ),
             _ => outln!("  invariants not checkable: {}", f("invalid")),
         }
+        let st = f("structure");
+        match st["peaks"].as_array().filter(|p| !p.is_empty()) {
+            Some(peaks) => outln!(
+                "  structure  periodic: {} spectral peaks (strongest at bin {}), {} offsets in phase",
+                peaks.len(),
+                peaks[0]["bin"],
+                st["in_phase_offsets"]
+            ),
+            None => outln!("  structure  none periodic (stochastic)"),
+        }
     } else {
         let version = f("version");
         let vs = if version.is_null() { String::new() } else { format!(" v{version}") };
