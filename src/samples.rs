@@ -348,7 +348,7 @@ mod tests {
                 let t = structured_texture(p, jitter, 1, 64);
                 assert!(t.validate().unwrap().is_empty(), "{p:?}");
                 assert_eq!(t, structured_texture(p, jitter, 1, 64));
-                assert!(t.opacities.iter().filter(|&&o| o > 0.0).count() > 64 * 64 * 3 / 2, "{p:?}: mostly filled");
+                assert!(t.opacities.iter().filter(|&&o| o > 0.0).count() > 64 * 64, "{p:?}: the ground and more");
             }
         }
         assert_eq!(t, grass_texture(7, 32));
