@@ -94,6 +94,16 @@ fn every_method_gives_valid_texels_and_texel_is_pure() {
     assert_eq!(out.opacities, ex.opacities);
 }
 
+/// `gtex synth TEX -o OUT ARGS --json` on `threads` threads: its report, checked successful and
+/// without invariant violations.
+fn synth_cli(tex: &std::path::Path, out: &std::path::Path, threads: &str, args: &[&str]) -> serde_json::Value {
+    let res = gtex().env("RAYON_NUM_THREADS", threads).arg("synth").arg(tex).arg("-o").arg(out).args(args).arg("--json").output().unwrap();
+    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&res.stdout).unwrap();
+    assert_eq!(v["violations"], 0);
+    v
+}
+
 #[test]
 fn same_seed_same_bytes_with_one_and_two_threads() {
     let dir = tempfile::tempdir().unwrap();
@@ -102,18 +112,7 @@ fn same_seed_same_bytes_with_one_and_two_threads() {
     let mut outputs = Vec::new();
     for threads in ["1", "2"] {
         let out = dir.path().join(format!("out{threads}.gtex.exr"));
-        let res = gtex()
-            .env("RAYON_NUM_THREADS", threads)
-            .arg("synth")
-            .arg(&tex)
-            .arg("-o")
-            .arg(&out)
-            .args(["--size", "96x96", "--seed", "5", "--json"])
-            .output()
-            .unwrap();
-        assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
-        let v: serde_json::Value = serde_json::from_slice(&res.stdout).unwrap();
-        assert_eq!(v["violations"], 0);
+        synth_cli(&tex, &out, threads, &["--size", "96x96", "--seed", "5"]);
         outputs.push(std::fs::read(&out).unwrap());
     }
     assert!(outputs[0] == outputs[1], "1 and 2 threads wrote different bytes");
@@ -242,18 +241,7 @@ fn structured_synthesis_is_the_same_bytes_with_one_and_two_threads() {
         .iter()
         .map(|threads| {
             let out = dir.path().join(format!("out{threads}.gtex.exr"));
-            let res = gtex()
-                .env("RAYON_NUM_THREADS", threads)
-                .arg("synth")
-                .arg(&tex)
-                .arg("-o")
-                .arg(&out)
-                .args(["--size", "160", "--seed", "3", "--metrics", "--json"])
-                .output()
-                .unwrap();
-            assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
-            let v: serde_json::Value = serde_json::from_slice(&res.stdout).unwrap();
-            assert_eq!(v["violations"], 0);
+            let v = synth_cli(&tex, &out, threads, &["--size", "160", "--seed", "3", "--metrics"]);
             assert!(v["metrics"]["structure"].as_f64().unwrap() >= 0.9, "{v}");
             std::fs::read(&out).unwrap()
         })

@@ -351,18 +351,7 @@ pub fn measure(mesh: &Mesh, splats: &Splats, band: f64, max_height: f64) -> Seam
             Some((e, d, q)) if d < band => {
                 rep.band_gaussians += 1;
                 (0..3).for_each(|k| cb[k] += c[k]);
-                let edge = &seams[e];
-                let side = ((p - q).dot(edge.m[0]) < 0.0) as usize;
-                let (n, m) = (edge.n[side], edge.m[0]);
-                let ed = (edge.b - edge.a).normalize_or_zero();
-                let ax = axis(i);
-                let ax = ax - n * n.dot(ax);
-                let (x, y) = (ax.dot(ed), ax.dot(m));
-                let (r2, ang) = (x * x + y * y, 2.0 * y.atan2(x));
-                let acc = sides.entry(e).or_default();
-                acc[side][0] += r2.sqrt() * ang.cos();
-                acc[side][1] += r2.sqrt() * ang.sin();
-                acc[side][2] += 1.0;
+                add_axis(&mut sides, e, &seams[e], p, q, axis(i));
             }
             _ => {
                 rep.interior_gaussians += 1;
@@ -389,23 +378,26 @@ pub fn measure(mesh: &Mesh, splats: &Splats, band: f64, max_height: f64) -> Seam
             if d >= band {
                 continue;
             }
-            let edge = &inner[e];
-            let side = ((p - q).dot(edge.m[0]) < 0.0) as usize;
-            let n = edge.n[side];
-            let ed = (edge.b - edge.a).normalize_or_zero();
-            let ax = axis(i);
-            let ax = ax - n * n.dot(ax);
-            let (x, y) = (ax.dot(ed), ax.dot(edge.m[0]));
-            let ang = 2.0 * y.atan2(x);
-            let r = (x * x + y * y).sqrt();
-            let acc = isides.entry(e).or_default();
-            acc[side][0] += r * ang.cos();
-            acc[side][1] += r * ang.sin();
-            acc[side][2] += 1.0;
+            add_axis(&mut isides, e, &inner[e], p, q, axis(i));
         }
     }
     rep.interior_jump_deg = jumps(&isides).0;
     rep
+}
+
+/// Adds a Gaussian's axis `ax` (footpoint `p`, nearest point `q` of edge `e`) to its side of
+/// the edge: projected on that side's tangent plane, in the edge's frame (along it, across it), as
+/// a doubled angle weighted by its length (axes have no sign).
+fn add_axis(sides: &mut HashMap<usize, [[f64; 3]; 2]>, e: usize, edge: &Edge, p: DVec3, q: DVec3, ax: DVec3) {
+    let side = ((p - q).dot(edge.m[0]) < 0.0) as usize;
+    let n = edge.n[side];
+    let ax = ax - n * n.dot(ax);
+    let (x, y) = (ax.dot((edge.b - edge.a).normalize_or_zero()), ax.dot(edge.m[0]));
+    let (r, ang) = ((x * x + y * y).sqrt(), 2.0 * y.atan2(x));
+    let acc = sides.entry(e).or_default();
+    acc[side][0] += r * ang.cos();
+    acc[side][1] += r * ang.sin();
+    acc[side][2] += 1.0;
 }
 
 /// The count-weighted mean over edges (with [`MIN_SIDE`] Gaussians a side) of the angle between
