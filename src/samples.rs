@@ -147,12 +147,13 @@ fn periodic_noise(seed: u32, x: f32, cells: u32) -> f32 {
     a + (b - a) * t
 }
 
-/// A structured 3-layer texture of `res`² texels (`res` a multiple of 32): ground in layer 0, the
-/// pattern's raised parts in layers 1 and 2. With `jitter`, every element (row, tuft, brick,
+/// A structured 3-layer texture of `blocks` × `blocks` tiles of 32² texels (at least one; the
+/// patterns' periods, 8 to 32 texels, divide 32, so the texture is seamless on its torus): ground
+/// in layer 0, the pattern's raised parts in layers 1 and 2. With `jitter`, every element (row, tuft, brick,
 /// strand) is displaced, resized and recoloured at random, as real materials are, while the
 /// pattern's period stays the same. Every texel within the paper's invariants.
-pub fn structured_texture(pattern: Pattern, jitter: bool, seed: u32, res: usize) -> GaussianTexture {
-    assert!(res >= 32 && res % 32 == 0, "structured samples are made at multiples of 32 texels");
+pub fn structured_texture(pattern: Pattern, jitter: bool, seed: u32, blocks: usize) -> GaussianTexture {
+    let res = 32 * blocks.max(1);
     let layers = 3;
     let mut t = GaussianTexture::empty(layers, res, res, 6.0 / res as f32, 0);
     let half = t.texel_extent() * 0.5;
@@ -345,9 +346,9 @@ mod tests {
         assert!(t.validate().unwrap().is_empty());
         for p in Pattern::all() {
             for jitter in [false, true] {
-                let t = structured_texture(p, jitter, 1, 64);
+                let t = structured_texture(p, jitter, 1, 2);
                 assert!(t.validate().unwrap().is_empty(), "{p:?}");
-                assert_eq!(t, structured_texture(p, jitter, 1, 64));
+                assert_eq!(t, structured_texture(p, jitter, 1, 2));
                 assert!(t.opacities.iter().filter(|&&o| o > 0.0).count() > 64 * 64, "{p:?}: the ground and more");
             }
         }

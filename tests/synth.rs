@@ -161,7 +161,7 @@ fn structured_samples() -> Vec<(String, GaussianTexture)> {
             let name = format!("{}{}", p.name(), if j { "_jitter" } else { "" });
             let t = formats::read_texture(&dir.join(format!("{name}.gtex.exr"))).unwrap();
             // What is committed is what the generator makes (the demo regenerates it when missing).
-            assert!(t == gtex::samples::structured_texture(p, j, 1, 64), "samples/{name}.gtex.exr is not the generator's output");
+            assert!(t == gtex::samples::structured_texture(p, j, 1, 2), "samples/{name}.gtex.exr is not the generator's output");
             (name, t)
         })
         .collect()

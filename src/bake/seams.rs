@@ -142,43 +142,83 @@ fn edges(mesh: &Mesh) -> (Vec<Edge>, Vec<Edge>) {
     (seams, inner)
 }
 
-/// A uniform grid over edges for "nearest edge within r" queries.
-struct EdgeGrid<'e> {
-    edges: &'e [Edge],
+/// A uniform grid of cubic cells of side `cell`, each listing the items (edges, triangles) that can
+/// lie within `cell` of a point in it.
+struct Cells {
     cell: f64,
     cells: HashMap<(i64, i64, i64), Vec<u32>>,
 }
 
-impl<'e> EdgeGrid<'e> {
-    fn new(edges: &'e [Edge], cell: f64) -> EdgeGrid<'e> {
-        let mut cells: HashMap<(i64, i64, i64), Vec<u32>> = HashMap::new();
-        let key = |p: DVec3| ((p.x / cell).floor() as i64, (p.y / cell).floor() as i64, (p.z / cell).floor() as i64);
-        for (i, e) in edges.iter().enumerate() {
-            let (lo, hi) = (key(e.a.min(e.b) - DVec3::splat(cell)), key(e.a.max(e.b) + DVec3::splat(cell)));
-            // Long edges cover many cells; cap the work per edge (a coarse edge just lands in more).
-            let count = (hi.0 - lo.0 + 1) * (hi.1 - lo.1 + 1) * (hi.2 - lo.2 + 1);
-            if count > 1 << 16 {
-                continue;
-            }
-            for x in lo.0..=hi.0 {
-                for y in lo.1..=hi.1 {
-                    for z in lo.2..=hi.2 {
-                        cells.entry((x, y, z)).or_default().push(i as u32);
+impl Cells {
+    fn new(cell: f64) -> Cells {
+        Cells { cell, cells: HashMap::new() }
+    }
+
+    fn key(&self, p: DVec3) -> (i64, i64, i64) {
+        let c = self.cell;
+        ((p.x / c).floor() as i64, (p.y / c).floor() as i64, (p.z / c).floor() as i64)
+    }
+
+    /// How many cells [`Self::insert_box`] would list an item in.
+    fn box_cells(&self, lo: DVec3, hi: DVec3) -> i64 {
+        let (a, b) = (self.key(lo - DVec3::splat(self.cell)), self.key(hi + DVec3::splat(self.cell)));
+        (b.0 - a.0 + 1) * (b.1 - a.1 + 1) * (b.2 - a.2 + 1)
+    }
+
+    /// Lists item `id` in every cell meeting the box [lo − cell, hi + cell] (once, when the boxes of
+    /// one item are inserted one after another).
+    fn insert_box(&mut self, id: u32, lo: DVec3, hi: DVec3) {
+        let (a, b) = (self.key(lo - DVec3::splat(self.cell)), self.key(hi + DVec3::splat(self.cell)));
+        for x in a.0..=b.0 {
+            for y in a.1..=b.1 {
+                for z in a.2..=b.2 {
+                    let list = self.cells.entry((x, y, z)).or_default();
+                    if list.last() != Some(&id) {
+                        list.push(id);
                     }
                 }
             }
         }
-        EdgeGrid { edges, cell, cells }
+    }
+
+    /// The items listed in `p`'s cell.
+    fn at(&self, p: DVec3) -> &[u32] {
+        self.cells.get(&self.key(p)).map_or(&[], |v| &v[..])
+    }
+}
+
+/// The edges in a grid, for "nearest edge within the cell size" queries.
+struct EdgeGrid<'e> {
+    edges: &'e [Edge],
+    cells: Cells,
+}
+
+impl<'e> EdgeGrid<'e> {
+    fn new(edges: &'e [Edge], cell: f64) -> EdgeGrid<'e> {
+        let mut cells = Cells::new(cell);
+        for (i, e) in edges.iter().enumerate() {
+            let (lo, hi) = (e.a.min(e.b), e.a.max(e.b));
+            if cells.box_cells(lo, hi) <= 4096 {
+                cells.insert_box(i as u32, lo, hi);
+                continue;
+            }
+            // A long edge (a coarse mesh, a fine band): boxes around points of it a half cell apart.
+            // A point within a cell of the edge is within 1.25 cells of one of them.
+            let steps = ((e.b - e.a).length() / (0.5 * cell)).ceil().max(1.0) as usize;
+            for k in 0..=steps {
+                let q = e.a.lerp(e.b, k as f64 / steps as f64);
+                cells.insert_box(i as u32, q - DVec3::splat(0.25 * cell), q + DVec3::splat(0.25 * cell));
+            }
+        }
+        EdgeGrid { edges, cells }
     }
 
     /// The nearest edge within the grid's cell size (tangent-plane distance), if any.
     fn nearest(&self, p: DVec3) -> Option<(usize, f64, DVec3)> {
-        let k = ((p.x / self.cell).floor() as i64, (p.y / self.cell).floor() as i64, (p.z / self.cell).floor() as i64);
-        let list = self.cells.get(&k)?;
         let mut best: Option<(usize, f64, DVec3)> = None;
-        for &i in list {
+        for &i in self.cells.at(p) {
             let (d, q) = self.edges[i as usize].distance(p);
-            if d < self.cell && best.is_none_or(|b| d < b.1) {
+            if d < self.cells.cell && best.is_none_or(|b| d < b.1) {
                 best = Some((i as usize, d, q));
             }
         }
@@ -186,42 +226,30 @@ impl<'e> EdgeGrid<'e> {
     }
 }
 
-/// The mesh's triangles in a uniform grid, for the footpoint of a Gaussian (its nearest surface
-/// point): cells at least as large as the largest height above the surface a Gaussian can have, so
-/// a point's own cell holds every triangle that can be nearest.
+/// The mesh's triangles in a grid, for the footpoint of a Gaussian (its nearest surface point):
+/// cells at least as large as the largest height above the surface a Gaussian can have, so a
+/// point's own cell holds every triangle that can be nearest.
 struct TriangleGrid<'m> {
     mesh: &'m Mesh,
-    cell: f64,
-    cells: HashMap<(i64, i64, i64), Vec<u32>>,
+    cells: Cells,
 }
 
 impl<'m> TriangleGrid<'m> {
     fn new(mesh: &'m Mesh, cell: f64) -> TriangleGrid<'m> {
         let (lo, hi) = mesh.bounds();
-        // No more than ~2M cells whatever the mesh's extent.
-        let cell = cell.max(((hi - lo).max_element() / 128.0).max(1e-12));
-        let key = |p: DVec3| ((p.x / cell).floor() as i64, (p.y / cell).floor() as i64, (p.z / cell).floor() as i64);
-        let mut cells: HashMap<(i64, i64, i64), Vec<u32>> = HashMap::new();
+        // No triangle in more than ~34³ cells whatever its size.
+        let mut cells = Cells::new(cell.max(((hi - lo).max_element() / 32.0).max(1e-12)));
         for (t, tri) in mesh.triangles.iter().enumerate() {
             let v = tri.map(|i| mesh.positions[i as usize]);
-            let (a, b) = (key(v[0].min(v[1]).min(v[2]) - DVec3::splat(cell)), key(v[0].max(v[1]).max(v[2]) + DVec3::splat(cell)));
-            for x in a.0..=b.0 {
-                for y in a.1..=b.1 {
-                    for z in a.2..=b.2 {
-                        cells.entry((x, y, z)).or_default().push(t as u32);
-                    }
-                }
-            }
+            cells.insert_box(t as u32, v[0].min(v[1]).min(v[2]), v[0].max(v[1]).max(v[2]));
         }
-        TriangleGrid { mesh, cell, cells }
+        TriangleGrid { mesh, cells }
     }
 
     /// The nearest point of the surface to `p` and its triangle.
     fn footpoint(&self, p: DVec3) -> Option<(DVec3, usize)> {
-        let c = self.cell;
-        let list = self.cells.get(&((p.x / c).floor() as i64, (p.y / c).floor() as i64, (p.z / c).floor() as i64))?;
         let mut best: Option<(f64, DVec3, usize)> = None;
-        for &t in list {
+        for &t in self.cells.at(p) {
             let v = self.mesh.triangles[t as usize].map(|i| self.mesh.positions[i as usize]);
             let q = closest_on_triangle(p, v);
             let d = (q - p).length_squared();

@@ -24,7 +24,7 @@ pub fn write_samples(dir: &Path) -> gtex::Result<()> {
     formats::write_splats(&dir.join(PATCH), &gtex::samples::grass_patch(1, 800, 0.1), &Default::default())?;
     formats::write_texture(&dir.join(TEXTURE), &gtex::samples::grass_texture(1, 64), Default::default())?;
     for (name, pattern, jitter) in structured() {
-        formats::write_texture(&dir.join(name), &gtex::samples::structured_texture(pattern, jitter, 1, 64), Default::default())?;
+        formats::write_texture(&dir.join(name), &gtex::samples::structured_texture(pattern, jitter, 1, 2), Default::default())?;
     }
     Ok(())
 }

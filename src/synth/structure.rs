@@ -233,18 +233,14 @@ pub fn structure_score(peaks: &[Peak], ex_maps: &[&[f32]], ew: usize, eh: usize,
         return None;
     }
     let (mut kept, mut want) = (0.0, 0.0);
+    let (fx, fy) = (ow as f64 / ew as f64, oh as f64 / eh as f64);
     for (e, o) in ex_maps.iter().zip(out_maps) {
-        let (Some(se), Some(so)) = (spectrum(&[e], ew, eh, true), spectrum(&[o], ow, oh, true)) else {
-            // A constant exemplar map holds no structure; a constant output map lost all of it.
-            if let Some(se) = spectrum(&[e], ew, eh, true) {
-                want += peaks.iter().map(|p| window(&se, ew, eh, p.bin[0] as f64, p.bin[1] as f64, 1.0)).sum::<f64>();
-            }
-            continue;
-        };
-        let (fx, fy) = (ow as f64 / ew as f64, oh as f64 / eh as f64);
+        // A constant exemplar map holds no structure; a constant output map lost all of its.
+        let Some(se) = spectrum(&[e], ew, eh, true) else { continue };
+        let so = spectrum(&[o], ow, oh, true);
         for p in peaks {
             let a = window(&se, ew, eh, p.bin[0] as f64, p.bin[1] as f64, 1.0);
-            let b = window(&so, ow, oh, p.bin[0] as f64 * fx, p.bin[1] as f64 * fy, fx.max(1.0));
+            let b = so.as_ref().map_or(0.0, |so| window(so, ow, oh, p.bin[0] as f64 * fx, p.bin[1] as f64 * fy, fx.max(1.0)));
             kept += a.min(b);
             want += a;
         }
