@@ -72,24 +72,46 @@ pub struct BakeOutput<'a> {
     pub report: crate::bake::BakeReport,
     pub mesh: &'a Mesh,
     pub extension: gltf::TextureExtension<'a>,
+    /// The coordinates the bake synthesized at when charts were aligned (indexed like
+    /// `mesh.uvs`); a GLB carries them as the base mesh's TEXCOORD_1.
+    pub synthesis_uvs: Option<Vec<glam::DVec2>>,
+}
+
+impl BakeOutput<'_> {
+    /// The mesh as the bake saw it: the base mesh with the synthesis coordinates as its UVs.
+    pub fn synthesis_mesh(&self) -> std::borrow::Cow<'_, Mesh> {
+        match &self.synthesis_uvs {
+            Some(uvs) => std::borrow::Cow::Owned(Mesh { uvs: uvs.clone(), ..self.mesh.clone() }),
+            None => std::borrow::Cow::Borrowed(self.mesh),
+        }
+    }
 }
 
 /// Bakes `tex` onto `mesh` (which has its UVs, see `mesh::prepare_uvs`) and returns everything a
 /// writer needs; errors caused by the mesh name `mesh_path`, argument errors name no file.
 pub fn bake<'a>(mesh: &'a Mesh, mesh_path: &Path, tex: &'a GaussianTexture, opt: &crate::bake::BakeOptions) -> Result<BakeOutput<'a>> {
     use crate::error::BakeError;
-    let (splats, report) = crate::bake::bake(mesh, tex, opt).map_err(|e| match e {
+    // Aligned once here, so the GLB can carry the coordinates the bake used.
+    let (syn_mesh, charts) = crate::bake::synthesis_mesh(mesh, opt);
+    let inner = crate::bake::BakeOptions { align_charts: false, ..opt.clone() };
+    let (splats, mut report) = crate::bake::bake(&syn_mesh, tex, &inner).map_err(|e| match e {
         BakeError::NoUvs | BakeError::NoSurface | BakeError::UvScale | BakeError::UvBox { .. } => Error::bake(mesh_path, e),
         other => Error::from(other),
     })?;
+    report.charts = charts;
+    let synthesis_uvs = match syn_mesh {
+        std::borrow::Cow::Owned(m) => Some(m.uvs),
+        std::borrow::Cow::Borrowed(_) => None,
+    };
     let extension = gltf::TextureExtension {
         texture: tex,
         synthesis: opt.synth.clone(),
         resolution: report.resolution,
         texel_size: report.texel_size,
         min_opacity: opt.min_opacity,
+        synthesis_uvs: None,
     };
-    Ok(BakeOutput { splats, report, mesh, extension })
+    Ok(BakeOutput { splats, report, mesh, extension, synthesis_uvs })
 }
 
 /// Writes a bake: `.glb` (splats, the base mesh beside them and `GTEX_gaussian_texture`, SH bands
@@ -98,8 +120,10 @@ pub fn write_bake(path: &Path, out: &BakeOutput, sh: crate::core::splats::ShPoli
     if formats::SplatOutput::from_path(path)? == formats::SplatOutput::Glb {
         // The bake is in the mesh's own frame: written as is, with the base mesh beside the splats.
         // The unbaked texture travels along, so an engine can synthesize at run time; the base
-        // mesh's TEXCOORD_0 is the atlas the bake used.
-        let eo = gltf::ExportOptions { sh, texture: Some(out.extension.clone()), ..Default::default() };
+        // mesh's TEXCOORD_0 is its atlas, and its TEXCOORD_1 the chart-aligned coordinates the bake
+        // synthesized at (when it aligned them).
+        let ext = gltf::TextureExtension { synthesis_uvs: out.synthesis_uvs.as_deref(), ..out.extension.clone() };
+        let eo = gltf::ExportOptions { sh, texture: Some(ext), ..Default::default() };
         let r = formats::write_glb(path, &out.splats, Some(out.mesh), &eo)?;
         return Ok(formats::WriteReport { splats: r.splats, sh_degree: r.sh_degree, dropped_sh_energy: r.dropped_sh_energy });
     }
@@ -120,6 +144,8 @@ impl LiveInput {
             texel_size: Some(self.extension.texel_size),
             synth: self.extension.synthesis.clone(),
             min_opacity: self.extension.min_opacity,
+            // The base mesh's UVs as read are already the coordinates the bake synthesized at.
+            align_charts: false,
             ..Default::default()
         }
     }
@@ -138,9 +164,10 @@ pub fn read_live(path: &Path) -> Result<LiveInput> {
     if extension.resolution == 0 || !(extension.texel_size > 0.0) {
         return Err(Error::invalid(path, format!("{}: no resolution or texel size", gltf::extension::NAME)));
     }
-    let mesh = gltf::mesh::read(&doc).map_err(|m| Error::format(path, m))?;
+    let set = extension.tex_coord;
+    let mesh = gltf::mesh::read_with_uvs(&doc, set).map_err(|m| Error::format(path, m))?;
     if mesh.uv_triangles.is_none() {
-        return Err(Error::invalid(path, "the base mesh has no TEXCOORD_0"));
+        return Err(Error::invalid(path, format!("the base mesh has no TEXCOORD_{set}")));
     }
     Ok(LiveInput { mesh, extension })
 }

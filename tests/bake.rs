@@ -123,9 +123,15 @@ fn far_from_the_origin_bakes_the_same_shape() {
     // f32 positions at 3e5 have ~0.03 resolution; the shapes agree to that.
     let worst = a.positions.iter().zip(&b.positions).map(|(x, y)| (y.as_dvec3() - offset - x.as_dvec3()).length()).fold(0.0, f64::max);
     assert!(worst < 0.05, "{worst}");
-    // Scales come from edge lengths computed in f64: equal to ~1e-9 relative.
+    // Scales come from edge lengths computed in f64 over UV perimeters; the chart-aligned UVs are
+    // rounded to f32 (as a GLB stores them), whose last bit on a UV edge a few hundredths long is
+    // ~1e-5 of it: equal to that.
     let worst_scale = a.scales.iter().zip(&b.scales).map(|(x, y)| ((*x - *y) / *x).abs().max_element()).fold(0.0, f64::max);
-    assert!(worst_scale < 1e-6, "{worst_scale}");
+    assert!(worst_scale < 3e-5, "{worst_scale}");
+    let (c, _) = bake::bake(&m, grass(), &BakeOptions { align_charts: false, ..opt.clone() }).unwrap();
+    let (d, _) = bake::bake(&far, grass(), &BakeOptions { align_charts: false, ..opt }).unwrap();
+    let worst_scale = c.scales.iter().zip(&d.scales).map(|(x, y)| ((*x - *y) / *x).abs().max_element()).fold(0.0, f64::max);
+    assert!(worst_scale < 1e-6, "at the atlas's own UVs: {worst_scale}");
 }
 
 #[test]
@@ -164,6 +170,9 @@ fn cli_bake_reports_the_documented_keys() {
         assert!(v[k].is_number(), "bake JSON lacks {k}: {v}");
     }
     assert!(!v["unwrap"].is_null(), "the bunny has no UVs: xatlas must have run");
+    let c = &v["charts"];
+    assert!(c["charts"].as_u64().unwrap() > 1 && c["islands"].as_u64().unwrap() >= 1, "{c}");
+    assert!(c["continued_length"].as_f64().unwrap() <= c["seam_length"].as_f64().unwrap(), "{c}");
     let (s, _) = formats::read_splats(&out).unwrap();
     assert_eq!(s.len() as u64, v["gaussians"].as_u64().unwrap());
     // unwrap verb.
@@ -251,13 +260,110 @@ fn seams_keep_density_colour_and_a_consistent_texture_frame() {
     let tex = formats::read_texture(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/grass_texture.gtex.exr")).unwrap();
     let torus = gtex::samples::torus(0.35, 96, 48);
     for (name, mesh) in [("spot", prepared("spot.obj")), ("bunny_2k", prepared("bunny_2k.ply")), ("torus", torus)] {
-        let (out, rep) = bake::bake(&mesh, &tex, &BakeOptions::default()).unwrap();
-        let s = bake::seams::measure(&mesh, &out, 2.0 * rep.effective_texel_size, rep.max_height);
+        let opt = BakeOptions::default();
+        let (out, rep) = bake::bake(&mesh, &tex, &opt).unwrap();
+        let (syn, _) = bake::synthesis_mesh(&mesh, &opt);
+        let s = bake::seams::measure_aligned(&mesh, &syn, &out, 2.0 * rep.effective_texel_size, rep.max_height);
         eprintln!("{name}: {s:?}");
         assert!(s.seam_edges > 0 && s.band_gaussians > 1000, "{name}: {s:?}");
         assert!((0.9..=1.1).contains(&s.density_ratio), "{name}: density {}", s.density_ratio);
         assert!(s.colour_deviation <= 0.02, "{name}: colour {:?}", s.colour_ratio);
         assert!(s.interior_frame_jump_deg < 10.0, "{name}: the texture frame turns {}° across ordinary edges", s.interior_frame_jump_deg);
+    }
+}
+
+/// A flat unit square of 32×32 quads cut down the middle into two UV charts, the right one turned
+/// by `turn` radians and moved in the atlas (and mirrored when `mirror`).
+fn two_chart_square(turn: f64, mirror: bool) -> Mesh {
+    use glam::DVec2;
+    let n = 32;
+    let mut m = Mesh::default();
+    for j in 0..=n {
+        for i in 0..=n {
+            m.positions.push(DVec3::new(i as f64 / n as f64, j as f64 / n as f64, 0.0));
+        }
+    }
+    let mut index = std::collections::HashMap::new();
+    let mut uv = |m: &mut Mesh, i: usize, j: usize, chart: usize| {
+        *index.entry((i, j, chart)).or_insert_with(|| {
+            let mut p = DVec2::new(i as f64, j as f64) * (0.45 / n as f64);
+            if chart == 1 {
+                p.x -= 0.225;
+                if mirror {
+                    p.x = -p.x;
+                }
+                p = DVec2::from_angle(turn).rotate(p) + DVec2::new(0.52, 0.3);
+            }
+            m.uvs.push(p + 0.02);
+            (m.uvs.len() - 1) as u32
+        })
+    };
+    let mut uvt = Vec::new();
+    for j in 0..n {
+        for i in 0..n {
+            let c = usize::from(i >= n / 2);
+            let v = |a: usize, b: usize| (b * (n + 1) + a) as u32;
+            m.triangles.push([v(i, j), v(i + 1, j), v(i + 1, j + 1)]);
+            m.triangles.push([v(i, j), v(i + 1, j + 1), v(i, j + 1)]);
+            let t = [(i, j), (i + 1, j), (i + 1, j + 1), (i, j + 1)].map(|(a, b)| uv(&mut m, a, b, c));
+            uvt.push([t[0], t[1], t[2]]);
+            uvt.push([t[0], t[2], t[3]]);
+        }
+    }
+    m.uv_triangles = Some(uvt);
+    m
+}
+
+#[test]
+fn chart_alignment_turns_and_joins_charts_across_their_seams() {
+    use bake::charts;
+    use bake::seams::frame_jumps;
+    // Two charts of a flat square, the second turned by 1 rad (and mirrored): aligned, they meet
+    // exactly along their seam, so the texture runs on across it unturned.
+    for mirror in [false, true] {
+        let m = two_chart_square(1.0, mirror);
+        let a = charts::align(&m).unwrap();
+        let r = &a.report;
+        assert_eq!((r.charts, r.islands, r.mirrored), (2, 1, mirror as usize), "{r:?}");
+        assert!((r.seam_length - 1.0).abs() < 1e-9 && (r.continued_length - 1.0).abs() < 1e-9, "{r:?}");
+        let aligned = Mesh { uvs: a.uvs.clone(), ..m.clone() };
+        for es in charts::edge_sides(&m).iter().filter(|e| e.seam) {
+            for v in [es.a, es.b] {
+                let at = |(t, _): (usize, usize)| {
+                    let k = (0..3).find(|&k| m.triangles[t][k] == v).unwrap();
+                    a.uvs[m.uv_triangles.as_ref().unwrap()[t][k] as usize]
+                };
+                assert!((at(es.sides[0]) - at(es.sides[1])).length() < 1e-9);
+            }
+        }
+        let (before, after) = (frame_jumps(&m).0, frame_jumps(&aligned).0);
+        // Turned by 1 rad = 57.3°; mirrored, the frame's x axis comes out 180° − 57.3° off.
+        let want = if mirror { 180.0 - 57.2958 } else { 57.2958 };
+        assert!((before - want).abs() < 0.01 && after < 1e-6, "mirror {mirror}: {before}° → {after}°");
+        assert_eq!(charts::align(&m).unwrap().uvs, a.uvs, "deterministic");
+    }
+    // Real atlases: spot's own and xatlas's on bunny_2k. The frame turns far less across seams,
+    // and still not across ordinary edges; every chart reads the texture the same way round and
+    // at one texel size (a rigid motion and a scale per chart keep each chart's shape).
+    for (name, before_min, after_max) in [("spot.obj", 65.0, 50.0), ("bunny_2k.ply", 85.0, 42.0)] {
+        let m = prepared(name);
+        let a = charts::align(&m).unwrap();
+        let aligned = Mesh { uvs: a.uvs.clone(), ..m.clone() };
+        let ((before, _), (after, inner)) = (frame_jumps(&m), frame_jumps(&aligned));
+        eprintln!("{name}: {:?}; frame turn across seams {before:.1}° → {after:.1}°, other edges {inner:.1}°", a.report);
+        assert!(before > before_min && after < after_max && inner < 10.0, "{name}: {before}° → {after}°, inner {inner}°");
+        assert!(a.report.continued_length > 0.0 && a.report.islands < a.report.charts, "{name}: {:?}", a.report);
+        let uvt = m.uv_triangles.as_ref().unwrap();
+        let (mut neg, mut tot) = (0.0, 0.0);
+        for t in uvt {
+            let [p, q, r] = t.map(|i| a.uvs[i as usize]);
+            let c = (q - p).perp_dot(r - p);
+            tot += c.abs();
+            if c < 0.0 {
+                neg += c.abs();
+            }
+        }
+        assert!(neg < 0.01 * tot, "{name}: {:.2} % of the UV area still mirrored", 100.0 * neg / tot);
     }
 }
 

@@ -173,18 +173,30 @@ fn bake_glb_carries_the_unbaked_texture_in_gtex_gaussian_texture() {
     let (doc, _) = gtex::formats::gltf::container::parse(&bytes).unwrap();
     let used: Vec<&str> = doc["extensionsUsed"].as_array().unwrap().iter().filter_map(|x| x.as_str()).collect();
     assert!(used.contains(&"GTEX_gaussian_texture") && doc.get("extensionsRequired").is_none());
-    let gtex::formats::gltf::TextureExtensionData { texture: back, synthesis: params, resolution: res_uv, texel_size: texel, min_opacity } =
-        gtex::formats::gltf::read_texture_extension(&bytes).unwrap().unwrap();
+    let gtex::formats::gltf::TextureExtensionData {
+        texture: back,
+        synthesis: params,
+        resolution: res_uv,
+        texel_size: texel,
+        min_opacity,
+        tex_coord,
+    } = gtex::formats::gltf::read_texture_extension(&bytes).unwrap().unwrap();
+    // The bake aligned the charts: the coordinates it synthesized at are the base mesh's TEXCOORD_1.
+    assert_eq!(tex_coord, 1);
+    let base = &doc["meshes"][1]["primitives"][0]["attributes"];
+    assert!(base.get("TEXCOORD_0").is_some() && base.get("TEXCOORD_1").is_some(), "{base}");
     assert!(back.offsets == tex.offsets && back.scales == tex.scales && back.rotations == tex.rotations && back.opacities == tex.opacities);
     assert!(back.appearance == tex.appearance);
     assert_eq!((params.method, params.seed), (gtex::synth::Method::Autocov, 9));
     assert_eq!(res_uv as u64, v["resolution"].as_u64().unwrap());
     assert!((texel - 0.1).abs() < 1e-12);
     assert_eq!(min_opacity, 1.0 / 255.0, "the bake's default cut travels with it");
-    // Re-synthesizing from the extension reproduces the bake exactly.
-    let (m, _) = gtex::mesh::load(&out).unwrap();
-    let (again, _) =
-        gtex::bake::bake(&m, &back, &gtex::bake::BakeOptions { texel_size: Some(texel), synth: params, ..Default::default() }).unwrap();
+    // Re-synthesizing from the extension (at the base mesh's TEXCOORD_1, as the run-time path
+    // reads it) reproduces the bake exactly.
+    let live = gtex::pipeline::read_live(&out).unwrap();
+    let opt = live.bake_options();
+    assert!(!opt.align_charts && opt.texel_size == Some(texel) && opt.synth == params);
+    let (again, _) = gtex::bake::bake(&live.mesh, &back, &opt).unwrap();
     let (baked, _) = formats::read_splats(&out).unwrap();
     assert_eq!(again.len(), baked.len());
     assert_eq!(again.positions, baked.positions);

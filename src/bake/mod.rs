@@ -27,6 +27,7 @@
 //! triangle, so no Gaussian is blown up or flung off the surface; world positions are computed in f64 relative to nothing
 //! but the mesh's own f64 vertices; every output value is checked finite.
 
+pub mod charts;
 pub mod seams;
 
 use crate::core::budget::MemoryBudget;
@@ -50,6 +51,9 @@ pub struct BakeOptions {
     pub min_opacity: f32,
     /// Refuse bakes whose estimated output (Gaussians × bytes each) exceeds this many bytes.
     pub max_bytes: u64,
+    /// Synthesize in chart-aligned coordinates ([`charts`]), so the texture turns and runs on
+    /// across seams; `false` reads it at the mesh's own UVs.
+    pub align_charts: bool,
 }
 
 /// Largest UV bounding box one triangle may span, in texels (4096²): far beyond any real chart at
@@ -58,7 +62,13 @@ pub const MAX_UV_BOX_TEXELS: f64 = (1u64 << 24) as f64;
 
 impl Default for BakeOptions {
     fn default() -> Self {
-        BakeOptions { texel_size: None, synth: SynthParams::default(), min_opacity: 1.0 / 255.0, max_bytes: MemoryBudget::default().0 }
+        BakeOptions {
+            texel_size: None,
+            synth: SynthParams::default(),
+            min_opacity: 1.0 / 255.0,
+            max_bytes: MemoryBudget::default().0,
+            align_charts: true,
+        }
     }
 }
 
@@ -89,6 +99,8 @@ pub struct BakeReport {
     /// Bound on any Gaussian centre's distance from the surface: max over triangles of
     /// S^t × thickness.
     pub max_height: f64,
+    /// What chart alignment did (`None` when it was off).
+    pub charts: Option<charts::ChartReport>,
     pub seconds: f64,
 }
 
@@ -301,10 +313,24 @@ impl TriangleMap {
     }
 }
 
+/// The mesh a bake with `opt` synthesizes on: `mesh` itself, or with its UVs replaced by the
+/// chart-aligned synthesis coordinates ([`charts::align`]) when `opt.align_charts` is set.
+pub fn synthesis_mesh<'m>(mesh: &'m Mesh, opt: &BakeOptions) -> (std::borrow::Cow<'m, Mesh>, Option<charts::ChartReport>) {
+    if opt.align_charts && mesh.uv_triangles.is_some() {
+        let (m, r) = charts::aligned_mesh(mesh);
+        (std::borrow::Cow::Owned(m), r)
+    } else {
+        (std::borrow::Cow::Borrowed(mesh), None)
+    }
+}
+
 /// Bakes `tex` onto `mesh` (which must have UVs).
 pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Splats, BakeReport), BakeError> {
     let t0 = std::time::Instant::now();
     let mut laps = crate::core::timing::Laps::new("bake");
+    let (mesh, chart_report) = synthesis_mesh(mesh, opt);
+    let mesh = &*mesh;
+    laps.lap("charts");
     let lay = layout(mesh, tex, opt.texel_size)?;
     let res = lay.resolution;
     laps.lap("layout");
@@ -464,6 +490,7 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
         effective_texel_size: lay.uv_scale / res as f64,
         resolution: res,
         layers,
+        charts: chart_report,
         ..Default::default()
     };
     for (p, st) in plans.iter().zip(&stats) {

@@ -54,6 +54,9 @@ pub struct SeamReport {
     /// this much across the edge.
     pub frame_jump_deg: f64,
     pub interior_frame_jump_deg: f64,
+    /// `frame_jump_deg` at the mesh's own atlas UVs, when the bake synthesized at chart-aligned
+    /// coordinates instead (see [`frame_jumps`]): the turn the alignment took out.
+    pub atlas_frame_jump_deg: Option<f64>,
 }
 
 /// Gaussians a side of an edge needs before its mean direction counts.
@@ -83,30 +86,15 @@ impl Edge {
 }
 
 /// The seam (and, separately, ordinary interior) edges of a mesh with UVs.
-fn edges(mesh: &Mesh) -> (Vec<Edge>, Vec<Edge>) {
-    let Some(uvt) = mesh.uv_triangles.as_ref() else { return (Vec::new(), Vec::new()) };
-    let mut by_edge: HashMap<(u32, u32), Vec<(usize, usize)>> = HashMap::new();
-    for (t, tri) in mesh.triangles.iter().enumerate() {
-        for k in 0..3 {
-            let (a, b) = (tri[k], tri[(k + 1) % 3]);
-            by_edge.entry((a.min(b), a.max(b))).or_default().push((t, k));
-        }
-    }
-    let mut keys: Vec<_> = by_edge.keys().copied().collect();
-    keys.sort_unstable();
+/// The seams are `atlas`'s; the texture frame is taken at `frames`' UVs (the same mesh, at the
+/// coordinates a bake synthesized at).
+fn edges(atlas: &Mesh, frames: &Mesh) -> (Vec<Edge>, Vec<Edge>) {
+    let mesh = atlas;
+    let Some(uvt) = frames.uv_triangles.as_ref() else { return (Vec::new(), Vec::new()) };
     let (mut seams, mut inner) = (Vec::new(), Vec::new());
-    for key in keys {
-        let sides = &by_edge[&key];
-        if sides.len() != 2 {
-            continue;
-        }
-        let uv_of = |t: usize, vertex: u32| {
-            let k = (0..3).find(|&k| mesh.triangles[t][k] == vertex).unwrap_or(0);
-            mesh.uvs[uvt[t][k] as usize]
-        };
-        let (t0, t1) = (sides[0].0, sides[1].0);
-        let same = |v: u32| (uv_of(t0, v) - uv_of(t1, v)).length() <= 1e-9;
-        let (a, b) = (mesh.positions[key.0 as usize], mesh.positions[key.1 as usize]);
+    for es in super::charts::edge_sides(mesh) {
+        let (t0, t1) = (es.sides[0].0, es.sides[1].0);
+        let (a, b) = (mesh.positions[es.a as usize], mesh.positions[es.b as usize]);
         let frame = |t: usize| {
             let n = mesh.cross(t).normalize_or_zero();
             let third = mesh.triangles[t].iter().map(|&i| mesh.positions[i as usize]).fold(DVec3::ZERO, |s, p| s + p) / 3.0;
@@ -120,7 +108,7 @@ fn edges(mesh: &Mesh) -> (Vec<Edge>, Vec<Edge>) {
         let ((n0, m0), (n1, m1)) = (frame(t0), frame(t1));
         let x_axis = |t: usize, n: DVec3| {
             let v = mesh.triangles[t].map(|i| mesh.positions[i as usize]);
-            let uv = uvt[t].map(|i| mesh.uvs[i as usize]);
+            let uv = uvt[t].map(|i| frames.uvs[i as usize]);
             let ok = n.length_squared() > 0.0 && (uv[1] - uv[0]).length_squared() > 0.0 && (v[1] - v[0]).length_squared() > 0.0;
             ok.then(|| super::texture_frame(v, uv, n) * DVec3::X)
         };
@@ -133,10 +121,10 @@ fn edges(mesh: &Mesh) -> (Vec<Edge>, Vec<Edge>) {
             _ => f64::NAN,
         };
         let edge = Edge { a, b, frame_jump, n: [n0, n1], m: [m0, m1] };
-        if same(key.0) && same(key.1) {
-            inner.push(edge);
-        } else {
+        if es.seam {
             seams.push(edge);
+        } else {
+            inner.push(edge);
         }
     }
     (seams, inner)
@@ -304,11 +292,15 @@ fn unit(k: u64) -> f64 {
 /// surface, `BakeReport::max_height`) against the mesh's UV seams with a band of half-width `band`
 /// (world units). Every Gaussian is measured at its footpoint, the nearest point of the surface.
 pub fn measure(mesh: &Mesh, splats: &Splats, band: f64, max_height: f64) -> SeamReport {
-    let (seams, inner) = edges(mesh);
-    let mean_jump = |e: &[Edge]| {
-        let v: Vec<f64> = e.iter().map(|e| e.frame_jump).filter(|j| j.is_finite()).collect();
-        v.iter().sum::<f64>() / v.len().max(1) as f64
-    };
+    measure_aligned(mesh, mesh, splats, band, max_height)
+}
+
+/// [`measure`] for a bake that synthesized at other coordinates than the atlas (chart alignment):
+/// the seams are `atlas`'s, the texture frame is `synthesis`'s (the same mesh with the synthesis
+/// coordinates as its UVs, `pipeline::BakeOutput::synthesis_mesh`).
+pub fn measure_aligned(atlas: &Mesh, synthesis: &Mesh, splats: &Splats, band: f64, max_height: f64) -> SeamReport {
+    let mesh = atlas;
+    let (seams, inner) = edges(atlas, synthesis);
     let mut rep = SeamReport {
         seam_edges: seams.len(),
         band,
@@ -322,11 +314,12 @@ pub fn measure(mesh: &Mesh, splats: &Splats, band: f64, max_height: f64) -> Seam
     let grid = EdgeGrid::new(&seams, band);
     // Areas, from a hash-placed area-weighted sampling of the surface.
     let per_area = 64.0 / (band * band);
-    let uvt = mesh.uv_triangles.as_ref();
+    // Texels are counted at the coordinates the bake synthesized at.
+    let uvt = synthesis.uv_triangles.as_ref();
     for t in 0..mesh.triangles.len() {
         let area = mesh.cross(t).length() * 0.5;
         let uv_area = uvt.map_or(0.0, |u| {
-            let [a, b, c] = u[t].map(|i| mesh.uvs[i as usize]);
+            let [a, b, c] = u[t].map(|i| synthesis.uvs[i as usize]);
             (b - a).perp_dot(c - a).abs() * 0.5
         });
         if !(area > 0.0) {
@@ -411,6 +404,18 @@ pub fn measure(mesh: &Mesh, splats: &Splats, band: f64, max_height: f64) -> Seam
     }
     rep.interior_jump_deg = jumps(&isides).0;
     rep
+}
+
+fn mean_jump(e: &[Edge]) -> f64 {
+    let v: Vec<f64> = e.iter().map(|e| e.frame_jump).filter(|j| j.is_finite()).collect();
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
+/// The texture frame's mean turn across the seam edges and across the other edges of `mesh` at its
+/// UVs, degrees (`frame_jump_deg` and `interior_frame_jump_deg` of [`measure`], without a bake).
+pub fn frame_jumps(mesh: &Mesh) -> (f64, f64) {
+    let (seams, inner) = edges(mesh, mesh);
+    (mean_jump(&seams), mean_jump(&inner))
 }
 
 /// Adds a Gaussian's axis `ax` (footpoint `p`, nearest point `q` of edge `e`) to its side of

@@ -83,6 +83,13 @@ pub fn unwrap_cmd(ctx: &Ctx, a: UnwrapArgs) -> gtex::Result<()> {
     Ok(())
 }
 
+/// Where the bake reads the texture (`--charts`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ChartMode {
+    Align,
+    Keep,
+}
+
 #[derive(clap::Args)]
 pub struct BakeArgs {
     /// The texture (.gtex.exr), or a capture to texturize with the defaults.
@@ -114,6 +121,10 @@ pub struct BakeArgs {
     sh_degree: ShPolicy,
     #[command(flatten)]
     xatlas: XatlasArgs,
+    /// align (synthesize at chart-aligned coordinates: each UV chart mirrored, turned and moved so
+    /// the texture turns and runs on across its seams) or keep (read it at the mesh's own UVs).
+    #[arg(long, default_value = "align", value_name = "align|keep")]
+    charts: ChartMode,
     /// Also measure the bake across the mesh's UV seams: density, colour and orientation of the
     /// Gaussians within 2 texels of a seam against the rest (JSON key "seams").
     #[arg(long)]
@@ -148,6 +159,7 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
         synth: SynthParams { method: a.method, seed: a.seed, ..Default::default() },
         min_opacity: a.min_opacity,
         max_bytes: ctx.budget.0,
+        align_charts: a.charts == ChartMode::Align,
     };
     let out = {
         let _p = ctx.progress("baking");
@@ -159,10 +171,15 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
     if written.sh_degree < degree_in && written.dropped_sh_energy > 0.0 {
         ctx.warn(&format!("SH degree {degree_in} → {} dropped {:.2e} of the SH energy", written.sh_degree, written.dropped_sh_energy));
     }
-    let rep = out.report;
+    let rep = out.report.clone();
     let seams = a.seams.then(|| {
         let _p = ctx.progress("measuring seams");
-        gtex::bake::seams::measure(&m, &out.splats, 2.0 * rep.effective_texel_size, rep.max_height)
+        let mut s =
+            gtex::bake::seams::measure_aligned(&m, &out.synthesis_mesh(), &out.splats, 2.0 * rep.effective_texel_size, rep.max_height);
+        if out.synthesis_uvs.is_some() {
+            s.atlas_frame_jump_deg = Some(gtex::bake::seams::frame_jumps(&m).0);
+        }
+        s
     });
     let mut v = serde_json::to_value(&rep).unwrap_or_default();
     if let Some(o) = v.as_object_mut() {
@@ -203,6 +220,15 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
                 s.direction_jump_deg,
                 s.jump_edges,
                 s.interior_jump_deg
+            );
+        }
+        if let Some(c) = &rep.charts {
+            eprintln!(
+                "charts: {} ({} mirrored), {} islands; the texture runs on across {:.0} % of the seam length",
+                c.charts,
+                c.mirrored,
+                c.islands,
+                100.0 * c.continued_length / c.seam_length.max(1e-300)
             );
         }
     }

@@ -87,6 +87,9 @@ pub fn prepare(
     let Appearance::Sh(sh) = &tex.appearance else {
         return Err(Error::Usage("the run-time path synthesizes SH textures only (this one has latent appearance)".into()));
     };
+    // The coordinates the CPU bake with `opt` synthesizes at (chart-aligned or the mesh's own).
+    let (mesh, _) = bake::synthesis_mesh(mesh, opt);
+    let mesh = &*mesh;
     let mut lay = bake::layout(mesh, tex, opt.texel_size)?;
     let texel_size = lay.texel_size;
     if let Some(r) = resolution.filter(|&r| r != lay.resolution) {

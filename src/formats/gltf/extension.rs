@@ -27,6 +27,9 @@ pub struct TextureExtension<'a> {
     pub texel_size: f64,
     /// The opacity below which the bake dropped Gaussians.
     pub min_opacity: f32,
+    /// The coordinates the bake synthesized at, when they are not the base mesh's UVs (chart
+    /// alignment, `bake::charts`): one per UV of the mesh, written as its TEXCOORD_1.
+    pub synthesis_uvs: Option<&'a [glam::DVec2]>,
 }
 
 /// The `GTEX_gaussian_texture` object: exemplar texel data as accessors (layer-major, row-major
@@ -74,7 +77,7 @@ pub(crate) fn write(t: &TextureExtension, b: &mut Builder) -> Value {
         "texelSize": t.texel_size,
         "minOpacity": t.min_opacity,
         "node": 1,
-        "texCoord": 0,
+        "texCoord": if t.synthesis_uvs.is_some() { 1 } else { 0 },
     })
 }
 
@@ -94,6 +97,8 @@ pub struct TextureExtensionData {
     pub texel_size: f64,
     /// The opacity below which the bake dropped Gaussians (1/255 when the file does not say).
     pub min_opacity: f32,
+    /// The base mesh's TEXCOORD set the texture is read at (0, or 1 for chart-aligned bakes).
+    pub tex_coord: u32,
 }
 
 fn read_inner(doc: &Document) -> Result<Option<TextureExtensionData>, String> {
@@ -153,5 +158,10 @@ fn read_inner(doc: &Document) -> Result<Option<TextureExtensionData>, String> {
         resolution: e["resolution"].as_u64().unwrap_or(0) as usize,
         texel_size: e["texelSize"].as_f64().unwrap_or(0.0),
         min_opacity: e["minOpacity"].as_f64().map(|v| v as f32).filter(|v| v.is_finite()).unwrap_or(1.0 / 255.0),
+        tex_coord: match e.get("texCoord").map(|v| v.as_u64()) {
+            None => 0,
+            Some(Some(k @ 0..=1)) => k as u32,
+            Some(_) => return Err(format!("{NAME}: 'texCoord' must be 0 or 1")),
+        },
     }))
 }

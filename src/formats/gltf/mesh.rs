@@ -9,10 +9,11 @@ use crate::error::ParseError;
 use glam::{DVec2, DVec3};
 use serde_json::{json, Value};
 
-/// Adds `m` as a triangle mesh (vertices split where a position carries several UVs).
-pub(crate) fn base_mesh(m: &Mesh, b: &mut Builder) -> Value {
+/// Adds `m` as a triangle mesh (vertices split where a position carries several UVs), with
+/// `uv1` (indexed like `m.uvs`) as its TEXCOORD_1.
+pub(crate) fn base_mesh(m: &Mesh, uv1: Option<&[DVec2]>, b: &mut Builder) -> Value {
     let mut key: std::collections::HashMap<(u32, u32), u32> = Default::default();
-    let (mut pos, mut uv, mut idx) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut pos, mut uv, mut uv1s, mut idx) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for (t, tri) in m.triangles.iter().enumerate() {
         for k in 0..3 {
             let uvi = m.uv_triangles.as_ref().map_or(u32::MAX, |u| u[t][k]);
@@ -20,6 +21,9 @@ pub(crate) fn base_mesh(m: &Mesh, b: &mut Builder) -> Value {
                 pos.extend(m.positions[tri[k] as usize].as_vec3().to_array());
                 if uvi != u32::MAX {
                     uv.extend(m.uvs[uvi as usize].as_vec2().to_array());
+                    if let Some(u1) = uv1 {
+                        uv1s.extend(u1[uvi as usize].as_vec2().to_array());
+                    }
                 }
                 (pos.len() / 3 - 1) as u32
             });
@@ -45,6 +49,9 @@ pub(crate) fn base_mesh(m: &Mesh, b: &mut Builder) -> Value {
     if !uv.is_empty() {
         attrs.insert("TEXCOORD_0".into(), json!(b.floats(&uv, 2, "VEC2", false)));
     }
+    if !uv1s.is_empty() && uv1s.len() == uv.len() {
+        attrs.insert("TEXCOORD_1".into(), json!(b.floats(&uv1s, 2, "VEC2", false)));
+    }
     let i = b.indices(&idx);
     json!({"name": "base mesh", "primitives": [{"attributes": attrs, "indices": i, "mode": 4}]})
 }
@@ -52,7 +59,7 @@ pub(crate) fn base_mesh(m: &Mesh, b: &mut Builder) -> Value {
 /// Writes a triangle mesh alone as GLB.
 pub fn write_mesh_glb(m: &Mesh, w: &mut dyn std::io::Write) -> std::io::Result<()> {
     let mut b = Builder::default();
-    let mesh = base_mesh(m, &mut b);
+    let mesh = base_mesh(m, None, &mut b);
     let doc = json!({"asset": {"version": "2.0", "generator": "gtex"}, "scene": 0, "scenes": [{"nodes": [0]}], "nodes": [{"mesh": 0}], "meshes": [mesh]});
     b.finish(doc, w)
 }
@@ -60,6 +67,12 @@ pub fn write_mesh_glb(m: &Mesh, w: &mut dyn std::io::Write) -> std::io::Result<(
 /// Reads the triangle surface of a document. Points and lines (splat primitives among them) are
 /// not surface and are skipped; texture coordinates are kept only when every primitive has them.
 pub fn read(doc: &Document) -> Result<Mesh, ParseError> {
+    read_with_uvs(doc, 0)
+}
+
+/// [`read`] with the UVs taken from the primitives' TEXCOORD_`set`.
+pub fn read_with_uvs(doc: &Document, set: u32) -> Result<Mesh, ParseError> {
+    let attr = format!("TEXCOORD_{set}");
     let mut mesh = Mesh { uv_triangles: Some(Vec::new()), ..Default::default() };
     let mut any_without_uv = false;
     for (mi, world) in doc.instances(true)? {
@@ -83,11 +96,11 @@ pub fn read(doc: &Document) -> Result<Mesh, ParseError> {
             // Positions are f32 in the file; the transform is applied in f64.
             mesh.positions.extend(p.chunks_exact(3).map(|v| world.transform_point3(DVec3::new(v[0], v[1], v[2]))));
             let uvbase = mesh.uvs.len() as u32;
-            match a.get("TEXCOORD_0") {
+            match a.get(&attr) {
                 Some(t) => {
-                    let uv = doc.read(t, 2, Components::FloatOrUnsignedNormalized).map_err(|e| ctx(format!("TEXCOORD_0: {e}")))?;
+                    let uv = doc.read(t, 2, Components::FloatOrUnsignedNormalized).map_err(|e| ctx(format!("{attr}: {e}")))?;
                     if uv.len() / 2 != count {
-                        return Err(ctx(format!("TEXCOORD_0 has {} elements, POSITION {count}", uv.len() / 2)));
+                        return Err(ctx(format!("{attr} has {} elements, POSITION {count}", uv.len() / 2)));
                     }
                     mesh.uvs.extend(uv.chunks_exact(2).map(|v| DVec2::new(v[0] as f32 as f64, v[1] as f32 as f64)));
                 }

@@ -180,7 +180,7 @@ fn build(splats: &Splats, mesh: Option<&Mesh>, opt: &ExportOptions) -> (Builder,
     let mut nodes = vec![json!({"name": "splats", "mesh": 0})];
     let mut triangles = 0;
     if let Some(m) = mesh {
-        meshes.push(base_mesh(m, &mut b));
+        meshes.push(base_mesh(m, opt.texture.as_ref().and_then(|t| t.synthesis_uvs), &mut b));
         nodes.push(json!({"name": "base mesh", "mesh": 1}));
         triangles = m.triangles.len();
     }
