@@ -166,7 +166,8 @@ impl Motion {
     }
 }
 
-/// The synthesis coordinates of `mesh` (see the module docs), or `None` when it has no UVs.
+/// The synthesis coordinates of `mesh` (see the module docs), or `None` when it has no UVs or no
+/// UV area (then the atlas is read as it is).
 pub fn align(mesh: &Mesh) -> Option<Alignment> {
     let uvt = mesh.uv_triangles.as_ref()?;
     let nt = mesh.triangles.len();
@@ -287,7 +288,11 @@ pub fn align(mesh: &Mesh) -> Option<Alignment> {
         p.edges = keep.iter().map(|&k| p.edges[k]).collect();
     }
     let total_area: f64 = (0..nc).map(|c| area[c] * motion[c].scale * motion[c].scale).sum();
-    let cell = (total_area.max(1e-300)).sqrt() / 128.0;
+    if !(total_area > 0.0 && total_area.is_finite()) {
+        // No UV area to lay out (every UV triangle degenerate): the atlas as it is.
+        return None;
+    }
+    let cell = total_area.sqrt() / 128.0;
     // The triangles of each chart, and its coarse cells (for the overlap test) under a motion.
     let mut tris_of: Vec<Vec<usize>> = vec![Vec::new(); nc];
     for t in 0..nt {
@@ -296,7 +301,13 @@ pub fn align(mesh: &Mesh) -> Option<Alignment> {
     let cells_of = |c: usize, m: &Motion| {
         let mut out = Vec::new();
         for &t in &tris_of[c] {
-            raster(tri_uv(t).map(|p| m.apply(p) / cell), &mut out);
+            let q = tri_uv(t).map(|p| m.apply(p) / cell);
+            let (lo, hi) = (q[0].min(q[1]).min(q[2]), q[0].max(q[1]).max(q[2]));
+            // A sliver spanning more cells than the whole layout has area for covers next to
+            // nothing: skipped, so no triangle's box bounds the work.
+            if (hi - lo + 1.0).element_product() <= (1 << 20) as f64 {
+                raster(q, &mut out);
+            }
         }
         out.sort_unstable();
         out.dedup();
@@ -503,7 +514,7 @@ pub fn align(mesh: &Mesh) -> Option<Alignment> {
     Some(Alignment { uvs, chart, report })
 }
 
-/// `mesh` with its UVs replaced by the synthesis coordinates (unchanged without UVs), and what the
+/// `mesh` with its UVs replaced by the synthesis coordinates (unchanged where [`align`] gives none), and what the
 /// alignment did.
 pub fn aligned_mesh(mesh: &Mesh) -> (Mesh, Option<ChartReport>) {
     match align(mesh) {
