@@ -263,8 +263,11 @@ fn seams_keep_density_colour_and_a_consistent_texture_frame() {
         let opt = BakeOptions::default();
         let (out, rep) = bake::bake(&mesh, &tex, &opt).unwrap();
         let (syn, _) = bake::synthesis_mesh(&mesh, &opt);
-        let s = bake::seams::measure_aligned(&mesh, &syn, &out, 2.0 * rep.effective_texel_size, rep.max_height);
+        let mut s = bake::seams::measure_aligned(&mesh, &syn, &out, 2.0 * rep.effective_texel_size, rep.max_height);
+        bake::seams::at_base_points(&mut s, &mesh, &tex, &opt).unwrap();
         eprintln!("{name}: {s:?}");
+        assert!((0.9..=1.1).contains(&s.base_density_ratio.unwrap()), "{name}: at base points {s:?}");
+        assert!(s.base_colour_deviation.unwrap() <= 0.02, "{name}: at base points {s:?}");
         assert!(s.seam_edges > 0 && s.band_gaussians > 1000, "{name}: {s:?}");
         assert!((0.9..=1.1).contains(&s.density_ratio), "{name}: density {}", s.density_ratio);
         assert!(s.colour_deviation <= 0.02, "{name}: colour {:?}", s.colour_ratio);
@@ -364,6 +367,30 @@ fn chart_alignment_turns_and_joins_charts_across_their_seams() {
             }
         }
         assert!(neg < 0.01 * tot, "{name}: {:.2} % of the UV area still mirrored", 100.0 * neg / tot);
+    }
+}
+
+#[test]
+fn a_thick_capture_keeps_density_and_colour_at_the_seams_base_points() {
+    // The 5 cm lawn stands ~16 texels tall, on a 2-texel band: on spot its footpoints thin out by
+    // 20 % along the seams, as they would along any line over that curvature. At the base points
+    // (where the bake put each Gaussian on the surface) the band holds as many Gaussians per texel
+    // as the rest on every seed, and the same colour on average over seeds (one seed's band on the
+    // torus holds ~3,700 Gaussians of a patchy lawn: ±4 % a channel).
+    let torus = gtex::samples::torus(0.35, 96, 48);
+    for (name, mesh) in [("spot", prepared("spot.obj")), ("bunny_2k", prepared("bunny_2k.ply")), ("torus", torus)] {
+        let mut colour = [0.0; 3];
+        for seed in 1..=3 {
+            let opt = BakeOptions { synth: gtex::synth::SynthParams { seed, ..Default::default() }, ..Default::default() };
+            let lay = bake::layout(&bake::synthesis_mesh(&mesh, &opt).0, grass(), None).unwrap();
+            let mut s = bake::seams::SeamReport { band: 2.0 * lay.uv_scale / lay.resolution as f64, ..Default::default() };
+            bake::seams::at_base_points(&mut s, &mesh, grass(), &opt).unwrap();
+            let d = s.base_density_ratio.unwrap();
+            assert!((0.9..=1.1).contains(&d), "{name} seed {seed}: density {d} at base points");
+            (0..3).for_each(|k| colour[k] += s.base_colour_ratio.unwrap()[k] / 3.0);
+        }
+        eprintln!("{name}: mean colour ratio at base points {colour:?}");
+        assert!(colour.iter().all(|c| (c - 1.0).abs() <= 0.03), "{name}: {colour:?}");
     }
 }
 

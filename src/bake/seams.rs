@@ -57,6 +57,13 @@ pub struct SeamReport {
     /// `frame_jump_deg` at the mesh's own atlas UVs, when the bake synthesized at chart-aligned
     /// coordinates instead (see [`frame_jumps`]): the turn the alignment took out.
     pub atlas_frame_jump_deg: Option<f64>,
+    /// `density_ratio`, `colour_ratio` and `colour_deviation` at the Gaussians' base points, where
+    /// the bake put them on the surface before lifting them to their height ([`at_base_points`]).
+    /// A thick texture's Gaussians stand many texels above a curved surface, so their footpoints
+    /// spread or gather with the curvature, seam or not; the base points measure the bake alone.
+    pub base_density_ratio: Option<f64>,
+    pub base_colour_ratio: Option<[f64; 3]>,
+    pub base_colour_deviation: Option<f64>,
 }
 
 /// Gaussians a side of an edge needs before its mean direction counts.
@@ -404,6 +411,28 @@ pub fn measure_aligned(atlas: &Mesh, synthesis: &Mesh, splats: &Splats, band: f6
     }
     rep.interior_jump_deg = jumps(&isides).0;
     rep
+}
+
+/// [`measure_aligned`]'s density and colour at the base points of a bake of `tex` on `mesh` with
+/// `opt`: the same bake with the texture's heights taken out (its thickness and every offset's
+/// height scaled by 10⁻⁶), which keeps every Gaussian, its colour and its place on the surface.
+/// Fills the `base_*` fields of `rep`.
+pub fn at_base_points(
+    rep: &mut SeamReport,
+    mesh: &Mesh,
+    tex: &crate::core::texture::GaussianTexture,
+    opt: &super::BakeOptions,
+) -> Result<(), crate::error::BakeError> {
+    let mut flat = tex.clone();
+    flat.thickness *= 1e-6;
+    flat.offsets.iter_mut().for_each(|o| o.z *= 1e-6);
+    let (splats, r) = super::bake(mesh, &flat, opt)?;
+    let (syn, _) = super::synthesis_mesh(mesh, opt);
+    let b = measure_aligned(mesh, &syn, &splats, rep.band, r.max_height);
+    rep.base_density_ratio = Some(b.density_ratio);
+    rep.base_colour_ratio = Some(b.colour_ratio);
+    rep.base_colour_deviation = Some(b.colour_deviation);
+    Ok(())
 }
 
 fn mean_jump(e: &[Edge]) -> f64 {

@@ -126,7 +126,8 @@ pub struct BakeArgs {
     #[arg(long, default_value = "align", value_name = "align|keep")]
     charts: ChartMode,
     /// Also measure the bake across the mesh's UV seams: density, colour and orientation of the
-    /// Gaussians within 2 texels of a seam against the rest (JSON key "seams").
+    /// Gaussians within 2 texels of a seam against the rest, at their footpoints and at their base
+    /// points on the surface (JSON key "seams").
     #[arg(long)]
     seams: bool,
     #[arg(long)]
@@ -179,8 +180,9 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
         if out.synthesis_uvs.is_some() {
             s.atlas_frame_jump_deg = Some(gtex::bake::seams::frame_jumps(&m).0);
         }
-        s
+        gtex::bake::seams::at_base_points(&mut s, &m, &tex, &opt).map(|_| s)
     });
+    let seams = seams.transpose()?;
     let mut v = serde_json::to_value(&rep).unwrap_or_default();
     if let Some(o) = v.as_object_mut() {
         o.insert("output".into(), json!(a.output.display().to_string()));
@@ -221,6 +223,9 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
                 s.jump_edges,
                 s.interior_jump_deg
             );
+            if let (Some(d), Some(c)) = (s.base_density_ratio, s.base_colour_ratio) {
+                eprintln!("seams at the Gaussians' base points: density {d:.3}, colour {:.3} {:.3} {:.3}", c[0], c[1], c[2]);
+            }
         }
         if let Some(c) = &rep.charts {
             eprintln!(
