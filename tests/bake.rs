@@ -264,7 +264,7 @@ fn seams_keep_density_colour_and_a_consistent_texture_frame() {
         let (out, rep) = bake::bake(&mesh, &tex, &opt).unwrap();
         let (syn, _) = bake::synthesis_mesh(&mesh, &opt);
         let mut s = bake::seams::measure_aligned(&mesh, &syn, &out, 2.0 * rep.effective_texel_size, rep.max_height);
-        bake::seams::at_base_points(&mut s, &mesh, &tex, &opt).unwrap();
+        bake::seams::at_base_points(&mut s, &mesh, &syn, &tex, &opt).unwrap();
         eprintln!("{name}: {s:?}");
         assert!((0.9..=1.1).contains(&s.base_density_ratio.unwrap()), "{name}: at base points {s:?}");
         assert!(s.base_colour_deviation.unwrap() <= 0.02, "{name}: at base points {s:?}");
@@ -331,12 +331,9 @@ fn chart_alignment_turns_and_joins_charts_across_their_seams() {
         assert!((r.seam_length - 1.0).abs() < 1e-9 && (r.continued_length - 1.0).abs() < 1e-9, "{r:?}");
         let aligned = Mesh { uvs: a.uvs.clone(), ..m.clone() };
         for es in charts::edge_sides(&m).iter().filter(|e| e.seam) {
-            for v in [es.a, es.b] {
-                let at = |(t, _): (usize, usize)| {
-                    let k = (0..3).find(|&k| m.triangles[t][k] == v).unwrap();
-                    a.uvs[m.uv_triangles.as_ref().unwrap()[t][k] as usize]
-                };
-                assert!((at(es.sides[0]) - at(es.sides[1])).length() < 1e-9);
+            for end in 0..2 {
+                let at = |side: usize| a.uvs[es.uv[side][end] as usize];
+                assert!((at(0) - at(1)).length() < 1e-9);
             }
         }
         let (before, after) = (frame_jumps(&m).0, frame_jumps(&aligned).0);
@@ -382,9 +379,10 @@ fn a_thick_capture_keeps_density_and_colour_at_the_seams_base_points() {
         let mut colour = [0.0; 3];
         for seed in 1..=3 {
             let opt = BakeOptions { synth: gtex::synth::SynthParams { seed, ..Default::default() }, ..Default::default() };
-            let lay = bake::layout(&bake::synthesis_mesh(&mesh, &opt).0, grass(), None).unwrap();
+            let (syn, _) = bake::synthesis_mesh(&mesh, &opt);
+            let lay = bake::layout(&syn, grass(), None).unwrap();
             let mut s = bake::seams::SeamReport { band: 2.0 * lay.uv_scale / lay.resolution as f64, ..Default::default() };
-            bake::seams::at_base_points(&mut s, &mesh, grass(), &opt).unwrap();
+            bake::seams::at_base_points(&mut s, &mesh, &syn, grass(), &opt).unwrap();
             let d = s.base_density_ratio.unwrap();
             assert!((0.9..=1.1).contains(&d), "{name} seed {seed}: density {d} at base points");
             (0..3).for_each(|k| colour[k] += s.base_colour_ratio.unwrap()[k] / 3.0);

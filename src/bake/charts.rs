@@ -86,13 +86,28 @@ pub struct Alignment {
     pub report: ChartReport,
 }
 
-/// A manifold edge (exactly two triangles): its vertices, the two sides (triangle, corner of the
-/// edge's first vertex `a` in it) and whether it is a seam (the UVs differ at either end).
+/// A manifold edge (exactly two triangles): its vertices, the two sides' triangles and UV indices
+/// (at `a`, then at `b`), and whether it is a seam (the UVs differ at either end).
 pub struct EdgeSides {
     pub a: u32,
     pub b: u32,
-    pub sides: [(usize, usize); 2],
+    pub tris: [usize; 2],
+    pub uv: [[u32; 2]; 2],
     pub seam: bool,
+}
+
+impl EdgeSides {
+    /// The edge's world length.
+    pub fn length(&self, mesh: &Mesh) -> f64 {
+        (mesh.positions[self.a as usize] - mesh.positions[self.b as usize]).length()
+    }
+}
+
+/// Whether an edge's two sides, with ends `pa` and `pb`, meet: both ends within [`JOINED`] of the
+/// edge's length on side a.
+fn meets(pa: [DVec2; 2], pb: [DVec2; 2]) -> bool {
+    let len = (pa[1] - pa[0]).length();
+    (pa[0] - pb[0]).length() <= JOINED * len && (pa[1] - pb[1]).length() <= JOINED * len
 }
 
 /// Every manifold edge of a mesh with UVs, in a fixed order (by vertex pair).
@@ -107,17 +122,24 @@ pub fn edge_sides(mesh: &Mesh) -> Vec<EdgeSides> {
     }
     let mut keys: Vec<_> = by_edge.keys().copied().collect();
     keys.sort_unstable();
-    let corner = |t: usize, v: u32| (0..3).find(|&k| mesh.triangles[t][k] == v).unwrap_or(0);
     keys.into_iter()
         .filter_map(|(a, b)| {
             let s = &by_edge[&(a, b)];
             if s.len() != 2 || a == b {
                 return None;
             }
-            let sides = [(s[0].0, corner(s[0].0, a)), (s[1].0, corner(s[1].0, a))];
-            let uv = |t: usize, v: u32| mesh.uvs[uvt[t][corner(t, v)] as usize];
-            let same = |v: u32| (uv(sides[0].0, v) - uv(sides[1].0, v)).length() <= SAME_UV;
-            Some(EdgeSides { a, b, sides, seam: !(same(a) && same(b)) })
+            // Corner k of the triangle runs from vertex k to k + 1: whichever of them is `a`.
+            let side = |(t, k): (usize, usize)| {
+                let (i, j) = (uvt[t][k], uvt[t][(k + 1) % 3]);
+                if mesh.triangles[t][k] == a {
+                    [i, j]
+                } else {
+                    [j, i]
+                }
+            };
+            let uv = [side(s[0]), side(s[1])];
+            let same = |end: usize| (mesh.uvs[uv[0][end] as usize] - mesh.uvs[uv[1][end] as usize]).length() <= SAME_UV;
+            Some(EdgeSides { a, b, tris: [s[0].0, s[1].0], uv, seam: !(same(0) && same(1)) })
         })
         .collect()
 }
@@ -186,7 +208,7 @@ pub fn align(mesh: &Mesh) -> Option<Alignment> {
         }
     }
     for e in edges.iter().filter(|e| !e.seam) {
-        uf.union(e.sides[0].0 as u32, e.sides[1].0 as u32);
+        uf.union(e.tris[0] as u32, e.tris[1] as u32);
     }
     let mut id: HashMap<u32, u32> = HashMap::new();
     let chart: Vec<u32> = (0..nt as u32)
@@ -198,21 +220,18 @@ pub fn align(mesh: &Mesh) -> Option<Alignment> {
         .collect();
     let nc = id.len();
     let tri_uv = |t: usize| uvt[t].map(|i| mesh.uvs[i as usize]);
-    // Signed UV area per chart: its orientation.
-    let mut signed = vec![0.0f64; nc];
-    let mut area = vec![0.0f64; nc];
+    // Per chart: signed UV area (its orientation), UV area and world area.
+    let (mut signed, mut area, mut world) = (vec![0.0f64; nc], vec![0.0f64; nc], vec![0.0f64; nc]);
     for t in 0..nt {
         let [a, b, c] = tri_uv(t);
         let s = (b - a).perp_dot(c - a) * 0.5;
-        signed[chart[t] as usize] += s;
-        area[chart[t] as usize] += s.abs();
+        let ch = chart[t] as usize;
+        signed[ch] += s;
+        area[ch] += s.abs();
+        world[ch] += mesh.cross(t).length() * 0.5;
     }
     // Scale: each chart's world units per UV unit (√ of its world over its UV area) brought to the
     // mesh's (√ of the totals), so a texel has one world size on every chart.
-    let mut world = vec![0.0f64; nc];
-    for t in 0..nt {
-        world[chart[t] as usize] += mesh.cross(t).length() * 0.5;
-    }
     let (tw, tu) = (world.iter().sum::<f64>(), area.iter().sum::<f64>());
     let k = (tw / tu.max(1e-300)).sqrt();
     let scale = |c: usize| {
@@ -235,26 +254,24 @@ pub fn align(mesh: &Mesh) -> Option<Alignment> {
         phis: Vec<(f64, f64)>,
     }
     let mut pairs: HashMap<(u32, u32), Pair> = HashMap::new();
-    let uv_at = |t: usize, v: u32| {
-        let k = (0..3).find(|&k| mesh.triangles[t][k] == v).unwrap_or(0);
-        mesh.uvs[uvt[t][k] as usize]
-    };
+    // An edge's ends on side `s`, through `f`.
+    let ends = |e: &EdgeSides, s: usize, uvs: &[DVec2], f: &dyn Fn(DVec2) -> DVec2| e.uv[s].map(|i| f(uvs[i as usize]));
     let mut seam_length = 0.0;
     for (ei, e) in edges.iter().enumerate() {
         if !e.seam {
             continue;
         }
-        let w = (mesh.positions[e.a as usize] - mesh.positions[e.b as usize]).length();
+        let w = e.length(mesh);
         seam_length += w;
-        let (t0, t1) = (e.sides[0].0, e.sides[1].0);
-        let (c0, c1) = (chart[t0], chart[t1]);
+        let (c0, c1) = (chart[e.tris[0]], chart[e.tris[1]]);
         if c0 == c1 || !(w > 0.0) {
             continue;
         }
         // Orient the pair (lower chart first): φ turns the higher chart's edge onto the lower's.
-        let (ta, tb, ca, cb) = if c0 < c1 { (t0, t1, c0, c1) } else { (t1, t0, c1, c0) };
-        let ea = motion[ca as usize].local(uv_at(ta, e.b)) - motion[ca as usize].local(uv_at(ta, e.a));
-        let eb = motion[cb as usize].local(uv_at(tb, e.b)) - motion[cb as usize].local(uv_at(tb, e.a));
+        let (sa, sb, ca, cb) = if c0 < c1 { (0, 1, c0, c1) } else { (1, 0, c1, c0) };
+        let pa = ends(e, sa, &mesh.uvs, &|p| motion[ca as usize].local(p));
+        let pb = ends(e, sb, &mesh.uvs, &|p| motion[cb as usize].local(p));
+        let (ea, eb) = (pa[1] - pa[0], pb[1] - pb[0]);
         if ea.length_squared() == 0.0 || eb.length_squared() == 0.0 {
             continue;
         }
@@ -370,36 +387,26 @@ pub fn align(mesh: &Mesh) -> Option<Alignment> {
         let (ma, mb) = (motion[a as usize], motion[b as usize]);
         let r = rot(mb.theta);
         // Per seam edge: world length, and both ends on each side (a's placed, b's turned).
-        let ends: Vec<(f64, [DVec2; 2], [DVec2; 2])> = p
+        let sides: Vec<(f64, [DVec2; 2], [DVec2; 2])> = p
             .edges
             .iter()
             .map(|&ei| {
                 let e = &edges[ei];
-                let (t0, t1) = (e.sides[0].0, e.sides[1].0);
-                let (ta, tb) = if chart[t0] == a { (t0, t1) } else { (t1, t0) };
-                let w = (mesh.positions[e.a as usize] - mesh.positions[e.b as usize]).length();
-                let pa = [e.a, e.b].map(|v| ma.apply(uv_at(ta, v)));
-                let pb = [e.a, e.b].map(|v| r * mb.local(uv_at(tb, v)));
-                (w, pa, pb)
+                let (sa, sb) = if chart[e.tris[0]] == a { (0, 1) } else { (1, 0) };
+                let pa = ends(e, sa, &mesh.uvs, &|p| ma.apply(p));
+                let pb = ends(e, sb, &mesh.uvs, &|p| r * mb.local(p));
+                (e.length(mesh), pa, pb)
             })
             .collect();
-        let joined = |o: DVec2| -> f64 {
-            ends.iter()
-                .filter(|(_, pa, pb)| {
-                    let len = (pa[1] - pa[0]).length();
-                    (pa[0] - pb[0] - o).length() <= JOINED * len && (pa[1] - pb[1] - o).length() <= JOINED * len
-                })
-                .map(|e| e.0)
-                .sum()
-        };
+        let joined = |o: DVec2| -> f64 { sides.iter().filter(|(_, pa, pb)| meets(*pa, pb.map(|p| p + o))).map(|e| e.0).sum() };
         let (mut acc, mut wsum) = (DVec2::ZERO, 0.0);
-        for (w, pa, pb) in &ends {
+        for (w, pa, pb) in &sides {
             acc += (pa[0] - pb[0] + pa[1] - pb[1]) * *w;
             wsum += 2.0 * w;
         }
         let mut out = vec![if wsum > 0.0 { acc / wsum } else { DVec2::ZERO }];
-        let stride = ends.len().div_ceil(24).max(1);
-        out.extend(ends.iter().step_by(stride).map(|(_, pa, pb)| (pa[0] + pa[1] - pb[0] - pb[1]) * 0.5));
+        let stride = sides.len().div_ceil(24).max(1);
+        out.extend(sides.iter().step_by(stride).map(|(_, pa, pb)| (pa[0] + pa[1] - pb[0] - pb[1]) * 0.5));
         let mut scored: Vec<(f64, usize, Motion)> = out.into_iter().enumerate().map(|(k, o)| (joined(o), k, Motion { o, ..mb })).collect();
         scored.sort_by(|x, y| y.0.total_cmp(&x.0).then(x.1.cmp(&y.1)));
         scored
@@ -496,19 +503,8 @@ pub fn align(mesh: &Mesh) -> Option<Alignment> {
         }
     }
     // Which seams now meet.
-    let mut continued_length = 0.0;
-    let new_at = |t: usize, v: u32| {
-        let k = (0..3).find(|&k| mesh.triangles[t][k] == v).unwrap_or(0);
-        uvs[uvt[t][k] as usize]
-    };
-    for e in edges.iter().filter(|e| e.seam) {
-        let (t0, t1) = (e.sides[0].0, e.sides[1].0);
-        let len = (new_at(t0, e.b) - new_at(t0, e.a)).length();
-        let gap = (new_at(t0, e.a) - new_at(t1, e.a)).length().max((new_at(t0, e.b) - new_at(t1, e.b)).length());
-        if gap <= JOINED * len {
-            continued_length += (mesh.positions[e.a as usize] - mesh.positions[e.b as usize]).length();
-        }
-    }
+    let continued_length: f64 =
+        edges.iter().filter(|e| e.seam && meets(ends(e, 0, &uvs, &|p| p), ends(e, 1, &uvs, &|p| p))).map(|e| e.length(mesh)).sum();
     let report =
         ChartReport { charts: nc, mirrored: motion.iter().filter(|m| m.mirror).count(), islands: ni, seam_length, continued_length };
     Some(Alignment { uvs, chart, report })

@@ -202,16 +202,21 @@ fn reflection(m: DVec3) -> DMat3 {
     DMat3::IDENTITY - 2.0 * DMat3::from_cols(m * m.x, m * m.y, m * m.z)
 }
 
+/// For a mirrored UV triangle `t` (wound clockwise), the unit normal m = t̂ × z of the
+/// texture-plane reflection across its first edge t̂; `None` for one wound counter-clockwise.
+fn mirror_normal(t: [DVec2; 3]) -> Option<DVec3> {
+    let tt = (t[1] - t[0]).normalize();
+    ((t[1] - t[0]).perp_dot(t[2] - t[0]) < 0.0).then(|| DVec3::new(tt.y, -tt.x, 0.0))
+}
+
 /// The linear part of the mapping of a triangle (world corners `v`, UV corners `t`, unit normal
 /// `nw`) from texture directions to world directions: R^t ([`frame_rotation`]), times the
 /// texture-plane reflection across t̂ when the UV triangle is mirrored (wound the other way).
 pub fn texture_frame(v: [DVec3; 3], t: [DVec2; 3], nw: DVec3) -> DMat3 {
     let rt = frame_rotation(v, t, nw);
-    if (t[1] - t[0]).perp_dot(t[2] - t[0]) < 0.0 {
-        let tt = (t[1] - t[0]).normalize();
-        rt * reflection(DVec3::new(tt.y, -tt.x, 0.0))
-    } else {
-        rt
+    match mirror_normal(t) {
+        Some(m) => rt * reflection(m),
+        None => rt,
     }
 }
 
@@ -267,8 +272,7 @@ impl TriangleMap {
         // A mirrored UV triangle maps the texture through a reflection: positions follow it through
         // the barycentrics, so every direction a Gaussian holds must follow it too (else its
         // orientation jumps at every edge of a mirrored chart; see `place`).
-        let tt = (t[1] - t[0]).normalize();
-        let mirror = (uv_cross < 0.0).then(|| DVec3::new(tt.y, -tt.x, 0.0));
+        let mirror = mirror_normal(t);
         let rt = match mirror {
             Some(m) => rt * reflection(m),
             None => rt,

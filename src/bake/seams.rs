@@ -100,7 +100,7 @@ fn edges(atlas: &Mesh, frames: &Mesh) -> (Vec<Edge>, Vec<Edge>) {
     let Some(uvt) = frames.uv_triangles.as_ref() else { return (Vec::new(), Vec::new()) };
     let (mut seams, mut inner) = (Vec::new(), Vec::new());
     for es in super::charts::edge_sides(mesh) {
-        let (t0, t1) = (es.sides[0].0, es.sides[1].0);
+        let [t0, t1] = es.tris;
         let (a, b) = (mesh.positions[es.a as usize], mesh.positions[es.b as usize]);
         let frame = |t: usize| {
             let n = mesh.cross(t).normalize_or_zero();
@@ -413,22 +413,23 @@ pub fn measure_aligned(atlas: &Mesh, synthesis: &Mesh, splats: &Splats, band: f6
     rep
 }
 
-/// [`measure_aligned`]'s density and colour at the base points of a bake of `tex` on `mesh` with
-/// `opt`: the same bake with the texture's heights taken out (its thickness and every offset's
-/// height scaled by 10⁻⁶), which keeps every Gaussian, its colour and its place on the surface.
-/// Fills the `base_*` fields of `rep`.
+/// [`measure_aligned`]'s density and colour at the base points of a bake of `tex` with `opt` on
+/// `atlas` read at `synthesis` (the mesh with the coordinates the bake synthesized at,
+/// [`super::synthesis_mesh`]): the same bake with the texture's heights taken out (its thickness
+/// and every offset's height scaled by 10⁻⁶), which keeps every Gaussian, its colour and its place
+/// on the surface. Fills the `base_*` fields of `rep`.
 pub fn at_base_points(
     rep: &mut SeamReport,
-    mesh: &Mesh,
+    atlas: &Mesh,
+    synthesis: &Mesh,
     tex: &crate::core::texture::GaussianTexture,
     opt: &super::BakeOptions,
 ) -> Result<(), crate::error::BakeError> {
     let mut flat = tex.clone();
     flat.thickness *= 1e-6;
     flat.offsets.iter_mut().for_each(|o| o.z *= 1e-6);
-    let (splats, r) = super::bake(mesh, &flat, opt)?;
-    let (syn, _) = super::synthesis_mesh(mesh, opt);
-    let b = measure_aligned(mesh, &syn, &splats, rep.band, r.max_height);
+    let (splats, r) = super::bake(synthesis, &flat, &super::BakeOptions { align_charts: false, ..opt.clone() })?;
+    let b = measure_aligned(atlas, synthesis, &splats, rep.band, r.max_height);
     rep.base_density_ratio = Some(b.density_ratio);
     rep.base_colour_ratio = Some(b.colour_ratio);
     rep.base_colour_deviation = Some(b.colour_deviation);

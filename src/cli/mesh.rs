@@ -175,12 +175,12 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
     let rep = out.report.clone();
     let seams = a.seams.then(|| {
         let _p = ctx.progress("measuring seams");
-        let mut s =
-            gtex::bake::seams::measure_aligned(&m, &out.synthesis_mesh(), &out.splats, 2.0 * rep.effective_texel_size, rep.max_height);
+        let syn = out.synthesis_mesh();
+        let mut s = gtex::bake::seams::measure_aligned(&m, &syn, &out.splats, 2.0 * rep.effective_texel_size, rep.max_height);
         if out.synthesis_uvs.is_some() {
             s.atlas_frame_jump_deg = Some(gtex::bake::seams::frame_jumps(&m).0);
         }
-        gtex::bake::seams::at_base_points(&mut s, &m, &tex, &opt).map(|_| s)
+        gtex::bake::seams::at_base_points(&mut s, &m, &syn, &tex, &opt).map(|_| s)
     });
     let seams = seams.transpose()?;
     let mut v = serde_json::to_value(&rep).unwrap_or_default();
