@@ -121,8 +121,9 @@ pub struct BakeArgs {
     sh_degree: ShPolicy,
     #[command(flatten)]
     xatlas: XatlasArgs,
-    /// align (synthesize at chart-aligned coordinates: each UV chart mirrored, turned and moved so
-    /// the texture turns and runs on across its seams) or keep (read it at the mesh's own UVs).
+    /// align (synthesize at chart-aligned coordinates: each UV chart un-mirrored, scaled to one texel
+    /// size, turned and moved so the texture turns and runs on across its seams) or keep (read it at
+    /// the mesh's own UVs).
     #[arg(long, default_value = "align", value_name = "align|keep")]
     charts: ChartMode,
     /// Also measure the bake across the mesh's UV seams: density, colour and orientation of the
