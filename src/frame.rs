@@ -90,12 +90,15 @@ pub fn weighted_quantile(mut vw: Vec<(f64, f64)>, q: f64) -> f64 {
 /// eigenvalue of the weighted covariance), refitted once without the splats farther than
 /// 3 robust standard deviations (1.4826 · MAD) from it, so floaters do not tilt it.
 ///
-/// With [`Up::Auto`] the normal's sign is chosen so that the opacity-weighted heights have
-/// their long, sparse tail *below*: a capture reconstructs the canopy its cameras saw from
-/// above as a dense, opaque layer, and what lies underneath as sparse, faint Gaussians. (A
-/// synthetic "dense soil, thin tips" model would suggest the opposite; the real lawn and
-/// sunflower captures in the test data both follow this rule, and `--up` overrides it.)
-/// The origin is the weighted centroid of the inliers.
+/// With [`Up::Auto`] the normal's sign is chosen so that the splats near the top are the
+/// *smaller* ones: the median largest scale of the highest fifth of the inliers (by height,
+/// between their 2nd and 98th percentiles) is below the lowest fifth's. The cameras of a capture
+/// saw the upper surface, which training resolves into fine Gaussians; what lies underneath is
+/// seen rarely and ends up as fewer, larger ones. Measured on every capture in the test data
+/// (lawn crops A, D, E, F, G and tiny; sunflower tiles lod2, lod4, lod5) the top fifth's median
+/// is 0.34–0.82× the bottom's. (Earlier versions put the long, sparse tail of the heights
+/// below; floaters above a flat lawn (E) reverse that tail, and turned it upside down.) `--up`
+/// overrides. The origin is the weighted centroid of the inliers.
 pub fn fit(s: &Splats, up: Up) -> PatchFrame {
     let p: Vec<DVec3> = s.positions.iter().map(|v| v.as_dvec3()).collect();
     let mut w: Vec<f64> = s.opacities.iter().map(|&o| o.max(1e-6)).collect();
@@ -122,12 +125,27 @@ pub fn fit(s: &Splats, up: Up) -> PatchFrame {
     };
     let (mean, _, _) = weighted_mean_cov(&p, &w);
     if up == Up::Auto {
-        let (m3, _) = p.iter().zip(&w).fold((0.0, 0.0), |(a, b), (x, &wi)| {
-            let h = (*x - mean).dot(n);
-            (a + wi * h * h * h, b + wi)
-        });
-        if m3 > 0.0 {
-            n = -n;
+        let mut h: Vec<(f64, f64)> = p
+            .iter()
+            .zip(&w)
+            .zip(&s.scales)
+            .filter(|((_, &wi), _)| wi > 0.0)
+            .map(|((x, _), sc)| ((*x - mean).dot(n), sc.max_element()))
+            .collect();
+        h.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let k = h.len();
+        let (lo, hi) = (k * 2 / 100, k * 98 / 100);
+        if hi > lo + 5 {
+            let band = &h[lo..hi];
+            let fifth = (band.len() / 5).max(1);
+            let median = |xs: &[(f64, f64)]| {
+                let mut v: Vec<f64> = xs.iter().map(|x| x.1).collect();
+                v.sort_by(f64::total_cmp);
+                v[v.len() / 2]
+            };
+            if median(&band[band.len() - fifth..]) > median(&band[..fifth]) {
+                n = -n;
+            }
         }
     }
     PatchFrame::from_normal(mean, n)

@@ -53,7 +53,7 @@ pub fn read_or_texturize(path: &Path, opt: &TexturizeOptions) -> Result<Gaussian
 
 /// Texturizes a capture read from `path` (errors name it).
 pub fn texturize_capture(s: &Splats, path: &Path, opt: &TexturizeOptions) -> Result<GaussianTexture> {
-    Ok(texturize::texturize(s, opt).map_err(|e| Error::texturize(path, e))?.0)
+    Ok(texturize::texturize(s, opt).map_err(|e| Error::texturize(path, e))?.texture)
 }
 
 /// Reads a camera JSON file (`{"width","height","fx","fy","cx","cy","world_to_camera"}`) and

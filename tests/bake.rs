@@ -34,7 +34,7 @@ fn grass() -> &'static GaussianTexture {
     static T: OnceLock<GaussianTexture> = OnceLock::new();
     T.get_or_init(|| {
         let (s, _) = formats::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
-        texturize::texturize(&s, &TexturizeOptions::default()).unwrap().0
+        texturize::texturize(&s, &TexturizeOptions::default()).unwrap().texture
     })
 }
 

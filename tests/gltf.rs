@@ -152,7 +152,7 @@ fn sh_degree_and_axes_options() {
 fn bake_glb_carries_the_unbaked_texture_in_gtex_gaussian_texture() {
     let dir = tempfile::tempdir().unwrap();
     let (s, _) = formats::read_splats(&splat_file("lod4_tile_0.ply")).unwrap();
-    let (tex, _, _) = gtex::texturize::texturize(&s, &Default::default()).unwrap();
+    let tex = gtex::texturize::texturize(&s, &Default::default()).unwrap().texture;
     let texp = dir.path().join("sun.gtex.exr");
     formats::write_texture(&texp, &tex, Default::default()).unwrap();
     let out = dir.path().join("box.glb");

@@ -99,7 +99,7 @@ fn without_dilation_too() {
 #[test]
 fn a_bake_on_spot_matches_the_cpu_renderer() {
     let (lawn, _) = formats::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
-    let (tex, _, _) = texturize::texturize(&lawn, &TexturizeOptions::default()).unwrap();
+    let tex = texturize::texturize(&lawn, &TexturizeOptions::default()).unwrap().texture;
     let (mut m, _) = load(&data().join("meshes/spot.obj")).unwrap();
     unwrap::unwrap(&mut m, Default::default(), Default::default()).unwrap();
     let opt = bake::BakeOptions { texel_size: Some(0.02), ..Default::default() };
@@ -282,7 +282,7 @@ fn hard_splats_match_and_stay_finite() {
 fn the_live_path_synthesizes_the_cpu_bake() {
     use gtex::synth::{Method, SynthParams};
     let (lawn, _) = formats::read_splats(&splat_file("lawn_patch_A_15cm.ply")).unwrap();
-    let (tex, _, _) = texturize::texturize(&lawn, &TexturizeOptions::default()).unwrap();
+    let tex = texturize::texturize(&lawn, &TexturizeOptions::default()).unwrap().texture;
     assert_eq!(tex.appearance.sh_degree(), 2);
     let (m, _) = load(&data().join("meshes/spot.obj")).unwrap();
     let mut g = gpu();
@@ -440,7 +440,7 @@ fn the_live_viewer_source_reacts_to_its_keys() {
 fn the_live_path_rotates_sh_band_3_like_the_cpu() {
     use gtex::core::texture::Appearance;
     let (lawn, _) = formats::read_splats(&splat_file("lawn_patch_A_15cm.ply")).unwrap();
-    let (mut tex, _, _) = texturize::texturize(&lawn, &TexturizeOptions::default()).unwrap();
+    let mut tex = texturize::texturize(&lawn, &TexturizeOptions::default()).unwrap().texture;
     let Appearance::Sh(sh) = &tex.appearance else { panic!("SH texture") };
     let per = sh.per_splat();
     let coeffs: Vec<[f32; 3]> = (0..tex.texel_count())

@@ -10,7 +10,7 @@ use std::sync::OnceLock;
 
 fn exemplar(name: &str) -> GaussianTexture {
     let (s, _) = formats::read_splats(&splat_file(name)).unwrap();
-    texturize::texturize(&s, &TexturizeOptions::default()).unwrap().0
+    texturize::texturize(&s, &TexturizeOptions::default()).unwrap().texture
 }
 
 fn lawn() -> &'static GaussianTexture {

@@ -517,7 +517,7 @@ fn synth_bench(_ctx: &Ctx, a: SynthArgs) -> gtex::Result<()> {
         formats::Asset::Texture(t) => t,
         formats::Asset::Splats(s, _) => {
             let opt = TexturizeOptions { layers: Size::Fixed(a.layers), ..Default::default() };
-            texturize::texturize(&s, &opt).map_err(|m| Error::invalid(&a.input, m))?.0
+            texturize::texturize(&s, &opt).map_err(|m| Error::invalid(&a.input, m))?.texture
         }
     };
     // Best of two interleaved runs each: the first touch of a multi-GB output pays page faults
@@ -598,18 +598,19 @@ fn texturize_bench(ctx: &Ctx, a: TexturizeArgs) -> gtex::Result<()> {
             for &l in &layers {
                 let opt = TexturizeOptions { res: r, layers: l, ..Default::default() };
                 let t0 = Instant::now();
-                let (tex, rep, tf) = texturize::texturize(&s, &opt).map_err(|m| Error::invalid(cap, m))?;
+                let t = texturize::texturize(&s, &opt).map_err(|m| Error::invalid(cap, m))?;
+                let (tex, rep) = (&t.texture, &t.report);
                 let ms = t0.elapsed().as_secs_f64() * 1e3;
                 let path = tmp.path().join("t.gtex.exr");
-                formats::write_texture(&path, &tex, Default::default())?;
+                formats::write_texture(&path, tex, Default::default())?;
                 let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
-                let ev = texturize::evaluate(&s, &tf, &tex, a.eval_size);
-                let psnr: Vec<f64> = ev.iter().map(|e| e.1).collect();
+                let ev = texturize::evaluate(&t, a.eval_size);
+                let psnr: Vec<f64> = ev.iter().map(|e| e.psnr).collect();
                 let min = psnr.iter().copied().fold(f64::INFINITY, f64::min);
                 if reference_tile.is_none() {
-                    reference_tile = Some(ev[0].2.clone());
+                    reference_tile = Some(ev[0].reference.clone());
                 }
-                row_tiles.push(Some(ev[0].3.clone()));
+                row_tiles.push(Some(ev[0].texture.clone()));
                 if !a.json {
                     outln!(
                         "{:<28} {:>5} {:>6} {:>9.1} {:>11} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2}",
@@ -628,7 +629,7 @@ fn texturize_bench(ctx: &Ctx, a: TexturizeArgs) -> gtex::Result<()> {
                 rows.push(json!({
                     "capture": cap.display().to_string(), "res": rep.res, "layers": rep.layers,
                     "res_setting": name(r), "layers_setting": name(l), "ms": ms, "bytes": bytes,
-                    "psnr": ev.iter().map(|e| (e.0.clone(), json!(e.1))).collect::<serde_json::Map<_, _>>(), "psnr_min": min,
+                    "psnr": ev.iter().map(|e| (e.name.clone(), json!(e.psnr))).collect::<serde_json::Map<_, _>>(), "psnr_min": min,
                 }));
             }
             tiles.push(reference_tile);

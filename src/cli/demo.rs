@@ -64,9 +64,10 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
     // render the capture and the texture from the top.
     let (patch, _) = formats::read_splats(&a.samples.join(PATCH))?;
     let opt = TexturizeOptions { up: Up::Axis(glam::Vec3::Z), ..Default::default() };
-    let (tex, rep, tf) = texturize::texturize(&patch, &opt)?;
+    let t = texturize::texturize(&patch, &opt)?;
+    let (tex, rep) = (&t.texture, &t.report);
     let tex_path = a.out.join("grass_patch.gtex.exr");
-    formats::write_texture(&tex_path, &tex, Default::default())?;
+    formats::write_texture(&tex_path, tex, Default::default())?;
     outln!("── texturize {PATCH}");
     outln!(
         "wrote {} ({}×{}×{} texels, {} occupied, {} relocated, {} merged)",
@@ -78,11 +79,11 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
         rep.relocated,
         rep.merged
     );
-    for (view, psnr, capture, texture) in texturize::evaluate(&patch, &tf, &tex, 256) {
-        outln!("  {view:<12} PSNR {psnr:.2} dB against the capture");
-        if view == "top" {
-            save(&capture, &a.out.join("grass_patch_top.png"), BitDepth::Eight, Default::default())?;
-            save(&texture, &a.out.join("grass_texture_top.png"), BitDepth::Eight, Default::default())?;
+    for v in texturize::evaluate(&t, 256) {
+        outln!("  {:<12} PSNR {:.2} dB against the capture", v.name, v.psnr);
+        if v.name == "top" {
+            save(&v.reference, &a.out.join("grass_patch_top.png"), BitDepth::Eight, Default::default())?;
+            save(&v.texture, &a.out.join("grass_texture_top.png"), BitDepth::Eight, Default::default())?;
         }
     }
     outln!("wrote {} and {}", a.out.join("grass_patch_top.png").display(), a.out.join("grass_texture_top.png").display());

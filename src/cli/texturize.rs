@@ -1,6 +1,6 @@
 use super::{print_json, Ctx};
 use gtex::frame::Up;
-use gtex::texturize::{self, Size, TexturizeOptions, Thickness};
+use gtex::texturize::{self, Floaters, Size, TexturizeOptions, Thickness};
 use gtex::{formats, Error};
 use serde_json::json;
 use std::path::PathBuf;
@@ -12,26 +12,30 @@ pub struct Args {
     /// The texture to write (.gtex.exr).
     #[arg(short, long)]
     output: PathBuf,
-    /// Texels per side (H = W): auto (the largest at which 98 % of the splats fit the scale
-    /// limit 3/res) or a number.
+    /// Texels per side (H = W): auto (0.6 × √splats, a multiple of 8) or a number.
     #[arg(long, default_value = "auto")]
     res: Size,
-    /// Number of layers N: auto (cubic texel cells, round(thickness × res)) or a number.
+    /// Number of layers N: auto (cells half as tall as wide, round(2 × thickness × res)) or a number.
     #[arg(long, default_value = "auto")]
     layers: Size,
-    /// Structure thickness L: auto (1st–99th height percentile) or a value in the capture's units.
+    /// Structure thickness L: auto (1st–99.5th height percentile of the structure, floaters and
+    /// haze left out) or a value in the capture's units.
     #[arg(long, default_value = "auto")]
     thickness: Thickness,
     /// Which way is up: auto, x, -x, y, -y, z, -z or X,Y,Z.
     #[arg(long, default_value = "auto")]
     up: Up,
+    /// Floaters (splats above the structure, cut off from it by empty height): drop or keep.
+    #[arg(long, default_value = "drop")]
+    floaters: Floaters,
     /// Size of the evaluation renders (pixels per side).
     #[arg(long, default_value_t = 256)]
     eval_size: u32,
     /// Skip the accuracy evaluation (no PSNR in the report).
     #[arg(long)]
     no_eval: bool,
-    /// Write the evaluation renders (capture and texture, per view) as PNGs into this folder.
+    /// Write the evaluation renders (capture, texture and their difference ×4, per view) as PNGs
+    /// into this folder.
     #[arg(long)]
     renders: Option<PathBuf>,
     /// Half-float samples (lossy, ~half the size).
@@ -46,31 +50,38 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
     for w in &r.warnings {
         ctx.warn(&format!("{}: {w}", a.capture.display()));
     }
-    let opt = TexturizeOptions { res: a.res, layers: a.layers, thickness: a.thickness, up: a.up };
+    let opt = TexturizeOptions { res: a.res, layers: a.layers, thickness: a.thickness, up: a.up, floaters: a.floaters };
     let t0 = std::time::Instant::now();
-    let (mut tex, rep, tf) = {
+    let mut t = {
         let _p = ctx.progress("texturizing");
         texturize::texturize(&capture, &opt).map_err(|m| Error::invalid(&a.capture, m))?
     };
     let ms = t0.elapsed().as_secs_f64() * 1e3;
+    let rep = t.report.clone();
+    let tex = &mut t.texture;
     tex.source = format!("gtex texturize {} --res {} --layers {}", a.capture.display(), rep.res, rep.layers);
     let precision = if a.half { gtex::formats::gtex_exr::Precision::F16 } else { Default::default() };
-    formats::write_texture(&a.output, &tex, precision)?;
+    formats::write_texture(&a.output, tex, precision)?;
     let mut psnr = serde_json::Map::new();
+    let mut causes = serde_json::Map::new();
     let mut min = f64::INFINITY;
+    let t1 = std::time::Instant::now();
     if !a.no_eval {
         let _p = ctx.progress("evaluating");
-        for (name, p, reference, ours) in texturize::evaluate(&capture, &tf, &tex, a.eval_size) {
+        for v in texturize::evaluate(&t, a.eval_size) {
             if let Some(dir) = &a.renders {
                 std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
                 use gtex::formats::image::{save, BitDepth};
-                save(&reference, &dir.join(format!("{name}_capture.png")), BitDepth::Eight, Default::default())?;
-                save(&ours, &dir.join(format!("{name}_texture.png")), BitDepth::Eight, Default::default())?;
+                save(&v.reference, &dir.join(format!("{}_capture.png", v.name)), BitDepth::Eight, Default::default())?;
+                save(&v.texture, &dir.join(format!("{}_texture.png", v.name)), BitDepth::Eight, Default::default())?;
+                save(&v.difference(), &dir.join(format!("{}_difference.png", v.name)), BitDepth::Eight, Default::default())?;
             }
-            min = min.min(p);
-            psnr.insert(name, json!(p));
+            min = min.min(v.psnr);
+            psnr.insert(v.name.clone(), json!(v.psnr));
+            causes.insert(v.name.clone(), json!(v.causes));
         }
     }
+    let eval_ms = t1.elapsed().as_secs_f64() * 1e3;
     let bytes = std::fs::metadata(&a.output).map(|m| m.len()).unwrap_or(0);
     let mut v = serde_json::to_value(&rep).unwrap_or_default();
     if let Some(o) = v.as_object_mut() {
@@ -80,13 +91,15 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
         if !a.no_eval {
             o.insert("psnr".into(), serde_json::Value::Object(psnr.clone()));
             o.insert("psnr_min".into(), json!(min));
+            o.insert("limits".into(), serde_json::Value::Object(causes.clone()));
+            o.insert("eval_ms".into(), json!(eval_ms));
         }
     }
     if a.json {
         print_json(&v);
     } else if !ctx.quiet {
         eprintln!(
-            "wrote {} ({}×{}×{} texels, {} occupied; region {:.4} wide, thickness {:.4}; merged {}, clamped offsets {}, clamped scales {}, dropped {})",
+            "wrote {} ({}×{}×{} texels, {} occupied; region {:.4} wide, thickness {:.4}; split {}, merged {}, clamped offsets {}, clamped scales {}, dropped {}; floaters {} {}, haze {})",
             a.output.display(),
             rep.layers,
             rep.res,
@@ -94,14 +107,28 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
             rep.occupied_texels,
             rep.region_size,
             rep.thickness_world,
+            rep.split,
             rep.merged,
             rep.clamped_offsets,
             rep.clamped_scales,
-            rep.dropped_outside_region + rep.dropped_transparent
+            rep.dropped_outside_region + rep.dropped_transparent,
+            rep.floaters,
+            if rep.floaters_dropped { "dropped" } else { "kept" },
+            rep.haze
         );
         if !a.no_eval {
             let list: Vec<String> = psnr.iter().map(|(k, v)| format!("{k} {:.2}", v.as_f64().unwrap_or(0.0))).collect();
             eprintln!("PSNR against the capture (dB): {}", list.join(", "));
+            // The cause that costs most, per view: the lowest of its PSNRs.
+            for (view, c) in &causes {
+                let worst = ["scale_limit", "placement", "floaters", "crop"]
+                    .iter()
+                    .filter_map(|k| c[*k].as_f64().map(|v| (*k, v)))
+                    .min_by(|a, b| a.1.total_cmp(&b.1));
+                if let Some((k, v)) = worst {
+                    eprintln!("  {view}: limited most by {k} ({v:.1} dB on its own)");
+                }
+            }
         }
     }
     Ok(())

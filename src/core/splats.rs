@@ -229,6 +229,33 @@ impl Splats {
         o
     }
 
+    /// Appends `other`'s splats (positions, scales, rotations, opacities, SH; both must have
+    /// the same SH degree). Normals and extra columns are kept only where both sets have them.
+    pub fn append(&mut self, other: &Splats) {
+        debug_assert_eq!(self.sh.degree, other.sh.degree);
+        self.positions.extend_from_slice(&other.positions);
+        self.scales.extend_from_slice(&other.scales);
+        self.rotations.extend_from_slice(&other.rotations);
+        self.opacities.extend_from_slice(&other.opacities);
+        self.sh.coeffs.extend_from_slice(&other.sh.coeffs);
+        self.normals = match (self.normals.take(), &other.normals) {
+            (Some(mut a), Some(b)) => {
+                a.extend_from_slice(b);
+                Some(a)
+            }
+            _ => None,
+        };
+        let extra = std::mem::take(&mut self.extra);
+        self.extra = extra
+            .into_iter()
+            .filter_map(|mut c| {
+                let b = other.extra.iter().find(|o| o.name == c.name)?;
+                c.values.extend_from_slice(&b.values);
+                Some(c)
+            })
+            .collect();
+    }
+
     /// At most `max` splats: a deterministic, evenly spaced subset (splat ⌊k·n/max⌋ for
     /// k = 0..max), in order; all of them when there are no more than `max`.
     pub fn subsample(self, max: usize) -> Splats {
