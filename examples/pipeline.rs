@@ -38,9 +38,9 @@ fn run() -> gtex::Result<()> {
     for w in &report.warnings {
         eprintln!("{}: {w}", capture.display());
     }
-    let (texture, trep, tframe) =
-        texturize::texturize(&splats, &TexturizeOptions::default()).map_err(|e| gtex::Error::texturize(&capture, e))?;
-    let psnr = texturize::evaluate(&splats, &tframe, &texture, 128).into_iter().map(|v| v.1).fold(f64::INFINITY, f64::min);
+    let t = texturize::texturize(&splats, &TexturizeOptions::default()).map_err(|e| gtex::Error::texturize(&capture, e))?;
+    let psnr = texturize::evaluate(&t, 128).into_iter().map(|v| v.psnr).fold(f64::INFINITY, f64::min);
+    let (texture, trep) = (t.texture, t.report);
     println!("texture: {}×{}×{} texels from {} splats, min PSNR {psnr:.2} dB", trep.layers, trep.res, trep.res, splats.len());
     formats::write_texture(&out.join("texture.gtex.exr"), &texture, Precision::F32)?;
 

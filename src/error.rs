@@ -126,6 +126,12 @@ pub enum TexturizeError {
     Empty,
     #[error("texture size {layers}×{res}×{res} is out of range (res 1..=4096, layers 1..=64)")]
     Size { layers: usize, res: usize },
+    #[error("the mesh has no UVs to texturize into")]
+    NoUvs,
+    #[error("the mesh has no triangle with both world and UV area")]
+    NoSurface,
+    #[error("the mesh does not fit the capture: {:.1} % of its Gaussians are farther than {limit:.4} from the surface (at most half may be)", 100.0 * fraction)]
+    Misfit { fraction: f64, limit: f64 },
 }
 
 /// Synthesis (or a measure of it) was asked for something it cannot do.

@@ -56,6 +56,20 @@ pub fn texturize_capture(s: &Splats, path: &Path, opt: &TexturizeOptions) -> Res
     Ok(texturize::texturize(s, opt).map_err(|e| Error::texturize(path, e))?.texture)
 }
 
+/// Texturizes a capture (read from `capture`) in the UV space of the mesh at `mesh_path`
+/// ([`texturize::curved`]): the mesh is loaded and cleaned as for a bake; errors that come
+/// from the mesh (no UVs, no surface, a mesh that does not fit the capture) name it, the others
+/// the capture.
+pub fn texturize_on_mesh(s: &Splats, capture: &Path, mesh_path: &Path, opt: &TexturizeOptions) -> Result<(texturize::Texturized, Mesh)> {
+    let (m, _) = crate::mesh::load(mesh_path)?;
+    use crate::error::TexturizeError as E;
+    match texturize::curved::texturize_on_mesh(s, &m, opt) {
+        Ok(t) => Ok((t, m)),
+        Err(e @ (E::NoUvs | E::NoSurface | E::Misfit { .. })) => Err(Error::texturize(mesh_path, e)),
+        Err(e) => Err(Error::texturize(capture, e)),
+    }
+}
+
 /// Reads a camera JSON file (`{"width","height","fx","fy","cx","cy","world_to_camera"}`) and
 /// validates it.
 pub fn read_camera_json(path: &Path) -> Result<Camera> {

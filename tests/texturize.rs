@@ -25,7 +25,16 @@ fn holds_30_db(file: &str) -> texturize::Texturized {
     let views = texturize::evaluate(&t, 256);
     assert_eq!(views.len(), 4);
     for v in &views {
-        assert!(v.psnr >= 30.0, "{file} {}: {:.2} dB < 30 dB ({}×{}×{}; limits {:?})", v.name, v.psnr, rep.layers, rep.res, rep.res, v.causes);
+        assert!(
+            v.psnr >= 30.0,
+            "{file} {}: {:.2} dB < 30 dB ({}×{}×{}; limits {:?})",
+            v.name,
+            v.psnr,
+            rep.layers,
+            rep.res,
+            rep.res,
+            v.causes
+        );
         // Each cause is measured (a number of dB, not a placeholder).
         assert!(v.causes.placement > 20.0 && v.causes.scale_limit > 20.0, "{file} {}: {:?}", v.name, v.causes);
     }

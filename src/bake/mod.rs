@@ -186,39 +186,8 @@ pub fn layout(mesh: &Mesh, tex: &GaussianTexture, texel_size: Option<f64>) -> Re
     Ok(Layout { texel_size, uv_scale: k, resolution: res, shift, thickness: tex.grid().uv_thickness(res), uv_area, diag })
 }
 
-/// R^t of eq. 3 for a triangle with world corners `v`, UV corners `t` and unit normal `nw`: the
-/// rotation taking the UV frame `[t̂, t̂ × z, z]` (t̂ the first UV edge) onto the surface frame
-/// `[ê, ê × n, n]` (ê the first world edge).
-pub fn frame_rotation(v: [DVec3; 3], t: [DVec2; 3], nw: DVec3) -> DMat3 {
-    let e = (v[1] - v[0]).normalize();
-    let fw = DMat3::from_cols(e, e.cross(nw), nw);
-    let tt = (t[1] - t[0]).normalize().extend(0.0);
-    let ft = DMat3::from_cols(tt, tt.cross(DVec3::Z), DVec3::Z);
-    fw * ft.transpose()
-}
-
-/// The reflection across the plane of unit normal `m`, I − 2mmᵀ.
-fn reflection(m: DVec3) -> DMat3 {
-    DMat3::IDENTITY - 2.0 * DMat3::from_cols(m * m.x, m * m.y, m * m.z)
-}
-
-/// For a mirrored UV triangle `t` (wound clockwise), the unit normal m = t̂ × z of the
-/// texture-plane reflection across its first edge t̂; `None` for one wound counter-clockwise.
-fn mirror_normal(t: [DVec2; 3]) -> Option<DVec3> {
-    let tt = (t[1] - t[0]).normalize();
-    ((t[1] - t[0]).perp_dot(t[2] - t[0]) < 0.0).then(|| DVec3::new(tt.y, -tt.x, 0.0))
-}
-
-/// The linear part of the mapping of a triangle (world corners `v`, UV corners `t`, unit normal
-/// `nw`) from texture directions to world directions: R^t ([`frame_rotation`]), times the
-/// texture-plane reflection across t̂ when the UV triangle is mirrored (wound the other way).
-pub fn texture_frame(v: [DVec3; 3], t: [DVec2; 3], nw: DVec3) -> DMat3 {
-    let rt = frame_rotation(v, t, nw);
-    match mirror_normal(t) {
-        Some(m) => rt * reflection(m),
-        None => rt,
-    }
-}
+pub use crate::core::geometry::{frame_rotation, texture_frame};
+use crate::core::geometry::{mirror_normal, reflection};
 
 /// One triangle's part of the mapping (eq. 3): its world and (shifted) UV corners, normal, S^t
 /// and R^t.
@@ -286,14 +255,7 @@ impl TriangleMap {
     /// a rotation since both reflect: F·q·D = F·Refl(n)·q = (m ⊗ n)·q with n = q·ẑ, the two
     /// reflections composed as the product of the pure quaternions of their normals.
     pub fn unmirror(&self, q: DQuat) -> DQuat {
-        match self.mirror {
-            None => q,
-            Some(m) => {
-                let n = q * DVec3::Z;
-                let c = m.cross(n);
-                DQuat::from_xyzw(c.x, c.y, c.z, -m.dot(n)) * q
-            }
-        }
+        crate::core::geometry::unmirror(self.mirror, q)
     }
 
     /// Maps a texel Gaussian (its texel centre `c` in UV units and height, offset, scale and

@@ -91,7 +91,7 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
     // Synthesize and bake the texture onto a generated torus, export glTF, render previews.
     let ring = gtex::samples::torus(0.35, 96, 48);
     let opt = gtex::bake::BakeOptions { texel_size: Some(0.01), ..Default::default() };
-    let (splats, brep) = gtex::bake::bake(&ring, &tex, &opt)?;
+    let (splats, brep) = gtex::bake::bake(&ring, tex, &opt)?;
     let glb = a.out.join("grass_torus.glb");
     formats::write_glb(&glb, &splats, Some(&ring), &Default::default())?;
     outln!("── bake onto a torus");

@@ -25,6 +25,16 @@ pub struct Args {
     /// Which way is up: auto, x, -x, y, -y, z, -z or X,Y,Z.
     #[arg(long, default_value = "auto")]
     up: Up,
+    /// Texturize a capture of a curved object in the UV space of this mesh of it (.obj, .ply,
+    /// .glb, .gltf; in the capture's coordinates, with UVs): each Gaussian goes through the
+    /// inverse of the bake's mapping. Bake the result back with `--method repeat --charts keep`
+    /// and the `bake_texel_size` the report gives.
+    #[arg(long)]
+    mesh: Option<PathBuf>,
+    /// With --mesh: also write the largest square of texels inside one UV chart as a flat
+    /// exemplar for synthesis (.gtex.exr).
+    #[arg(long, requires = "mesh")]
+    exemplar: Option<PathBuf>,
     /// Floaters (splats above the structure, cut off from it by empty height): drop or keep.
     #[arg(long, default_value = "drop")]
     floaters: Floaters,
@@ -52,16 +62,35 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
     }
     let opt = TexturizeOptions { res: a.res, layers: a.layers, thickness: a.thickness, up: a.up, floaters: a.floaters };
     let t0 = std::time::Instant::now();
-    let mut t = {
+    let (mut t, mesh) = {
         let _p = ctx.progress("texturizing");
-        texturize::texturize(&capture, &opt).map_err(|m| Error::invalid(&a.capture, m))?
+        match &a.mesh {
+            Some(m) => {
+                let (t, mesh) = gtex::pipeline::texturize_on_mesh(&capture, &a.capture, m, &opt)?;
+                (t, Some(mesh))
+            }
+            None => (texturize::texturize(&capture, &opt).map_err(|m| Error::invalid(&a.capture, m))?, None),
+        }
     };
     let ms = t0.elapsed().as_secs_f64() * 1e3;
     let rep = t.report.clone();
     let tex = &mut t.texture;
     tex.source = format!("gtex texturize {} --res {} --layers {}", a.capture.display(), rep.res, rep.layers);
     let precision = if a.half { gtex::formats::gtex_exr::Precision::F16 } else { Default::default() };
+    // The exemplar is cut before anything is written, so a failure leaves no output.
+    let exemplar = match (&a.exemplar, &mesh, &t.mesh) {
+        (Some(path), Some(m), Some(map)) => {
+            let (side, row, col) = texturize::curved::largest_chart_square(m, map, tex.width)
+                .ok_or_else(|| Error::Usage(format!("{}: no UV chart covers a texel", a.mesh.as_deref().unwrap_or(path).display())))?;
+            let ex = tex.crop(row, col, side).ok_or_else(|| Error::Usage("the chart square does not fit the texture".into()))?;
+            Some((path.clone(), ex, [side, row, col]))
+        }
+        _ => None,
+    };
     formats::write_texture(&a.output, tex, precision)?;
+    if let Some((path, ex, _)) = &exemplar {
+        formats::write_texture(path, ex, precision)?;
+    }
     let mut psnr = serde_json::Map::new();
     let mut causes = serde_json::Map::new();
     let mut min = f64::INFINITY;
@@ -88,6 +117,12 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
         o.insert("output".into(), json!(a.output.display().to_string()));
         o.insert("bytes".into(), json!(bytes));
         o.insert("ms".into(), json!(ms));
+        if let Some(map) = &t.mesh {
+            o.insert("mesh".into(), json!(map));
+        }
+        if let Some((path, _, [side, row, col])) = &exemplar {
+            o.insert("exemplar".into(), json!({"output": path.display().to_string(), "side": side, "row": row, "column": col}));
+        }
         if !a.no_eval {
             o.insert("psnr".into(), serde_json::Value::Object(psnr.clone()));
             o.insert("psnr_min".into(), json!(min));
@@ -116,6 +151,12 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
             if rep.floaters_dropped { "dropped" } else { "kept" },
             rep.haze
         );
+        if let Some(map) = &t.mesh {
+            eprintln!(
+                "mapped through the mesh: {} Gaussians off it (farther than {:.4}), mean height {:.4}; bake back 1:1 with --method repeat --charts keep --texel-size {:.6}",
+                map.far, map.far_limit, map.mean_height, map.bake_texel_size
+            );
+        }
         if !a.no_eval {
             let list: Vec<String> = psnr.iter().map(|(k, v)| format!("{k} {:.2}", v.as_f64().unwrap_or(0.0))).collect();
             eprintln!("PSNR against the capture (dB): {}", list.join(", "));

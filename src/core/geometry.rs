@@ -1,7 +1,8 @@
-//! Plain geometry shared by several stages: the right-handed frame of a surface patch and the
+//! Plain geometry shared by several stages: the right-handed frame of a surface patch, a
+//! triangle's texture-to-surface frame (eq. 3's R^t, mirrored UVs included) and the
 //! rasterization of a triangle over texel centres.
 
-use glam::{DMat3, DVec2, DVec3, Vec3};
+use glam::{DMat3, DQuat, DVec2, DVec3, Vec3};
 
 /// A right-handed frame: `local = rotation() · (p − origin)`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -32,6 +33,57 @@ impl PatchFrame {
         let u = (e - n * e.dot(n)).normalize();
         let v = n.cross(u);
         PatchFrame { origin, u, v, n }
+    }
+}
+
+/// R^t of eq. 3 for a triangle with world corners `v`, UV corners `t` and unit normal `nw`: the
+/// rotation taking the UV frame `[t̂, t̂ × z, z]` (t̂ the first UV edge) onto the surface frame
+/// `[ê, ê × n, n]` (ê the first world edge).
+pub fn frame_rotation(v: [DVec3; 3], t: [DVec2; 3], nw: DVec3) -> DMat3 {
+    let e = (v[1] - v[0]).normalize();
+    let fw = DMat3::from_cols(e, e.cross(nw), nw);
+    let tt = (t[1] - t[0]).normalize().extend(0.0);
+    let ft = DMat3::from_cols(tt, tt.cross(DVec3::Z), DVec3::Z);
+    fw * ft.transpose()
+}
+
+/// The reflection across the plane of unit normal `m`, I − 2mmᵀ.
+pub fn reflection(m: DVec3) -> DMat3 {
+    DMat3::IDENTITY - 2.0 * DMat3::from_cols(m * m.x, m * m.y, m * m.z)
+}
+
+/// For a mirrored UV triangle `t` (wound clockwise), the unit normal m = t̂ × z of the
+/// texture-plane reflection across its first edge t̂; `None` for one wound counter-clockwise.
+pub fn mirror_normal(t: [DVec2; 3]) -> Option<DVec3> {
+    let tt = (t[1] - t[0]).normalize();
+    ((t[1] - t[0]).perp_dot(t[2] - t[0]) < 0.0).then(|| DVec3::new(tt.y, -tt.x, 0.0))
+}
+
+/// The linear part of the mapping of a triangle (world corners `v`, UV corners `t`, unit normal
+/// `nw`) from texture directions to world directions: R^t ([`frame_rotation`]), times the
+/// texture-plane reflection across t̂ when the UV triangle is mirrored (wound the other way).
+pub fn texture_frame(v: [DVec3; 3], t: [DVec2; 3], nw: DVec3) -> DMat3 {
+    let rt = frame_rotation(v, t, nw);
+    match mirror_normal(t) {
+        Some(m) => rt * reflection(m),
+        None => rt,
+    }
+}
+
+/// For a mirrored triangle (texture-plane reflection normal `mirror`), the texture-space
+/// rotation that, followed by R^t, maps a Gaussian with rotation `q` as the triangle maps the
+/// texture: F·q·D (F the reflection, D the flip of the Gaussian's own z axis, which leaves its
+/// ellipsoid unchanged), a rotation since both reflect: (m ⊗ n)·q with n = q·ẑ. `q` itself when
+/// `mirror` is `None`. It is its own inverse (F and D are involutions), which is how
+/// texturizing through a mesh maps a Gaussian back.
+pub fn unmirror(mirror: Option<DVec3>, q: DQuat) -> DQuat {
+    match mirror {
+        None => q,
+        Some(m) => {
+            let n = q * DVec3::Z;
+            let c = m.cross(n);
+            DQuat::from_xyzw(c.x, c.y, c.z, -m.dot(n)) * q
+        }
     }
 }
 

@@ -202,6 +202,48 @@ impl GaussianTexture {
         }
     }
 
+    /// The square of `side` × `side` texels (all layers) at row `row`, column `col`, as a texture
+    /// of its own: texture units are relative to the texture's side, so offsets, scales and the
+    /// thickness grow by W / side (every texel keeps its cube); a scale the smaller texture's limit
+    /// 3 / max(side, side, N) no longer admits is clamped to it. `None` if the square does not fit.
+    pub fn crop(&self, row: usize, col: usize, side: usize) -> Option<GaussianTexture> {
+        if side == 0 || row + side > self.height || col + side > self.width || self.width != self.height {
+            return None;
+        }
+        let k = self.width as f32 / side as f32;
+        let (n, per) = (self.layers, crate::core::convention::sh_coeffs(self.appearance.sh_degree()));
+        let mut out = GaussianTexture::empty(n, side, side, self.thickness * k, self.appearance.sh_degree());
+        let limit = out.scale_limit();
+        let mut feats = Vec::new();
+        for l in 0..n {
+            for i in 0..side {
+                for j in 0..side {
+                    let (a, b) = (self.index(l, row + i, col + j), out.index(l, i, j));
+                    out.offsets[b] = self.offsets[a] * k;
+                    out.scales[b] = (self.scales[a] * k).min(Vec3::splat(limit));
+                    out.rotations[b] = self.rotations[a];
+                    out.opacities[b] = self.opacities[a];
+                    match (&self.appearance, &mut out.appearance) {
+                        (Appearance::Sh(src), Appearance::Sh(dst)) => {
+                            dst.coeffs[b * per..(b + 1) * per].copy_from_slice(&src.coeffs[a * per..(a + 1) * per])
+                        }
+                        (Appearance::Latent(m), _) => feats.push((b, m.features[a])),
+                        _ => {}
+                    }
+                }
+            }
+        }
+        if let Appearance::Latent(m) = &self.appearance {
+            let mut f = vec![[0.0; LATENT_DIM]; out.texel_count()];
+            for (b, v) in feats {
+                f[b] = v;
+            }
+            out.appearance = Appearance::Latent(LatentMaterial { features: f, decoder: m.decoder.clone(), light: m.light.clone() });
+        }
+        out.source = format!("{} (texels {row}..{}, {col}..{})", self.source, row + side, col + side);
+        Some(out)
+    }
+
     /// Number of texels N·H·W.
     pub fn texel_count(&self) -> usize {
         self.layers * self.height * self.width

@@ -1,5 +1,5 @@
 //! Splats (in texture space) → texels: splitting what the scale limit would clamp, placing one
-//! Gaussian per texel, and merging what cannot be placed (steps 5–7 of the module docs).
+//! Gaussian per texel, and merging what cannot be placed (steps 7–10 of the module docs).
 
 use crate::core::convention::sh_coeffs;
 use crate::core::splats::{covariance, Sh, Splats};

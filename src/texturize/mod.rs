@@ -11,25 +11,25 @@
 //! 3. **Texture space.** Map the region's square to [0, 1]² and heights to z, in the same unit:
 //!    `t = R (p − o) / side`, with R the frame rotation. Rotations become `R·q`, scales
 //!    `s / side`, and SH coefficients are rotated by R ([`crate::core::sh::ShRotation`]), not copied.
-//! 3b. **Floaters and haze.** Over the square, the structure's height band is where the sorted
+//! 4. **Floaters and haze.** Over the square, the structure's height band is where the sorted
 //!    heights run without an empty gap wider than their interquartile range ([`structure_band`]).
 //!    Splats above it are *floaters* (dropped by default, `--floaters keep` keeps them); splats
 //!    below it are *haze* (kept, pulled into the bottom layer). Neither sets the thickness.
-//! 4. **Thickness.** L spans the opacity-weighted 1st to 99.5th height percentiles of the
-//!    band's splats (or `--thickness`, in the capture's units); z = 0 is the 1st percentile.
-//!    The top is trimmed less than the bottom because the canopy is what the cameras saw; the
-//!    haze below it matters less (measured: top view +0.3 dB over 1 %/99 % on the lawn).
-//!
-//! 4b. **Resolution and layers** (`auto`): see [`auto_size`] — res = 0.6·√n rounded to a
+//! 5. **Thickness.** L spans the opacity-weighted 0.3rd to 99.5th height percentiles of the
+//!    band's splats (or `--thickness`, in the capture's units); z = 0 is the 0.3rd percentile.
+//!    The oblique views see the patch's underside at its edges: pulling the bottom 1 % up into
+//!    the bottom layer, as earlier versions did, cost lawn E's 240° view 2.4 dB (29.2 against
+//!    31.6), and D, F and G 0.3–1.5 dB.
+//! 6. **Resolution and layers** (`auto`): res = 0.6·√n rounded to a
 //!    multiple of 8, layers = 2·L·res.
-//! 5. **Splitting.** A splat over the scale limit 3 / max(H, W, N) (eq. 5) by at most
+//! 7. **Splitting.** A splat over the scale limit 3 / max(H, W, N) (eq. 5) by at most
 //!    [`assign::SPLIT_REACH`]× is replaced by a grid of children at the limit that keeps its
 //!    mean, covariance and optical depth ([`assign::split_large`]); larger ones are clamped
-//!    (step 8). Measured at the default sizes against clamping everything: +3 dB on lod2's top
+//!    (step 10). Measured at the default sizes against clamping everything: +3 dB on lod2's top
 //!    view, +1–2 dB on D and G, within ±0.5 dB on lawn A. (Earlier versions split every
 //!    over-limit splat into rows; a splat 10× over the limit then became a row of separate dots,
 //!    which is why that scored below clamping.)
-//! 6. **Assignment.** Each splat's own texel is that of its (x, y), in layer `⌊z / (L/N)⌋`
+//! 8. **Assignment.** Each splat's own texel is that of its (x, y), in layer `⌊z / (L/N)⌋`
 //!    (clamped to 0..N−1). Splats with opacity below 1/255 are dropped first. Splats claim
 //!    texels in order of visibility (opacity × largest cross-section; split children after
 //!    every other splat); one whose texel is taken moves to the free one of its 26 neighbours
@@ -37,21 +37,22 @@
 //!    child that finds none is left out rather than merged into real structure. Measured on the
 //!    15 cm lawn at 128²×4, relocation lifts the top view from 18 to ~25 dB against merging every
 //!    collision.
-//! 7. **Merging.** Splats that still share a texel become one Gaussian by moment matching: weights
+//! 9. **Merging.** Splats that still share a texel become one Gaussian by moment matching: weights
 //!    `wₖ = oₖ·Vₖ` (opacity × volume, V = sₓ s_y s_z), mean `μ = Σ wₖ μₖ / Σ wₖ`, covariance
 //!    `Σ = Σ wₖ (Σₖ + (μₖ − μ)(μₖ − μ)ᵀ) / Σ wₖ`, colour the w-weighted mean of the SH
 //!    coefficients, and opacity chosen to keep the opacity-weighted volume,
 //!    `o = min(1, Σ oₖ Vₖ / V)`. Volume weights make the merged Gaussian cover the space its
 //!    parts covered; opacity alone would let a faint large splat shrink to its opaque
 //!    neighbour's size and leave holes.
-//! 8. **Constraints.** Offsets are clamped into the texel cube (eq. 4) and each scale to
-//!    3 / max(H, W, N) (eq. 5); empty texels get opacity 0.
+//! 10. **Constraints.** Offsets are clamped into the texel cube (eq. 4) and each scale to
+//!     3 / max(H, W, N) (eq. 5); empty texels get opacity 0.
 //!
 //! Accuracy is measured, not assumed: [`evaluate`] renders the texture and what it models (the
 //! capture cropped to the same square, floaters dropped) with the same renderer and cameras,
 //! and says per view how much of the error each step causes ([`Causes`]).
 
 pub mod assign;
+pub mod curved;
 
 use crate::core::sh::ShRotation;
 use crate::core::splats::Splats;
@@ -65,7 +66,7 @@ use serde::Serialize;
 /// How thick the texture is.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Thickness {
-    /// From the height percentiles (step 4).
+    /// From the height percentiles (step 5).
     Auto,
     /// In the capture's units.
     World(f64),
@@ -118,7 +119,8 @@ impl Default for TexturizeOptions {
     }
 }
 
-/// The default resolution: `round8(0.6 · √n)` for the n splats the texture models, at most the
+/// The default resolution: `round8(0.6 · √(n / a))` for the n splats the texture models over the
+/// fraction `a` of the unit square they cover (1 for a flat patch, the UV area for a mesh's atlas), at most the
 /// resolution at which 98 % of them can still be split within the scale limit
 /// ([`assign::SPLIT_REACH`] × 3/res) and within 8..=1024. Why a count and not the scale limit
 /// alone: the two errors a texel grid makes pull opposite ways — a coarse grid leaves several
@@ -130,14 +132,14 @@ impl Default for TexturizeOptions {
 /// canopy's few millimetres, and halving the cell height there halves the collisions at no cost
 /// to the scale limit (3 / max(H, W, N) is unchanged while N ≤ res). Measured at the default
 /// resolution, cubic cells score 1.5–4.5 dB lower on lod2, D and G.
-fn auto_size(largest: &mut [f64], thickness: f64, res: Size, layers: Size) -> (usize, usize) {
+fn auto_size(largest: &mut [f64], thickness: f64, area: f64, res: Size, layers: Size) -> (usize, usize) {
     let res = match res {
         Size::Fixed(r) => r,
         Size::Auto => {
             largest.sort_by(f64::total_cmp);
             let s98 = largest.get(((largest.len().max(1) - 1) as f64 * 0.98) as usize).copied().unwrap_or(1.0 / 64.0).max(1e-6);
             let by_scale = 3.0 * assign::SPLIT_REACH / s98;
-            let by_count = 0.6 * (largest.len() as f64).sqrt();
+            let by_count = 0.6 * (largest.len() as f64 / area.clamp(1e-6, 1.0)).sqrt();
             ((by_scale.min(by_count) / 8.0).round() as usize * 8).clamp(8, 1024)
         }
     };
@@ -183,7 +185,7 @@ pub struct TexturizeReport {
     pub in_region: usize,
     pub dropped_outside_region: usize,
     pub dropped_transparent: usize,
-    /// Splats over the square above the structure's height band (step 3b), transparent ones
+    /// Splats over the square above the structure's height band (step 4), transparent ones
     /// included; dropped unless [`Floaters::Keep`] (transparent ones always are).
     pub floaters: usize,
     pub floaters_dropped: bool,
@@ -194,7 +196,7 @@ pub struct TexturizeReport {
     pub thickness_world: f64,
     pub thickness: f32,
     pub occupied_texels: usize,
-    /// Splats over the scale limit split into children (step 5a), the children they became, and
+    /// Splats over the scale limit split into children (step 7), the children they became, and
     /// the children left out for want of a free texel.
     pub split: usize,
     pub split_children: usize,
@@ -322,7 +324,7 @@ pub fn structure_band(hw: &[(f64, f64)]) -> (f64, f64) {
     (floor, ceiling)
 }
 
-/// Fits the texture frame of a capture (steps 1–3b and the base of step 4); also returns the
+/// Fits the texture frame of a capture (steps 1–4 and the base of step 5); also returns the
 /// thickness in capture units and the square's fraction of the capture's extent.
 pub fn texture_frame(s: &Splats, opt: &TexturizeOptions) -> (TextureFrame, f64, f64) {
     let fr = frame::fit(s, opt.up);
@@ -380,7 +382,10 @@ fn over_square(p: Vec3) -> bool {
 pub struct Texturized {
     pub texture: GaussianTexture,
     pub report: TexturizeReport,
-    pub frame: TextureFrame,
+    /// The flat patch's frame (`None` for a capture texturized through a mesh).
+    pub frame: Option<TextureFrame>,
+    /// How a capture was mapped through a mesh (`None` for a flat patch).
+    pub mesh: Option<curved::MeshMapping>,
     /// What the texture models: the splats over the square that are neither transparent nor
     /// dropped floaters (texture space).
     pub reference: Splats,
@@ -392,7 +397,7 @@ pub struct Texturized {
     prepared: assign::Prepared,
 }
 
-/// Builds the texture (steps 1–7).
+/// Builds the texture (steps 1–10).
 pub fn texturize(s: &Splats, opt: &TexturizeOptions) -> Result<Texturized, TexturizeError> {
     if s.is_empty() {
         return Err(TexturizeError::Empty);
@@ -400,32 +405,51 @@ pub fn texturize(s: &Splats, opt: &TexturizeOptions) -> Result<Texturized, Textu
     let (tf, thickness_world, frac) = texture_frame(s, opt);
     let ts = to_texture_space(s, &tf);
     let l_tex = (thickness_world / tf.side) as f32;
-    let mut rep = TexturizeReport {
+    let rep = TexturizeReport {
         input_splats: s.len(),
         up: tf.frame.n.to_array(),
         region_size: tf.side,
         region_fraction_of_bounds: frac,
         thickness_world,
         thickness: l_tex,
-        floaters_dropped: opt.floaters == Floaters::Drop,
         ..Default::default()
     };
+    let over: Vec<bool> = ts.positions.iter().map(|p| over_square(*p)).collect();
+    let mut t = build(&ts, &over, true, (tf.floor, tf.ceiling), 1.0, rep, opt)?;
+    t.frame = Some(tf);
+    Ok(t)
+}
+
+/// Steps 4 and 6–10 for splats already in texture space: `over[i]` says whether splat i is
+/// texturized (over the square, or mapped onto the mesh), `band` is the structure's height band
+/// and `area` the fraction of the unit square the splats cover.
+fn build(
+    ts: &Splats,
+    over: &[bool],
+    measure_border: bool,
+    band: (f64, f64),
+    area: f64,
+    mut rep: TexturizeReport,
+    opt: &TexturizeOptions,
+) -> Result<Texturized, TexturizeError> {
+    rep.floaters_dropped = opt.floaters == Floaters::Drop;
+    let (floor, ceiling) = band;
     let (mut keep, mut floaters, mut border) = (Vec::new(), Vec::new(), Vec::new());
     for i in 0..ts.len() {
         let p = ts.positions[i];
-        if !over_square(p) {
+        if !over[i] {
             rep.dropped_outside_region += 1;
             let reach = 3.0 * ts.scales[i].max_element() as f32;
-            if p.x > -reach && p.x < 1.0 + reach && p.y > -reach && p.y < 1.0 + reach && ts.opacities[i] >= 1.0 / 255.0 {
+            if measure_border && p.x > -reach && p.x < 1.0 + reach && p.y > -reach && p.y < 1.0 + reach && ts.opacities[i] >= 1.0 / 255.0 {
                 border.push(i);
             }
             continue;
         }
         rep.in_region += 1;
         let z = p.z as f64;
-        let floater = z > tf.ceiling;
+        let floater = z > ceiling;
         rep.floaters += floater as usize;
-        rep.haze += (z < tf.floor) as usize;
+        rep.haze += (z < floor) as usize;
         if ts.opacities[i] < 1.0 / 255.0 {
             rep.dropped_transparent += 1;
         } else if floater && opt.floaters == Floaters::Drop {
@@ -436,12 +460,12 @@ pub fn texturize(s: &Splats, opt: &TexturizeOptions) -> Result<Texturized, Textu
     }
     let reference = ts.select(&keep);
     let mut largest: Vec<f64> = reference.scales.iter().map(|s| s.max_element()).collect();
-    let (res, n) = auto_size(&mut largest, l_tex as f64, opt.res, opt.layers);
+    let (res, n) = auto_size(&mut largest, rep.thickness as f64, area, opt.res, opt.layers);
     if res == 0 || res > 4096 || n == 0 || n > 64 {
         return Err(TexturizeError::Size { layers: n, res });
     }
     (rep.res, rep.layers) = (res, n);
-    let mut tex = GaussianTexture::empty(n, res, res, l_tex, s.sh.degree);
+    let mut tex = GaussianTexture::empty(n, res, res, rep.thickness, ts.sh.degree);
     let prepared = assign::split_large(&reference, tex.scale_limit() as f64);
     let st = assign::assign(&prepared, &mut tex, true);
     rep.split = prepared.split;
@@ -453,7 +477,16 @@ pub fn texturize(s: &Splats, opt: &TexturizeOptions) -> Result<Texturized, Textu
     rep.clamped_offsets = st.clamped_offsets;
     rep.clamped_scales = st.clamped_scales;
     rep.outside_thickness = st.outside_thickness;
-    Ok(Texturized { texture: tex, report: rep, frame: tf, reference, floaters: ts.select(&floaters), border: ts.select(&border), prepared })
+    Ok(Texturized {
+        texture: tex,
+        report: rep,
+        frame: None,
+        mesh: None,
+        reference,
+        floaters: ts.select(&floaters),
+        border: ts.select(&border),
+        prepared,
+    })
 }
 
 /// The four views accuracy is measured from, in texture space: straight down, and three
@@ -517,7 +550,8 @@ pub fn evaluate(t: &Texturized, size: u32) -> Vec<ViewScore> {
     let opt = RenderOptions::default();
     let ours = t.texture.to_splats();
     let split = &t.prepared.splats;
-    let mut unclamped = GaussianTexture::empty(t.texture.layers, t.texture.height, t.texture.width, t.texture.thickness, t.texture.appearance.sh_degree());
+    let mut unclamped =
+        GaussianTexture::empty(t.texture.layers, t.texture.height, t.texture.width, t.texture.thickness, t.texture.appearance.sh_degree());
     assign::assign(&t.prepared, &mut unclamped, false);
     let unclamped = unclamped.to_splats();
     let with = |extra: &Splats| {
