@@ -9,11 +9,14 @@ use gtex::synth::{Method, SynthParams};
 use gtex::texturize::{self, curved, TexturizeOptions};
 use gtex::{formats, mesh};
 
-fn round_trip(mesh_file: &str) -> Vec<f64> {
+/// Lawn A baked on `mesh_file` (texel size √area / `per_side`, the bake's default at 256),
+/// texturized back through the mesh and baked again 1:1: PSNR of the second bake's renders
+/// against the first's from four views.
+fn round_trip(mesh_file: &str, per_side: f64) -> Vec<f64> {
     let (s, _) = formats::read_splats(&splat_file("lawn_patch_A_15cm.ply")).unwrap();
     let tex = texturize::texturize(&s, &TexturizeOptions::default()).unwrap().texture;
     let (m, _) = mesh::load(&data().join("meshes").join(mesh_file)).unwrap();
-    let (first, _) = bake::bake(&m, &tex, &BakeOptions::default()).unwrap();
+    let (first, _) = bake::bake(&m, &tex, &BakeOptions { texel_size: Some(m.area().sqrt() / per_side), ..Default::default() }).unwrap();
     let t = curved::texturize_on_mesh(&first, &m, &TexturizeOptions::default()).unwrap();
     assert!(t.texture.validate().unwrap().is_empty());
     let map = t.mesh.clone().unwrap();
@@ -41,15 +44,22 @@ fn round_trip(mesh_file: &str) -> Vec<f64> {
 
 #[test]
 fn a_bake_on_spot_texturized_back_through_spot_bakes_again() {
-    // Measured 25.3–26.6 dB from the four views: short of the 30 dB issue 14 asks for (see the
-    // issue's note); this guards what holds today. The sphere below reaches 30.
-    let p = round_trip("spot.obj");
+    // At the bake's default texel size the lawn stands ~16 texels (9 % of √area) tall, thicker
+    // than Spot's ears, horns and legs are wide: the grass of facing surfaces interpenetrates,
+    // and the inverse cannot tell which surface a Gaussian grew from. Measured 25.3–26.6 dB,
+    // short of the 30 dB issue 14 asks for; at half the texel size (the lawn half as tall
+    // against the mesh) the round trip holds 30.2–32.1 dB.
+    let p = round_trip("spot.obj", 256.0);
+    eprintln!("spot round trip at √area/256: {p:?}");
     assert!(p.iter().all(|&v| v >= 24.5), "spot: {p:?}");
+    let p = round_trip("spot.obj", 512.0);
+    eprintln!("spot round trip at √area/512: {p:?}");
+    assert!(p.iter().all(|&v| v >= 30.0), "spot: {p:?}");
 }
 
 #[test]
 fn a_bake_on_the_reference_codes_sphere_round_trips_within_30_db() {
-    let p = round_trip("SphereMidPoly.obj");
+    let p = round_trip("SphereMidPoly.obj", 256.0);
     eprintln!("SphereMidPoly round trip: {p:?}");
     assert!(p.iter().all(|&v| v >= 30.0), "SphereMidPoly: {p:?}");
 }

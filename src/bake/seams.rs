@@ -246,7 +246,7 @@ impl<'m> TriangleGrid<'m> {
         let mut best: Option<(f64, DVec3, usize)> = None;
         for &t in self.cells.at(p) {
             let v = self.mesh.triangles[t as usize].map(|i| self.mesh.positions[i as usize]);
-            let q = closest_on_triangle(p, v);
+            let q = crate::core::geometry::closest_on_triangle(p, v);
             let d = (q - p).length_squared();
             if best.is_none_or(|b| d < b.0) {
                 best = Some((d, q, t as usize));
@@ -254,40 +254,6 @@ impl<'m> TriangleGrid<'m> {
         }
         best.map(|b| (b.1, b.2))
     }
-}
-
-/// The point of triangle `v` nearest to `p` (Ericson, Real-Time Collision Detection, 5.1.5).
-fn closest_on_triangle(p: DVec3, v: [DVec3; 3]) -> DVec3 {
-    let [a, b, c] = v;
-    let (ab, ac, ap) = (b - a, c - a, p - a);
-    let (d1, d2) = (ab.dot(ap), ac.dot(ap));
-    if d1 <= 0.0 && d2 <= 0.0 {
-        return a;
-    }
-    let bp = p - b;
-    let (d3, d4) = (ab.dot(bp), ac.dot(bp));
-    if d3 >= 0.0 && d4 <= d3 {
-        return b;
-    }
-    let vc = d1 * d4 - d3 * d2;
-    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
-        return a + ab * (d1 / (d1 - d3));
-    }
-    let cp = p - c;
-    let (d5, d6) = (ab.dot(cp), ac.dot(cp));
-    if d6 >= 0.0 && d5 <= d6 {
-        return c;
-    }
-    let vb = d5 * d2 - d1 * d6;
-    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
-        return a + ac * (d2 / (d2 - d6));
-    }
-    let va = d3 * d6 - d5 * d4;
-    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
-        return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
-    }
-    let denom = 1.0 / (va + vb + vc);
-    a + ab * (vb * denom) + ac * (vc * denom)
 }
 
 /// Uniform in [0, 1) from an index (synthesis' integer hash).

@@ -87,6 +87,40 @@ pub fn unmirror(mirror: Option<DVec3>, q: DQuat) -> DQuat {
     }
 }
 
+/// The point of triangle `v` nearest to `p` (Ericson, Real-Time Collision Detection, 5.1.5).
+pub fn closest_on_triangle(p: DVec3, v: [DVec3; 3]) -> DVec3 {
+    let [a, b, c] = v;
+    let (ab, ac, ap) = (b - a, c - a, p - a);
+    let (d1, d2) = (ab.dot(ap), ac.dot(ap));
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return a;
+    }
+    let bp = p - b;
+    let (d3, d4) = (ab.dot(bp), ac.dot(bp));
+    if d3 >= 0.0 && d4 <= d3 {
+        return b;
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        return a + ab * (d1 / (d1 - d3));
+    }
+    let cp = p - c;
+    let (d5, d6) = (ab.dot(cp), ac.dot(cp));
+    if d6 >= 0.0 && d5 <= d6 {
+        return c;
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        return a + ac * (d2 / (d2 - d6));
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
+    }
+    let denom = 1.0 / (va + vb + vc);
+    a + ab * (vb * denom) + ac * (vc * denom)
+}
+
 /// Texel centres (i = row along v, j = column along u) inside UV triangle `t` (in texel units).
 pub fn raster(t: [DVec2; 3], out: &mut Vec<(i64, i64)>) {
     let [a, mut b, mut c] = t;
@@ -113,5 +147,20 @@ pub fn raster(t: [DVec2; 3], out: &mut Vec<(i64, i64)>) {
                 out.push((i, j));
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn closest_point_on_a_triangle() {
+        let t = [DVec3::ZERO, DVec3::X, DVec3::Y];
+        assert!((closest_on_triangle(DVec3::new(0.2, 0.2, 1.0), t) - DVec3::new(0.2, 0.2, 0.0)).length() < 1e-12);
+        assert_eq!(closest_on_triangle(DVec3::new(-1.0, -1.0, 0.0), t), DVec3::ZERO);
+        assert_eq!(closest_on_triangle(DVec3::new(2.0, 0.0, 0.5), t), DVec3::X);
+        let e = closest_on_triangle(DVec3::new(1.0, 1.0, 0.0), t);
+        assert!((e - DVec3::new(0.5, 0.5, 0.0)).length() < 1e-12);
     }
 }

@@ -23,7 +23,7 @@
 //! which `gtex texturize --mesh … --exemplar OUT` writes as a flat exemplar.
 
 use super::{build, structure_band, TexturizeOptions, TexturizeReport, Texturized};
-use crate::core::geometry::{frame_rotation, mirror_normal, raster, texture_frame, unmirror};
+use crate::core::geometry::{closest_on_triangle, frame_rotation, mirror_normal, raster, texture_frame, unmirror};
 use crate::core::mesh::Mesh;
 use crate::core::sh::ShRotation;
 use crate::core::splats::Splats;
@@ -82,40 +82,6 @@ impl PointDistance for Tri {
         let p = DVec3::from_array(*p);
         (closest_on_triangle(p, self.v.map(DVec3::from_array)) - p).length_squared()
     }
-}
-
-/// The point of triangle `t` closest to `p` (by its Voronoi regions: vertices, edges, face).
-pub fn closest_on_triangle(p: DVec3, t: [DVec3; 3]) -> DVec3 {
-    let [a, b, c] = t;
-    let (ab, ac, ap) = (b - a, c - a, p - a);
-    let (d1, d2) = (ab.dot(ap), ac.dot(ap));
-    if d1 <= 0.0 && d2 <= 0.0 {
-        return a;
-    }
-    let bp = p - b;
-    let (d3, d4) = (ab.dot(bp), ac.dot(bp));
-    if d3 >= 0.0 && d4 <= d3 {
-        return b;
-    }
-    let vc = d1 * d4 - d3 * d2;
-    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
-        return a + ab * (d1 / (d1 - d3));
-    }
-    let cp = p - c;
-    let (d5, d6) = (ab.dot(cp), ac.dot(cp));
-    if d6 >= 0.0 && d5 <= d6 {
-        return c;
-    }
-    let vb = d5 * d2 - d1 * d6;
-    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
-        return a + ac * (d2 / (d2 - d6));
-    }
-    let va = d3 * d6 - d5 * d4;
-    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
-        return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
-    }
-    let denom = 1.0 / (va + vb + vc);
-    a + ab * (vb * denom) + ac * (vc * denom)
 }
 
 /// One Gaussian in texture space: position, rotation, scale, SH coefficients, |height| (world).
@@ -354,19 +320,4 @@ pub fn largest_chart_square(mesh: &Mesh, map: &MeshMapping, res: usize) -> Optio
         }
     }
     (best.0 > 0).then_some(best)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn closest_point_on_a_triangle() {
-        let t = [DVec3::ZERO, DVec3::X, DVec3::Y];
-        assert_eq!(closest_on_triangle(DVec3::new(0.2, 0.2, 1.0), t), DVec3::new(0.2, 0.2, 0.0));
-        assert_eq!(closest_on_triangle(DVec3::new(-1.0, -1.0, 0.0), t), DVec3::ZERO);
-        assert_eq!(closest_on_triangle(DVec3::new(2.0, 0.0, 0.5), t), DVec3::X);
-        let e = closest_on_triangle(DVec3::new(1.0, 1.0, 0.0), t);
-        assert!((e - DVec3::new(0.5, 0.5, 0.0)).length() < 1e-12);
-    }
 }
