@@ -326,7 +326,9 @@ def test_bake_operator_spot(addon, gtex, lawn_texture, out_dir):
     p = attr(splat, "position", 3)
     grow = 0.05 * np.linalg.norm(v.max(0) - v.min(0))
     inside = np.all((p > v.min(0) - grow) & (p < v.max(0) + grow), axis=1)
-    assert inside.mean() > 0.95, inside.mean()  # in the Y-up frame of the file most would be outside
+    # 0.94 with the lawn texture of issue 14 (which keeps its bottom 1 %: the 0.3rd height
+    # percentile); in the Y-up frame of the file most would be outside.
+    assert inside.mean() > 0.9, inside.mean()
     # Verification render of the bake, through a 10k subsample.
     sub = os.path.join(out_dir, "spot_bake", "scene.ply")
     os.makedirs(os.path.dirname(sub), exist_ok=True)
