@@ -70,12 +70,18 @@ fn smallest_eigenvector(m: DMat3) -> DVec3 {
     DVec3::new(v[0], v[1], v[2])
 }
 
-/// Weighted median of `(value, weight)` pairs.
+/// Weighted quantile `q` of `(value, weight)` pairs.
 pub fn weighted_quantile(mut vw: Vec<(f64, f64)>, q: f64) -> f64 {
     vw.sort_by(|a, b| a.0.total_cmp(&b.0));
+    weighted_quantile_sorted(&vw, q)
+}
+
+/// [`weighted_quantile`] of pairs already sorted by value (several quantiles of one set without
+/// sorting it again).
+pub fn weighted_quantile_sorted(vw: &[(f64, f64)], q: f64) -> f64 {
     let total: f64 = vw.iter().map(|x| x.1).sum();
     let mut acc = 0.0;
-    for (v, w) in &vw {
+    for (v, w) in vw {
         acc += w;
         if acc >= q * total {
             return *v;

@@ -307,9 +307,10 @@ pub fn structure_band(hw: &[(f64, f64)]) -> (f64, f64) {
         return (f64::NEG_INFINITY, f64::INFINITY);
     }
     v.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let iqr = frame::weighted_quantile(v.clone(), 0.75) - frame::weighted_quantile(v.clone(), 0.25);
+    let q = |f| frame::weighted_quantile_sorted(&v, f);
+    let iqr = q(0.75) - q(0.25);
     let gap = if iqr > 0.0 { iqr } else { return (f64::NEG_INFINITY, f64::INFINITY) };
-    let med = frame::weighted_quantile(v.clone(), 0.5);
+    let med = q(0.5);
     let m = v.partition_point(|p| p.0 < med).min(v.len() - 1);
     let mut hi = m;
     while hi + 1 < v.len() && v[hi + 1].0 - v[hi].0 <= gap {
@@ -338,9 +339,9 @@ pub fn texture_frame(s: &Splats, opt: &TexturizeOptions) -> (TextureFrame, f64, 
         .map(|(p, &wi)| (p.z, wi.max(1e-9)))
         .collect();
     let (floor, ceiling) = structure_band(&inside);
-    let band: Vec<(f64, f64)> = inside.iter().copied().filter(|p| p.0 >= floor && p.0 <= ceiling).collect();
-    let h0 = frame::weighted_quantile(band.clone(), 0.003);
-    let h1 = frame::weighted_quantile(band, 0.995);
+    let mut band: Vec<(f64, f64)> = inside.iter().copied().filter(|p| p.0 >= floor && p.0 <= ceiling).collect();
+    band.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (h0, h1) = (frame::weighted_quantile_sorted(&band, 0.003), frame::weighted_quantile_sorted(&band, 0.995));
     let thickness = match opt.thickness {
         Thickness::Auto => (h1 - h0).max(side * 1e-3),
         Thickness::World(t) => t,
@@ -365,12 +366,6 @@ pub fn to_texture_space(s: &Splats, tf: &TextureFrame) -> Splats {
     }
     out.normals = s.normals.as_ref().map(|n| n.iter().map(|v| (r * v.as_dvec3()).as_vec3()).collect());
     out
-}
-
-/// Only the splats whose centre lies over the unit square (texture space).
-pub fn crop_unit_square(s: &Splats) -> Splats {
-    let keep: Vec<usize> = (0..s.len()).filter(|&i| over_square(s.positions[i])).collect();
-    s.select(&keep)
 }
 
 fn over_square(p: Vec3) -> bool {
