@@ -1,8 +1,9 @@
 // The run-time path (`live::LiveScene`): synthesis (paper Sec. 3.3) and mapping (eq. 3) of a
 // bake's Gaussians on the GPU, straight from the unbaked exemplar and the base mesh. Every formula,
-// constant and order of operations is that of `synth::Synthesizer::texel_with_patch` and
-// `bake::TriangleMap::place` on the CPU, in f32 (the CPU maps in f64); the integer hash and the
-// lag sampler's integer thresholds make every patch choice identical to the CPU's.
+// constant and order of operations is that of `synth::Synthesizer::texel_with_patch`,
+// `bake::locate` and `bake::TriangleMap::place_at` on the CPU, in f32 (the CPU maps in f64); the
+// integer hash and the lag sampler's integer thresholds make every patch choice identical to the
+// CPU's.
 //
 // One thread per covered texel (an entry of the texel list, built once on the CPU in the CPU
 // bake's order) visits the texel's layers. `count` writes how many Gaussians the texel keeps;
@@ -60,7 +61,8 @@ struct Live {
 @group(0) @binding(5) var<storage, read> lag_thresholds: array<u32>;
 // Texel list: triangle, row i, column j.
 @group(0) @binding(6) var<storage, read> texels: array<vec4<u32>>;
-// Per triangle, 8 vec4s: v0, v1, v2 (shifted world, w unused), n^w (w = S^t), R^t as a
+// Per triangle, 8 vec4s: v0, v1, v2 (shifted world; w the id of the triangle across the edge
+// opposite that corner where the chart continues, as an exact float, or −1), n^w (w = S^t), R^t as a
 // quaternion, (t0.xy, t1.xy) and (t2.xy, 1/cross, 0) in UV units, and (m.xy, 1, 0) for a mirrored
 // triangle (m the texture-plane reflection's normal) or zeros.
 @group(0) @binding(7) var<storage, read> tris: array<vec4<f32>>;
@@ -249,13 +251,29 @@ struct Gaussian {
     vp: bool,
     norm2: f32,
     batch: u32,
+    // The triangle that maps it (whose SH rotation its colour takes).
+    tri: u32,
 }
 
 fn mean_base(l: u32, batch: u32) -> u32 {
     return (l * 2u + batch) * (4u + 3u * P.per);
 }
 
-// Texel (l, i, j) of the synthesized texture, mapped through triangle `t`.
+// Unclamped barycentrics of `uv` in triangle `t`, as `bake::TriangleMap::barycentrics`.
+fn barycentrics(t: u32, uv: vec2<f32>) -> vec3<f32> {
+    let tb = 8u * t;
+    let t01 = tris[tb + 5u];
+    let t2i = tris[tb + 6u];
+    let t0 = t01.xy;
+    let d = uv - t0;
+    let e1 = t01.zw - t0;
+    let e2 = t2i.xy - t0;
+    let b1 = (d.x * e2.y - d.y * e2.x) * t2i.z;
+    let b2 = (e1.x * d.y - e1.y * d.x) * t2i.z;
+    return vec3<f32>(1.0 - b1 - b2, b1, b2);
+}
+
+// Texel (l, i, j) of the synthesized texture, lying in triangle `t`.
 fn gaussian(p: Patch, t: u32, l: u32, i: u32, j: u32) -> Gaussian {
     var g: Gaussian;
     g.keep = false;
@@ -328,22 +346,32 @@ fn gaussian(p: Patch, t: u32, l: u32, i: u32, j: u32) -> Gaussian {
     let half = vec3<f32>(P.half_x, P.half_y, P.half_z);
     off = clamp(off, -half, half);
     let sc = clamp(exp(lsb) * P.unit, vec3<f32>(0.0), vec3<f32>(P.limit));
-    // Mapping (eq. 3), as `bake::TriangleMap::place`.
-    let tb = 8u * t;
-    let t01 = tris[tb + 5u];
-    let t2i = tris[tb + 6u];
-    let t0 = t01.xy;
-    let t1 = t01.zw;
-    let t2 = t2i.xy;
-    let inv = t2i.z;
+    // Mapping (eq. 3), as `bake::locate` and `bake::TriangleMap::place_at`: by the triangle whose
+    // UV holds the Gaussian's UV, walking from the texel's triangle across the edge opposite the
+    // most negative barycentric (at most 8 steps; −1: the chart ends there).
     let c = vec3<f32>((f32(j) + 0.5) / P.res, (f32(i) + 0.5) / P.res, (f32(l) + 0.5) * P.layer_height);
     let uv = c.xy + off.xy;
-    let d = uv - t0;
-    let e2 = t2 - t0;
-    let e1 = t1 - t0;
-    let b1 = (d.x * e2.y - d.y * e2.x) * inv;
-    let b2 = (e1.x * d.y - e1.y * d.x) * inv;
-    let b = max(vec3<f32>(1.0 - b1 - b2, b1, b2), vec3<f32>(0.0));
+    var tri = t;
+    var b = barycentrics(tri, uv);
+    for (var step = 0u; step < 8u; step++) {
+        var k = 2u;
+        if (b.x <= b.y && b.x <= b.z) {
+            k = 0u;
+        } else if (b.y <= b.z) {
+            k = 1u;
+        }
+        if (b[k] >= 0.0) {
+            break;
+        }
+        let next = tris[8u * tri + k].w;
+        if (next < 0.0) {
+            break;
+        }
+        tri = u32(next);
+        b = barycentrics(tri, uv);
+    }
+    let tb = 8u * tri;
+    b = max(b, vec3<f32>(0.0));
     let bs = b.x + b.y + b.z;
     let nw = tris[tb + 3u];
     let mz = c.z + off.z;
@@ -372,6 +400,7 @@ fn gaussian(p: Patch, t: u32, l: u32, i: u32, j: u32) -> Gaussian {
     g.vp = vp;
     g.norm2 = norm2;
     g.batch = batch;
+    g.tri = tri;
     return g;
 }
 
@@ -432,7 +461,7 @@ fn emit(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid:
                 c[k][ch] = blend(g.vp, g.w, g.n, g.norm2, x, means[mb + 3u * k + ch]);
             }
         }
-        let rb = tx.x * 83u;
+        let rb = g.tri * 83u;
         var m0 = 0u;
         for (var band = 1u; band <= 3u; band++) {
             let lo = band * band;

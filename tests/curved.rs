@@ -45,16 +45,15 @@ fn round_trip(mesh_file: &str, per_side: f64) -> Vec<f64> {
 #[test]
 fn a_bake_on_spot_texturized_back_through_spot_bakes_again() {
     // At the bake's default texel size the lawn stands ~16 texels (9 % of √area) tall, thicker
-    // than Spot's ears, horns and legs are wide: the grass of facing surfaces interpenetrates,
-    // and the inverse cannot tell which surface a Gaussian grew from. Measured 25.3–26.6 dB,
-    // short of the 30 dB issue 14 asks for; at half the texel size (the lawn half as tall
-    // against the mesh) the round trip holds 30.2–32.1 dB.
-    let p = round_trip("spot.obj", 256.0);
-    eprintln!("spot round trip at √area/256: {p:?}");
-    assert!(p.iter().all(|&v| v >= 24.5), "spot: {p:?}");
-    let p = round_trip("spot.obj", 512.0);
-    eprintln!("spot round trip at √area/512: {p:?}");
-    assert!(p.iter().all(|&v| v >= 30.0), "spot: {p:?}");
+    // than Spot's ears, horns and legs are wide. The round trip holds because the bake maps each
+    // Gaussian by the triangle that holds its own UV (`bake::locate`): mapping by its texel
+    // centre's triangle made the bake no function of (UV, height), and this test measured
+    // 25.3–26.6 dB; at half the texel size it measured 30.2–32.1 dB.
+    for per_side in [256.0, 512.0] {
+        let p = round_trip("spot.obj", per_side);
+        eprintln!("spot round trip at √area/{per_side}: {p:?}");
+        assert!(p.iter().all(|&v| v >= 30.0), "spot at √area/{per_side}: {p:?}");
+    }
 }
 
 #[test]

@@ -285,6 +285,23 @@ fn hard_splats_match_and_stay_finite() {
     }
 }
 
+/// Checks the live path's positions against the CPU bake's (spot is ~1.5 units across: 2e-5 is
+/// f32 rounding of positions and of the blend) and returns the largest difference of those that
+/// agree and how many do not. A Gaussian whose UV lies within f32 rounding of a triangle edge may
+/// be mapped by the triangle on the edge's other side on the GPU (`bake::locate` decides in f64):
+/// eq. 3 is discontinuous there by at most the two triangles' normal offsets at its height. So a
+/// few (at most 1 in 10⁴, and 3) may differ, each by less than twice the bake's largest height.
+fn position_agreement(gpu: &[glam::Vec3], cpu: &[glam::Vec3], max_height: f64, label: &str) -> (f32, usize) {
+    let d: Vec<f32> = gpu.iter().zip(cpu).map(|(a, b)| (*a - *b).length()).collect();
+    let agree = d.iter().copied().filter(|&x| x < 2e-5).fold(0.0f32, f32::max);
+    let other: Vec<f32> = d.iter().copied().filter(|&x| x >= 2e-5).collect();
+    let allowed = 3.max(d.len() / 10_000);
+    assert!(other.len() <= allowed, "{label}: {} of {} positions differ by ≥ 2e-5 (at most {allowed} may, at edges)", other.len(), d.len());
+    let worst = other.iter().copied().fold(0.0f32, f32::max);
+    assert!(worst < (2.0 * max_height) as f32, "{label}: a position differs by {worst:.2e} (> twice the largest height {max_height:.2e})");
+    (agree, other.len())
+}
+
 /// The run-time path (`gtex::live`) against the CPU bake: the same Gaussians in the same order
 /// (positions and opacities to f32 rounding), for every synthesis method and two seeds, with
 /// SH bands 1–2 rotated per triangle (the lawn texture is SH degree 2), and the same image.
@@ -307,11 +324,13 @@ fn the_live_path_synthesizes_the_cpu_bake() {
         let label = format!("{method:?} seed {seed}");
         assert_eq!((live.gaussians, live.texels, live.resolution), (rep.gaussians, rep.texels_covered, rep.resolution), "{label}");
         let (pos, op) = g.read_positions(&scene).unwrap();
-        let dp = pos.iter().zip(&cpu.positions).map(|(a, b)| (*a - *b).length()).fold(0.0f32, f32::max);
+        let (dp, sides) = position_agreement(&pos, &cpu.positions, rep.max_height, &label);
         let dop = op.iter().zip(&cpu.opacities).map(|(a, b)| (a - b).abs()).fold(0.0f64, f64::max);
-        eprintln!("{label}: {} Gaussians, max |Δ position| {dp:.2e}, max |Δ opacity| {dop:.2e}", live.gaussians);
-        // spot is ~1.5 units across: 2e-5 is f32 rounding of positions and of the blend.
-        assert!(dp < 2e-5 && dop < 1e-5, "{label}: position {dp:.2e}, opacity {dop:.2e}");
+        eprintln!(
+            "{label}: {} Gaussians, max |Δ position| {dp:.2e} ({sides} on an edge's other side), max |Δ opacity| {dop:.2e}",
+            live.gaussians
+        );
+        assert!(dop < 1e-5, "{label}: opacity {dop:.2e}");
         if method == Method::Full {
             let centre = m.positions.iter().fold(DVec3::ZERO, |a, p| a + *p) / m.positions.len() as f64;
             let cam = Camera::look_at(centre + DVec3::new(1.2, 0.9, 2.2), centre, DVec3::Y, 420.0, 320, 320);
@@ -343,9 +362,9 @@ fn the_live_path_snaps_offsets_to_a_structured_exemplar_like_the_cpu() {
         let (scene, live) = source.synthesize(&mut g).unwrap();
         assert_eq!((live.gaussians, live.texels), (rep.gaussians, rep.texels_covered), "seed {seed}");
         let (pos, op) = g.read_positions(&scene).unwrap();
-        let dp = pos.iter().zip(&cpu.positions).map(|(a, b)| (*a - *b).length()).fold(0.0f32, f32::max);
+        position_agreement(&pos, &cpu.positions, rep.max_height, &format!("seed {seed}"));
         let dop = op.iter().zip(&cpu.opacities).map(|(a, b)| (a - b).abs()).fold(0.0f64, f64::max);
-        assert!(dp < 2e-5 && dop < 1e-5, "seed {seed}: position {dp:.2e}, opacity {dop:.2e}");
+        assert!(dop < 1e-5, "seed {seed}: opacity {dop:.2e}");
     }
 }
 

@@ -144,6 +144,49 @@ pub fn edge_sides(mesh: &Mesh) -> Vec<EdgeSides> {
         .collect()
 }
 
+/// Per triangle, the triangle across the edge opposite each of its corners where the UV map
+/// continues over that edge (a manifold edge whose two sides have the same UVs), `u32::MAX` where
+/// it does not: what [`super::locate`] walks over. Corners are joined by their positions' values,
+/// not their indices, so a mesh read from glTF (vertices split wherever any attribute differs)
+/// walks exactly like the mesh it was written from.
+pub fn uv_neighbours(mesh: &Mesh) -> Vec<[u32; 3]> {
+    let mut nb = vec![[u32::MAX; 3]; mesh.triangles.len()];
+    let Some(uvt) = mesh.uv_triangles.as_ref() else { return nb };
+    let mut ids: HashMap<[u64; 3], u32> = HashMap::new();
+    let welded: Vec<u32> = mesh
+        .positions
+        .iter()
+        .map(|p| {
+            let next = ids.len() as u32;
+            *ids.entry(p.to_array().map(f64::to_bits)).or_insert(next)
+        })
+        .collect();
+    // The edge opposite corner k runs from corner k + 1 to k + 2.
+    let mut by_edge: HashMap<(u32, u32), Vec<(usize, usize)>> = HashMap::new();
+    for (t, tri) in mesh.triangles.iter().enumerate() {
+        for k in 0..3 {
+            let (a, b) = (welded[tri[(k + 1) % 3] as usize], welded[tri[(k + 2) % 3] as usize]);
+            if a != b {
+                by_edge.entry((a.min(b), a.max(b))).or_default().push((t, k));
+            }
+        }
+    }
+    // The UV of the corner of triangle t at welded vertex w.
+    let uv_at = |t: usize, w: u32| (0..3).find(|&c| welded[mesh.triangles[t][c] as usize] == w).map(|c| mesh.uvs[uvt[t][c] as usize]);
+    for (&(a, b), sides) in &by_edge {
+        let &[(t0, k0), (t1, k1)] = sides.as_slice() else { continue };
+        if t0 == t1 {
+            continue;
+        }
+        let same = |w: u32| matches!((uv_at(t0, w), uv_at(t1, w)), (Some(p), Some(q)) if (p - q).length() <= SAME_UV);
+        if same(a) && same(b) {
+            nb[t0][k0] = t1 as u32;
+            nb[t1][k1] = t0 as u32;
+        }
+    }
+    nb
+}
+
 struct UnionFind(Vec<u32>);
 
 impl UnionFind {
@@ -502,9 +545,12 @@ pub fn align(mesh: &Mesh) -> Option<Alignment> {
             uvs[k] = (motion[c].apply(mesh.uvs[k]) + shift[island_of[c]]).as_vec2().as_dvec2();
         }
     }
-    // Which seams now meet.
-    let continued_length: f64 =
-        edges.iter().filter(|e| e.seam && meets(ends(e, 0, &uvs, &|p| p), ends(e, 1, &uvs, &|p| p))).map(|e| e.length(mesh)).sum();
+    // Which seams now meet (a fold from +0: `sum` of nothing is −0, which JSON shows as `-0.0`).
+    let continued_length: f64 = edges
+        .iter()
+        .filter(|e| e.seam && meets(ends(e, 0, &uvs, &|p| p), ends(e, 1, &uvs, &|p| p)))
+        .map(|e| e.length(mesh))
+        .fold(0.0, |a, b| a + b);
     let report =
         ChartReport { charts: nc, mirrored: motion.iter().filter(|m| m.mirror).count(), islands: ni, seam_length, continued_length };
     Some(Alignment { uvs, chart, report })

@@ -14,7 +14,10 @@
 //!
 //! **Mapping** (eq. 3), per triangle t and texel Gaussian (offset d, scale s, rotation q, in UV
 //! units): the mean's UV position μ_xy = texel centre + d_xy gives barycentrics b in the UV
-//! triangle; the world mean is `Σ b_k v_k + S^t μ_z n^w`; rotation `R^t q`; scale `S^t s`; SH
+//! triangle that holds μ_xy (the texel's own, or one reached by walking across the edges its
+//! chart continues over, [`locate`]: an offset can leave the texel's triangle, and mapping it by
+//! that triangle would make the bake no function of (UV, height)); with that triangle's frame the
+//! world mean is `Σ b_k v_k + S^t μ_z n^w`; rotation `R^t q`; scale `S^t s`; SH
 //! coefficients rotated by R^t. `S^t` = world perimeter / UV perimeter. `R^t` maps the UV frame
 //! `[t̂, t̂ × n^t, n^t]` (n^t = +z, t̂ the first UV edge) onto the surface frame `[ê, ê × n^w, n^w]`
 //! (ê the first world edge). Both frames are built from unit, orthogonal vectors, so R^t is a
@@ -24,7 +27,8 @@
 //! **Hard cases.** Triangles whose world or UV area is (relatively) zero, or whose perimeter
 //! vanishes, are skipped and counted; a triangle whose S^t is more than 8× off the mesh's mean
 //! UV scale (a collapsed UV triangle) has it clamped, and barycentrics are clamped onto the
-//! triangle, so no Gaussian is blown up or flung off the surface; world positions are computed in f64 relative to nothing
+//! triangle reached (past a chart's border, or after 8 steps), so no Gaussian is blown up or
+//! flung off the surface; world positions are computed in f64 relative to nothing
 //! but the mesh's own f64 vertices; every output value is checked finite.
 
 pub mod charts;
@@ -258,25 +262,71 @@ impl TriangleMap {
         crate::core::geometry::unmirror(self.mirror, q)
     }
 
-    /// Maps a texel Gaussian (its texel centre `c` in UV units and height, offset, scale and
-    /// rotation in texture units) onto the surface: world mean, scale and rotation, or `None` if
-    /// any is not finite.
-    pub fn place(&self, c: DVec3, off: Vec3, sc: Vec3, rot: Quat) -> Option<(DVec3, DVec3, DQuat)> {
+    /// Barycentrics of the UV point `uv` (shifted UV units) in this triangle, unclamped.
+    pub fn barycentrics(&self, uv: DVec2) -> DVec3 {
         let t = &self.t;
-        let uv = DVec2::new(c.x + off.x as f64, c.y + off.y as f64);
-        // Barycentrics of uv in the UV triangle.
         let b1 = (uv - t[0]).perp_dot(t[2] - t[0]) * self.inv_cross;
         let b2 = (t[1] - t[0]).perp_dot(uv - t[0]) * self.inv_cross;
-        // A texel's offset can leave a thin UV triangle, where barycentrics extrapolate without
-        // bound: clamp them onto the triangle.
-        let b = DVec3::new(1.0 - b1 - b2, b1, b2).max(DVec3::ZERO);
-        let (b0, b1, b2) = (b.x / b.element_sum(), b.y / b.element_sum(), b.z / b.element_sum());
-        let mz = c.z + off.z as f64;
-        let p = self.v[0] * b0 + self.v[1] * b1 + self.v[2] * b2 + self.normal * (self.st * mz);
+        DVec3::new(1.0 - b1 - b2, b1, b2)
+    }
+
+    /// Maps a texel Gaussian (its texel centre `c` in UV units and height, offset, scale and
+    /// rotation in texture units) onto the surface through this triangle alone: world mean, scale
+    /// and rotation, or `None` if any is not finite. A UV outside the triangle is clamped onto it
+    /// (the bake itself first walks to the triangle that holds it, [`locate`]).
+    pub fn place(&self, c: DVec3, off: Vec3, sc: Vec3, rot: Quat) -> Option<(DVec3, DVec3, DQuat)> {
+        let uv = DVec2::new(c.x + off.x as f64, c.y + off.y as f64);
+        self.place_at(self.barycentrics(uv), c.z + off.z as f64, sc, rot)
+    }
+
+    /// [`TriangleMap::place`] at barycentrics `b` (clamped onto the triangle: outside it they
+    /// extrapolate without bound on a thin UV triangle) and texture height `mz`.
+    pub fn place_at(&self, b: DVec3, mz: f64, sc: Vec3, rot: Quat) -> Option<(DVec3, DVec3, DQuat)> {
+        let b = b.max(DVec3::ZERO);
+        let b = b / b.element_sum();
+        let p = self.v[0] * b.x + self.v[1] * b.y + self.v[2] * b.z + self.normal * (self.st * mz);
         let scale = sc.as_dvec3() * self.st;
         let q = (self.rq * self.unmirror(rot.as_dquat())).normalize();
         (p.is_finite() && scale.is_finite() && q.is_finite()).then_some((p, scale, q))
     }
+}
+
+/// Steps [`locate`] takes across edges before it settles for clamping.
+const LOCATE_STEPS: usize = 8;
+
+/// The triangle whose UV triangle holds `uv`, found by walking from triangle `ti` across edges
+/// its chart continues over (`neighbours`, from [`charts::uv_neighbours`]), and `uv`'s
+/// barycentrics in it. Eq. 3 maps a Gaussian by the triangle that holds *its* UV, not its texel
+/// centre's: a texel near an edge holds Gaussians whose offsets reach into the neighbour, and
+/// mapping them by the centre's triangle (clamped onto it) bends a tall column along that
+/// triangle's normal and squeezes what crosses onto the edge — a mapping that is not a function
+/// of (UV, height), so no texture resampled on another grid (`texturize --mesh`) bakes back the
+/// same. At a chart's border, or after [`LOCATE_STEPS`] steps, the last triangle (clamped).
+pub fn locate<'m>(
+    maps: &impl Fn(usize) -> Option<&'m TriangleMap>,
+    neighbours: &[[u32; 3]],
+    ti: usize,
+    uv: DVec2,
+) -> Option<(usize, DVec3)> {
+    let mut cur = ti;
+    let mut b = maps(cur)?.barycentrics(uv);
+    for _ in 0..LOCATE_STEPS {
+        let k = if b.x <= b.y && b.x <= b.z {
+            0
+        } else if b.y <= b.z {
+            1
+        } else {
+            2
+        };
+        if b[k] >= 0.0 {
+            break;
+        }
+        let next = neighbours[cur][k];
+        let Some(m) = (next != u32::MAX).then(|| maps(next as usize)).flatten() else { break };
+        cur = next as usize;
+        b = m.barycentrics(uv);
+    }
+    Some((cur, b))
 }
 
 /// The mesh a bake with `opt` synthesizes on: `mesh` itself, or with its UVs replaced by the
@@ -323,6 +373,7 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
     // allocated once, exactly, and cut into one disjoint slice per triangle, which the second
     // pass fills in place: no per-Gaussian allocation, no copy of the result.
     struct Plan {
+        index: usize,
         map: Option<TriangleMap>,
         /// Covered texels (row, column), the layers kept there (bit l; layers past 64 are
         /// decided again in the second pass) and their patch (computed once).
@@ -332,7 +383,7 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
     let plans: Vec<Plan> = (0..mesh.triangles.len())
         .into_par_iter()
         .map(|ti| {
-            let Some(map) = TriangleMap::new(mesh, &lay, ti) else { return Plan { map: None, cells: Vec::new(), kept: 0 } };
+            let Some(map) = TriangleMap::new(mesh, &lay, ti) else { return Plan { index: ti, map: None, cells: Vec::new(), kept: 0 } };
             let mut raw = Vec::new();
             raster(map.t.map(|p| p * rf), &mut raw);
             let mut cells: Vec<(usize, usize, u64, Patch)> = raw
@@ -352,10 +403,12 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
                     }
                 }
             }
-            Plan { map: Some(map), cells, kept }
+            Plan { index: ti, map: Some(map), cells, kept }
         })
         .collect();
     let total: usize = plans.iter().map(|p| p.kept).sum();
+    let neighbours = charts::uv_neighbours(mesh);
+    let maps = |t: usize| plans[t].map.as_ref();
     laps.lap("plan");
     let degree = tex.appearance.sh_degree();
     use crate::core::memory::filled;
@@ -404,6 +457,8 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
             let mut st = Stats { dropped: 0, aniso: 1.0 };
             let Some(map) = &plan.map else { return st };
             let shr = (per > 1).then(|| ShRotation::new(map.rt));
+            // The neighbours' SH rotations this triangle's Gaussians reach into (a few at most).
+            let mut reached: Vec<(usize, ShRotation)> = Vec::new();
             let mut colour = [[0.0f32; 3]; 16];
             let mut lat = [0.0f32; crate::core::texture::LATENT_DIM];
             let mut k = 0;
@@ -423,7 +478,11 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
                     }
                     // Counted as kept in the first pass; a non-finite mapping (which finite inputs
                     // do not produce) is marked with opacity −1 and removed after this pass.
-                    let (p, scale, q, o) = match map.place(grid.uv_center(l, i, j, res), off, sc, rot) {
+                    let c = grid.uv_center(l, i, j, res);
+                    let uv = DVec2::new(c.x + off.x as f64, c.y + off.y as f64);
+                    let (tj, b) = locate(&maps, &neighbours, plan.index, uv).unwrap_or((plan.index, map.barycentrics(uv)));
+                    let on = maps(tj).unwrap_or(map);
+                    let (p, scale, q, o) = match on.place_at(b, c.z + off.z as f64, sc, rot) {
                         Some((p, scale, q)) => (p, scale, q, o as f64),
                         None => {
                             st.dropped += 1;
@@ -438,8 +497,19 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
                     let c = &mut slot.sh[k * per..(k + 1) * per];
                     if !latent {
                         c.copy_from_slice(&colour[..per]);
-                        if let Some(r) = &shr {
-                            r.apply(c);
+                        if tj == plan.index {
+                            if let Some(r) = &shr {
+                                r.apply(c);
+                            }
+                        } else if per > 1 {
+                            let at = match reached.iter().position(|r| r.0 == tj) {
+                                Some(k) => k,
+                                None => {
+                                    reached.push((tj, ShRotation::new(on.rt)));
+                                    reached.len() - 1
+                                }
+                            };
+                            reached[at].1.apply(c);
                         }
                     }
                     k += 1;

@@ -4,7 +4,8 @@
 //!
 //! **What stays on the CPU, once per mesh and density.** [`bake::layout`] (the resolution and UV
 //! scale, with every check the CPU bake makes), each triangle's [`bake::TriangleMap`] (corners,
-//! normal, S^t, R^t and, for SH degree ≥ 1, the SH rotation's band matrices), and the texel list:
+//! normal, S^t, R^t, its UV neighbours and, for SH degree ≥ 1, the SH rotation's band matrices),
+//! and the texel list:
 //! the covered texels of every triangle in the CPU bake's order (the same top-left rasterization).
 //! The exemplar is uploaded as it is stored, with the synthesizer's tables
 //! ([`Synthesizer::port_tables`](crate::synth::Synthesizer::port_tables): layer means, the lag sampler as integer thresholds).
@@ -15,7 +16,9 @@
 //! gives their offsets, and a second dispatch writes them, so the splats come out in exactly the
 //! CPU bake's order, transparent ones never written. Texel parameters equal the CPU's to f32
 //! rounding (the CPU maps in f64), and every patch choice is identical (integer hash and
-//! thresholds). Changing the seed or the synthesis parameters re-runs only the two dispatches;
+//! thresholds). The one place f32 can choose differently is [`bake::locate`]'s walk: a Gaussian
+//! whose UV lies within rounding of a triangle edge may be mapped by the triangle across it,
+//! where eq. 3 jumps by the two normals' offsets at its height (measured: 0–4 in 150 000). Changing the seed or the synthesis parameters re-runs only the two dispatches;
 //! changing the density rebuilds the texel list.
 //!
 //! With `GTEX_GPU_TIMINGS=1` the stages (`live count`, `live scan`, `live emit`) print their
@@ -112,37 +115,56 @@ pub fn prepare(
     let mut sh_rot: Vec<f32> = Vec::new();
     let mut cells = Vec::new();
     let mut report = LiveReport { triangles: mesh.triangles.len(), resolution: res, texel_size, layers: tex.layers, ..Default::default() };
-    for ti in 0..mesh.triangles.len() {
-        let Some(m) = TriangleMap::new(mesh, &lay, ti) else {
-            report.degenerate_triangles += 1;
-            continue;
-        };
+    // Every non-degenerate triangle gets a table entry (a Gaussian can reach one whose own UV
+    // covers no texel centre), numbered in mesh order.
+    let maps: Vec<Option<TriangleMap>> = (0..mesh.triangles.len()).map(|ti| TriangleMap::new(mesh, &lay, ti)).collect();
+    report.degenerate_triangles = maps.iter().filter(|m| m.is_none()).count();
+    let mut table_id = vec![u32::MAX; maps.len()];
+    let mut next = 0u32;
+    for (ti, m) in maps.iter().enumerate() {
+        if m.is_some() {
+            table_id[ti] = next;
+            next += 1;
+        }
+    }
+    // Neighbour ids travel as exact f32 integers: at most 2^24 triangles.
+    if next as usize > 1 << 24 {
+        return Err(GpuError::TooLarge(format!("{next} triangles (the run-time path holds at most 2^24)")).into());
+    }
+    let neighbours = bake::charts::uv_neighbours(mesh);
+    for (ti, m) in maps.iter().enumerate() {
+        let Some(m) = m else { continue };
+        let id = table_id[ti];
         cells.clear();
         raster(m.t.map(|p| p * rf), &mut cells);
-        let id = (tris.len() / 8) as u32;
-        let mut any = false;
         for &(i, j) in &cells {
             if i < 0 || j < 0 || i > u32::MAX as i64 || j > u32::MAX as i64 {
                 continue;
             }
             texels.push([id, i as u32, j as u32, 0]);
-            any = true;
         }
-        if !any {
-            continue;
-        }
-        let v = |p: DVec3| {
+        // Corner k's w: the table id of the triangle across the edge opposite it that `locate`
+        // walks to (−1: none).
+        let nb = |k: usize| {
+            let t = neighbours[ti][k];
+            if t == u32::MAX || table_id[t as usize] == u32::MAX {
+                -1.0
+            } else {
+                table_id[t as usize] as f32
+            }
+        };
+        let v = |p: DVec3, k: usize| {
             let d = p - origin;
-            [d.x as f32, d.y as f32, d.z as f32, 0.0]
+            [d.x as f32, d.y as f32, d.z as f32, nb(k)]
         };
         let n = m.normal;
         let q = m.rq;
         let t = |p: DVec2| [p.x as f32, p.y as f32];
         let [t0, t1, t2] = m.t.map(t);
         tris.extend([
-            v(m.v[0]),
-            v(m.v[1]),
-            v(m.v[2]),
+            v(m.v[0], 0),
+            v(m.v[1], 1),
+            v(m.v[2], 2),
             [n.x as f32, n.y as f32, n.z as f32, m.st as f32],
             [q.x as f32, q.y as f32, q.z as f32, q.w as f32],
             [t0[0], t0[1], t1[0], t1[1]],
