@@ -184,6 +184,23 @@ pub enum BakeError {
     Budget(#[from] BudgetError),
     #[error(transparent)]
     Synth(#[from] SynthError),
+    #[error(transparent)]
+    Bind(#[from] BindError),
+}
+
+/// A bake's binding ([`crate::bake::bind`]) could not be made, read or applied.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BindError {
+    /// The splats carry no binding (they were not baked with `--bind`).
+    #[error("no binding column {0} (bake with --bind)")]
+    MissingColumn(String),
+    #[error("binding column {column}, splat {index}: {value} is out of range")]
+    BadValue { column: &'static str, index: usize, value: f32 },
+    /// The mesh to remap onto is not the bound mesh's topology.
+    #[error("not the bound mesh's topology: {0}")]
+    Topology(String),
+    #[error("a binding holds at most 2^24 triangles (this mesh has {0})")]
+    TooManyTriangles(usize),
 }
 
 /// A render or image comparison could not be made.

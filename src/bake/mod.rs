@@ -31,8 +31,11 @@
 //! flung off the surface; world positions are computed in f64 relative to nothing
 //! but the mesh's own f64 vertices; every output value is checked finite.
 
+pub mod bind;
 pub mod charts;
 pub mod seams;
+
+pub use bind::{remap, Binding, RemapReport};
 
 use crate::core::budget::MemoryBudget;
 use crate::core::geometry::raster;
@@ -58,6 +61,9 @@ pub struct BakeOptions {
     /// Synthesize in chart-aligned coordinates ([`charts`]), so the texture turns and runs on
     /// across seams; `false` reads it at the mesh's own UVs.
     pub align_charts: bool,
+    /// Also record where each Gaussian sits on the mesh ([`bind`]): the output's extra columns
+    /// ([`bind::COLUMNS`]), what [`remap`] re-applies to a moved or deformed pose.
+    pub bind: bool,
 }
 
 /// Largest UV bounding box one triangle may span, in texels (4096²): far beyond any real chart at
@@ -72,6 +78,7 @@ impl Default for BakeOptions {
             min_opacity: 1.0 / 255.0,
             max_bytes: MemoryBudget::default().0,
             align_charts: true,
+            bind: false,
         }
     }
 }
@@ -292,7 +299,7 @@ impl TriangleMap {
 }
 
 /// Steps [`locate`] takes across edges before it settles for clamping.
-const LOCATE_STEPS: usize = 8;
+pub const LOCATE_STEPS: usize = 8;
 
 /// The triangle whose UV triangle holds `uv`, found by walking from triangle `ti` across edges
 /// its chart continues over (`neighbours`, from [`charts::uv_neighbours`]), and `uv`'s
@@ -426,11 +433,20 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
         rot: &'s mut [Quat],
         op: &'s mut [f64],
         sh: &'s mut [[f32; 3]],
+        /// With `opt.bind`: the triangle that placed each Gaussian and its barycentrics there.
+        tri: &'s mut [u32],
+        bary: &'s mut [[f32; 2]],
     }
+    if opt.bind && mesh.triangles.len() > bind::MAX_TRIANGLES {
+        return Err(crate::error::BindError::TooManyTriangles(mesh.triangles.len()).into());
+    }
+    let bound = if opt.bind { total } else { 0 };
+    let (mut bind_tri, mut bind_bary) = (filled(bound, 0u32), filled(bound, [0.0f32; 2]));
     let mut slots = Vec::with_capacity(plans.len());
     {
         let (mut pos, mut scale, mut rot) = (&mut out.positions[..], &mut out.scales[..], &mut out.rotations[..]);
         let (mut op, mut sh) = (&mut out.opacities[..], &mut out.sh.coeffs[..]);
+        let (mut tri, mut bary) = (&mut bind_tri[..], &mut bind_bary[..]);
         for p in &plans {
             let n = p.kept;
             let (a, r) = std::mem::take(&mut pos).split_at_mut(n);
@@ -443,7 +459,12 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
             op = r;
             let (e, r) = std::mem::take(&mut sh).split_at_mut(n * per);
             sh = r;
-            slots.push(Slot { pos: a, scale: b, rot: c, op: d, sh: e });
+            let nb = if opt.bind { n } else { 0 };
+            let (f, r) = std::mem::take(&mut tri).split_at_mut(nb);
+            tri = r;
+            let (g, r) = std::mem::take(&mut bary).split_at_mut(nb);
+            bary = r;
+            slots.push(Slot { pos: a, scale: b, rot: c, op: d, sh: e, tri: f, bary: g });
         }
     }
     struct Stats {
@@ -494,6 +515,13 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
                     slot.scale[k] = scale;
                     slot.rot[k] = q.as_quat();
                     slot.op[k] = o;
+                    if opt.bind {
+                        // As `place_at` uses them: clamped into the triangle.
+                        let b = b.max(DVec3::ZERO);
+                        let b = b / b.element_sum();
+                        slot.tri[k] = tj as u32;
+                        slot.bary[k] = [b.y as f32, b.z as f32];
+                    }
                     let c = &mut slot.sh[k * per..(k + 1) * per];
                     if !latent {
                         c.copy_from_slice(&colour[..per]);
@@ -544,6 +572,14 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
     if stats.iter().any(|s| s.dropped > 0) {
         let keep: Vec<usize> = (0..out.len()).filter(|&i| out.opacities[i] >= 0.0).collect();
         out = out.select(&keep);
+        if opt.bind {
+            bind_tri = keep.iter().map(|&i| bind_tri[i]).collect();
+            bind_bary = keep.iter().map(|&i| bind_bary[i]).collect();
+        }
+    }
+    if opt.bind {
+        out.extra = bind::columns(mesh, &out, &bind_tri, &bind_bary);
+        laps.lap("bind");
     }
     rep.texel_layers = rep.texels_covered * layers;
     rep.gaussians = out.len();

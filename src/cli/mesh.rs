@@ -131,6 +131,12 @@ pub struct BakeArgs {
     /// points on the surface (JSON key "seams").
     #[arg(long)]
     seams: bool,
+    /// Also write where each Gaussian sits on the mesh — its triangle, barycentrics, height along the
+    /// normal and rotation in the triangle's frame — as extra PLY columns (gtex_triangle, gtex_bary_1,
+    /// gtex_bary_2, gtex_height, gtex_rot_0..3), so the bake can follow the mesh when it moves or deforms
+    /// (gtex::bake::remap). Needs a .ply output.
+    #[arg(long)]
+    bind: bool,
     #[arg(long)]
     json: bool,
 }
@@ -141,7 +147,10 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
             return Err(Error::Usage(format!("--texel-size {t}: give a positive world length")));
         }
     }
-    formats::SplatOutput::from_path(&a.output)?;
+    let kind = formats::SplatOutput::from_path(&a.output)?;
+    if a.bind && kind != formats::SplatOutput::Ply {
+        return Err(Error::Usage(format!("--bind writes its columns to PLY only; {} is not a .ply", a.output.display())));
+    }
     ctx.stage(0.0, "reading texture");
     let tex = match formats::read(&a.texture)? {
         formats::Asset::Texture(t) => t,
@@ -162,6 +171,7 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
         min_opacity: a.min_opacity,
         max_bytes: ctx.budget.0,
         align_charts: a.charts == ChartMode::Align,
+        bind: a.bind,
     };
     let out = {
         let _p = ctx.progress("baking");

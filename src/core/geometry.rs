@@ -40,11 +40,31 @@ impl PatchFrame {
 /// rotation taking the UV frame `[t̂, t̂ × z, z]` (t̂ the first UV edge) onto the surface frame
 /// `[ê, ê × n, n]` (ê the first world edge).
 pub fn frame_rotation(v: [DVec3; 3], t: [DVec2; 3], nw: DVec3) -> DMat3 {
-    let e = (v[1] - v[0]).normalize();
-    let fw = DMat3::from_cols(e, e.cross(nw), nw);
+    let fw = frame_from(v, nw);
     let tt = (t[1] - t[0]).normalize().extend(0.0);
     let ft = DMat3::from_cols(tt, tt.cross(DVec3::Z), DVec3::Z);
     fw * ft.transpose()
+}
+
+/// The frame `[ê, ê × n, n]` of a world triangle with unit normal `nw` (ê its first edge, unit).
+fn frame_from(v: [DVec3; 3], nw: DVec3) -> DMat3 {
+    let e = (v[1] - v[0]).normalize();
+    DMat3::from_cols(e, e.cross(nw), nw)
+}
+
+/// The right-handed frame `[ê, n × ê, n]` of a world triangle (ê its first edge, n its unit
+/// normal), a rotation; `None` for a degenerate triangle (an edge or the normal of zero length).
+/// What a bake's binding holds rotations in. (R^t's `[ê, ê × n, n]` is left-handed, as is the UV
+/// frame it pairs with; only their product is a rotation.)
+pub fn surface_frame(v: [DVec3; 3]) -> Option<DMat3> {
+    let (e1, e2) = (v[1] - v[0], v[2] - v[0]);
+    let n = e1.cross(e2);
+    let scale = e1.length_squared().max(e2.length_squared());
+    if !(n.length_squared() > 1e-24 * scale * scale && e1.length_squared() > 0.0) {
+        return None;
+    }
+    let (e, n) = (e1.normalize(), n.normalize());
+    Some(DMat3::from_cols(e, n.cross(e), n))
 }
 
 /// The reflection across the plane of unit normal `m`, I − 2mmᵀ.

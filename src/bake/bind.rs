@@ -1,0 +1,267 @@
+//! Binding: where each baked Gaussian sits on its mesh, so the bake can follow the mesh when it
+//! moves or deforms (an armature, shape keys) without baking again.
+//!
+//! Every Gaussian of a bake comes from one triangle and one barycentric position on it (eq. 3),
+//! so a bake with [`super::BakeOptions::bind`] records, per Gaussian, that triangle, its
+//! barycentrics, its height along the triangle's normal and its rotation in the triangle's
+//! surface frame `[ê, n × ê, n]` (ê the first world edge, n the unit normal,
+//! [`crate::core::geometry::surface_frame`]). [`remap`] re-applies eq. 3 to the same mesh with
+//! moved vertices: the mean at the same barycentrics plus the same height along the new normal,
+//! the rotation carried by the new frame, SH bands 1–3 rotated with it. Heights and scales keep
+//! their world size — grass does not grow when the skin under it stretches — so a rigid motion
+//! moves the bake exactly and any motion keeps every mean within the bake's largest height of the
+//! surface; a surface stretched far beyond its rest shape thins out between its Gaussians.
+//!
+//! **In files** the binding travels as extra float columns beside the splats (PLY):
+//! `gtex_triangle` (the triangle's index, exact as a float below 2²⁴), `gtex_bary_1`,
+//! `gtex_bary_2` (b₀ = 1 − b₁ − b₂), `gtex_height` (world units along the normal) and
+//! `gtex_rot_0..3` (w, x, y, z: the rotation in the surface frame). Scales need no column (a
+//! Gaussian's scale does not depend on the frame), and the colour needs none either: the surface
+//! frame of a Gaussian's rest triangle is its world rotation times the inverse of its frame
+//! rotation, which turns the file's world SH back into the frame ([`Binding::from_splats`]).
+
+use crate::core::geometry::surface_frame;
+use crate::core::mesh::Mesh;
+use crate::core::sh::ShRotation;
+use crate::core::splats::{Column, Sh, Splats};
+use crate::error::BindError;
+use glam::{DQuat, DVec3, Quat, Vec3};
+use rayon::prelude::*;
+
+/// The binding's column names, in the order a bake writes them.
+pub const COLUMNS: [&str; 8] =
+    ["gtex_triangle", "gtex_bary_1", "gtex_bary_2", "gtex_height", "gtex_rot_0", "gtex_rot_1", "gtex_rot_2", "gtex_rot_3"];
+
+/// Largest triangle index a binding holds (its column is a float).
+pub const MAX_TRIANGLES: usize = 1 << 24;
+
+/// Per Gaussian of a bake, where it sits on the mesh and what it carries (struct of arrays,
+/// indexed like the bake's splats).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Binding {
+    /// The triangle whose eq. 3 placed it.
+    pub triangles: Vec<u32>,
+    /// Barycentrics b₁, b₂ on it (b₀ = 1 − b₁ − b₂), inside the triangle.
+    pub barycentrics: Vec<[f32; 2]>,
+    /// Height along the triangle's unit normal, world units.
+    pub heights: Vec<f32>,
+    /// Rotation in the triangle's surface frame.
+    pub rotations: Vec<Quat>,
+    /// Linear scales, world units (frame-independent).
+    pub scales: Vec<DVec3>,
+    pub opacities: Vec<f64>,
+    /// Colour with bands 1–3 in the triangle's surface frame.
+    pub sh: Sh,
+}
+
+/// A triangle's surface frame as a unit quaternion, or `None` for a degenerate triangle.
+fn frame_of(mesh: &Mesh, t: usize) -> Option<(DQuat, DVec3)> {
+    let v = mesh.triangles[t].map(|i| mesh.positions[i as usize]);
+    let f = surface_frame(v)?;
+    Some((DQuat::from_mat3(&f).normalize(), f.z_axis))
+}
+
+impl Binding {
+    pub fn len(&self) -> usize {
+        self.triangles.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.triangles.is_empty()
+    }
+
+    /// The binding a bake wrote as columns of `s` ([`COLUMNS`]); the colour is turned back into
+    /// each Gaussian's surface frame (the frame its world and frame rotations imply).
+    pub fn from_splats(s: &Splats) -> Result<Binding, BindError> {
+        let col = |name: &str| s.column(name).ok_or_else(|| BindError::MissingColumn(name.to_string()));
+        let [tri, b1, b2, h, r0, r1, r2, r3] = COLUMNS.map(col);
+        let (tri, b1, b2, h) = (tri?, b1?, b2?, h?);
+        let r = [r0?, r1?, r2?, r3?];
+        let n = s.len();
+        let mut triangles = Vec::with_capacity(n);
+        for (i, &t) in tri.iter().enumerate() {
+            if !(t >= 0.0 && t < MAX_TRIANGLES as f32 && t.fract() == 0.0) {
+                return Err(BindError::BadValue { column: COLUMNS[0], index: i, value: t });
+            }
+            triangles.push(t as u32);
+        }
+        let mut barycentrics = Vec::with_capacity(n);
+        for i in 0..n {
+            let (x, y) = (b1[i], b2[i]);
+            // Written clamped into the triangle; a little rounding is fine, anything else is not.
+            let ok = |v: f32| (-1e-4..=1.0 + 1e-4).contains(&v);
+            if !(ok(x) && ok(y) && ok(x + y)) {
+                return Err(BindError::BadValue {
+                    column: if ok(x) { COLUMNS[2] } else { COLUMNS[1] },
+                    index: i,
+                    value: if ok(x) { y } else { x },
+                });
+            }
+            barycentrics.push([x, y]);
+        }
+        if let Some(i) = h.iter().position(|v| !v.is_finite()) {
+            return Err(BindError::BadValue { column: COLUMNS[3], index: i, value: h[i] });
+        }
+        let mut rotations = Vec::with_capacity(n);
+        for i in 0..n {
+            let q = Quat::from_xyzw(r[1][i], r[2][i], r[3][i], r[0][i]);
+            let len = q.length();
+            if !(len.is_finite() && len > 1e-6) {
+                return Err(BindError::BadValue { column: COLUMNS[4], index: i, value: len });
+            }
+            rotations.push(q / len);
+        }
+        // The rest frame F = q_world · q_frame⁻¹ is the same for every Gaussian of a triangle up
+        // to rounding: taken from the triangle's first Gaussian.
+        let mut first = vec![u32::MAX; triangles.iter().max().map_or(0, |&t| t as usize + 1)];
+        for (i, &t) in triangles.iter().enumerate() {
+            if first[t as usize] == u32::MAX {
+                first[t as usize] = i as u32;
+            }
+        }
+        let mut coeffs = s.sh.coeffs.clone();
+        rotate_sh(&mut coeffs, s.sh.per_splat(), &triangles, &|t| {
+            let i = first[t as usize] as usize;
+            let f = s.rotations[i].as_dquat() * rotations[i].as_dquat().inverse();
+            Some(glam::DMat3::from_quat(f.inverse().normalize()))
+        });
+        Ok(Binding {
+            triangles,
+            barycentrics,
+            heights: h.to_vec(),
+            rotations,
+            scales: s.scales.clone(),
+            opacities: s.opacities.clone(),
+            sh: Sh { degree: s.sh.degree, coeffs },
+        })
+    }
+
+    /// The binding's columns, to write beside the splats it was made with.
+    pub fn columns(&self) -> Vec<Column> {
+        let c = |i: usize, f: &dyn Fn(usize) -> f32| Column { name: COLUMNS[i].to_string(), values: (0..self.len()).map(f).collect() };
+        vec![
+            c(0, &|i| self.triangles[i] as f32),
+            c(1, &|i| self.barycentrics[i][0]),
+            c(2, &|i| self.barycentrics[i][1]),
+            c(3, &|i| self.heights[i]),
+            c(4, &|i| self.rotations[i].w),
+            c(5, &|i| self.rotations[i].x),
+            c(6, &|i| self.rotations[i].y),
+            c(7, &|i| self.rotations[i].z),
+        ]
+    }
+}
+
+/// The binding columns ([`COLUMNS`]) of a bake's `splats` on `mesh` (its rest pose), from what
+/// the bake recorded per Gaussian: the triangle that placed it and its barycentrics there.
+pub(crate) fn columns(mesh: &Mesh, splats: &Splats, triangles: &[u32], barycentrics: &[[f32; 2]]) -> Vec<Column> {
+    let frames: Vec<Option<(DQuat, DVec3)>> = (0..mesh.triangles.len()).into_par_iter().map(|t| frame_of(mesh, t)).collect();
+    // Per Gaussian: height along the normal and rotation in the frame.
+    let (heights, rotations): (Vec<f32>, Vec<Quat>) = (0..splats.len())
+        .into_par_iter()
+        .map(|i| {
+            let t = triangles[i] as usize;
+            let Some((fq, nrm)) = frames[t] else { return (0.0, splats.rotations[i]) };
+            let v = mesh.triangles[t].map(|k| mesh.positions[k as usize]);
+            let [b1, b2] = barycentrics[i].map(f64::from);
+            let foot = v[0] * (1.0 - b1 - b2) + v[1] * b1 + v[2] * b2;
+            let h = (splats.positions[i].as_dvec3() - foot).dot(nrm);
+            (h as f32, (fq.inverse() * splats.rotations[i].as_dquat()).normalize().as_quat())
+        })
+        .unzip();
+    let column = |k: usize, values: Vec<f32>| Column { name: COLUMNS[k].to_string(), values };
+    vec![
+        column(0, triangles.iter().map(|&t| t as f32).collect()),
+        column(1, barycentrics.iter().map(|b| b[0]).collect()),
+        column(2, barycentrics.iter().map(|b| b[1]).collect()),
+        column(3, heights),
+        column(4, rotations.iter().map(|q| q.w).collect()),
+        column(5, rotations.iter().map(|q| q.x).collect()),
+        column(6, rotations.iter().map(|q| q.y).collect()),
+        column(7, rotations.iter().map(|q| q.z).collect()),
+    ]
+}
+
+/// Rotates every Gaussian's SH bands 1–3 by its triangle's `rotation` (per triangle, `None`:
+/// left as is), with a few triangles' SH rotations cached per chunk: a bake's Gaussians come
+/// triangle by triangle, with a few reaching into neighbours.
+fn rotate_sh(coeffs: &mut [[f32; 3]], per: usize, triangles: &[u32], rotation: &(dyn Fn(u32) -> Option<glam::DMat3> + Sync)) {
+    if per <= 1 {
+        return;
+    }
+    const CHUNK: usize = 4096;
+    coeffs.par_chunks_mut(per * CHUNK).enumerate().for_each(|(c, chunk)| {
+        let mut cache: Vec<(u32, Option<ShRotation>)> = Vec::with_capacity(4);
+        for (k, sh) in chunk.chunks_mut(per).enumerate() {
+            let t = triangles[c * CHUNK + k];
+            let at = match cache.iter().position(|e| e.0 == t) {
+                Some(at) => at,
+                None => {
+                    if cache.len() == 4 {
+                        cache.remove(0);
+                    }
+                    cache.push((t, rotation(t).map(ShRotation::new)));
+                    cache.len() - 1
+                }
+            };
+            if let Some(r) = &cache[at].1 {
+                r.apply(sh);
+            }
+        }
+    });
+}
+
+/// What [`remap`] met.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct RemapReport {
+    pub gaussians: usize,
+    /// Triangles degenerate in the new pose (collapsed to a line or a point): their Gaussians sit
+    /// at their barycentric point with their frame rotation as their world rotation.
+    pub degenerate_triangles: usize,
+}
+
+/// Re-applies eq. 3 to `mesh` — the bake's mesh with the same triangles and moved vertices — for
+/// every Gaussian of `binding`: the world splats of the new pose, in the binding's order.
+pub fn remap(binding: &Binding, mesh: &Mesh) -> Result<(Splats, RemapReport), BindError> {
+    let nt = mesh.triangles.len();
+    if let Some(i) = binding.triangles.iter().position(|&t| t as usize >= nt) {
+        return Err(BindError::Topology(format!("Gaussian {i} is bound to triangle {} of a mesh with {nt}", binding.triangles[i])));
+    }
+    let nv = mesh.positions.len();
+    if mesh.triangles.iter().flatten().any(|&k| k as usize >= nv) {
+        return Err(BindError::Topology(format!("a triangle indexes past the mesh's {nv} vertices")));
+    }
+    if let Some(p) = mesh.positions.iter().find(|p| !p.is_finite()) {
+        return Err(BindError::Topology(format!("a vertex is not finite ({p})")));
+    }
+    let frames: Vec<Option<(DQuat, DVec3)>> = (0..nt).into_par_iter().map(|t| frame_of(mesh, t)).collect();
+    let n = binding.len();
+    let (positions, rotations): (Vec<Vec3>, Vec<Quat>) = (0..n)
+        .into_par_iter()
+        .map(|i| {
+            let t = binding.triangles[i] as usize;
+            let v = mesh.triangles[t].map(|k| mesh.positions[k as usize]);
+            let [b1, b2] = binding.barycentrics[i].map(f64::from);
+            let foot = v[0] * (1.0 - b1 - b2) + v[1] * b1 + v[2] * b2;
+            match frames[t] {
+                Some((fq, nrm)) => {
+                    ((foot + nrm * binding.heights[i] as f64).as_vec3(), (fq * binding.rotations[i].as_dquat()).normalize().as_quat())
+                }
+                None => (foot.as_vec3(), binding.rotations[i]),
+            }
+        })
+        .unzip();
+    let mut coeffs = binding.sh.coeffs.clone();
+    rotate_sh(&mut coeffs, binding.sh.per_splat(), &binding.triangles, &|t| frames[t as usize].map(|(fq, _)| glam::DMat3::from_quat(fq)));
+    let out = Splats {
+        positions,
+        scales: binding.scales.clone(),
+        rotations,
+        opacities: binding.opacities.clone(),
+        sh: Sh { degree: binding.sh.degree, coeffs },
+        normals: None,
+        extra: Vec::new(),
+    };
+    let report = RemapReport { gaussians: n, degenerate_triangles: frames.iter().filter(|f| f.is_none()).count() };
+    Ok((out, report))
+}
