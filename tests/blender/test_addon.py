@@ -1,4 +1,4 @@
-"""The Blender add-on in bpy 4.5 headless: installation from the built zip, imports checked against
+"""The Blender add-on in bpy 4.5 and 5.2 headless: installation from the built zip, imports checked against
 `gtex info --json`, errors, the progress protocol and cancelling, the bake operator on spot.obj, the
 verification renders (EEVEE against `gtex render`, PSNR), and the import time of 1M splats."""
 
@@ -110,7 +110,12 @@ def test_import_ply_matches_gtex_info(addon, gtex):
     np.testing.assert_array_equal(sh3[:, 0], raw["f_rest_3"])
     np.testing.assert_array_equal(sh3[:, 1], raw[f"f_rest_{k + 3}"])
     assert f"radiance:sh_{k - 1}" in obj.data.attributes and f"radiance:sh_{k}" not in obj.data.attributes
-    assert obj.modifiers["gtex splats"].node_group.name == "gtex splat quads"
+    # One node tree per kernel, the kernel's material set inside it (Blender 5.2 refuses a material
+    # assigned as a modifier input from Python).
+    mod = obj.modifiers["gtex splats"]
+    assert mod.node_group.name == "gtex splat quads EWA"
+    setmat = next(n for n in mod.node_group.nodes if n.bl_idname == "GeometryNodeSetMaterial")
+    assert setmat.inputs["Material"].default_value == obj.data.materials[0]
     assert bpy.context.scene.view_settings.view_transform == "Raw"
     print(f"import of {info['count']} splats: {record_s:.3f} s")
 

@@ -152,6 +152,15 @@ class GTEX_OT_bake(bpy.types.Operator):
         wm.progress_end()
         context.workspace.status_text_set(None)
 
+    def cancel(self, context):
+        """Blender ends the modal itself (the window closes, a new file is loaded): stop gtex, drop the timer
+        and the job folder, so no process, timer or partial file outlives the operator."""
+        if self._job is not None:
+            self._job.cancel()
+        self._end_modal(context)
+        if getattr(self, "_job_dir", None):
+            shutil.rmtree(self._job_dir, ignore_errors=True)
+
     def modal(self, context, event):
         if event.type == "ESC":
             self._job.cancel()

@@ -130,13 +130,16 @@ def _sh_color(g, direction):
     return zero.outputs["Vector"]
 
 
-def splat_node_group():
-    g = bpy.data.node_groups.get(GROUP_NAME)
+def splat_node_group(kernel="EWA"):
+    """The splat node tree for one kernel. The kernel's material is set inside the tree (one tree per kernel)
+    rather than as a modifier input: Blender 5.2 no longer lets Python assign a modifier's material input
+    (``mod[identifier] = material`` raises), and a tree per kernel works the same on 4.5 and 5.x."""
+    name = f"{GROUP_NAME} {kernel}"
+    g = bpy.data.node_groups.get(name)
     if g is not None:
         return g
-    g = bpy.data.node_groups.new(GROUP_NAME, "GeometryNodeTree")
+    g = bpy.data.node_groups.new(name, "GeometryNodeTree")
     g.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
-    g.interface.new_socket("Material", in_out="INPUT", socket_type="NodeSocketMaterial")
     g.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
     nodes = g.nodes
     gin = nodes.new("NodeGroupInput")
@@ -208,7 +211,7 @@ def splat_node_group():
     _link(g, sep.outputs["Z"], sort.inputs["Sort Weight"])
 
     setmat = nodes.new("GeometryNodeSetMaterial")
-    _link(g, gin.outputs[1], setmat.inputs["Material"])
+    setmat.inputs["Material"].default_value = splat_material(kernel)
     _link(g, sort.outputs["Geometry"], setmat.inputs["Geometry"])
     _link(g, setmat.outputs["Geometry"], gout.inputs[0])
     return g
@@ -375,18 +378,15 @@ def splat_material(kernel="EWA"):
 
 def add_splat_modifier(obj, kernel="EWA"):
     mod = obj.modifiers.get(MODIFIER_NAME) or obj.modifiers.new(MODIFIER_NAME, "NODES")
-    g = splat_node_group()
-    mod.node_group = g
     set_kernel(obj, kernel)
     return mod
 
 
 def set_kernel(obj, kernel):
-    """Switch a splat object's material between the RAY and EWA kernels."""
+    """Switch a splat object's material between the RAY and EWA kernels (its modifier's node tree)."""
     mod = obj.modifiers[MODIFIER_NAME]
-    sock = next(i for i in mod.node_group.interface.items_tree if getattr(i, "in_out", "") == "INPUT" and i.name == "Material")
+    mod.node_group = splat_node_group(kernel)
     mat = splat_material(kernel)
-    mod[sock.identifier] = mat
     obj.data.materials.clear()
     obj.data.materials.append(mat)
     obj.update_tag()
