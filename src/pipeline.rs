@@ -113,6 +113,14 @@ pub fn bake<'a>(mesh: &'a Mesh, mesh_path: &Path, tex: &'a GaussianTexture, opt:
         other => Error::from(other),
     })?;
     report.charts = charts;
+    let mut splats = splats;
+    if opt.bind {
+        // The corners as the file's own vertex indices, for tools that deform the file's mesh.
+        let mut raw = crate::core::mesh::CleanReport::default();
+        let source = formats::read_mesh(mesh_path, &mut raw)?;
+        let cols = crate::bake::bind::corner_columns(mesh, &source.positions, &splats).map_err(|e| Error::bake(mesh_path, e.into()))?;
+        splats.extra.extend(cols);
+    }
     let synthesis_uvs = match syn_mesh {
         std::borrow::Cow::Owned(m) => Some(m.uvs),
         std::borrow::Cow::Borrowed(_) => None,

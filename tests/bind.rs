@@ -202,4 +202,39 @@ fn cli_bake_bind_writes_the_columns_to_ply_only() {
     let (again, _) = bake::remap(&b, &m).unwrap();
     let dp = again.positions.iter().zip(&s.positions).map(|(a, b)| (*a - *b).length()).fold(0.0, f32::max);
     assert!(dp < 1e-5, "{dp:.2e}");
+    // `gtex remap` onto the OBJ with every vertex moved (a turn and a shift): through the corners as
+    // the file's own vertex indices.
+    assert!(b.corners.is_some());
+    let rot = DQuat::from_axis_angle(DVec3::Y, 1.1);
+    let shift = DVec3::new(0.5, 0.25, -2.0);
+    let obj: String = std::fs::read_to_string(&spot)
+        .unwrap()
+        .lines()
+        .map(|l| match l.strip_prefix("v ") {
+            Some(rest) => {
+                let v: Vec<f64> = rest.split_whitespace().map(|x| x.parse().unwrap()).collect();
+                let p = rot * DVec3::new(v[0], v[1], v[2]) + shift;
+                format!("v {:.17e} {:.17e} {:.17e}\n", p.x, p.y, p.z)
+            }
+            None => format!("{l}\n"),
+        })
+        .collect();
+    let posed = dir.path().join("posed.obj");
+    std::fs::write(&posed, obj).unwrap();
+    let moved = dir.path().join("moved.ply");
+    let r = gtex().arg("remap").arg(&ply).arg("--mesh").arg(&posed).arg("-o").arg(&moved).arg("--json").output().unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    assert_eq!(v["gaussians"].as_u64().unwrap() as usize, s.len());
+    let (out, _) = formats::read_splats(&moved).unwrap();
+    let dp =
+        out.positions.iter().zip(&s.positions).map(|(a, p)| (a.as_dvec3() - (rot * p.as_dvec3() + shift)).length()).fold(0.0, f64::max);
+    assert!(dp < 1e-5, "gtex remap: {dp:.2e}");
+    // A bake without --bind is refused with one line naming it.
+    let plain = dir.path().join("plain.ply");
+    formats::write_splats(&plain, &gtex::Splats { extra: Vec::new(), ..s.clone() }, &Default::default()).unwrap();
+    let r = gtex().arg("remap").arg(&plain).arg("--mesh").arg(&posed).arg("-o").arg(dir.path().join("x.ply")).output().unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(!r.status.success() && err.lines().count() == 1 && err.contains("plain.ply") && err.contains("--bind"), "{err}");
+    assert!(!dir.path().join("x.ply").exists());
 }

@@ -19,6 +19,8 @@
 //! Gaussian's scale does not depend on the frame), and the colour needs none either: the surface
 //! frame of a Gaussian's rest triangle is its world rotation times the inverse of its frame
 //! rotation, which turns the file's world SH back into the frame ([`Binding::from_splats`]).
+//! `gtex bake --bind` also writes `gtex_vertex_0..2` ([`corner_columns`]): the triangle's corners
+//! as indices of the mesh file's own vertices, for tools that deform the file's mesh.
 
 use crate::core::geometry::surface_frame;
 use crate::core::mesh::Mesh;
@@ -52,6 +54,9 @@ pub struct Binding {
     pub opacities: Vec<f64>,
     /// Colour with bands 1–3 in the triangle's surface frame.
     pub sh: Sh,
+    /// The triangle's corners as indices of the mesh file's own vertices ([`corner_columns`]),
+    /// where the binding has them: what [`remap_source`] follows.
+    pub corners: Option<Vec<[u32; 3]>>,
 }
 
 /// A triangle's surface frame as a unit quaternion, or `None` for a degenerate triangle.
@@ -125,6 +130,20 @@ impl Binding {
             let f = s.rotations[i].as_dquat() * rotations[i].as_dquat().inverse();
             Some(glam::DMat3::from_quat(f.inverse().normalize()))
         });
+        let corners = match CORNER_COLUMNS.map(|c| s.column(c)) {
+            [Some(a), Some(b), Some(c)] => {
+                let mut out = Vec::with_capacity(n);
+                for i in 0..n {
+                    let k = [a[i], b[i], c[i]];
+                    if let Some(j) = (0..3).find(|&j| !(k[j] >= 0.0 && k[j] < MAX_TRIANGLES as f32 && k[j].fract() == 0.0)) {
+                        return Err(BindError::BadValue { column: CORNER_COLUMNS[j], index: i, value: k[j] });
+                    }
+                    out.push(k.map(|v| v as u32));
+                }
+                Some(out)
+            }
+            _ => None,
+        };
         Ok(Binding {
             triangles,
             barycentrics,
@@ -133,6 +152,7 @@ impl Binding {
             scales: s.scales.clone(),
             opacities: s.opacities.clone(),
             sh: Sh { degree: s.sh.degree, coeffs },
+            corners,
         })
     }
 
@@ -211,6 +231,47 @@ fn rotate_sh(coeffs: &mut [[f32; 3]], per: usize, triangles: &[u32], rotation: &
     });
 }
 
+/// Names of the columns [`corner_columns`] adds: the corners of each Gaussian's triangle as indices
+/// of the mesh file's own vertices.
+pub const CORNER_COLUMNS: [&str; 3] = ["gtex_vertex_0", "gtex_vertex_1", "gtex_vertex_2"];
+
+/// The corners of each bound Gaussian's triangle (of `mesh`, the mesh the bake ran on) as indices
+/// of `source` — the vertices of the file `mesh` was loaded from, before welding and cleaning —
+/// each the first source vertex at exactly that corner's position. What a tool that deforms the
+/// file's mesh (Blender's armature, shape keys) needs to follow it vertex by vertex, whatever
+/// cleaning dropped or merged. Cleaning and unwrapping copy positions exactly, so every corner
+/// has one; a corner without is an error.
+pub fn corner_columns(mesh: &Mesh, source: &[DVec3], splats: &Splats) -> Result<Vec<Column>, BindError> {
+    let tri = splats.column(COLUMNS[0]).ok_or_else(|| BindError::MissingColumn(COLUMNS[0].to_string()))?;
+    let mut first: std::collections::HashMap<[u64; 3], u32> = std::collections::HashMap::with_capacity(source.len());
+    for (i, p) in source.iter().enumerate().rev() {
+        first.insert(p.to_array().map(f64::to_bits), i as u32);
+    }
+    if source.len() > MAX_TRIANGLES {
+        return Err(BindError::Topology(format!("{} source vertices (a binding holds at most 2^24)", source.len())));
+    }
+    let to_source: Vec<u32> = mesh
+        .positions
+        .iter()
+        .enumerate()
+        .map(|(v, p)| {
+            first
+                .get(&p.to_array().map(f64::to_bits))
+                .copied()
+                .ok_or_else(|| BindError::Topology(format!("vertex {v} is at no source vertex")))
+        })
+        .collect::<Result<_, _>>()?;
+    let mut cols: Vec<Column> =
+        CORNER_COLUMNS.iter().map(|n| Column { name: n.to_string(), values: Vec::with_capacity(tri.len()) }).collect();
+    for (i, &t) in tri.iter().enumerate() {
+        let corners = mesh.triangles.get(t as usize).ok_or(BindError::BadValue { column: COLUMNS[0], index: i, value: t })?;
+        for k in 0..3 {
+            cols[k].values.push(to_source[corners[k] as usize] as f32);
+        }
+    }
+    Ok(cols)
+}
+
 /// What [`remap`] met.
 #[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct RemapReport {
@@ -262,6 +323,30 @@ pub fn remap(binding: &Binding, mesh: &Mesh) -> Result<(Splats, RemapReport), Bi
         normals: None,
         extra: Vec::new(),
     };
-    let report = RemapReport { gaussians: n, degenerate_triangles: frames.iter().filter(|f| f.is_none()).count() };
-    Ok((out, report))
+    let mut used = vec![false; nt];
+    binding.triangles.iter().for_each(|&t| used[t as usize] = true);
+    let degenerate_triangles = (0..nt).filter(|&t| used[t] && frames[t].is_none()).count();
+    Ok((out, RemapReport { gaussians: n, degenerate_triangles }))
+}
+
+/// [`remap`] onto the vertices of the mesh *file* the bake was made from (`positions`, in the
+/// file's order, before any cleaning), moved: through the binding's [`Binding::corners`]. What a
+/// posed export of the same mesh (an armature's frame written from Blender) is remapped with,
+/// whatever cleaning would drop from the posed mesh.
+pub fn remap_source(binding: &Binding, positions: &[DVec3]) -> Result<(Splats, RemapReport), BindError> {
+    let corners = binding.corners.as_ref().ok_or_else(|| BindError::MissingColumn(CORNER_COLUMNS[0].to_string()))?;
+    let nt = binding.triangles.iter().max().map_or(0, |&t| t as usize + 1);
+    let mut triangles = vec![[0u32; 3]; nt];
+    for (i, &t) in binding.triangles.iter().enumerate() {
+        triangles[t as usize] = corners[i];
+    }
+    let nv = positions.len();
+    if let Some(i) = corners.iter().position(|c| c.iter().any(|&k| k as usize >= nv)) {
+        return Err(BindError::Topology(format!(
+            "Gaussian {i} is bound to vertex {} of a mesh with {nv}",
+            corners[i].iter().max().unwrap_or(&0)
+        )));
+    }
+    let mesh = Mesh { positions: positions.to_vec(), triangles, uvs: Vec::new(), uv_triangles: None };
+    remap(binding, &mesh)
 }

@@ -50,6 +50,41 @@ fn prepare_uvs(m: &mut mesh::Mesh, opt: &UvOptions, path: &std::path::Path) -> g
     })
 }
 
+#[derive(clap::Args)]
+pub struct RemapArgs {
+    /// A bake written with --bind (.ply).
+    bake: PathBuf,
+    /// The mesh file the bake was made from, its vertices moved (the same vertices in the same order;
+    /// read as it is, not cleaned).
+    #[arg(long)]
+    mesh: PathBuf,
+    /// The moved bake: .ply, .spz, .gltf or .glb.
+    #[arg(short, long)]
+    output: PathBuf,
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn remap_cmd(ctx: &Ctx, a: RemapArgs) -> gtex::Result<()> {
+    formats::SplatOutput::from_path(&a.output)?;
+    let t0 = std::time::Instant::now();
+    let (s, _) = formats::read_splats(&a.bake)?;
+    let binding = gtex::bake::Binding::from_splats(&s).map_err(|e| Error::bake(&a.bake, e.into()))?;
+    let mut raw = gtex::core::mesh::CleanReport::default();
+    let posed = formats::read_mesh(&a.mesh, &mut raw)?;
+    posed.check_finite().map_err(|m| Error::invalid(&a.mesh, m))?;
+    let (out, rep) = gtex::bake::bind::remap_source(&binding, &posed.positions).map_err(|e| Error::bake(&a.mesh, e.into()))?;
+    formats::write_splats(&a.output, &out, &Default::default())?;
+    let v = json!({"output": a.output.display().to_string(), "gaussians": rep.gaussians,
+        "degenerate_triangles": rep.degenerate_triangles, "seconds": t0.elapsed().as_secs_f64()});
+    if a.json {
+        print_json(&v);
+    } else if !ctx.quiet {
+        eprintln!("wrote {} ({} Gaussians remapped)", a.output.display(), rep.gaussians);
+    }
+    Ok(())
+}
+
 pub fn unwrap_cmd(ctx: &Ctx, a: UnwrapArgs) -> gtex::Result<()> {
     let name = a.output.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_lowercase();
     if !name.ends_with(".glb") && !name.ends_with(".obj") {

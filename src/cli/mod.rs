@@ -112,6 +112,10 @@ gtex ablation lawn.gtex.exr --capture lawn.ply -o out/ablation")]
     #[command(after_help = "Examples:\n  gtex bake --texture lawn.gtex.exr --mesh spot.obj -o spot_grass.ply --json\n  \
 gtex bake --texture lawn.ply --mesh Duck.glb -o duck.ply --texel-size 0.5 --seed 3")]
     Bake(mesh::BakeArgs),
+    /// Move a bound bake (`bake --bind`) onto a moved or deformed pose of its mesh file (same vertices).
+    #[command(after_help = "Example:\n  gtex bake --texture lawn.gtex.exr --mesh arm.obj -o arm.ply --bind\n  \
+gtex remap arm.ply --mesh arm_posed.obj -o arm_posed.ply")]
+    Remap(mesh::RemapArgs),
     /// Benchmarks: speed against error, measured in one run.
     #[command(subcommand)]
     Bench(bench::Bench),
@@ -277,6 +281,7 @@ pub fn run() -> ExitCode {
         Command::Synth(a) => synth::synth(&ctx, a),
         Command::Unwrap(a) => mesh::unwrap_cmd(&ctx, a),
         Command::Bake(a) => mesh::bake_cmd(&ctx, a),
+        Command::Remap(a) => mesh::remap_cmd(&ctx, a),
         Command::Metrics(a) => synth::metrics_cmd(&ctx, a),
         Command::Ablation(a) => synth::ablation(&ctx, a),
     };
