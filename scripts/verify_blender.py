@@ -192,8 +192,10 @@ def silhouette_check(scene, mesh_obj, cam_json, cv, out_dir, engine_setup):
 
 
 def verify(input_path, out_dir, gtex, addon, max_splats=10000, size=128, camera="orbit:30,45", up="auto",
-           mesh_obj=None, scene_ply=None, kernel="EWA", sh_degree=None, axes="NONE"):
-    """Render ``input_path`` on both sides and compare; returns the result dict (also in result.json)."""
+           mesh_obj=None, scene_ply=None, kernel="EWA", sh_degree=None, axes="NONE", splat_obj=None):
+    """Render ``input_path`` on both sides and compare; returns the result dict (also in result.json).
+    ``splat_obj``: render this splat object (already in the scene, e.g. one that follows a posed mesh) on
+    Blender's side instead of importing ``scene_ply``, which gtex renders."""
     cv = addon.com.conversions
     os.makedirs(out_dir, exist_ok=True)
     scene = bpy.context.scene
@@ -209,11 +211,14 @@ def verify(input_path, out_dir, gtex, addon, max_splats=10000, size=128, camera=
     m = cv.file_to_blender_matrix(axes)
     cam_file = json.loads(gtex_run(gtex, "render", ply, "--camera", camera, "--up", up, "--width", size, "--print-camera"))
     cam_in = cv.camera_change_world(cam_file, np.linalg.inv(m))
-    before = set(bpy.data.objects)
-    r = bpy.ops.import_scene.gtex_splats(filepath=ply, axes=axes, kernel=kernel)
-    if r != {"FINISHED"}:
-        raise RuntimeError(f"import of {ply} failed")
-    obj = next(o for o in bpy.data.objects if o not in before and "gtex_splats" in o)
+    if splat_obj is None:
+        before = set(bpy.data.objects)
+        r = bpy.ops.import_scene.gtex_splats(filepath=ply, axes=axes, kernel=kernel)
+        if r != {"FINISHED"}:
+            raise RuntimeError(f"import of {ply} failed")
+        obj = next(o for o in bpy.data.objects if o not in before and "gtex_splats" in o)
+    else:
+        obj = splat_obj
     set_camera(scene, cam_in, cv)
     addon.imp.render_setup.configure_scene(scene)
     cam = camera_json_from_blender(scene, cv)  # Blender's world

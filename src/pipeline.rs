@@ -116,9 +116,8 @@ pub fn bake<'a>(mesh: &'a Mesh, mesh_path: &Path, tex: &'a GaussianTexture, opt:
     let mut splats = splats;
     if opt.bind {
         // The corners as the file's own vertex indices, for tools that deform the file's mesh.
-        let mut raw = crate::core::mesh::CleanReport::default();
-        let source = formats::read_mesh(mesh_path, &mut raw)?;
-        let cols = crate::bake::bind::corner_columns(mesh, &source.positions, &splats).map_err(|e| Error::bake(mesh_path, e.into()))?;
+        let source = formats::read_mesh_vertices(mesh_path)?;
+        let cols = crate::bake::bind::corner_columns(mesh, &source, &splats).map_err(|e| Error::bake(mesh_path, e.into()))?;
         splats.extra.extend(cols);
     }
     let synthesis_uvs = match syn_mesh {

@@ -1,13 +1,14 @@
 """gtex Gaussian splats: import splat files and bake Gaussian textures onto meshes by driving the gtex
 binary. Modules: ``preferences`` (binary path, output folder), ``binary`` (find and run gtex, progress
 protocol, cancel), ``imp`` (import operator, splat object, EEVEE render setup), ``exp`` (bake operator,
-mesh export), ``com.conversions`` (the only place for axes, quaternion orders, activations and cameras).
+mesh export), ``imp.follow`` (bound splats that follow their deforming mesh), ``com.conversions`` (the only place for axes, quaternion orders, activations and cameras).
 """
 
 import bpy
 
 from . import preferences
 from .exp import bake
+from .imp import follow
 from .imp import operator as imp_operator
 
 CLASSES = (preferences.GTEX_AddonPreferences, imp_operator.GTEX_OT_import_splats, bake.GTEX_OT_bake)
@@ -18,9 +19,11 @@ def register():
         bpy.utils.register_class(c)
     bpy.types.TOPBAR_MT_file_import.append(imp_operator.menu_func)
     bpy.types.VIEW3D_MT_object.append(bake.menu_func)
+    follow.register_handler()
 
 
 def unregister():
+    follow.unregister_handler()
     bpy.types.VIEW3D_MT_object.remove(bake.menu_func)
     bpy.types.TOPBAR_MT_file_import.remove(imp_operator.menu_func)
     for c in reversed(CLASSES):

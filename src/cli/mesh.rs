@@ -70,10 +70,11 @@ pub fn remap_cmd(ctx: &Ctx, a: RemapArgs) -> gtex::Result<()> {
     let t0 = std::time::Instant::now();
     let (s, _) = formats::read_splats(&a.bake)?;
     let binding = gtex::bake::Binding::from_splats(&s).map_err(|e| Error::bake(&a.bake, e.into()))?;
-    let mut raw = gtex::core::mesh::CleanReport::default();
-    let posed = formats::read_mesh(&a.mesh, &mut raw)?;
-    posed.check_finite().map_err(|m| Error::invalid(&a.mesh, m))?;
-    let (out, rep) = gtex::bake::bind::remap_source(&binding, &posed.positions).map_err(|e| Error::bake(&a.mesh, e.into()))?;
+    let posed = formats::read_mesh_vertices(&a.mesh)?;
+    if let Some(p) = posed.iter().find(|p| !p.is_finite()) {
+        return Err(Error::invalid(&a.mesh, format!("a vertex is not finite ({p})")));
+    }
+    let (out, rep) = gtex::bake::bind::remap_source(&binding, &posed).map_err(|e| Error::bake(&a.mesh, e.into()))?;
     formats::write_splats(&a.output, &out, &Default::default())?;
     let v = json!({"output": a.output.display().to_string(), "gaussians": rep.gaussians,
         "degenerate_triangles": rep.degenerate_triangles, "seconds": t0.elapsed().as_secs_f64()});

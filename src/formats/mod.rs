@@ -431,6 +431,18 @@ pub fn read_mesh(path: &Path, report: &mut CleanReport) -> Result<Mesh> {
     }
 }
 
+/// A mesh file's vertices in the file's own order — what a tool that edits the file's mesh
+/// (Blender writing a posed OBJ) indexes: an OBJ's `v` statements in order (the reader's `tobj`
+/// renumbers them by first use), any other format's vertices as [`read_mesh`] gives them.
+pub fn read_mesh_vertices(path: &Path) -> Result<Vec<glam::DVec3>> {
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_lowercase();
+    if name.ends_with(".obj") {
+        obj::vertices(&read_bytes(path)?).at(path)
+    } else {
+        Ok(read_mesh(path, &mut CleanReport::default())?.positions)
+    }
+}
+
 /// Writes a mesh with its UVs as `.obj` or `.glb`, atomically.
 pub fn write_mesh(path: &Path, mesh: &Mesh) -> Result<()> {
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_lowercase();

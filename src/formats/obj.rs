@@ -5,6 +5,22 @@ use crate::core::mesh::{CleanReport, Mesh};
 use crate::error::ParseError;
 use glam::{DVec2, DVec3};
 
+/// An OBJ's `v` statements in file order (continued lines joined as [`read`] joins them), each
+/// parsed as the reader parses it (f64; a `w` component ignored).
+pub fn vertices(bytes: &[u8]) -> Result<Vec<DVec3>, ParseError> {
+    let text = String::from_utf8_lossy(bytes).replace("\\\r\n", " ").replace("\\\n", " ");
+    let mut out = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let Some(rest) = line.trim_start().strip_prefix("v ").or_else(|| line.trim_start().strip_prefix("v\t")) else { continue };
+        let mut xyz = rest.split_whitespace().map(str::parse::<f64>);
+        match (xyz.next(), xyz.next(), xyz.next()) {
+            (Some(Ok(x)), Some(Ok(y)), Some(Ok(z))) => out.push(DVec3::new(x, y, z)),
+            _ => return Err(ParseError(format!("OBJ line {}: a vertex needs three numbers", n + 1))),
+        }
+    }
+    Ok(out)
+}
+
 /// Reads an OBJ mesh (all objects and groups; materials ignored).
 pub fn read(bytes: &[u8], report: &mut CleanReport) -> Result<Mesh, ParseError> {
     // Material statements are dropped before parsing: materials are not needed, and `tobj`

@@ -424,3 +424,130 @@ def test_import_1m_splats(addon, out_dir):
     # Times are measurements, reported in numbers.json (printed by scripts/test), not pass/fail bounds.
     print(f"1M splats: import {t['total_s']:.2f} s (convert {t['convert_s']:.2f} s), geometry nodes {eval_s:.2f} s, operator {op_s:.2f} s")
     os.remove(path)
+
+
+def _arm_cylinder(rings=24, sides=24, radius=0.2, length=2.0):
+    """A UV-mapped open cylinder along Z (from z = 0), skinned to a two-bone armature (weights blend over
+    the middle fifth); returns (mesh object, armature object)."""
+    z = np.linspace(0.0, length, rings + 1)
+    th = np.linspace(0.0, 2 * np.pi, sides, endpoint=False)
+    verts = [(radius * np.cos(t), radius * np.sin(t), zz) for zz in z for t in th]
+    faces = [(a * sides + b, a * sides + (b + 1) % sides, (a + 1) * sides + (b + 1) % sides, (a + 1) * sides + b)
+             for a in range(rings) for b in range(sides)]
+    me = bpy.data.meshes.new("arm")
+    me.from_pydata([tuple(map(float, v)) for v in verts], [], faces)
+    uv = me.uv_layers.new(name="UVMap")
+    loops = []
+    for a in range(rings):
+        for b in range(sides):
+            loops += [(b, a), (b + 1, a), (b + 1, a + 1), (b, a + 1)]
+    uvs = np.array(loops, dtype=np.float64) / np.array([sides, rings]) * np.array([2 * np.pi * radius, length])
+    uv.data.foreach_set("uv", uvs.astype(np.float32).reshape(-1))
+    me.update()
+    obj = bpy.data.objects.new("arm", me)
+    bpy.context.scene.collection.objects.link(obj)
+    arm = bpy.data.armatures.new("rig")
+    rig = bpy.data.objects.new("rig", arm)
+    bpy.context.scene.collection.objects.link(rig)
+    bpy.context.view_layer.objects.active = rig
+    bpy.ops.object.mode_set(mode="EDIT")
+    lower = arm.edit_bones.new("lower")
+    lower.head, lower.tail = (0, 0, 0), (0, 0, length / 2)
+    upper = arm.edit_bones.new("upper")
+    upper.head, upper.tail = (0, 0, length / 2), (0, 0, length)
+    upper.parent = lower
+    bpy.ops.object.mode_set(mode="OBJECT")
+    w_up = np.clip((np.array([v[2] for v in verts]) - 0.4 * length) / (0.2 * length), 0.0, 1.0)
+    g_lo, g_up = obj.vertex_groups.new(name="lower"), obj.vertex_groups.new(name="upper")
+    for i, w in enumerate(w_up):
+        if w < 1:
+            g_lo.add([i], float(1 - w), "REPLACE")
+        if w > 0:
+            g_up.add([i], float(w), "REPLACE")
+    mod = obj.modifiers.new("Armature", "ARMATURE")
+    mod.object = rig
+    return obj, rig
+
+
+def _point_triangle_distance(p, a, b, c):
+    """Distances (n,) from points p to triangles (a, b, c), each (n, 3)."""
+    n = np.cross(b - a, c - a)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    q = p - n * np.sum((p - a) * n, axis=1, keepdims=True)
+    inside = np.ones(len(p), bool)
+    for x, y in ((a, b), (b, c), (c, a)):
+        inside &= np.sum(np.cross(y - x, q - x) * n, axis=1) >= 0
+
+    def seg(x, y):
+        t = np.clip(np.sum((p - x) * (y - x), 1) / np.sum((y - x) ** 2, 1), 0, 1)[:, None]
+        return np.linalg.norm(p - (x + (y - x) * t), axis=1)
+
+    edge = np.minimum(np.minimum(seg(a, b), seg(b, c)), seg(c, a))
+    return np.where(inside, np.linalg.norm(p - q, axis=1), edge)
+
+
+def test_bound_bake_follows_an_armature(addon, gtex, lawn_texture, out_dir):
+    """The bake operator binds the splats to the mesh (``--bind``); posing a bone 45° at frame 10 moves every
+    splat with the evaluated surface: each centre within the bake's largest height of its triangle there, and
+    positions, rotations and SH equal to ``gtex remap`` of the bake onto the posed mesh exported from Blender."""
+    obj, rig = _arm_cylinder()
+    for o in bpy.context.selected_objects:
+        o.select_set(False)
+    obj.select_set(True)
+    bpy.context.view_layer.objects.active = obj
+    r = bpy.ops.object.gtex_bake(texture=lawn_texture, texel_size=0.01, method="full", seed=1, follow_mesh=True)
+    assert r == {"FINISHED"}
+    splat = next(o for o in bpy.data.objects if "gtex_splats" in o)
+    follow = addon.imp.follow
+    assert splat[follow.FOLLOW_KEY] == obj.name and follow.is_bound(splat)
+    n = splat["gtex_splats"]
+    assert n > 20000, n
+    rest = attr(splat, "position", 3).astype(np.float64)
+    heights = np.abs(attr(splat, "gtex_height"))
+    # Pose: the upper bone turned 45° about X at frame 10, rest at frame 1.
+    scene = bpy.context.scene
+    pb = rig.pose.bones["upper"]
+    pb.rotation_mode = "XYZ"
+    pb.rotation_euler = (0.0, 0.0, 0.0)
+    pb.keyframe_insert("rotation_euler", frame=1)
+    pb.rotation_euler = (np.radians(45.0), 0.0, 0.0)
+    pb.keyframe_insert("rotation_euler", frame=10)
+    scene.frame_set(1)
+    np.testing.assert_allclose(attr(splat, "position", 3), rest, atol=2e-5)
+    t = time.perf_counter()
+    scene.frame_set(10)
+    frame_s = time.perf_counter() - t
+    pos = attr(splat, "position", 3).astype(np.float64)
+    moved = np.linalg.norm(pos - rest, axis=1).max()
+    assert moved > 0.3, moved
+    # Every centre within the largest height of its own triangle of the evaluated mesh.
+    verts = follow.world_vertices(obj, bpy.context.evaluated_depsgraph_get())
+    c = np.stack([attr(splat, f"gtex_vertex_{k}") for k in range(3)], axis=1).astype(np.int64)
+    d = _point_triangle_distance(pos, verts[c[:, 0]], verts[c[:, 1]], verts[c[:, 2]])
+    assert d.max() <= heights.max() * (1 + 1e-3) + 1e-5, (d.max(), heights.max())
+    # The same as gtex's own remap of the bake onto the posed mesh, as the bake operator exports it.
+    posed = os.path.join(out_dir, "arm_posed.obj")
+    addon.exp.bake.export_mesh_obj(obj, posed)
+    remapped = os.path.join(out_dir, "arm_posed.ply")
+    subprocess.run([gtex, "remap", splat["gtex_source"], "--mesh", posed, "-o", remapped, "-q"], check=True)
+    # Read as the bake operator reads a bake (Blender's PLY importer, the file's order).
+    other = addon.imp.splats.import_ply(remapped, "remapped", axes="NONE")
+    # OBJ stores 6 decimals: positions agree to its rounding.
+    dp = np.abs(attr(other, "position", 3) - pos).max()
+    q1, q2 = attr(splat, "rotation", 4).astype(np.float64), attr(other, "rotation", 4).astype(np.float64)
+    dq = (1 - np.abs(np.sum(q1 * q2, axis=1))).max()
+    dsh = max(np.abs(attr(splat, f"radiance:sh_{k}", 3) - attr(other, f"radiance:sh_{k}", 3)).max()
+              for k in range(splat["gtex_sh_degree"] * (splat["gtex_sh_degree"] + 2)))
+    record(out_dir, "follow_frame_s", frame_s)
+    record(out_dir, "follow_splats", n)
+    record(out_dir, "follow_vs_gtex_remap", {"position": float(dp), "rotation": float(dq), "sh": float(dsh)})
+    print(f"follow: {n} splats, frame update {frame_s:.3f} s, against gtex remap: position {dp:.2e}, "
+          f"rotation {dq:.2e}, SH {dsh:.2e}")
+    assert dp < 1e-4 and dq < 1e-5 and dsh < 1e-3, (dp, dq, dsh)
+    # EEVEE's render of the followed splats at frame 10 against gtex's render of its own remap.
+    bpy.data.objects.remove(other, do_unlink=True)
+    res = verify_blender.verify(remapped, os.path.join(out_dir, "follow"), gtex, addon, size=128, camera="orbit:60,20",
+                                up="z", scene_ply=remapped, splat_obj=splat)
+    record(out_dir, "psnr_follow_frame10_ewa", res["psnr"])
+    print(f"follow: EEVEE at frame 10 against gtex render of gtex remap: {res['psnr']:.2f} dB")
+    assert res["psnr"] >= 45.0, res

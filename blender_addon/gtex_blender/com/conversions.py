@@ -208,6 +208,74 @@ def rotate_sh(rest, m):
     return out
 
 
+def rotate_sh_grouped(rest, ms, group):
+    """``rotate_sh`` with one rotation per group: ``ms`` (T, 3, 3), ``group`` (n,) the group of each splat.
+    The band matrices are fitted once per group (T least-squares fits, stacked), then applied per splat."""
+    rest = np.asarray(rest, dtype=np.float64)
+    k = rest.shape[1]
+    if k == 0:
+        return rest
+    d = _fibonacci_dirs()
+    b_old = sh_basis(d)  # Y(d), (D, 16)
+    ms = np.asarray(ms, dtype=np.float64)
+    b_new = sh_basis((d[None, :, :] @ ms.transpose(0, 2, 1)).reshape(-1, 3)).reshape(ms.shape[0], d.shape[0], 16)
+    out = np.empty_like(rest)
+    start = 1
+    for l in (1, 2, 3):
+        n = 2 * l + 1
+        if start - 1 >= k:
+            break
+        sl = slice(start, start + n)
+        r = np.linalg.pinv(b_new[:, :, sl]) @ b_old[None, :, sl]  # (T, n, n)
+        band = slice(start - 1, start - 1 + n)
+        out[:, band, :] = np.einsum("nij,njc->nic", r[group], rest[:, band, :])
+        start += n
+    return out
+
+
+def matrix_to_quat_wxyz(m):
+    """Unit quaternions (w, x, y, z) of rotation matrices (n, 3, 3) (Shepperd's method: the largest of
+    the four squared components picks the stable formula)."""
+    m = np.asarray(m, dtype=np.float64)
+    t = np.stack([m[:, 0, 0] + m[:, 1, 1] + m[:, 2, 2], m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)
+    k = np.argmax(t, axis=1)
+    q = np.empty((m.shape[0], 4))
+    for case in range(4):
+        i = k == case
+        if not i.any():
+            continue
+        a = m[i]
+        if case == 0:
+            r = np.sqrt(np.maximum(1.0 + a[:, 0, 0] + a[:, 1, 1] + a[:, 2, 2], 1e-300)) * 2
+            q[i] = np.stack([r / 4, (a[:, 2, 1] - a[:, 1, 2]) / r, (a[:, 0, 2] - a[:, 2, 0]) / r, (a[:, 1, 0] - a[:, 0, 1]) / r], 1)
+        elif case == 1:
+            r = np.sqrt(np.maximum(1.0 + a[:, 0, 0] - a[:, 1, 1] - a[:, 2, 2], 1e-300)) * 2
+            q[i] = np.stack([(a[:, 2, 1] - a[:, 1, 2]) / r, r / 4, (a[:, 0, 1] + a[:, 1, 0]) / r, (a[:, 0, 2] + a[:, 2, 0]) / r], 1)
+        elif case == 2:
+            r = np.sqrt(np.maximum(1.0 - a[:, 0, 0] + a[:, 1, 1] - a[:, 2, 2], 1e-300)) * 2
+            q[i] = np.stack([(a[:, 0, 2] - a[:, 2, 0]) / r, (a[:, 0, 1] + a[:, 1, 0]) / r, r / 4, (a[:, 1, 2] + a[:, 2, 1]) / r], 1)
+        else:
+            r = np.sqrt(np.maximum(1.0 - a[:, 0, 0] - a[:, 1, 1] + a[:, 2, 2], 1e-300)) * 2
+            q[i] = np.stack([(a[:, 1, 0] - a[:, 0, 1]) / r, (a[:, 0, 2] + a[:, 2, 0]) / r, (a[:, 1, 2] + a[:, 2, 1]) / r, r / 4], 1)
+    return normalize_quat_wxyz(q)
+
+
+def surface_frames(p0, p1, p2):
+    """gtex's triangle surface frame (``core::geometry::surface_frame``, what a bake's binding holds
+    rotations in): columns [ê, n × ê, n], ê the unit first edge, n the unit normal; (n, 3, 3), the normals,
+    and which triangles are degenerate (those get the identity)."""
+    e1, e2 = p1 - p0, p2 - p0
+    n = np.cross(e1, e2)
+    scale = np.maximum(np.sum(e1 * e1, axis=1), np.sum(e2 * e2, axis=1))
+    ok = (np.sum(n * n, axis=1) > 1e-24 * scale * scale) & (np.sum(e1 * e1, axis=1) > 0)
+    n = n / np.where(ok, np.linalg.norm(n, axis=1), 1.0)[:, None]
+    e = e1 / np.where(ok, np.linalg.norm(e1, axis=1), 1.0)[:, None]
+    f = np.stack([e, np.cross(n, e), n], axis=2)
+    f[~ok] = np.eye(3)
+    n[~ok] = 0.0
+    return f, n, ~ok
+
+
 # ---------------------------------------------------------------- SH layout
 
 

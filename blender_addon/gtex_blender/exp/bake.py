@@ -14,7 +14,7 @@ import tempfile
 import bpy
 
 from .. import binary, preferences
-from ..imp import render_setup, splats
+from ..imp import follow, render_setup, splats
 
 METHODS = (
     ("full", "Full", "Autocovariance-preserving patches with variance-preserving blending (the paper's)"),
@@ -47,8 +47,10 @@ def export_mesh_obj(obj, path):
         view_layer.objects.active = active
 
 
-def bake_args(texture, mesh_path, out_path, texel_size, method, seed):
+def bake_args(texture, mesh_path, out_path, texel_size, method, seed, bind=False):
     args = ["bake", "--texture", texture, "--mesh", mesh_path, "-o", out_path, "--method", method, "--seed", str(seed), "-q"]
+    if bind:
+        args.append("--bind")
     if texel_size > 0:
         args += ["--texel-size", repr(float(texel_size))]
     return args
@@ -59,8 +61,9 @@ def final_path(obj_name):
     return os.path.join(preferences.output_dir(), f"{safe}_gtex_bake.ply")
 
 
-def finish_bake(job_dir, result, obj_name, setup_render=True):
-    """Move the bake out of the job folder and import it; returns the splat object."""
+def finish_bake(job_dir, result, obj_name, setup_render=True, follow_mesh=False):
+    """Move the bake out of the job folder and import it; returns the splat object. With ``follow_mesh`` (a
+    bake made with ``--bind``) the splats follow the mesh object ``obj_name`` as it deforms."""
     dst = final_path(obj_name)
     os.replace(result, dst)
     shutil.rmtree(job_dir, ignore_errors=True)
@@ -71,6 +74,12 @@ def finish_bake(job_dir, result, obj_name, setup_render=True):
     s["gtex_source"] = dst
     if setup_render:
         render_setup.add_splat_modifier(s)
+    source = bpy.data.objects.get(obj_name)
+    if follow_mesh and source is not None:
+        try:
+            follow.attach(s, source)
+        except RuntimeError as e:
+            raise binary.GtexError(str(e)) from e
     return s
 
 
@@ -86,6 +95,10 @@ class GTEX_OT_bake(bpy.types.Operator):
     method: bpy.props.EnumProperty(name="Method", items=METHODS, default="full")
     seed: bpy.props.IntProperty(name="Seed", min=0, default=1)
     setup_render: bpy.props.BoolProperty(name="Render setup", default=True)
+    follow_mesh: bpy.props.BoolProperty(
+        name="Follow the mesh", default=True,
+        description="Bind each Gaussian to its triangle (gtex bake --bind) so the splats follow the mesh as it deforms "
+                    "(armature, shape keys), re-mapped on every frame change")
 
     _job = None
     _timer = None
@@ -111,7 +124,8 @@ class GTEX_OT_bake(bpy.types.Operator):
         except RuntimeError as e:
             shutil.rmtree(self._job_dir, ignore_errors=True)
             raise binary.GtexError(f"mesh export failed: {e}") from e
-        args = bake_args(bpy.path.abspath(self.texture), mesh_path, self._result, self.texel_size, self.method, self.seed)
+        args = bake_args(bpy.path.abspath(self.texture), mesh_path, self._result, self.texel_size, self.method, self.seed,
+                         self.follow_mesh)
         return gtex, args
 
     def _fail(self, msg):
@@ -136,7 +150,7 @@ class GTEX_OT_bake(bpy.types.Operator):
         wm.progress_begin(0, 100)
         try:
             binary.run(gtex, args, on_progress=lambda f, s: wm.progress_update(int(100 * f)))
-            obj = finish_bake(self._job_dir, self._result, self._obj_name, self.setup_render)
+            obj = finish_bake(self._job_dir, self._result, self._obj_name, self.setup_render, self.follow_mesh)
         except binary.GtexError as e:
             return self._fail(str(e))
         finally:
@@ -178,7 +192,7 @@ class GTEX_OT_bake(bpy.types.Operator):
         self._end_modal(context)
         try:
             self._job.finish()
-            obj = finish_bake(self._job_dir, self._result, self._obj_name, self.setup_render)
+            obj = finish_bake(self._job_dir, self._result, self._obj_name, self.setup_render, self.follow_mesh)
         except binary.GtexError as e:
             return self._fail(str(e))
         self.report({"INFO"}, f"baked {obj['gtex_splats']} Gaussians")
