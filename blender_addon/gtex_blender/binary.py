@@ -11,9 +11,10 @@ import os
 import shutil
 import stat
 import subprocess
+import sys
 import threading
 
-BUNDLED = os.path.join(os.path.dirname(os.path.abspath(__file__)), "bin", "gtex")
+BUNDLED = os.path.join(os.path.dirname(os.path.abspath(__file__)), "bin", "gtex.exe" if sys.platform == "win32" else "gtex")
 ENV_VAR = "GTEX_BIN"
 
 

@@ -284,7 +284,15 @@ def test_binary_lookup_order_and_bundled_chmod(addon, gtex, monkeypatch, tmp_pat
     with zipfile.ZipFile(os.path.join(REPO, zpath)) as z:
         info = z.getinfo("bin/gtex")
         assert (info.external_attr >> 16) & 0o111 and "blender_manifest.toml" in z.namelist()
-    subprocess.run(["scripts/build-addon"], cwd=REPO, check=True, capture_output=True)  # back to the plain zip
+        # A bundled binary ties the zip to its platform (this machine: Linux x86-64).
+        assert 'platforms = ["linux-x64"]' in z.read("blender_manifest.toml").decode()
+    zpath = subprocess.run(["scripts/build-addon", "--with-binary", gtex], cwd=REPO, check=True, capture_output=True, text=True,
+                           env={**os.environ, "GTEX_ADDON_PLATFORM": "windows-x64"}).stdout.strip()
+    with zipfile.ZipFile(os.path.join(REPO, zpath)) as z:
+        assert "bin/gtex.exe" in z.namelist() and 'platforms = ["windows-x64"]' in z.read("blender_manifest.toml").decode()
+    zpath = subprocess.run(["scripts/build-addon"], cwd=REPO, check=True, capture_output=True, text=True).stdout.strip()  # the plain zip
+    with zipfile.ZipFile(os.path.join(REPO, zpath)) as z:
+        assert "platforms" not in z.read("blender_manifest.toml").decode() and not [n for n in z.namelist() if n.startswith("bin/")]
 
 
 def test_bake_operator_errors(addon, out_dir):
@@ -551,3 +559,14 @@ def test_bound_bake_follows_an_armature(addon, gtex, lawn_texture, out_dir):
     record(out_dir, "psnr_follow_frame10_ewa", res["psnr"])
     print(f"follow: EEVEE at frame 10 against gtex render of gtex remap: {res['psnr']:.2f} dB")
     assert res["psnr"] >= 45.0, res
+    # For the record (not asserted): against a fresh bake of the posed mesh, which re-synthesizes where the
+    # pose stretches or turns the triangles and their charts.
+    fresh = os.path.join(out_dir, "arm_posed_bake.ply")
+    subprocess.run([gtex, "bake", "--texture", lawn_texture, "--mesh", posed, "-o", fresh, "--texel-size", "0.01", "--seed", "1", "-q"],
+                   check=True)
+    fresh_exr = os.path.join(out_dir, "follow", "fresh_bake.exr")
+    subprocess.run([gtex, "render", fresh, "--camera-json", os.path.join(out_dir, "follow", "camera.json"), "--dilation", "0",
+                    "-o", fresh_exr, "-q"], check=True)
+    fresh_psnr = gtex_json(gtex, "compare", fresh_exr, os.path.join(out_dir, "follow", "eevee.exr"), "--json")["psnr"]
+    record(out_dir, "psnr_follow_vs_fresh_posed_bake", fresh_psnr)
+    print(f"follow: EEVEE at frame 10 against gtex render of a fresh bake of the posed mesh: {fresh_psnr:.2f} dB")
