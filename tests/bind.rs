@@ -168,31 +168,16 @@ fn a_mesh_of_another_topology_or_unbound_splats_are_refused() {
 fn cli_bake_bind_writes_the_columns_to_ply_only() {
     let dir = tempfile::tempdir().unwrap();
     let spot = data().join("meshes/spot.obj");
+    let bake_to = |out: &std::path::Path, args: &[&str]| {
+        gtex().args(["bake", "--texture"]).arg(sample_texture()).arg("--mesh").arg(&spot).arg("-o").arg(out).args(args).output().unwrap()
+    };
     let out = dir.path().join("b.spz");
-    let r = gtex()
-        .args(["bake", "--texture"])
-        .arg(sample_texture())
-        .arg("--mesh")
-        .arg(&spot)
-        .arg("-o")
-        .arg(&out)
-        .args(["--bind", "-q"])
-        .output()
-        .unwrap();
+    let r = bake_to(&out, &["--bind", "-q"]);
     let err = String::from_utf8_lossy(&r.stderr);
     assert!(!r.status.success() && err.lines().count() == 1 && err.contains("--bind") && err.contains("b.spz"), "{err}");
     assert!(!out.exists());
     let ply = dir.path().join("b.ply");
-    let r = gtex()
-        .args(["bake", "--texture"])
-        .arg(sample_texture())
-        .arg("--mesh")
-        .arg(&spot)
-        .arg("-o")
-        .arg(&ply)
-        .args(["--bind", "-q", "--texel-size", "0.02"])
-        .output()
-        .unwrap();
+    let r = bake_to(&ply, &["--bind", "-q", "--texel-size", "0.02"]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let (s, _) = formats::read_splats(&ply).unwrap();
     let b = Binding::from_splats(&s).unwrap();

@@ -8,7 +8,7 @@ import bpy
 
 from . import preferences
 from .exp import bake
-from .imp import follow
+from .imp import follow, view
 from .imp import operator as imp_operator
 
 CLASSES = (preferences.GTEX_AddonPreferences, imp_operator.GTEX_OT_import_splats, bake.GTEX_OT_bake)
@@ -20,10 +20,12 @@ def register():
     bpy.types.TOPBAR_MT_file_import.append(imp_operator.menu_func)
     bpy.types.VIEW3D_MT_object.append(bake.menu_func)
     follow.register_handler()
+    view.register()
 
 
 def unregister():
     follow.unregister_handler()
+    view.unregister()
     bpy.types.VIEW3D_MT_object.remove(bake.menu_func)
     bpy.types.TOPBAR_MT_file_import.remove(imp_operator.menu_func)
     for c in reversed(CLASSES):

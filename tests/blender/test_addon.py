@@ -64,7 +64,8 @@ def import_op(path, **kw):
     new = [o for o in bpy.data.objects if o not in before]
     splat = [o for o in new if "gtex_splats" in o]
     assert len(splat) == 1
-    return splat[0], [o for o in new if o not in splat]
+    # The render setup's viewpoint empty (imp/view.py) is the add-on's, not the file's.
+    return splat[0], [o for o in new if o not in splat and o.name != "gtex view"]
 
 
 def test_installed_from_zip(addon):
@@ -419,6 +420,26 @@ def test_import_1m_splats(addon, out_dir):
     quads = len(ev.data.polygons)
     eval_s = time.perf_counter() - t0
     assert obj["gtex_splats"] == n and quads == n
+    # What a viewport's view change costs per redraw (the node tree evaluated again: quads and depth sort),
+    # for these 1M splats and an evenly spaced 100k of them.
+    import mathutils
+
+    view = addon.imp.view
+
+    def view_change_s(o):
+        times = []
+        for k in range(3):
+            view.use_view(mathutils.Matrix(cv_look_at((3.0 * np.cos(k), 3.0 * np.sin(k), 1.0))).inverted())
+            times.append(view.reevaluate_seconds(o))
+        view.use_camera()
+        return float(np.median(times))
+
+    record(out_dir, "view_change_1m_s", view_change_s(obj))
+    bpy.data.objects.remove(obj, do_unlink=True)
+    small, _, _ = addon.imp.operator.import_file(path, gtex=os.environ["GTEX_BIN"], max_splats=100_000)
+    assert small["gtex_splats"] == 100_000
+    view.reevaluate_seconds(small)
+    record(out_dir, "view_change_100k_s", view_change_s(small))
     verify_blender.clear_scene()
     # The operator (undo push and view-layer update included).
     t0 = time.perf_counter()
@@ -570,3 +591,67 @@ def test_bound_bake_follows_an_armature(addon, gtex, lawn_texture, out_dir):
     fresh_psnr = gtex_json(gtex, "compare", fresh_exr, os.path.join(out_dir, "follow", "eevee.exr"), "--json")["psnr"]
     record(out_dir, "psnr_follow_vs_fresh_posed_bake", fresh_psnr)
     print(f"follow: EEVEE at frame 10 against gtex render of a fresh bake of the posed mesh: {fresh_psnr:.2f} dB")
+
+
+def _quad_facing(obj, eye):
+    """For the evaluated quads of a splat object: the smallest cosine between a face's normal and the direction
+    to ``eye`` (both signs: a quad is two-sided), and the share of faces in far-to-near order of depth along
+    the view direction (``eye`` looking at the origin, as ``cv_look_at`` builds it)."""
+    ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    me = ev.data
+    n = len(me.polygons)
+    nrm = np.empty(n * 3, np.float32)
+    me.polygons.foreach_get("normal", nrm)
+    ctr = np.empty(n * 3, np.float32)
+    me.polygons.foreach_get("center", ctr)
+    nrm, ctr = nrm.reshape(n, 3).astype(np.float64), ctr.reshape(n, 3).astype(np.float64)
+    to_eye = np.asarray(eye, dtype=np.float64) - ctr
+    dist = np.linalg.norm(to_eye, axis=1)
+    cos = np.abs(np.sum(nrm * to_eye, axis=1)) / dist
+    fwd = -np.asarray(eye, dtype=np.float64) / np.linalg.norm(eye)
+    depth = np.sum((ctr - np.asarray(eye)) * fwd, axis=1)
+    return cos.min(), float(np.mean(np.diff(depth) <= 1e-6))
+
+
+def test_quads_face_the_view_being_drawn(addon, gtex, out_dir):
+    """The quads face and are sorted for the viewpoint empty: the scene camera by default, a viewport's view
+    when one is fed to it (the path the viewport timer takes; headless, the view matrix is given directly)."""
+    import mathutils
+
+    view = addon.imp.view
+    scene = bpy.context.scene
+    cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    cam.matrix_world = mathutils.Matrix(cv_look_at((0.0, -3.0, 1.0)))
+    r = bpy.ops.import_scene.gtex_splats(filepath=LAWN_TINY, max_splats=2000)
+    assert r == {"FINISHED"}
+    obj = next(o for o in bpy.data.objects if "gtex_splats" in o)
+    bpy.context.view_layer.update()
+    cos, order = _quad_facing(obj, (0.0, -3.0, 1.0))
+    assert cos > 0.999 and order > 0.999, (cos, order)
+    # A viewport looking from the other side: its world → view matrix.
+    eye = (2.5, 2.0, 1.5)
+    world = mathutils.Matrix(cv_look_at(eye))
+    view.use_view(world.inverted())
+    bpy.context.view_layer.update()
+    cos, order = _quad_facing(obj, eye)
+    assert cos > 0.999 and order > 0.999, (cos, order)
+    # Renders (and looking through the camera) go back to the scene camera.
+    view.use_camera()
+    bpy.context.view_layer.update()
+    cos, order = _quad_facing(obj, (0.0, -3.0, 1.0))
+    assert cos > 0.999 and order > 0.999, (cos, order)
+
+
+def cv_look_at(eye, target=(0.0, 0.0, 0.0)):
+    """A camera's world matrix at ``eye`` looking at ``target`` (Blender camera: −Z forward, +Y up)."""
+    eye, target = np.asarray(eye, float), np.asarray(target, float)
+    f = target - eye
+    f /= np.linalg.norm(f)
+    r = np.cross(f, (0.0, 0.0, 1.0))
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = r, u, -f, eye
+    return m.tolist()

@@ -188,24 +188,7 @@ def rotate_sh(rest, m):
     matrix ``m``: per band l the (2l+1)² matrix R_l with Y_l(m·d)·R_l = Y_l(d), fitted exactly by least squares
     on fixed directions (as gtex's ``sh::ShRotation``)."""
     rest = np.asarray(rest, dtype=np.float64)
-    k = rest.shape[1]
-    if k == 0:
-        return rest
-    d = _fibonacci_dirs()
-    b_new = sh_basis(d @ np.asarray(m, dtype=np.float64).T)  # Y(m d)
-    b_old = sh_basis(d)  # Y(d)
-    out = np.empty_like(rest)
-    start = 1
-    for l in (1, 2, 3):
-        n = 2 * l + 1
-        if start - 1 >= k:
-            break
-        sl = slice(start, start + n)
-        # Y_new(m d) · c' = Y_old(d) · c  →  c' = pinv(Y(m d)) · Y(d) · c
-        r = np.linalg.lstsq(b_new[:, sl], b_old[:, sl], rcond=None)[0]
-        out[:, sl.start - 1: sl.stop - 1, :] = np.einsum("ij,njc->nic", r, rest[:, sl.start - 1: sl.stop - 1, :])
-        start += n
-    return out
+    return rotate_sh_grouped(rest, np.asarray(m, dtype=np.float64)[None], np.zeros(rest.shape[0], dtype=np.int64))
 
 
 def rotate_sh_grouped(rest, ms, group):

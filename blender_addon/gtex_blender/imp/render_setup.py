@@ -1,6 +1,7 @@
 """The render setup that makes EEVEE draw a splat object the way 3DGS / ``gtex render`` does.
 
-Geometry nodes (``gtex splat quads``), evaluated again whenever the scene camera moves:
+Geometry nodes (``gtex splat quads``), evaluated again whenever the viewpoint moves (the ``gtex view`` empty of
+``imp/view.py``: the scene camera for renders, the viewport's eye while a viewport looks elsewhere):
 
 1. store each splat's centre as ``gtex_mean`` and its view-dependent SH colour as ``gtex_color``;
 2. one camera-facing square per splat, centred on it, half-size r/√(1 − (r/D)²) where r is the
@@ -29,6 +30,7 @@ at the direction from the camera to its centre, as ``gtex render`` does, and sto
 import bpy
 
 from ..com import conversions as cv
+from . import view
 
 GROUP_NAME = "gtex splat quads"
 MATERIAL_NAME = "gtex splat"
@@ -137,6 +139,10 @@ def splat_node_group(kernel="EWA"):
     name = f"{GROUP_NAME} {kernel}"
     g = bpy.data.node_groups.get(name)
     if g is not None:
+        # The viewpoint empty may have been deleted (and is made again) since the tree was built.
+        for n in g.nodes:
+            if n.bl_idname == "GeometryNodeObjectInfo" and n.inputs["Object"].default_value is None:
+                n.inputs["Object"].default_value = view.proxy()
         return g
     g = bpy.data.node_groups.new(name, "GeometryNodeTree")
     g.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
@@ -153,10 +159,11 @@ def splat_node_group(kernel="EWA"):
     _link(g, gin.outputs[0], store.inputs["Geometry"])
     _link(g, pos, store.inputs["Value"])
 
-    cam = nodes.new("GeometryNodeInputActiveCamera")
+    # The viewpoint: the ``gtex view`` empty (``imp/view.py``), at the scene camera for renders and at the
+    # eye of the viewport being looked through otherwise.
     info = nodes.new("GeometryNodeObjectInfo")
     info.transform_space = "RELATIVE"
-    _link(g, cam.outputs[0], info.inputs["Object"])
+    info.inputs["Object"].default_value = view.proxy()
     cam_pos = info.outputs["Location"]
 
     # Camera-facing square: local +Z towards the camera.
