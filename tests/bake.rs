@@ -420,3 +420,30 @@ fn a_mirrored_uv_triangle_maps_every_gaussian_through_the_reflection() {
         assert!((map.rq.length() - 1.0).abs() < 1e-12);
     }
 }
+
+#[test]
+fn cli_bake_estimate_predicts_the_count_and_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("spot.ply");
+    let spot = data().join("meshes/spot.obj");
+    let run = |extra: &[&str]| {
+        let r = gtex()
+            .args(["bake", "--texture"])
+            .arg(sample_texture())
+            .arg("--mesh")
+            .arg(&spot)
+            .arg("-o")
+            .arg(&out)
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        serde_json::from_slice::<serde_json::Value>(&r.stdout).unwrap()
+    };
+    let e = run(&["--estimate", "--json", "--texel-size", "0.01"]);
+    assert!(!out.exists(), "--estimate wrote {}", out.display());
+    let b = run(&["--json", "--texel-size", "0.01"]);
+    let (est, n) = (e["gaussians"].as_f64().unwrap(), b["gaussians"].as_f64().unwrap());
+    assert_eq!(e["resolution"], b["resolution"]);
+    assert!((est / n - 1.0).abs() < 0.05 && e["bytes"].as_f64().unwrap() > 0.0, "estimate {est}, bake {n}");
+}

@@ -25,6 +25,7 @@ class GTEX_AddonPreferences(bpy.types.AddonPreferences):
         except binary.GtexError as e:
             col.label(text=str(e), icon="ERROR")
         col.label(text="Outputs: " + output_dir())
+        col.operator("preferences.gtex_check_binary")
 
 
 def prefs(context=None):

@@ -347,6 +347,37 @@ pub fn synthesis_mesh<'m>(mesh: &'m Mesh, opt: &BakeOptions) -> (std::borrow::Co
     }
 }
 
+/// What a bake will make, known before it runs ([`estimate`]).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Estimate {
+    /// Expected Gaussians: covered texels (UV area × resolution²) × layers × the exemplar's share of
+    /// texel-layers opaque enough to keep.
+    pub gaussians: f64,
+    /// Expected memory of the result and the bake's working lists.
+    pub bytes: f64,
+    /// Texels per UV unit.
+    pub resolution: usize,
+    /// The world length per texel asked for (the default when none was).
+    pub texel_size: f64,
+}
+
+fn estimate_on(lay: &Layout, tex: &GaussianTexture, opt: &BakeOptions) -> Estimate {
+    let rf = lay.resolution as f64;
+    let kept = tex.opacities.iter().filter(|&&o| o >= opt.min_opacity).count() as f64 / tex.texel_count().max(1) as f64;
+    let gaussians = lay.uv_area * rf * rf * kept * tex.layers as f64;
+    // The output, and the first pass's list of covered texels (24 bytes each).
+    let bytes = gaussians * crate::core::budget::splat_bytes(tex.appearance.sh_degree()) + lay.uv_area * rf * rf * 24.0;
+    Estimate { gaussians, bytes, resolution: lay.resolution, texel_size: lay.texel_size }
+}
+
+/// What baking `tex` onto `mesh` with `opt` will make (Gaussians, memory), from the layout alone: no
+/// synthesis. Within a few per cent of the bake's count where the exemplar's opacity is even
+/// across it (measured: spot, the lawn texture).
+pub fn estimate(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<Estimate, BakeError> {
+    let (mesh, _) = synthesis_mesh(mesh, opt);
+    Ok(estimate_on(&layout(&mesh, tex, opt.texel_size)?, tex, opt))
+}
+
 /// Bakes `tex` onto `mesh` (which must have UVs).
 pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Splats, BakeReport), BakeError> {
     let t0 = std::time::Instant::now();
@@ -363,13 +394,9 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
     let layers = tex.layers;
     let per = crate::core::convention::sh_coeffs(tex.appearance.sh_degree());
     let grid = tex.grid();
-    // Bound the work before doing it: the expected output (covered texels × layers × the
-    // exemplar's share of texels opaque enough to keep) must fit the memory budget.
-    let kept = tex.opacities.iter().filter(|&&o| o >= opt.min_opacity).count() as f64 / tex.texel_count().max(1) as f64;
-    let gaussians = lay.uv_area * rf * rf * kept * layers as f64;
-    // The output, and the first pass's list of covered texels (24 bytes each).
-    let bytes = gaussians * crate::core::budget::splat_bytes(tex.appearance.sh_degree()) + lay.uv_area * rf * rf * 24.0;
-    MemoryBudget(opt.max_bytes).check(&format!("the bake's {gaussians:.3e} Gaussians"), bytes)?;
+    // Bound the work before doing it: the expected output must fit the memory budget.
+    let est = estimate_on(&lay, tex, opt);
+    MemoryBudget(opt.max_bytes).check(&format!("the bake's {:.3e} Gaussians", est.gaussians), est.bytes)?;
     // Layers outside a texel's occupancy mask are skipped unsynthesized (exact for a positive
     // cut, see `Synthesizer::sources`).
     let skip_empty = opt.min_opacity > 1e-5;

@@ -173,6 +173,10 @@ pub struct BakeArgs {
     /// (gtex::bake::remap). Needs a .ply output.
     #[arg(long)]
     bind: bool,
+    /// Only estimate what the bake would make (Gaussians, memory, resolution) and write nothing (JSON keys
+    /// "gaussians", "bytes", "resolution", "texel_size").
+    #[arg(long)]
+    estimate: bool,
     #[arg(long)]
     json: bool,
 }
@@ -209,6 +213,20 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
         align_charts: a.charts == ChartMode::Align,
         bind: a.bind,
     };
+    if a.estimate {
+        let e = gtex::bake::estimate(&m, &tex, &opt).map_err(|e| Error::bake(&a.mesh, e))?;
+        if a.json {
+            print_json(&json!(e));
+        } else if !ctx.quiet {
+            eprintln!(
+                "about {:.0} Gaussians ({}), {} texels per UV unit",
+                e.gaussians,
+                gtex::error::human_bytes(e.bytes as u64),
+                e.resolution
+            );
+        }
+        return Ok(());
+    }
     let out = {
         let _p = ctx.progress("baking");
         pipeline::bake(&m, &a.mesh, &tex, &opt)?

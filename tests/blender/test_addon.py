@@ -655,3 +655,34 @@ def cv_look_at(eye, target=(0.0, 0.0, 0.0)):
     m = np.eye(4)
     m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = r, u, -f, eye
     return m.tolist()
+
+
+def test_sidebar_panel_estimates_then_bakes(addon, gtex, lawn_texture, out_dir):
+    """The sidebar's settings live on the scene; its estimate (``gtex bake --estimate``, no synthesis) is within
+    5 % of the bake's count; the preferences' check finds the binary and its version."""
+    assert hasattr(bpy.types, "GTEX_PT_bake") and hasattr(bpy.context.scene, "gtex_bake")
+    bpy.ops.wm.obj_import(filepath=SPOT)
+    mesh = bpy.context.selected_objects[0]
+    bpy.context.view_layer.objects.active = mesh
+    s = bpy.context.scene.gtex_bake
+    s.texture, s.texel_size, s.follow_mesh = lawn_texture, 0.02, False
+    assert bpy.ops.object.gtex_estimate() == {"FINISHED"}
+    user = addon.preferences.output_dir()
+    assert not [d for d in os.listdir(user) if d.startswith("estimate_")]  # its job folder is gone
+    est = s.estimate_gaussians
+    assert bpy.ops.object.gtex_bake(texture=s.texture, texel_size=s.texel_size, follow_mesh=False) == {"FINISHED"}
+    n = next(o for o in bpy.data.objects if "gtex_splats" in o)["gtex_splats"]
+    record(out_dir, "panel_estimate_vs_bake", [est, n])
+    print(f"panel: estimate {est:.0f} Gaussians, bake {n}")
+    assert abs(est / n - 1) < 0.05, (est, n)
+    assert bpy.ops.preferences.gtex_check_binary() == {"FINISHED"}
+    last = addon.panel.GTEX_OT_check_binary.last
+    assert last.startswith("gtex ") and gtex in last, last
+
+
+def test_import_reports_progress(addon, gtex):
+    """The import reports gtex's conversion progress, then its own stages, in order, ending at 90 %."""
+    seen = []
+    addon.imp.operator.import_file(LAWN_TINY, gtex=gtex, on_progress=lambda f, s: seen.append((f, s)))
+    fr = [f for f, _ in seen]
+    assert fr == sorted(fr) and fr[-1] == 0.9 and any(s == "attributes" for _, s in seen), seen

@@ -51,8 +51,11 @@ def _import_base_mesh(path):
 
 
 def import_file(path, axes="AUTO", max_splats=0, setup_render=True, configure_scene=True, base_mesh=True,
-                gtex=None, name=None, kernel="EWA"):
-    """Import ``path``; returns (splat object, [base mesh objects], timings dict). Raises binary.GtexError."""
+                gtex=None, name=None, kernel="EWA", on_progress=None):
+    """Import ``path``; returns (splat object, [base mesh objects], timings dict). Raises binary.GtexError.
+    ``on_progress(fraction, stage)`` hears gtex's progress while it converts (the first 80 %) and the
+    add-on's own stages after it."""
+    report = on_progress or (lambda f, s: None)
     t0 = time.perf_counter()
     if not os.path.isfile(path):
         raise binary.GtexError(f"{path}: no such file")
@@ -63,7 +66,8 @@ def import_file(path, axes="AUTO", max_splats=0, setup_render=True, configure_sc
         args = ["convert", path, ply, "-q"]
         if max_splats:
             args += ["--max-splats", str(max_splats)]
-        binary.run(gtex, args)
+        binary.run(gtex, args, on_progress=lambda f, s: report(0.8 * f, s))
+        report(0.8, "attributes")
         t1 = time.perf_counter()
         if axes == "AUTO":
             axes = "GLTF" if _is_gltf(path) else "NONE"
@@ -79,6 +83,7 @@ def import_file(path, axes="AUTO", max_splats=0, setup_render=True, configure_sc
         t2 = time.perf_counter()
     finally:
         shutil.rmtree(job, ignore_errors=True)
+    report(0.9, "base mesh and render setup")
     meshes = _import_base_mesh(path) if base_mesh and _is_gltf(path) else []
     if setup_render:
         render_setup.add_splat_modifier(obj, kernel)
@@ -108,12 +113,25 @@ class GTEX_OT_import_splats(bpy.types.Operator, ImportHelper):
     kernel: bpy.props.EnumProperty(name="Kernel", items=render_setup.KERNELS, default="EWA")
 
     def execute(self, context):
+        wm = context.window_manager
+        ws = context.workspace
+
+        def progress(frac, stage):
+            wm.progress_update(int(100 * frac))
+            if ws is not None:
+                ws.status_text_set(f"gtex import: {stage} ({100 * frac:.0f} %)")
+
+        wm.progress_begin(0, 100)
         try:
             obj, meshes, t = import_file(self.filepath, self.axes, self.max_splats, self.setup_render,
-                                         self.configure_scene, self.base_mesh, kernel=self.kernel)
+                                         self.configure_scene, self.base_mesh, kernel=self.kernel, on_progress=progress)
         except binary.GtexError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
+        finally:
+            wm.progress_end()
+            if ws is not None:
+                ws.status_text_set(None)
         for o in context.selected_objects:
             o.select_set(False)
         obj.select_set(True)
