@@ -5,6 +5,7 @@ verification renders (EEVEE against `gtex render`, PSNR), and the import time of
 import os
 import shutil
 import subprocess
+import sys
 import time
 
 import bpy
@@ -686,3 +687,17 @@ def test_import_reports_progress(addon, gtex):
     addon.imp.operator.import_file(LAWN_TINY, gtex=gtex, on_progress=lambda f, s: seen.append((f, s)))
     fr = [f for f, _ in seen]
     assert fr == sorted(fr) and fr[-1] == 0.9 and any(s == "attributes" for _, s in seen), seen
+
+
+def test_blenders_own_validator_accepts_the_zips(addon, gtex):
+    """Blender's extension tool (``blender_ext.py validate``, shipped inside bpy) accepts the plain zip and the
+    one that bundles the binary (its ``platforms``); it refused a 71-character tagline before."""
+    tool = os.path.join(bpy.utils.resource_path("LOCAL"), "scripts", "addons_core", "bl_pkg", "cli", "blender_ext.py")
+    assert os.path.isfile(tool), tool
+    try:
+        for args in (["--with-binary", gtex], []):
+            zpath = subprocess.run(["scripts/build-addon", *args], cwd=REPO, check=True, capture_output=True, text=True).stdout.strip()
+            r = subprocess.run([sys.executable, tool, "validate", os.path.join(REPO, zpath)], capture_output=True, text=True)
+            assert r.returncode == 0 and "Success" in r.stdout, (args, r.stdout, r.stderr)
+    finally:
+        subprocess.run(["scripts/build-addon"], cwd=REPO, check=True, capture_output=True)  # the plain zip again
