@@ -701,3 +701,18 @@ def test_blenders_own_validator_accepts_the_zips(addon, gtex):
             assert r.returncode == 0 and "Success" in r.stdout, (args, r.stdout, r.stderr)
     finally:
         subprocess.run(["scripts/build-addon"], cwd=REPO, check=True, capture_output=True)  # the plain zip again
+
+
+def test_a_follower_whose_mesh_lost_its_vertices_stops_with_one_message(addon, gtex, lawn_texture):
+    obj, _ = _arm_cylinder(rings=6, sides=8)
+    bpy.context.view_layer.objects.active = obj
+    assert bpy.ops.object.gtex_bake(texture=lawn_texture, texel_size=0.05, follow_mesh=True) == {"FINISHED"}
+    splat = next(o for o in bpy.data.objects if "gtex_splats" in o)
+    follow = addon.imp.follow
+    assert follow.FOLLOW_KEY in splat
+    # Replace the mesh by one with fewer vertices: the next frame change ends the following.
+    small = bpy.data.meshes.new("small")
+    small.from_pydata([(0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)], [], [(0, 1, 2)])
+    obj.data = small
+    bpy.context.scene.frame_set(2)
+    assert follow.FOLLOW_KEY not in splat and "vertex" in splat["gtex_follow_error"], dict(splat)

@@ -155,7 +155,13 @@ def _on_frame_change(scene, depsgraph=None):
         depsgraph = bpy.context.evaluated_depsgraph_get()
     for obj in scene.objects:
         if FOLLOW_KEY in obj and obj.type == "MESH":
-            update(obj, depsgraph)
+            try:
+                update(obj, depsgraph)
+            except (RuntimeError, KeyError, IndexError) as e:
+                # The source lost the bound vertices (its topology was edited): stop following, say it once.
+                del obj[FOLLOW_KEY]
+                obj["gtex_follow_error"] = str(e)
+                print(f"gtex: {obj.name} no longer follows its mesh: {e}")
 
 
 def register_handler():
