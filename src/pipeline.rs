@@ -131,6 +131,7 @@ pub fn bake<'a>(mesh: &'a Mesh, mesh_path: &Path, tex: &'a GaussianTexture, opt:
         texel_size: report.texel_size,
         min_opacity: opt.min_opacity,
         synthesis_uvs: None,
+        binding: None,
     };
     Ok(BakeOutput { splats, report, mesh, extension, synthesis_uvs })
 }
@@ -143,7 +144,12 @@ pub fn write_bake(path: &Path, out: &BakeOutput, sh: crate::core::splats::ShPoli
         // The unbaked texture travels along, so an engine can synthesize at run time; the base
         // mesh's TEXCOORD_0 is its atlas, and its TEXCOORD_1 the chart-aligned coordinates the bake
         // synthesized at (when it aligned them).
-        let ext = gltf::TextureExtension { synthesis_uvs: out.synthesis_uvs.as_deref(), ..out.extension.clone() };
+        let bound = out.splats.extra.iter().any(|c| c.name == crate::core::splats::BINDING_COLUMNS[0]);
+        let ext = gltf::TextureExtension {
+            synthesis_uvs: out.synthesis_uvs.as_deref(),
+            binding: bound.then_some(out.splats.extra.as_slice()),
+            ..out.extension.clone()
+        };
         let eo = gltf::ExportOptions { sh, texture: Some(ext), ..Default::default() };
         let r = formats::write_glb(path, &out.splats, Some(out.mesh), &eo)?;
         return Ok(formats::WriteReport { splats: r.splats, sh_degree: r.sh_degree, dropped_sh_energy: r.dropped_sh_energy });

@@ -165,7 +165,7 @@ fn a_mesh_of_another_topology_or_unbound_splats_are_refused() {
 }
 
 #[test]
-fn cli_bake_bind_writes_the_columns_to_ply_only() {
+fn cli_bake_bind_writes_the_columns_to_ply_and_glb_not_spz() {
     let dir = tempfile::tempdir().unwrap();
     let spot = data().join("meshes/spot.obj");
     let bake_to = |out: &std::path::Path, args: &[&str]| {
@@ -176,12 +176,20 @@ fn cli_bake_bind_writes_the_columns_to_ply_only() {
     let err = String::from_utf8_lossy(&r.stderr);
     assert!(!r.status.success() && err.lines().count() == 1 && err.contains("--bind") && err.contains("b.spz"), "{err}");
     assert!(!out.exists());
+    // A GLB keeps the binding in GTEX_gaussian_texture ("binding"): read back as the same columns.
+    let glb = dir.path().join("b.glb");
+    let r = bake_to(&glb, &["--bind", "-q", "--texel-size", "0.02"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let ply = dir.path().join("b.ply");
     let r = bake_to(&ply, &["--bind", "-q", "--texel-size", "0.02"]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let (s, _) = formats::read_splats(&ply).unwrap();
     let b = Binding::from_splats(&s).unwrap();
     assert_eq!(b.len(), s.len());
+    let (g, _) = formats::read_splats(&glb).unwrap();
+    let names: Vec<&str> = g.extra.iter().map(|c| c.name.as_str()).collect();
+    assert_eq!(names, gtex::core::splats::BINDING_COLUMNS);
+    assert!(g.extra == s.extra, "the GLB's binding differs from the PLY's");
     // The triangles are the cleaned mesh's, as `mesh::load` gives it.
     let (m, _) = mesh::load(&spot).unwrap();
     let (again, _) = bake::remap(&b, &m).unwrap();
@@ -207,6 +215,8 @@ fn cli_bake_bind_writes_the_columns_to_ply_only() {
     let posed = dir.path().join("posed.obj");
     std::fs::write(&posed, obj).unwrap();
     let moved = dir.path().join("moved.ply");
+    let r = gtex().arg("remap").arg(&glb).arg("--mesh").arg(&posed).arg("-o").arg(dir.path().join("moved_glb.ply")).output().unwrap();
+    assert!(r.status.success(), "remap of the GLB: {}", String::from_utf8_lossy(&r.stderr));
     let r = gtex().arg("remap").arg(&ply).arg("--mesh").arg(&posed).arg("-o").arg(&moved).arg("--json").output().unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let v: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();

@@ -31,8 +31,8 @@ use glam::{DQuat, DVec3, Quat, Vec3};
 use rayon::prelude::*;
 
 /// The binding's column names, in the order a bake writes them.
-pub const COLUMNS: [&str; 8] =
-    ["gtex_triangle", "gtex_bary_1", "gtex_bary_2", "gtex_height", "gtex_rot_0", "gtex_rot_1", "gtex_rot_2", "gtex_rot_3"];
+pub const COLUMNS: [&str; 8] = [B[0], B[1], B[2], B[3], B[4], B[5], B[6], B[7]];
+use crate::core::splats::BINDING_COLUMNS as B;
 
 /// Largest triangle index a binding holds (its column is a float).
 pub const MAX_TRIANGLES: usize = 1 << 24;
@@ -233,7 +233,7 @@ fn rotate_sh(coeffs: &mut [[f32; 3]], per: usize, triangles: &[u32], rotation: &
 
 /// Names of the columns [`corner_columns`] adds: the corners of each Gaussian's triangle as indices
 /// of the mesh file's own vertices.
-pub const CORNER_COLUMNS: [&str; 3] = ["gtex_vertex_0", "gtex_vertex_1", "gtex_vertex_2"];
+pub const CORNER_COLUMNS: [&str; 3] = [B[8], B[9], B[10]];
 
 /// The corners of each bound Gaussian's triangle (of `mesh`, the mesh the bake ran on) as indices
 /// of `source` — the vertices of the file `mesh` was loaded from, before welding and cleaning —

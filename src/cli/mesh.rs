@@ -170,7 +170,7 @@ pub struct BakeArgs {
     /// Also write where each Gaussian sits on the mesh — its triangle, barycentrics, height along the
     /// normal and rotation in the triangle's frame — as extra PLY columns (gtex_triangle, gtex_bary_1,
     /// gtex_bary_2, gtex_height, gtex_rot_0..3), so the bake can follow the mesh when it moves or deforms
-    /// (gtex::bake::remap). Needs a .ply output.
+    /// (gtex::bake::remap, gtex remap). PLY columns, or in a .glb/.gltf's GTEX_gaussian_texture; not SPZ.
     #[arg(long)]
     bind: bool,
     /// Only estimate what the bake would make (Gaussians, memory, resolution) and write nothing (JSON keys
@@ -188,8 +188,11 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
         }
     }
     let kind = formats::SplatOutput::from_path(&a.output)?;
-    if a.bind && kind != formats::SplatOutput::Ply {
-        return Err(Error::Usage(format!("--bind writes its columns to PLY only; {} is not a .ply", a.output.display())));
+    if a.bind && kind == formats::SplatOutput::Spz {
+        return Err(Error::Usage(format!(
+            "--bind writes its columns to PLY or glTF (GTEX_gaussian_texture); {} is SPZ",
+            a.output.display()
+        )));
     }
     ctx.stage(0.0, "reading texture");
     let tex = match formats::read(&a.texture)? {

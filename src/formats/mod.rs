@@ -201,6 +201,7 @@ pub fn read(path: &Path) -> Result<Asset> {
 /// The splats of a glTF document (GLB or `.gltf`), through the same final pass as every reader.
 fn read_gltf_splats(path: &Path, doc: &gltf::Document, report: &mut ReadReport) -> Result<Splats> {
     let mut s = gltf::splats::read(doc).map_err(|m| Error::format(path, m))?;
+    s.extra = gltf::extension::read_binding(doc, s.len()).at(path)?;
     report.quantized_rotations = gltf::splats::rotations_quantized(doc);
     report.finish(&mut s).at(path)?;
     Ok(s)

@@ -30,6 +30,14 @@ pub struct TextureExtension<'a> {
     /// The coordinates the bake synthesized at, when they are not the base mesh's UVs (chart
     /// alignment, `bake::charts`): one per UV of the mesh, written as its TEXCOORD_1.
     pub synthesis_uvs: Option<&'a [glam::DVec2]>,
+    /// A bound bake's binding columns (`bake --bind`, `bake::bind`), one value per splat in the
+    /// splats' order: written under `"binding"`, one float accessor per column.
+    pub binding: Option<&'a [crate::core::splats::Column]>,
+}
+
+/// The binding columns a GLB carries under `"binding"`, in the order they are written.
+pub fn binding_column_names() -> impl Iterator<Item = &'static str> {
+    crate::core::splats::BINDING_COLUMNS.iter().copied()
 }
 
 /// The `GTEX_gaussian_texture` object: exemplar texel data as accessors (layer-major, row-major
@@ -63,7 +71,12 @@ pub(crate) fn write(t: &TextureExtension, b: &mut Builder) -> Value {
         }
     };
     let p = &t.synthesis;
-    json!({
+    let binding: Option<Value> = t.binding.map(|cols| {
+        let m: serde_json::Map<String, Value> =
+            cols.iter().map(|c| (c.name.clone(), json!(b.floats(&c.values, 1, "SCALAR", false)))).collect();
+        Value::Object(m)
+    });
+    let mut out = json!({
         "exemplar": {
             "layers": tex.layers, "height": tex.height, "width": tex.width, "thickness": tex.thickness,
             "offsets": offsets, "scales": scales, "rotations": rotations, "opacities": opacities,
@@ -78,7 +91,29 @@ pub(crate) fn write(t: &TextureExtension, b: &mut Builder) -> Value {
         "minOpacity": t.min_opacity,
         "node": 1,
         "texCoord": if t.synthesis_uvs.is_some() { 1 } else { 0 },
-    })
+    });
+    if let Some(v) = binding {
+        out["binding"] = v;
+    }
+    out
+}
+
+/// A bound bake's binding columns from `GTEX_gaussian_texture` (`"binding"`), each checked to
+/// hold `n` values; empty when the file has none.
+pub fn read_binding(doc: &Document, n: usize) -> Result<Vec<crate::core::splats::Column>, ParseError> {
+    let Some(b) = doc.json["extensions"].get(NAME).and_then(|e| e.get("binding")).and_then(|b| b.as_object()) else {
+        return Ok(Vec::new());
+    };
+    let mut out = Vec::new();
+    for name in binding_column_names() {
+        let Some(acc) = b.get(name) else { continue };
+        let values = doc.read_f32(acc, 1, Components::Float).map_err(|e| ParseError(format!("{NAME} binding {name}: {}", e.0)))?;
+        if values.len() != n {
+            return Err(ParseError(format!("{NAME} binding {name}: {} values for {n} splats", values.len())));
+        }
+        out.push(crate::core::splats::Column { name: name.to_string(), values });
+    }
+    Ok(out)
 }
 
 /// Reads `GTEX_gaussian_texture` back: the exemplar and the synthesis parameters, if present.
