@@ -59,6 +59,27 @@ pub struct Binding {
     pub corners: Option<Vec<[u32; 3]>>,
 }
 
+/// An index stored in a float column: exact below 2²⁴, so anything else is no index.
+fn index(v: f32) -> Option<u32> {
+    (v >= 0.0 && v < MAX_TRIANGLES as f32 && v.fract() == 0.0).then_some(v as u32)
+}
+
+/// The binding columns ([`COLUMNS`]) of per-Gaussian triangles, barycentrics, heights and frame
+/// rotations: the one statement of their layout, for the bake and for [`Binding::columns`].
+fn to_columns(triangles: &[u32], barycentrics: &[[f32; 2]], heights: Vec<f32>, rotations: &[Quat]) -> Vec<Column> {
+    let column = |k: usize, values: Vec<f32>| Column { name: COLUMNS[k].to_string(), values };
+    vec![
+        column(0, triangles.iter().map(|&t| t as f32).collect()),
+        column(1, barycentrics.iter().map(|b| b[0]).collect()),
+        column(2, barycentrics.iter().map(|b| b[1]).collect()),
+        column(3, heights),
+        column(4, rotations.iter().map(|q| q.w).collect()),
+        column(5, rotations.iter().map(|q| q.x).collect()),
+        column(6, rotations.iter().map(|q| q.y).collect()),
+        column(7, rotations.iter().map(|q| q.z).collect()),
+    ]
+}
+
 /// A triangle's surface frame as a unit quaternion, or `None` for a degenerate triangle.
 fn frame_of(mesh: &Mesh, t: usize) -> Option<(DQuat, DVec3)> {
     let v = mesh.triangles[t].map(|i| mesh.positions[i as usize]);
@@ -85,10 +106,7 @@ impl Binding {
         let n = s.len();
         let mut triangles = Vec::with_capacity(n);
         for (i, &t) in tri.iter().enumerate() {
-            if !(t >= 0.0 && t < MAX_TRIANGLES as f32 && t.fract() == 0.0) {
-                return Err(BindError::BadValue { column: COLUMNS[0], index: i, value: t });
-            }
-            triangles.push(t as u32);
+            triangles.push(index(t).ok_or(BindError::BadValue { column: COLUMNS[0], index: i, value: t })?);
         }
         let mut barycentrics = Vec::with_capacity(n);
         for i in 0..n {
@@ -135,7 +153,7 @@ impl Binding {
                 let mut out = Vec::with_capacity(n);
                 for i in 0..n {
                     let k = [a[i], b[i], c[i]];
-                    if let Some(j) = (0..3).find(|&j| !(k[j] >= 0.0 && k[j] < MAX_TRIANGLES as f32 && k[j].fract() == 0.0)) {
+                    if let Some(j) = (0..3).find(|&j| index(k[j]).is_none()) {
                         return Err(BindError::BadValue { column: CORNER_COLUMNS[j], index: i, value: k[j] });
                     }
                     out.push(k.map(|v| v as u32));
@@ -158,17 +176,7 @@ impl Binding {
 
     /// The binding's columns, to write beside the splats it was made with.
     pub fn columns(&self) -> Vec<Column> {
-        let c = |i: usize, f: &dyn Fn(usize) -> f32| Column { name: COLUMNS[i].to_string(), values: (0..self.len()).map(f).collect() };
-        vec![
-            c(0, &|i| self.triangles[i] as f32),
-            c(1, &|i| self.barycentrics[i][0]),
-            c(2, &|i| self.barycentrics[i][1]),
-            c(3, &|i| self.heights[i]),
-            c(4, &|i| self.rotations[i].w),
-            c(5, &|i| self.rotations[i].x),
-            c(6, &|i| self.rotations[i].y),
-            c(7, &|i| self.rotations[i].z),
-        ]
+        to_columns(&self.triangles, &self.barycentrics, self.heights.clone(), &self.rotations)
     }
 }
 
@@ -189,17 +197,7 @@ pub(crate) fn columns(mesh: &Mesh, splats: &Splats, triangles: &[u32], barycentr
             (h as f32, (fq.inverse() * splats.rotations[i].as_dquat()).normalize().as_quat())
         })
         .unzip();
-    let column = |k: usize, values: Vec<f32>| Column { name: COLUMNS[k].to_string(), values };
-    vec![
-        column(0, triangles.iter().map(|&t| t as f32).collect()),
-        column(1, barycentrics.iter().map(|b| b[0]).collect()),
-        column(2, barycentrics.iter().map(|b| b[1]).collect()),
-        column(3, heights),
-        column(4, rotations.iter().map(|q| q.w).collect()),
-        column(5, rotations.iter().map(|q| q.x).collect()),
-        column(6, rotations.iter().map(|q| q.y).collect()),
-        column(7, rotations.iter().map(|q| q.z).collect()),
-    ]
+    to_columns(triangles, barycentrics, heights, &rotations)
 }
 
 /// Rotates every Gaussian's SH bands 1–3 by its triangle's `rotation` (per triangle, `None`:
@@ -243,12 +241,12 @@ pub const CORNER_COLUMNS: [&str; 3] = [B[8], B[9], B[10]];
 /// has one; a corner without is an error.
 pub fn corner_columns(mesh: &Mesh, source: &[DVec3], splats: &Splats) -> Result<Vec<Column>, BindError> {
     let tri = splats.column(COLUMNS[0]).ok_or_else(|| BindError::MissingColumn(COLUMNS[0].to_string()))?;
+    if source.len() > MAX_TRIANGLES {
+        return Err(BindError::Topology(format!("{} source vertices (a binding holds at most 2^24)", source.len())));
+    }
     let mut first: std::collections::HashMap<[u64; 3], u32> = std::collections::HashMap::with_capacity(source.len());
     for (i, p) in source.iter().enumerate().rev() {
         first.insert(p.to_array().map(f64::to_bits), i as u32);
-    }
-    if source.len() > MAX_TRIANGLES {
-        return Err(BindError::Topology(format!("{} source vertices (a binding holds at most 2^24)", source.len())));
     }
     let to_source: Vec<u32> = mesh
         .positions

@@ -286,11 +286,10 @@ impl TriangleMap {
         self.place_at(self.barycentrics(uv), c.z + off.z as f64, sc, rot)
     }
 
-    /// [`TriangleMap::place`] at barycentrics `b` (clamped onto the triangle: outside it they
-    /// extrapolate without bound on a thin UV triangle) and texture height `mz`.
+    /// [`TriangleMap::place`] at barycentrics `b` (clamped onto the triangle,
+    /// [`crate::core::geometry::clamp_barycentrics`]) and texture height `mz`.
     pub fn place_at(&self, b: DVec3, mz: f64, sc: Vec3, rot: Quat) -> Option<(DVec3, DVec3, DQuat)> {
-        let b = b.max(DVec3::ZERO);
-        let b = b / b.element_sum();
+        let b = crate::core::geometry::clamp_barycentrics(b);
         let p = self.v[0] * b.x + self.v[1] * b.y + self.v[2] * b.z + self.normal * (self.st * mz);
         let scale = sc.as_dvec3() * self.st;
         let q = (self.rq * self.unmirror(rot.as_dquat())).normalize();
@@ -544,8 +543,7 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
                     slot.op[k] = o;
                     if opt.bind {
                         // As `place_at` uses them: clamped into the triangle.
-                        let b = b.max(DVec3::ZERO);
-                        let b = b / b.element_sum();
+                        let b = crate::core::geometry::clamp_barycentrics(b);
                         slot.tri[k] = tj as u32;
                         slot.bary[k] = [b.y as f32, b.z as f32];
                     }

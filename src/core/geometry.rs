@@ -67,6 +67,14 @@ pub fn surface_frame(v: [DVec3; 3]) -> Option<DMat3> {
     Some(DMat3::from_cols(e, n.cross(e), n))
 }
 
+/// Barycentrics clamped onto their triangle (negative weights dropped, the rest renormalised):
+/// outside a thin triangle barycentrics extrapolate without bound. What the bake maps with and
+/// what texturizing through a mesh inverts with.
+pub fn clamp_barycentrics(b: DVec3) -> DVec3 {
+    let b = b.max(DVec3::ZERO);
+    b / b.element_sum()
+}
+
 /// The reflection across the plane of unit normal `m`, I − 2mmᵀ.
 pub fn reflection(m: DVec3) -> DMat3 {
     DMat3::IDENTITY - 2.0 * DMat3::from_cols(m * m.x, m * m.y, m * m.z)

@@ -23,7 +23,7 @@
 //! which `gtex texturize --mesh … --exemplar OUT` writes as a flat exemplar.
 
 use super::{build, structure_band, TexturizeOptions, TexturizeReport, Texturized};
-use crate::core::geometry::{closest_on_triangle, frame_rotation, mirror_normal, raster, texture_frame, unmirror};
+use crate::core::geometry::{clamp_barycentrics, closest_on_triangle, frame_rotation, mirror_normal, raster, texture_frame, unmirror};
 use crate::core::mesh::Mesh;
 use crate::core::sh::ShRotation;
 use crate::core::splats::Splats;
@@ -192,8 +192,7 @@ pub fn texturize_on_mesh(s: &Splats, mesh: &Mesh, opt: &TexturizeOptions) -> Res
             }
             let (m, b) = pick.unwrap_or_else(|| (m0, foot_barycentrics(m0, p)));
             let h = (p - m.v[0]).dot(m.n);
-            let b = b.max(DVec3::ZERO);
-            let b = b / b.element_sum();
+            let b = clamp_barycentrics(b);
             let uv = m.t[0] * b.x + m.t[1] * b.y + m.t[2] * b.z;
             let w = ((uv - shift) / span).map(|x| x.rem_euclid(1.0));
             let pos = w.extend(h / m.st / span);

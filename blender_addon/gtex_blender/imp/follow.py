@@ -14,6 +14,7 @@ import bpy
 import numpy as np
 
 from ..com import conversions as cv
+from .splats import read_attribute
 
 #: On a splat object: the name of the mesh object it follows.
 FOLLOW_KEY = "gtex_follow"
@@ -22,12 +23,6 @@ BIND_ATTRS = ("gtex_triangle", "gtex_vertex_0", "gtex_vertex_1", "gtex_vertex_2"
 
 # Per splat object (by name): the binding as numpy arrays, read once.
 _cache = {}
-
-
-def _get(mesh, name, n, width=1, prop="value"):
-    buf = np.empty(n * width, dtype=np.float32)
-    mesh.attributes[name].data.foreach_get(prop, buf)
-    return buf if width == 1 else buf.reshape(n, width)
 
 
 def _put(mesh, name, kind, values, prop="value"):
@@ -59,7 +54,7 @@ def _binding(obj):
     n = len(mesh.vertices)
     if b is not None and b["n"] == n:
         return b
-    g = lambda name: _get(mesh, name, n)  # noqa: E731
+    g = lambda name: read_attribute(mesh, name, n)  # noqa: E731
     tri = g("gtex_triangle").astype(np.int64)
     groups, first, group = np.unique(tri, return_index=True, return_inverse=True)
     k = sum(1 for a in mesh.attributes if a.name.startswith("gtex_rest_sh_"))
@@ -71,9 +66,9 @@ def _binding(obj):
         "local": cv.normalize_quat_wxyz(np.stack([g(f"gtex_rot_{i}") for i in range(4)], axis=1)),
         "group": group.reshape(-1),
         "first": first,
-        "scale": _get(mesh, "scale", n, 3, "vector").astype(np.float64),
-        "rest_frame": cv.normalize_quat_wxyz(_get(mesh, "gtex_rest_frame", n, 4)) if "gtex_rest_frame" in mesh.attributes else None,
-        "rest_sh": np.stack([_get(mesh, f"gtex_rest_sh_{j}", n, 3, "vector") for j in range(k)], axis=1).astype(np.float64) if k else None,
+        "scale": read_attribute(mesh, "scale", n, 3, "vector").astype(np.float64),
+        "rest_frame": cv.normalize_quat_wxyz(read_attribute(mesh, "gtex_rest_frame", n, 4)) if "gtex_rest_frame" in mesh.attributes else None,
+        "rest_sh": np.stack([read_attribute(mesh, f"gtex_rest_sh_{j}", n, 3, "vector") for j in range(k)], axis=1).astype(np.float64) if k else None,
     }
     _cache[obj.name] = b
     return b
@@ -111,7 +106,7 @@ def attach(obj, source, depsgraph=None):
     _put(mesh, "gtex_rest_frame", "QUATERNION", cv.matrix_to_quat_wxyz(frames)[g])
     k = sum(1 for a in mesh.attributes if a.name.startswith("radiance:sh_"))
     for j in range(k):
-        _put(mesh, f"gtex_rest_sh_{j}", "FLOAT_VECTOR", _get(mesh, f"radiance:sh_{j}", n, 3, "vector"), "vector")
+        _put(mesh, f"gtex_rest_sh_{j}", "FLOAT_VECTOR", read_attribute(mesh, f"radiance:sh_{j}", n, 3, "vector"), "vector")
     _cache.pop(obj.name, None)
     obj[FOLLOW_KEY] = source.name
     register_handler()

@@ -19,7 +19,8 @@ from ..com import conversions as cv
 RAW_PREFIXES = ("f_dc_", "f_rest_", "scale_", "rot_", "opacity", "nx", "ny", "nz")
 
 
-def _get(mesh, name, n, width=1, prop="value"):
+def read_attribute(mesh, name, n, width=1, prop="value"):
+    """Point attribute ``name`` of a mesh with ``n`` points as a float32 array ((n,) or (n, width))."""
     a = mesh.attributes[name]
     buf = np.empty(n * width, dtype=np.float32)
     a.data.foreach_get(prop, buf)
@@ -58,12 +59,12 @@ def import_ply(path, name, axes="NONE"):
     if degree is None:
         raise RuntimeError(f"{path}: {n_rest} f_rest columns is no SH degree")
 
-    pos = _get(mesh, "position", n, 3, "vector").astype(np.float64)
-    dc = np.stack([_get(mesh, f"f_dc_{c}", n) for c in range(3)], axis=1)
-    rest = np.stack([_get(mesh, f"f_rest_{k}", n) for k in range(n_rest)], axis=1) if n_rest else np.zeros((n, 0), np.float32)
-    scale = cv.exp_scale(np.stack([_get(mesh, f"scale_{c}", n) for c in range(3)], axis=1))
-    quat = cv.normalize_quat_wxyz(np.stack([_get(mesh, f"rot_{c}", n) for c in range(4)], axis=1))
-    opacity = cv.sigmoid(_get(mesh, "opacity", n))
+    pos = read_attribute(mesh, "position", n, 3, "vector").astype(np.float64)
+    dc = np.stack([read_attribute(mesh, f"f_dc_{c}", n) for c in range(3)], axis=1)
+    rest = np.stack([read_attribute(mesh, f"f_rest_{k}", n) for k in range(n_rest)], axis=1) if n_rest else np.zeros((n, 0), np.float32)
+    scale = cv.exp_scale(np.stack([read_attribute(mesh, f"scale_{c}", n) for c in range(3)], axis=1))
+    quat = cv.normalize_quat_wxyz(np.stack([read_attribute(mesh, f"rot_{c}", n) for c in range(4)], axis=1))
+    opacity = cv.sigmoid(read_attribute(mesh, "opacity", n))
     sh_rest = cv.sh_rest_from_ply(rest, degree)
 
     if axes == "GLTF":
