@@ -186,6 +186,8 @@ pub enum BakeError {
     Synth(#[from] SynthError),
     #[error(transparent)]
     Bind(#[from] BindError),
+    #[error("level of detail {0} is above the highest, 8")]
+    Lod(u32),
 }
 
 /// A bake's binding ([`crate::bake::bind`]) could not be made, read or applied.

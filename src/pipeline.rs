@@ -269,3 +269,158 @@ pub fn top_view(t: &GaussianTexture, size: u32) -> crate::render::Frame {
     let cams = texturize::evaluation_cameras(t.thickness, size);
     crate::render::render(&t.to_splats(), &cams[0].1, &crate::render::RenderOptions::default())
 }
+
+/// What [`synthesize_to_file`] wrote.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct StreamedSynthesis {
+    /// Stored (non-empty) texels per layer.
+    pub stored: Vec<usize>,
+    /// Bytes of the file written.
+    pub bytes: u64,
+    /// Seconds spent counting the stored texels, and synthesizing and writing them.
+    pub count_s: f64,
+    pub write_s: f64,
+    /// Stored texels that break an invariant of [`GaussianTexture::validate`] (0 unless the
+    /// exemplar was corrupt: synthesis clamps every texel into its cube and the scale limit).
+    pub violations: usize,
+}
+
+/// Bytes a streamed synthesis by `syn` holds at most: one band of texels, every one stored, with
+/// the per-row runs it is joined from, plus one ZIP block per layer and the blocks in compression.
+pub fn synthesis_memory(syn: &crate::synth::Synthesizer) -> f64 {
+    let head = syn.head();
+    let g = head.grid;
+    let texel = formats::gtex_exr::stored_texel_bytes(&head.appearance, formats::gtex_exr::Precision::F32) as f64;
+    let band = band_rows(g.width, g.layers) as f64 * g.width as f64 * g.layers as f64;
+    let blocks = (g.layers + 2 * rayon::current_num_threads() + 2) as f64 * formats::gtex_exr::block_texels(g.width) as f64;
+    3.0 * band * texel + 2.0 * blocks * texel
+}
+
+/// The head and stored counts of the texture file at `path`: from the headers alone for a
+/// packed (version 2) file, by reading a version-1 (dense) file whole.
+pub fn read_texture_head(path: &Path) -> Result<(crate::core::texture::TextureHead, Vec<usize>)> {
+    let f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    if let Ok(h) = formats::gtex_exr::read_head(f) {
+        return Ok(h);
+    }
+    let t = formats::read_texture(path)?;
+    let counts = (0..t.layers).map(|l| t.layer_run(l).len()).collect();
+    Ok((t.head(), counts))
+}
+
+/// Rows synthesized together before they are handed to the writer: enough texel-layers (about
+/// 2²⁰) to keep every thread busy, few enough that a band of any width stays small.
+fn band_rows(size: usize, layers: usize) -> usize {
+    ((1usize << 20) / (size * layers).max(1)).clamp(16, size.max(16))
+}
+
+/// Synthesizes `syn`'s output straight into a `.gtex.exr` at `path`, band by band, so the texture
+/// never exists in memory: a first pass counts each layer's stored texels (opacity ≥
+/// `min_opacity`), a second synthesizes the bands and streams them to
+/// [`formats::gtex_exr::write_stream`]. Memory: the exemplar, one band and the blocks being
+/// compressed. `progress(label, done, total)` reports rows. The file is written atomically.
+pub fn synthesize_to_file(
+    path: &Path,
+    syn: &crate::synth::Synthesizer,
+    min_opacity: f32,
+    precision: formats::gtex_exr::Precision,
+    progress: &(dyn Fn(&str, u64, u64) + Sync),
+) -> Result<StreamedSynthesis> {
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_lowercase();
+    if !name.ends_with(".exr") {
+        return Err(Error::unsupported(path, "textures are written as .gtex.exr"));
+    }
+    if !(min_opacity > 0.0 && min_opacity <= 1.0) {
+        return Err(Error::invalid(path, format!("the smallest stored opacity must be in (0, 1], not {min_opacity}")));
+    }
+    let head = syn.head();
+    let g = head.grid;
+    formats::gtex_exr::check_layer_size(g.width, g.height).map_err(|m| Error::invalid(path, m))?;
+    let t0 = std::time::Instant::now();
+    let rows = g.height as u64;
+    let stored = syn.count_stored(min_opacity, &|done| progress("counting", done, rows));
+    let count_s = t0.elapsed().as_secs_f64();
+    // Refuse a file the disk cannot take before writing any of it (ZIP rarely saves more than a
+    // fifth of these columns' bytes, so 0.75 of the raw size is a floor).
+    let raw = stored.iter().sum::<usize>() as f64 * formats::gtex_exr::stored_texel_bytes(&head.appearance, precision) as f64;
+    if let Some(free) = formats::free_space(path) {
+        if raw * 0.75 > free as f64 {
+            return Err(Error::invalid(
+                path,
+                format!("the texture needs about {:.1} GB and the disk has {:.1} GB free", raw * 0.75 / 1e9, free as f64 / 1e9),
+            ));
+        }
+    }
+    let t1 = std::time::Instant::now();
+    let band = band_rows(g.width, g.layers);
+    let violations = std::cell::Cell::new(0usize);
+    let (half, limit) = (g.half_extent() * (1.0 + 1e-5), g.scale_limit() * (1.0 + 1e-5));
+    formats::write_atomic(path, |f| {
+        formats::gtex_exr::write_stream(f, &head, &stored, precision, &mut |sink| {
+            for i0 in (0..g.height).step_by(band) {
+                let runs = syn.rows_stored(i0..(i0 + band).min(g.height), min_opacity);
+                for (l, run) in runs.into_iter().enumerate() {
+                    let finite = run.offsets.iter().chain(&run.scales).all(|v| v.is_finite())
+                        && run.colour.iter().flatten().chain(run.latent.iter().flatten()).all(|c| c.is_finite());
+                    if !finite {
+                        return Err(crate::error::EncodeError(format!(
+                            "layer {l} near row {i0} synthesizes non-finite values (is the exemplar corrupt?)"
+                        )));
+                    }
+                    let bad = (0..run.len())
+                        .filter(|&k| {
+                            run.offsets[k].abs().cmpgt(half).any()
+                                || run.scales[k].max_element() > limit
+                                || (run.rotations[k].length() - 1.0).abs() > 1e-3
+                                || !(0.0..=1.0).contains(&run.opacities[k])
+                        })
+                        .count();
+                    violations.set(violations.get() + bad);
+                    sink(l, run)?;
+                }
+                progress("synthesizing and writing", ((i0 + band).min(g.height)) as u64, rows);
+            }
+            Ok(())
+        })
+        .map_err(|m| Error::invalid(path, m))
+    })?;
+    let bytes = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+    let violations = violations.into_inner();
+    Ok(StreamedSynthesis { stored, bytes, count_s, write_s: t1.elapsed().as_secs_f64(), violations })
+}
+
+/// Measures the synthesized texture in the `.gtex.exr` at `path` against exemplar `ex`
+/// ([`crate::synth::metrics`]), reading one layer at a time, so the output never exists in
+/// memory whole (memory: one layer's feature maps and the measures' window). A version-1 (dense)
+/// file is read whole.
+pub fn measure_file(ex: &GaussianTexture, path: &Path) -> Result<crate::synth::metrics::Metrics> {
+    use crate::error::WithPath;
+    use crate::formats::gtex_exr;
+    use crate::synth::metrics;
+    let open = || std::fs::File::open(path).map_err(|e| Error::io(path, e));
+    let head = match gtex_exr::read_head(open()?) {
+        Ok((head, _)) => head,
+        Err(_) => {
+            let out = formats::read_texture(path)?;
+            return metrics::measure(ex, &out).map_err(|e| Error::invalid(path, e));
+        }
+    };
+    let g = head.grid;
+    if g.layers != ex.layers {
+        return Err(Error::invalid(path, format!("the exemplar has {} layers, this texture {}", ex.layers, g.layers)));
+    }
+    let per = head.appearance.coeffs_per_texel();
+    metrics::measure_layers(ex, g.width, g.height, &mut |l| {
+        let mut maps = metrics::empty_layer_maps(&head.appearance, g.width, g.height);
+        gtex_exr::read_runs(open()?, &|k| k == l, &mut |_, run| {
+            metrics::add_run(&mut maps, &run, per);
+            Ok(())
+        })
+        .at(path)?;
+        Ok(maps)
+    })
+    .map_err(|e| match e {
+        Error::Synth { path: None, source } => Error::invalid(path, source),
+        e => e,
+    })
+}

@@ -212,8 +212,11 @@ fn the_memory_budget_refuses_with_the_estimate() {
     let cases: Vec<Vec<String>> = vec![
         // A fine bake under a small budget.
         bake("0.001", "100M"),
-        // A synthesis of 30000² texels under the default budget (half the machine's memory).
-        ["synth", &sample.display().to_string(), "-o", &out("s.gtex.exr"), "--size", "30000"].map(String::from).to_vec(),
+        // A synthesis of 30000² texels under a small budget (it streams to disk, holding one band of
+        // rows: 16 × 30000 texels of every layer).
+        ["synth", &sample.display().to_string(), "-o", &out("s.gtex.exr"), "--size", "30000", "--max-memory", "64M"]
+            .map(String::from)
+            .to_vec(),
         // A render of 30000² pixels.
         ["render", &sample.display().to_string(), "-o", &out("r.png"), "--width", "30000"].map(String::from).to_vec(),
     ];

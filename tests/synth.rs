@@ -135,7 +135,8 @@ fn same_seed_same_bytes_with_one_and_two_threads() {
     }
     assert!(v["structure"].is_null(), "the sunflower tile has no periodic structure to keep");
     assert!(v["flip"].is_null(), "96² output is not aligned with the 16² exemplar");
-    // Aligned: repeat at the exemplar's own size renders identically.
+    // Aligned: repeat at the exemplar's own size renders identically (stored losslessly, every
+    // texel kept; the defaults truncate to 24 bits and cut below 1/255: 77.7 dB).
     let same = dir.path().join("same.gtex.exr");
     let n = sunflower().width.to_string();
     assert!(gtex()
@@ -143,7 +144,7 @@ fn same_seed_same_bytes_with_one_and_two_threads() {
         .arg(&tex)
         .arg("-o")
         .arg(&same)
-        .args(["--size", &n, "--method", "repeat", "-q"])
+        .args(["--size", &n, "--method", "repeat", "--precision", "f32", "--min-opacity", "1e-30", "-q"])
         .status()
         .unwrap()
         .success());

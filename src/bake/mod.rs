@@ -64,7 +64,13 @@ pub struct BakeOptions {
     /// Also record where each Gaussian sits on the mesh ([`bind`]): the output's extra columns
     /// ([`bind::COLUMNS`]), what [`remap`] re-applies to a moved or deformed pose.
     pub bind: bool,
+    /// Level of detail: 0 bakes every texel; level k one Gaussian per 2^k × 2^k block of texels,
+    /// their moment-matched merge ([`crate::synth::lod`]), so about 4^-k of the Gaussians.
+    pub lod: u32,
 }
+
+/// Highest level of detail a bake takes (blocks of 256 × 256 texels).
+pub const MAX_LOD: u32 = 8;
 
 /// Largest UV bounding box one triangle may span, in texels (4096²): far beyond any real chart at
 /// any texel size the resolution limit allows, and a bound on the work a single triangle costs.
@@ -79,6 +85,7 @@ impl Default for BakeOptions {
             max_bytes: MemoryBudget::default().0,
             align_charts: true,
             bind: false,
+            lod: 0,
         }
     }
 }
@@ -98,6 +105,8 @@ pub struct BakeReport {
     pub effective_texel_size: f64,
     /// Texels per UV unit of the virtual texture.
     pub resolution: usize,
+    /// Level of detail (0 = every texel; k = one Gaussian per 2^k × 2^k texels).
+    pub lod: u32,
     pub layers: usize,
     pub texels_covered: usize,
     /// Texel layers synthesized (covered texels × layers).
@@ -358,15 +367,17 @@ pub struct Estimate {
     pub resolution: usize,
     /// The world length per texel asked for (the default when none was).
     pub texel_size: f64,
+    /// The level of detail (the Gaussians divided by 4^lod).
+    pub lod: u32,
 }
 
 fn estimate_on(lay: &Layout, tex: &GaussianTexture, opt: &BakeOptions) -> Estimate {
     let rf = lay.resolution as f64;
     let kept = tex.opacities.iter().filter(|&&o| o >= opt.min_opacity).count() as f64 / tex.texel_count().max(1) as f64;
-    let gaussians = lay.uv_area * rf * rf * kept * tex.layers as f64;
+    let gaussians = lay.uv_area * rf * rf * kept * tex.layers as f64 / 4f64.powi(opt.lod.min(MAX_LOD) as i32);
     // The output, and the first pass's list of covered texels (24 bytes each).
     let bytes = gaussians * crate::core::budget::splat_bytes(tex.appearance.sh_degree()) + lay.uv_area * rf * rf * 24.0;
-    Estimate { gaussians, bytes, resolution: lay.resolution, texel_size: lay.texel_size }
+    Estimate { gaussians, bytes, resolution: lay.resolution, texel_size: lay.texel_size, lod: opt.lod }
 }
 
 /// What baking `tex` onto `mesh` with `opt` will make (Gaussians, memory), from the layout alone: no
@@ -375,6 +386,44 @@ fn estimate_on(lay: &Layout, tex: &GaussianTexture, opt: &BakeOptions) -> Estima
 pub fn estimate(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<Estimate, BakeError> {
     let (mesh, _) = synthesis_mesh(mesh, opt);
     Ok(estimate_on(&layout(&mesh, tex, opt.texel_size)?, tex, opt))
+}
+
+/// What a bake's level of detail is chosen for ([`choose_lod`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum LodTarget {
+    /// This level.
+    Level(u32),
+    /// The lowest level whose expected Gaussians are at most this many.
+    MaxGaussians(f64),
+    /// The object's size on screen, in pixels along its bounding box's diagonal: the highest
+    /// level whose texel is no wider than a pixel there (so the merge happens below what the
+    /// screen resolves).
+    ScreenSize(f64),
+}
+
+/// The level of detail `target` asks for, baking `tex` onto `mesh` with `opt` (its `lod` is
+/// ignored), from the layout alone.
+pub fn choose_lod(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions, target: LodTarget) -> Result<u32, BakeError> {
+    let (smesh, _) = synthesis_mesh(mesh, opt);
+    let lay = layout(&smesh, tex, opt.texel_size)?;
+    Ok(match target {
+        LodTarget::Level(k) => k,
+        LodTarget::MaxGaussians(n) => {
+            let full = estimate_on(&lay, tex, &BakeOptions { lod: 0, ..opt.clone() }).gaussians;
+            (0..=MAX_LOD).find(|&k| full / 4f64.powi(k as i32) <= n).unwrap_or(MAX_LOD)
+        }
+        LodTarget::ScreenSize(pixels) => {
+            let (lo, hi) = mesh.bounds();
+            let pixel = (hi - lo).length() / pixels.max(1.0);
+            let texel = lay.uv_scale / lay.resolution as f64;
+            let k = (pixel / texel).log2().floor();
+            if k.is_finite() {
+                k.clamp(0.0, MAX_LOD as f64) as u32
+            } else {
+                0
+            }
+        }
+    })
 }
 
 /// Bakes `tex` onto `mesh` (which must have UVs).
@@ -396,6 +445,10 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
     // Bound the work before doing it: the expected output must fit the memory budget.
     let est = estimate_on(&lay, tex, opt);
     MemoryBudget(opt.max_bytes).check(&format!("the bake's {:.3e} Gaussians", est.gaussians), est.bytes)?;
+    let lod = opt.lod;
+    if lod > MAX_LOD {
+        return Err(BakeError::Lod(lod));
+    }
     // Layers outside a texel's occupancy mask are skipped unsynthesized (exact for a positive
     // cut, see `Synthesizer::sources`).
     let skip_empty = opt.min_opacity > 1e-5;
@@ -411,13 +464,28 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
         /// Covered texels (row, column), the layers kept there (bit l; layers past 64 are
         /// decided again in the second pass) and their patch (computed once).
         cells: Vec<(usize, usize, u64, Patch)>,
+        /// At a level of detail above 0: the merged texels of the covered blocks, made once.
+        merged: Vec<crate::synth::lod::MergedTexel>,
         kept: usize,
     }
     let plans: Vec<Plan> = (0..mesh.triangles.len())
         .into_par_iter()
         .map(|ti| {
-            let Some(map) = TriangleMap::new(mesh, &lay, ti) else { return Plan { index: ti, map: None, cells: Vec::new(), kept: 0 } };
+            let Some(map) = TriangleMap::new(mesh, &lay, ti) else {
+                return Plan { index: ti, map: None, cells: Vec::new(), merged: Vec::new(), kept: 0 };
+            };
             let mut raw = Vec::new();
+            if lod > 0 {
+                // The blocks of 2^lod × 2^lod texels whose centre the triangle covers.
+                raster(map.t.map(|p| p * (rf / (1u64 << lod) as f64)), &mut raw);
+                let mut merged = Vec::new();
+                for &(bi, bj) in raw.iter().filter(|&&(i, j)| i >= 0 && j >= 0) {
+                    crate::synth::lod::merged_block(&syn, lod, bi as usize, bj as usize, opt.min_opacity, &mut merged);
+                }
+                let cells =
+                    raw.iter().filter(|&&(i, j)| i >= 0 && j >= 0).map(|&(i, j)| (i as usize, j as usize, 0, Patch::EMPTY)).collect();
+                return Plan { index: ti, map: Some(map), cells, kept: merged.len(), merged };
+            }
             raster(map.t.map(|p| p * rf), &mut raw);
             let mut cells: Vec<(usize, usize, u64, Patch)> = raw
                 .into_iter()
@@ -436,7 +504,7 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
                     }
                 }
             }
-            Plan { index: ti, map: Some(map), cells, kept }
+            Plan { index: ti, map: Some(map), cells, merged: Vec::new(), kept }
         })
         .collect();
     let total: usize = plans.iter().map(|p| p.kept).sum();
@@ -509,7 +577,63 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
             let mut colour = [[0.0f32; 3]; 16];
             let mut lat = [0.0f32; crate::core::texture::LATENT_DIM];
             let mut k = 0;
+            // Places one texel of the virtual texture, given at its UV point and height: the
+            // triangle whose UV holds the point maps it (eq. 3).
+            let mut emit = |uv: DVec2, h: f64, sc: Vec3, rot: Quat, o: f32, colour: &[[f32; 3]], st: &mut Stats| {
+                if k == plan.kept {
+                    // Cannot happen (both passes apply one predicate); never write past the slice.
+                    return;
+                }
+                // Counted as kept in the first pass; a non-finite mapping (which finite inputs
+                // do not produce) is marked with opacity −1 and removed after this pass.
+                let (tj, b) = locate(&maps, &neighbours, plan.index, uv).unwrap_or((plan.index, map.barycentrics(uv)));
+                let on = maps(tj).unwrap_or(map);
+                let (p, scale, q, o) = match on.place_at(b, h, sc, rot) {
+                    Some((p, scale, q)) => (p, scale, q, o as f64),
+                    None => {
+                        st.dropped += 1;
+                        (map.v[0], DVec3::ONE, DQuat::IDENTITY, -1.0)
+                    }
+                };
+                st.aniso = st.aniso.max(scale.max_element() / scale.min_element().max(scale.max_element() * 1e-12));
+                slot.pos[k] = p.as_vec3();
+                slot.scale[k] = scale;
+                slot.rot[k] = q.as_quat();
+                slot.op[k] = o;
+                if opt.bind {
+                    // As `place_at` uses them: clamped into the triangle.
+                    let b = crate::core::geometry::clamp_barycentrics(b);
+                    slot.tri[k] = tj as u32;
+                    slot.bary[k] = [b.y as f32, b.z as f32];
+                }
+                let c = &mut slot.sh[k * per..(k + 1) * per];
+                if !latent {
+                    c.copy_from_slice(&colour[..per]);
+                    if tj == plan.index {
+                        if let Some(r) = &shr {
+                            r.apply(c);
+                        }
+                    } else if per > 1 {
+                        let at = match reached.iter().position(|r| r.0 == tj) {
+                            Some(k) => k,
+                            None => {
+                                reached.push((tj, ShRotation::new(on.rt)));
+                                reached.len() - 1
+                            }
+                        };
+                        reached[at].1.apply(c);
+                    }
+                }
+                k += 1;
+            };
+            for m in &plan.merged {
+                let (uv, h) = (DVec2::new(m.position.x, m.position.y), m.position.z);
+                emit(uv, h, m.scale.as_vec3(), m.rotation, m.opacity, &m.colour[..per], &mut st);
+            }
             for &(i, j, keep, patch) in &plan.cells {
+                if lod > 0 {
+                    break;
+                }
                 let src = syn.sources(&patch, i, j);
                 for l in 0..layers {
                     if l < 64 && keep & (1 << l) == 0 {
@@ -519,53 +643,9 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
                     else {
                         continue;
                     };
-                    if k == plan.kept {
-                        // Cannot happen (both passes apply one predicate); never write past the slice.
-                        break;
-                    }
-                    // Counted as kept in the first pass; a non-finite mapping (which finite inputs
-                    // do not produce) is marked with opacity −1 and removed after this pass.
                     let c = grid.uv_center(l, i, j, res);
                     let uv = DVec2::new(c.x + off.x as f64, c.y + off.y as f64);
-                    let (tj, b) = locate(&maps, &neighbours, plan.index, uv).unwrap_or((plan.index, map.barycentrics(uv)));
-                    let on = maps(tj).unwrap_or(map);
-                    let (p, scale, q, o) = match on.place_at(b, c.z + off.z as f64, sc, rot) {
-                        Some((p, scale, q)) => (p, scale, q, o as f64),
-                        None => {
-                            st.dropped += 1;
-                            (map.v[0], DVec3::ONE, DQuat::IDENTITY, -1.0)
-                        }
-                    };
-                    st.aniso = st.aniso.max(scale.max_element() / scale.min_element().max(scale.max_element() * 1e-12));
-                    slot.pos[k] = p.as_vec3();
-                    slot.scale[k] = scale;
-                    slot.rot[k] = q.as_quat();
-                    slot.op[k] = o;
-                    if opt.bind {
-                        // As `place_at` uses them: clamped into the triangle.
-                        let b = crate::core::geometry::clamp_barycentrics(b);
-                        slot.tri[k] = tj as u32;
-                        slot.bary[k] = [b.y as f32, b.z as f32];
-                    }
-                    let c = &mut slot.sh[k * per..(k + 1) * per];
-                    if !latent {
-                        c.copy_from_slice(&colour[..per]);
-                        if tj == plan.index {
-                            if let Some(r) = &shr {
-                                r.apply(c);
-                            }
-                        } else if per > 1 {
-                            let at = match reached.iter().position(|r| r.0 == tj) {
-                                Some(k) => k,
-                                None => {
-                                    reached.push((tj, ShRotation::new(on.rt)));
-                                    reached.len() - 1
-                                }
-                            };
-                            reached[at].1.apply(c);
-                        }
-                    }
-                    k += 1;
+                    emit(uv, c.z + off.z as f64, sc, rot, o, &colour[..per], &mut st);
                 }
             }
             debug_assert_eq!(k, plan.kept);
@@ -578,6 +658,7 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
         texel_size: lay.texel_size,
         effective_texel_size: lay.uv_scale / res as f64,
         resolution: res,
+        lod,
         layers,
         charts: chart_report,
         ..Default::default()

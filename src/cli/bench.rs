@@ -28,6 +28,10 @@ pub enum Bench {
     #[command(after_help = "Example:\n  gtex bench texturize --sheet out/sweep.png\n  \
 gtex bench texturize ../shared/data/splats/lawn_patch_A_15cm.ply --res 64,128 --layers 4,16 --json")]
     Texturize(TexturizeArgs),
+    /// Cost curve: time and peak memory of `synth` from 256² to 8192² and of `bake` on meshes of
+    /// 1k–250k triangles (tori), each run as its own process; a Markdown table, JSON and a plot PNG.
+    #[command(after_help = "Example:\n  gtex bench scale --sizes 256,1024,4096 --triangles 1000,16000,250000 --out out/scale")]
+    Scale(ScaleArgs),
     /// Bake throughput: Gaussians/s as the bake reports it, and end to end with the PLY write.
     #[command(after_help = "Example:\n  gtex bench bake --texel-size 0.004")]
     Bake(BakeArgs),
@@ -267,6 +271,7 @@ pub fn run(ctx: &Ctx, b: Bench) -> gtex::Result<()> {
         Bench::Export(a) => export_bench(ctx, a),
         Bench::Gpu(a) => gpu_bench(ctx, a),
         Bench::Bake(a) => bake_bench(ctx, a),
+        Bench::Scale(a) => scale_bench(ctx, a),
         Bench::Live(a) => live_bench(ctx, a),
     }
 }
@@ -652,5 +657,220 @@ fn texturize_bench(ctx: &Ctx, a: TexturizeArgs) -> gtex::Result<()> {
             layers.iter().map(|&l| name(l)).collect::<Vec<_>>().join(", ")
         );
     }
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct ScaleArgs {
+    /// The exemplar: a texture, or a capture texturized at 16 layers.
+    #[arg(long, default_value = "../shared/data/splats/lawn_patch_A_15cm.ply")]
+    texture: PathBuf,
+    /// Synthesis sizes (texels a side), `--method full`.
+    #[arg(long, default_value = "256,512,1024,2048,4096,8192", value_delimiter = ',')]
+    sizes: Vec<usize>,
+    /// Approximate triangle counts of the tori baked (`samples::torus`, major radius 1, minor 0.35,
+    /// their own UV grid).
+    #[arg(long, default_value = "1000,4000,16000,64000,250000", value_delimiter = ',')]
+    triangles: Vec<usize>,
+    /// World texel size of the bakes (the same surface, so the same Gaussians, at every count).
+    #[arg(long, default_value_t = 0.01)]
+    texel_size: f64,
+    /// Folder for scale.md, scale.json and scale.png.
+    #[arg(long, default_value = "out/scale")]
+    out: PathBuf,
+}
+
+/// Runs this binary with `args`, returning (wall seconds, peak RSS bytes of that process).
+fn measured_run(args: &[std::ffi::OsString]) -> gtex::Result<(f64, u64)> {
+    let exe = std::env::current_exe().map_err(|e| Error::io(Path::new("(this gtex)"), e))?;
+    let t0 = Instant::now();
+    let child = std::process::Command::new(&exe)
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .map_err(|e| Error::io(&exe, e))?;
+    let pid = child.id() as libc::pid_t;
+    let mut status = 0;
+    // SAFETY: an all-zero rusage is valid, and wait4 fills it for our own child `pid`.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: `pid` is a child of this process that nothing else waits for.
+    let r = unsafe { libc::wait4(pid, &mut status, 0, &mut usage) };
+    let secs = t0.elapsed().as_secs_f64();
+    let mut err = String::new();
+    if let Some(mut e) = child.stderr {
+        use std::io::Read;
+        let _ = e.read_to_string(&mut err);
+    }
+    if r != pid || !libc::WIFEXITED(status) || libc::WEXITSTATUS(status) != 0 {
+        return Err(Error::Usage(format!(
+            "bench scale: `gtex {}` failed: {}",
+            args.iter().map(|a| a.to_string_lossy()).collect::<Vec<_>>().join(" "),
+            err.trim()
+        )));
+    }
+    Ok((secs, usage.ru_maxrss as u64 * 1024))
+}
+
+/// A log-log plot of `series` (points (x, y) each, one colour each) into `w` × `h` pixels, no text:
+/// the legend and the axes' ranges go in the Markdown next to it.
+/// One plotted series: its points and its colour.
+type Series<'a> = (&'a [(f64, f64)], [f32; 3]);
+
+fn loglog_plot(series: &[Series], w: usize, h: usize) -> gtex::core::image::Frame {
+    let mut img =
+        gtex::core::image::Frame { width: w, height: h, rgb: vec![[1.0; 3]; w * h], alpha: vec![1.0; w * h], depth: vec![0.0; w * h] };
+    let pts: Vec<(f64, f64)> = series.iter().flat_map(|s| s.0.iter().copied()).filter(|p| p.0 > 0.0 && p.1 > 0.0).collect();
+    if pts.is_empty() {
+        return img;
+    }
+    let (lx0, lx1) = pts.iter().fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.0.log10()), a.1.max(p.0.log10())));
+    let (ly0, ly1) = pts.iter().fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.1.log10()), a.1.max(p.1.log10())));
+    let m = 20.0;
+    let to = |p: (f64, f64)| {
+        let x = m + (p.0.log10() - lx0) / (lx1 - lx0).max(1e-9) * (w as f64 - 2.0 * m);
+        let y = h as f64 - m - (p.1.log10() - ly0) / (ly1 - ly0).max(1e-9) * (h as f64 - 2.0 * m);
+        (x, y)
+    };
+    let mut put = |x: f64, y: f64, c: [f32; 3]| {
+        if x >= 0.0 && y >= 0.0 && (x as usize) < w && (y as usize) < h {
+            img.rgb[y as usize * w + x as usize] = c;
+        }
+    };
+    // Axes, and a grid line per decade.
+    for d in (lx0.floor() as i32)..=(lx1.ceil() as i32) {
+        let (x, _) = to((10f64.powi(d), 10f64.powf(ly0)));
+        for y in 0..h {
+            put(x, y as f64, [0.85; 3]);
+        }
+    }
+    for d in (ly0.floor() as i32)..=(ly1.ceil() as i32) {
+        let (_, y) = to((10f64.powf(lx0), 10f64.powi(d)));
+        for x in 0..w {
+            put(x as f64, y, [0.85; 3]);
+        }
+    }
+    for (s, c) in series {
+        let p: Vec<(f64, f64)> = s.iter().copied().filter(|p| p.0 > 0.0 && p.1 > 0.0).map(to).collect();
+        for seg in p.windows(2) {
+            let n = ((seg[1].0 - seg[0].0).abs().max((seg[1].1 - seg[0].1).abs()) as usize).max(1);
+            for k in 0..=n {
+                let t = k as f64 / n as f64;
+                put(seg[0].0 + (seg[1].0 - seg[0].0) * t, seg[0].1 + (seg[1].1 - seg[0].1) * t, *c);
+            }
+        }
+        for q in &p {
+            for dy in -3..=3 {
+                for dx in -3..=3 {
+                    put(q.0 + dx as f64, q.1 + dy as f64, *c);
+                }
+            }
+        }
+    }
+    img
+}
+
+fn scale_bench(ctx: &Ctx, a: ScaleArgs) -> gtex::Result<()> {
+    use std::ffi::OsString;
+    std::fs::create_dir_all(&a.out).map_err(|e| Error::io(&a.out, e))?;
+    let dir = tempfile::tempdir_in(&a.out).map_err(|e| Error::io(&a.out, e))?;
+    let ex = dir.path().join("exemplar.gtex.exr");
+    match formats::read(&a.texture)? {
+        formats::Asset::Texture(t) => formats::write_texture(&ex, &t, Default::default())?,
+        formats::Asset::Splats(s, _) => {
+            let opt = TexturizeOptions { layers: gtex::texturize::Size::Fixed(16), ..Default::default() };
+            formats::write_texture(&ex, &gtex::pipeline::texturize_capture(&s, &a.texture, &opt)?, Default::default())?
+        }
+    }
+    let os = |v: &[&str]| v.iter().map(OsString::from).collect::<Vec<_>>();
+    let mut synth_rows = Vec::new();
+    for &n in &a.sizes {
+        let _p = ctx.progress(&format!("synth {n}²"));
+        let out = dir.path().join("synth.gtex.exr");
+        let mut args = os(&["synth"]);
+        args.extend([ex.clone().into_os_string(), "-o".into(), out.clone().into_os_string()]);
+        args.extend(os(&["--size", &n.to_string(), "--method", "full", "-q"]));
+        let (secs, rss) = measured_run(&args)?;
+        let bytes = std::fs::metadata(&out).map(|m| m.len()).unwrap_or(0);
+        let _ = std::fs::remove_file(&out);
+        synth_rows.push(json!({"size": n, "seconds": secs, "peak_bytes": rss, "file_bytes": bytes}));
+    }
+    let mut bake_rows = Vec::new();
+    for &t in &a.triangles {
+        let _p = ctx.progress(&format!("bake {t} triangles"));
+        // A torus with its own UV grid (one chart), `t` triangles: rings × sides × 2.
+        let sides = ((t as f64 / 8.0).sqrt().round() as usize).max(3);
+        let rings = (t / (2 * sides)).max(3);
+        let m = gtex::samples::torus(0.35, rings, sides);
+        let tris = m.triangles.len();
+        let mesh = dir.path().join("torus.obj");
+        formats::write_mesh(&mesh, &m)?;
+        let out = dir.path().join("bake.ply");
+        let mut args = os(&["bake", "--texture"]);
+        args.extend([ex.clone().into_os_string(), "--mesh".into(), mesh.into_os_string(), "-o".into(), out.clone().into_os_string()]);
+        args.extend(os(&["--uv", "auto", "--texel-size", &a.texel_size.to_string(), "-q"]));
+        let (secs, rss) = measured_run(&args)?;
+        let gaussians = formats::read_splats(&out).map(|(s, _)| s.len()).unwrap_or(0);
+        let _ = std::fs::remove_file(&out);
+        bake_rows.push(json!({"triangles": tris, "seconds": secs, "peak_bytes": rss, "gaussians": gaussians}));
+    }
+    let mut md = format!(
+        "# Cost curve\n\n`gtex bench scale` on {} ({} threads). Each run is its own process: wall time and peak RSS.\n\n\
+         | synth size | wall s | s per M texels a layer | peak MB | file MB |\n|---|---|---|---|---|\n",
+        a.texture.display(),
+        rayon::current_num_threads()
+    );
+    for r in &synth_rows {
+        let n = r["size"].as_u64().unwrap_or(0) as f64;
+        let s = r["seconds"].as_f64().unwrap_or(0.0);
+        md += &format!(
+            "| {n}² | {s:.2} | {:.2} | {:.0} | {:.1} |\n",
+            s / (n * n / 1e6),
+            r["peak_bytes"].as_f64().unwrap_or(0.0) / 1e6,
+            r["file_bytes"].as_f64().unwrap_or(0.0) / 1e6
+        );
+    }
+    md += "\n| bake triangles | Gaussians | wall s | peak MB |\n|---|---|---|---|\n";
+    for r in &bake_rows {
+        md += &format!(
+            "| {} | {} | {:.2} | {:.0} |\n",
+            r["triangles"],
+            r["gaussians"],
+            r["seconds"].as_f64().unwrap_or(0.0),
+            r["peak_bytes"].as_f64().unwrap_or(0.0) / 1e6
+        );
+    }
+    let pts = |rows: &[serde_json::Value], x: &str, y: &str| -> Vec<(f64, f64)> {
+        rows.iter().map(|r| (r[x].as_f64().unwrap_or(0.0), r[y].as_f64().unwrap_or(0.0))).collect()
+    };
+    let synth_t: Vec<(f64, f64)> = pts(&synth_rows, "size", "seconds").into_iter().map(|(n, s)| (n * n, s)).collect();
+    let synth_m: Vec<(f64, f64)> = pts(&synth_rows, "size", "peak_bytes").into_iter().map(|(n, b)| (n * n, b / 1e6)).collect();
+    let bake_t = pts(&bake_rows, "triangles", "seconds");
+    let bake_m: Vec<(f64, f64)> = pts(&bake_rows, "triangles", "peak_bytes").into_iter().map(|(n, b)| (n, b / 1e6)).collect();
+    let (left, right) = (
+        loglog_plot(&[(&synth_t, [0.8, 0.2, 0.1]), (&synth_m, [0.1, 0.3, 0.8])], 480, 360),
+        loglog_plot(&[(&bake_t, [0.8, 0.2, 0.1]), (&bake_m, [0.1, 0.3, 0.8])], 480, 360),
+    );
+    let mut sheet = gtex::core::image::Frame {
+        width: 960,
+        height: 360,
+        rgb: vec![[1.0; 3]; 960 * 360],
+        alpha: vec![1.0; 960 * 360],
+        depth: vec![0.0; 960 * 360],
+    };
+    for y in 0..360 {
+        for x in 0..480 {
+            sheet.rgb[y * 960 + x] = left.rgb[y * 480 + x];
+            sheet.rgb[y * 960 + 480 + x] = right.rgb[y * 480 + x];
+        }
+    }
+    let png = a.out.join("scale.png");
+    formats::image::save(&sheet, &png, formats::image::BitDepth::Eight, Default::default())?;
+    md += "\n`scale.png`, log-log: left, synthesis against texels per layer (N²); right, bake against triangles; red wall \
+           seconds, blue peak MB, one point per row above, grid lines at powers of ten.\n";
+    formats::write_atomic(&a.out.join("scale.md"), |f| std::io::Write::write_all(f, md.as_bytes()).map_err(|e| Error::io(&a.out, e)))?;
+    let js = serde_json::to_string_pretty(&json!({"synth": synth_rows, "bake": bake_rows})).unwrap_or_default();
+    formats::write_atomic(&a.out.join("scale.json"), |f| std::io::Write::write_all(f, js.as_bytes()).map_err(|e| Error::io(&a.out, e)))?;
+    outln!("{md}");
     Ok(())
 }

@@ -173,8 +173,19 @@ pub struct BakeArgs {
     /// (gtex::bake::remap, gtex remap). PLY columns, or in a .glb/.gltf's GTEX_gaussian_texture; not SPZ.
     #[arg(long)]
     bind: bool,
-    /// Only estimate what the bake would make (Gaussians, memory, resolution) and write nothing (JSON keys
-    /// "gaussians", "bytes", "resolution", "texel_size").
+    /// Level of detail: one Gaussian per 2^K × 2^K texels (their moment-matched merge), about 4^-K of
+    /// the Gaussians (0 = every texel).
+    #[arg(long, conflicts_with_all = ["max_gaussians", "screen_size"])]
+    lod: Option<u32>,
+    /// Choose the lowest level of detail whose expected Gaussians are at most N.
+    #[arg(long, value_name = "N", conflicts_with = "screen_size")]
+    max_gaussians: Option<f64>,
+    /// Choose the level of detail for the object's size on screen: PIXELS along its bounding box's
+    /// diagonal (the highest level whose texel is no wider than a pixel there).
+    #[arg(long, value_name = "PIXELS")]
+    screen_size: Option<f64>,
+    /// Only estimate what the bake would make (Gaussians, memory, resolution, level of detail) and write
+    /// nothing (JSON keys "gaussians", "bytes", "resolution", "texel_size", "lod").
     #[arg(long)]
     estimate: bool,
     #[arg(long)]
@@ -215,6 +226,19 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
         max_bytes: ctx.budget.0,
         align_charts: a.charts == ChartMode::Align,
         bind: a.bind,
+        lod: 0,
+    };
+    let target = match (a.lod, a.max_gaussians, a.screen_size) {
+        (Some(k), _, _) => Some(gtex::bake::LodTarget::Level(k)),
+        (_, Some(n), _) if n >= 1.0 => Some(gtex::bake::LodTarget::MaxGaussians(n)),
+        (_, Some(n), _) => return Err(Error::Usage(format!("--max-gaussians {n}: give at least 1"))),
+        (_, _, Some(p)) if p >= 1.0 && p.is_finite() => Some(gtex::bake::LodTarget::ScreenSize(p)),
+        (_, _, Some(p)) => return Err(Error::Usage(format!("--screen-size {p}: give a size in pixels, at least 1"))),
+        _ => None,
+    };
+    let opt = match target {
+        Some(t) => BakeOptions { lod: gtex::bake::choose_lod(&m, &tex, &opt, t).map_err(|e| Error::bake(&a.mesh, e))?, ..opt },
+        None => opt,
     };
     if a.estimate {
         let e = gtex::bake::estimate(&m, &tex, &opt).map_err(|e| Error::bake(&a.mesh, e))?;

@@ -158,6 +158,51 @@ impl Ctx {
     pub fn progress(&self, msg: &str) -> Progress {
         Progress::start(msg, self.quiet)
     }
+
+    /// A bar on stderr with a label, a count of `unit`s and their rate, shown like
+    /// [`Ctx::progress`] only after a second and only on a terminal.
+    pub fn counter(&self, unit: &str) -> Counter {
+        let bar = indicatif::ProgressBar::hidden();
+        let style = indicatif::ProgressStyle::with_template(&format!("{{msg}} {{pos}}/{{len}} {unit} ({{per_sec}}, {{eta}} left)"))
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
+        bar.set_style(style);
+        if !self.quiet {
+            let b = bar.clone();
+            std::thread::spawn(move || {
+                std::thread::sleep(Duration::from_secs(1));
+                if !b.is_finished() {
+                    b.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+                    b.enable_steady_tick(Duration::from_millis(200));
+                }
+            });
+        }
+        Counter { bar }
+    }
+}
+
+/// See [`Ctx::counter`].
+pub struct Counter {
+    bar: indicatif::ProgressBar,
+}
+
+impl Counter {
+    /// Shows `label`, `done` of `total` and the rate (callable from any thread).
+    pub fn update(&self, label: &str, done: u64, total: u64) {
+        if self.bar.length() != Some(total) {
+            self.bar.set_length(total);
+        }
+        if self.bar.message() != label {
+            self.bar.set_message(label.to_string());
+            self.bar.reset_elapsed();
+        }
+        self.bar.set_position(done);
+    }
+}
+
+impl Drop for Counter {
+    fn drop(&mut self) {
+        self.bar.finish_and_clear();
+    }
 }
 
 /// See [`Ctx::progress`].

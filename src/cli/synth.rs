@@ -3,7 +3,7 @@
 use super::{print_json, Ctx};
 use gtex::formats::image as img;
 use gtex::render;
-use gtex::synth::{metrics, Method, SynthParams, Synthesizer};
+use gtex::synth::{Method, SynthParams, Synthesizer};
 use gtex::texturize::{Size, TexturizeOptions};
 use gtex::{formats, Error};
 use serde_json::json;
@@ -80,39 +80,62 @@ pub struct SynthArgs {
     size: usize,
     #[command(flatten)]
     knobs: Knobs,
-    /// Also print the metrics against the exemplar.
+    /// Also print the metrics against the exemplar (measured from the file, one layer at a time).
     #[arg(long)]
     metrics: bool,
+    /// Texels whose opacity is below this are left empty (not stored): the same cut a bake
+    /// makes by default.
+    #[arg(long, default_value_t = 1.0 / 255.0)]
+    min_opacity: f32,
+    /// Sample precision on disk: f24 (f32 samples truncated to 24 bits, relative error below
+    /// 3.1e-5, about 60 % of f32's bytes), f32 (lossless) or f16.
+    #[arg(long, default_value = "f24", conflicts_with = "half")]
+    precision: gtex::formats::gtex_exr::Precision,
+    /// Same as --precision f16 (half the size of f24 again, ~1e-3 relative error).
+    #[arg(long)]
+    half: bool,
     #[arg(long)]
     json: bool,
 }
 
 pub fn synth(ctx: &Ctx, a: SynthArgs) -> gtex::Result<()> {
     let ex = formats::read_texture(&a.texture)?;
-    let texels = (a.size as f64).powi(2) * ex.layers as f64;
-    ctx.budget.check(
-        &format!("a {}×{}×{} synthesis", ex.layers, a.size, a.size),
-        texels * gtex::core::budget::texel_bytes(ex.appearance.sh_degree()),
-    )?;
     let syn = Synthesizer::new(&ex, a.knobs.params(), a.size).map_err(|e| synth_error(&a.texture, e))?;
+    ctx.budget.check(&format!("a {}×{}×{} synthesis", ex.layers, a.size, a.size), gtex::pipeline::synthesis_memory(&syn))?;
+    let precision = if a.half { gtex::formats::gtex_exr::Precision::F16 } else { a.precision };
     let t0 = Instant::now();
-    let out = {
-        let _p = ctx.progress("synthesizing");
-        syn.synthesize()
+    let r = {
+        let bar = ctx.counter("rows");
+        gtex::pipeline::synthesize_to_file(&a.output, &syn, a.min_opacity, precision, &|label, done, total| bar.update(label, done, total))?
     };
     let ms = t0.elapsed().as_secs_f64() * 1e3;
-    let v = out.validate().map_err(|m| Error::invalid(&a.output, m))?;
-    formats::write_texture(&a.output, &out, Default::default())?;
-    let m = if a.metrics { Some(metrics::measure(&ex, &out)?) } else { None };
+    let m = if a.metrics {
+        let _p = ctx.progress("measuring");
+        Some(gtex::pipeline::measure_file(&ex, &a.output)?)
+    } else {
+        None
+    };
+    let texel_layers = (a.size as f64).powi(2) * ex.layers as f64;
+    let stored: usize = r.stored.iter().sum();
     let report = json!({
-        "output": a.output.display().to_string(), "size": a.size, "layers": out.layers, "method": a.knobs.method,
+        "output": a.output.display().to_string(), "size": a.size, "layers": ex.layers, "method": a.knobs.method,
         "seed": a.knobs.seed, "patch_size": syn.patch_size(), "ms": ms,
-        "texel_layers_per_s": (out.texel_count() as f64) / (ms / 1e3), "violations": v.total(), "metrics": m,
+        "texel_layers_per_s": texel_layers / (ms / 1e3), "violations": r.violations, "metrics": m,
+        "stored": stored, "bytes": r.bytes, "count_ms": r.count_s * 1e3, "write_ms": r.write_s * 1e3,
+        "min_opacity": a.min_opacity, "precision": precision.name(),
     });
     if a.json {
         print_json(&report);
     } else if !ctx.quiet {
-        eprintln!("wrote {} ({}×{}×{} texels, {:?}, {ms:.0} ms)", a.output.display(), out.layers, a.size, a.size, a.knobs.method);
+        eprintln!(
+            "wrote {} ({}×{}×{} texels, {stored} stored, {:.1} MB, {:?}, {ms:.0} ms)",
+            a.output.display(),
+            ex.layers,
+            a.size,
+            a.size,
+            r.bytes as f64 / 1e6,
+            a.knobs.method
+        );
         if let Some(m) = m {
             eprintln!(
                 "autocov_distance {:.4}  wasserstein {:.4}  repetition {:.4}  structure {}",
@@ -140,10 +163,13 @@ pub struct MetricsArgs {
 }
 
 pub fn metrics_cmd(_ctx: &Ctx, a: MetricsArgs) -> gtex::Result<()> {
-    let (ex, out) = (formats::read_texture(&a.exemplar)?, formats::read_texture(&a.synth)?);
-    let m = metrics::measure(&ex, &out).map_err(|e| Error::invalid(&a.synth, e))?;
-    // Image scores only make sense where the two textures are aligned texel for texel.
-    let images = if (ex.width, ex.height, ex.layers) == (out.width, out.height, out.layers) {
+    let ex = formats::read_texture(&a.exemplar)?;
+    let m = gtex::pipeline::measure_file(&ex, &a.synth)?;
+    // Image scores only make sense where the two textures are aligned texel for texel (then the
+    // output is the exemplar's size, and small enough to read whole).
+    let (head, _) = gtex::pipeline::read_texture_head(&a.synth)?;
+    let images = if (ex.width, ex.height, ex.layers) == (head.grid.width, head.grid.height, head.grid.layers) {
+        let out = formats::read_texture(&a.synth)?;
         let (x, y) = (gtex::pipeline::top_view(&ex, a.render_size), gtex::pipeline::top_view(&out, a.render_size));
         let to = |f: &render::Frame| gtex::core::image::RgbImage { width: f.width, height: f.height, data: f.rgb.clone() };
         Some(render::compare::compare(&to(&x), &to(&y))?.0)

@@ -184,6 +184,19 @@ pub fn covariance(rotation: Quat, scale: DVec3) -> glam::DMat3 {
     m * m.transpose()
 }
 
+/// Rotation and scales of a covariance (scales = √eigenvalues, a proper rotation): the inverse of
+/// [`covariance`].
+pub fn decompose_covariance(c: glam::DMat3) -> (Quat, DVec3) {
+    let a = nalgebra::Matrix3::from_fn(|r, k| c.col(k)[r]);
+    let e = nalgebra::SymmetricEigen::new(a);
+    let col = |k: usize| DVec3::new(e.eigenvectors[(0, k)], e.eigenvectors[(1, k)], e.eigenvectors[(2, k)]);
+    let (x, y) = (col(0), col(1));
+    let z = x.cross(y);
+    let r = glam::DMat3::from_cols(x, y, z);
+    let s = DVec3::new(e.eigenvalues[0].max(0.0).sqrt(), e.eigenvalues[1].max(0.0).sqrt(), e.eigenvalues[2].max(0.0).sqrt());
+    (glam::DQuat::from_mat3(&r).normalize().as_quat(), s)
+}
+
 /// Summary statistics, as printed by `gtex info`.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct SplatStats {

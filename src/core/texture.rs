@@ -67,6 +67,118 @@ impl Appearance {
     }
 }
 
+/// The part of a texture's appearance that every texel shares (what a file's header holds): the
+/// SH degree, or the decoder and light of latent materials.
+#[derive(Clone, Debug, PartialEq)]
+pub enum AppearanceKind {
+    Sh { degree: u8 },
+    Latent { decoder: Decoder, light: Sh },
+}
+
+impl AppearanceKind {
+    /// Colour values per texel: SH coefficients (RGB triples) for SH, 0 for latents.
+    pub fn coeffs_per_texel(&self) -> usize {
+        match self {
+            AppearanceKind::Sh { degree } => crate::core::convention::sh_coeffs(*degree),
+            AppearanceKind::Latent { .. } => 0,
+        }
+    }
+
+    /// SH degree of the colour (the light's for latent materials).
+    pub fn sh_degree(&self) -> u8 {
+        match self {
+            AppearanceKind::Sh { degree } => *degree,
+            AppearanceKind::Latent { light, .. } => light.degree,
+        }
+    }
+}
+
+/// Everything about a texture except its texels: what a streaming writer needs before the first
+/// texel and what a streaming reader learns from the file's headers.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TextureHead {
+    pub grid: TextureGrid,
+    pub appearance: AppearanceKind,
+    pub source: String,
+}
+
+/// The stored (non-empty) texels of one layer, or of a run of its rows, in increasing texel order
+/// `i·W + j`, as columns: how sparse storage and streaming carry texels without the empty ones
+/// (85–90 % of a real texture's texel-layers).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TexelRun {
+    /// Texel index within the layer, `i·W + j`.
+    pub texel: Vec<u32>,
+    pub offsets: Vec<Vec3>,
+    pub scales: Vec<Vec3>,
+    pub rotations: Vec<Quat>,
+    pub opacities: Vec<f32>,
+    /// SH appearance: `per` coefficients per texel (empty for latents).
+    pub colour: Vec<[f32; 3]>,
+    /// Latent appearance: one latent per texel (empty for SH).
+    pub latent: Vec<[f32; LATENT_DIM]>,
+}
+
+impl TexelRun {
+    pub fn len(&self) -> usize {
+        self.texel.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.texel.is_empty()
+    }
+
+    /// Appends one texel; `colour` holds its SH coefficients (SH) and `latent` its features
+    /// (latent appearance; `None` for SH).
+    #[allow(clippy::too_many_arguments)]
+    pub fn push(
+        &mut self,
+        texel: u32,
+        offset: Vec3,
+        scale: Vec3,
+        rotation: Quat,
+        opacity: f32,
+        colour: &[[f32; 3]],
+        latent: Option<&[f32; LATENT_DIM]>,
+    ) {
+        self.texel.push(texel);
+        self.offsets.push(offset);
+        self.scales.push(scale);
+        self.rotations.push(rotation);
+        self.opacities.push(opacity);
+        self.colour.extend_from_slice(colour);
+        if let Some(f) = latent {
+            self.latent.push(*f);
+        }
+    }
+
+    /// Moves `other`'s texels to the end of this run.
+    pub fn append(&mut self, other: &mut TexelRun) {
+        self.texel.append(&mut other.texel);
+        self.offsets.append(&mut other.offsets);
+        self.scales.append(&mut other.scales);
+        self.rotations.append(&mut other.rotations);
+        self.opacities.append(&mut other.opacities);
+        self.colour.append(&mut other.colour);
+        self.latent.append(&mut other.latent);
+    }
+
+    /// Removes and returns the first `n` texels (`per` SH coefficients each).
+    pub fn take_front(&mut self, n: usize, per: usize) -> TexelRun {
+        let n = n.min(self.len());
+        let nl = if self.latent.is_empty() { 0 } else { n };
+        TexelRun {
+            texel: self.texel.drain(..n).collect(),
+            offsets: self.offsets.drain(..n).collect(),
+            scales: self.scales.drain(..n).collect(),
+            rotations: self.rotations.drain(..n).collect(),
+            opacities: self.opacities.drain(..n).collect(),
+            colour: self.colour.drain(..(n * per).min(self.colour.len())).collect(),
+            latent: self.latent.drain(..nl).collect(),
+        }
+    }
+}
+
 /// The grid of a multi-layer texture: N layers × H rows × W columns of texel cubes over the unit
 /// square, L (`thickness`) deep, in texture units. The one place texel geometry is computed: the
 /// texture, the synthesizer (its output grid, [`TextureGrid::resized`]) and the bake (its f64 UV
@@ -200,6 +312,77 @@ impl GaussianTexture {
             appearance: Appearance::Sh(Sh::zeros(sh_degree, n)),
             source: String::new(),
         }
+    }
+
+    /// The texture's header: grid, shared appearance and provenance.
+    pub fn head(&self) -> TextureHead {
+        let appearance = match &self.appearance {
+            Appearance::Sh(sh) => AppearanceKind::Sh { degree: sh.degree },
+            Appearance::Latent(m) => AppearanceKind::Latent { decoder: m.decoder.clone(), light: m.light.clone() },
+        };
+        TextureHead { grid: self.grid(), appearance, source: self.source.clone() }
+    }
+
+    /// A texture of empty texels (see [`Self::empty`]) with `head`'s grid, appearance and source:
+    /// what a reader fills with the stored texels.
+    pub fn from_head(head: &TextureHead) -> GaussianTexture {
+        let g = head.grid;
+        let mut t = GaussianTexture::empty(g.layers, g.height, g.width, g.thickness, head.appearance.sh_degree());
+        if let AppearanceKind::Latent { decoder, light } = &head.appearance {
+            t.appearance = Appearance::Latent(LatentMaterial {
+                features: vec![[0.0; LATENT_DIM]; t.texel_count()],
+                decoder: decoder.clone(),
+                light: light.clone(),
+            });
+        }
+        t.source = head.source.clone();
+        t
+    }
+
+    /// Layer `l`'s stored texels: those with a positive opacity (an empty texel holds no
+    /// Gaussian; what its other fields hold is not kept).
+    pub fn layer_run(&self, l: usize) -> TexelRun {
+        let per_layer = self.width * self.height;
+        let per = crate::core::convention::sh_coeffs(self.appearance.sh_degree());
+        let mut run = TexelRun::default();
+        for t in 0..per_layer {
+            let idx = l * per_layer + t;
+            if self.opacities[idx] > 0.0 {
+                let (colour, latent) = match &self.appearance {
+                    Appearance::Sh(sh) => (&sh.coeffs[idx * per..(idx + 1) * per], None),
+                    Appearance::Latent(m) => (&[][..], Some(&m.features[idx])),
+                };
+                run.push(t as u32, self.offsets[idx], self.scales[idx], self.rotations[idx], self.opacities[idx], colour, latent);
+            }
+        }
+        run
+    }
+
+    /// Writes `run`'s texels into layer `l` (indices must be below W·H).
+    pub fn place_run(&mut self, l: usize, run: &TexelRun) {
+        let base = l * self.width * self.height;
+        let per = crate::core::convention::sh_coeffs(self.appearance.sh_degree());
+        for (k, &t) in run.texel.iter().enumerate() {
+            let idx = base + t as usize;
+            self.offsets[idx] = run.offsets[k];
+            self.scales[idx] = run.scales[k];
+            self.rotations[idx] = run.rotations[k];
+            self.opacities[idx] = run.opacities[k];
+            match &mut self.appearance {
+                Appearance::Sh(sh) => sh.coeffs[idx * per..(idx + 1) * per].copy_from_slice(&run.colour[k * per..(k + 1) * per]),
+                Appearance::Latent(m) => m.features[idx] = run.latent[k],
+            }
+        }
+    }
+
+    /// This texture with every empty texel (opacity 0) replaced by the canonical empty one of
+    /// [`Self::empty`]: what a write and read gives back, since storage keeps only occupied texels.
+    pub fn with_empty_cleared(&self) -> GaussianTexture {
+        let mut out = GaussianTexture::from_head(&self.head());
+        for l in 0..self.layers {
+            out.place_run(l, &self.layer_run(l));
+        }
+        out
     }
 
     /// The square of `side` × `side` texels (all layers) at row `row`, column `col`, as a texture

@@ -223,6 +223,32 @@ pub fn read_texture(path: &Path) -> Result<GaussianTexture> {
     }
 }
 
+/// Bytes free for an unprivileged writer on the file system that holds `path`'s folder (`None`
+/// where that cannot be asked).
+pub fn free_space(path: &Path) -> Option<u64> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::ffi::OsStrExt;
+        let dir = match path.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p,
+            _ => Path::new("."),
+        };
+        let c = std::ffi::CString::new(dir.as_os_str().as_bytes()).ok()?;
+        // SAFETY: statvfs is a plain C struct of integers, for which all-zero bytes are valid.
+        let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+        // SAFETY: `c` is a NUL-terminated path and `st` a statvfs the call fills in.
+        if unsafe { libc::statvfs(c.as_ptr(), &mut st) } != 0 {
+            return None;
+        }
+        Some(st.f_bavail as u64 * st.f_frsize as u64)
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = path;
+        None
+    }
+}
+
 /// Temporary files of writes in progress, so that a front end's signal handler can remove them
 /// ([`remove_pending_temporaries`]) when the process is interrupted.
 static PENDING: std::sync::Mutex<Vec<std::path::PathBuf>> = std::sync::Mutex::new(Vec::new());
@@ -468,8 +494,5 @@ pub fn write_texture(path: &Path, tex: &GaussianTexture, precision: gtex_exr::Pr
     if v.non_finite > 0 {
         return Err(Error::invalid(path, format!("{} texels hold non-finite values", v.non_finite)));
     }
-    write_atomic(path, |f| {
-        let w = std::io::BufWriter::new(f);
-        gtex_exr::write(tex, w, precision).map_err(|m| Error::invalid(path, m))
-    })
+    write_atomic(path, |f| gtex_exr::write(tex, f, precision).map_err(|m| Error::invalid(path, m)))
 }

@@ -46,12 +46,13 @@
 
 pub mod autocov;
 pub mod grid;
+pub mod lod;
 pub mod metrics;
 pub mod structure;
 
 use crate::core::convention::sh_coeffs;
 use crate::core::splats::Sh;
-use crate::core::texture::{Appearance, GaussianTexture, LatentMaterial, LATENT_DIM};
+use crate::core::texture::{Appearance, AppearanceKind, GaussianTexture, LatentMaterial, TexelRun, TextureHead, LATENT_DIM};
 use crate::error::SynthError;
 use autocov::LagSampler;
 use glam::{Quat, Vec3, Vec4};
@@ -149,6 +150,11 @@ pub struct Synthesizer<'a> {
     /// Per exemplar column (row-major texel of a layer), bit l set when layer l's texel there has
     /// a positive opacity; all bits when the exemplar has more than 64 layers.
     occupancy: Vec<u64>,
+}
+
+impl Patch {
+    /// A placeholder for cells that carry no patch (a level-of-detail bake's blocks).
+    pub const EMPTY: Patch = Patch { offsets: [[0, 0]; 3], weights: [0.0; 3], n: 0 };
 }
 
 impl<'a> Synthesizer<'a> {
@@ -541,6 +547,111 @@ impl<'a> Synthesizer<'a> {
         Some((offset.clamp(-half, half), scale, rotation, opacity))
     }
 
+    /// Output side in texels.
+    pub fn size(&self) -> usize {
+        self.out_size
+    }
+
+    /// Layers of the exemplar (and the output).
+    pub fn layers(&self) -> usize {
+        self.ex.layers
+    }
+
+    /// SH coefficients per texel (0 for latent materials).
+    pub fn coeffs_per_texel(&self) -> usize {
+        if matches!(self.ex.appearance, Appearance::Latent(_)) {
+            0
+        } else {
+            self.per
+        }
+    }
+
+    /// The exemplar's grid (what [`crate::core::texture::TextureGrid::uv_center`] of output
+    /// texels is computed from).
+    pub fn exemplar_grid(&self) -> crate::core::texture::TextureGrid {
+        self.ex.grid()
+    }
+
+    /// The output texture's head (grid, shared appearance, provenance).
+    pub fn head(&self) -> TextureHead {
+        let appearance = match &self.ex.appearance {
+            Appearance::Sh(sh) => AppearanceKind::Sh { degree: sh.degree },
+            Appearance::Latent(lm) => AppearanceKind::Latent { decoder: lm.decoder.clone(), light: lm.light.clone() },
+        };
+        let source = format!(
+            "gtex synth {:?} seed {} from {}×{}×{} ({})",
+            self.params.method, self.params.seed, self.ex.layers, self.ex.height, self.ex.width, self.ex.source
+        );
+        TextureHead { grid: self.out_grid, appearance, source }
+    }
+
+    /// Calls `f(l, i, j, patch, sources)` for every texel-layer of rows `rows` that can be
+    /// non-empty (the [`Sources`] mask; exact for `min_opacity > 1e-5`, see [`Self::sources`]).
+    fn visit_layers(&self, i: usize, min_opacity: f32, mut f: impl FnMut(usize, usize, &Patch, &Sources)) {
+        let n = self.ex.layers;
+        for j in 0..self.out_size {
+            let p = self.patch(i, j);
+            let src = self.sources(&p, i, j);
+            for l in 0..n {
+                if min_opacity > 1e-5 && l < 64 && src.mask & (1 << l) == 0 {
+                    continue;
+                }
+                f(l, j, &p, &src);
+            }
+        }
+    }
+
+    /// Per layer, how many texels of the output have an opacity of at least `min_opacity` (and
+    /// above 0): what a streaming writer announces before the first texel. Rows in parallel; the
+    /// sums do not depend on the thread count.
+    pub fn count_stored(&self, min_opacity: f32, progress: &(dyn Fn(u64) + Sync)) -> Vec<usize> {
+        let n = self.ex.layers;
+        let done = std::sync::atomic::AtomicU64::new(0);
+        (0..self.out_size)
+            .into_par_iter()
+            .map(|i| {
+                let mut c = vec![0usize; n];
+                self.visit_layers(i, min_opacity, |l, _, p, src| {
+                    let o = self.opacity_with_sources(p, src, l);
+                    c[l] += (o >= min_opacity && o > 0.0) as usize;
+                });
+                progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
+                c
+            })
+            .reduce(|| vec![0usize; n], |a, b| a.iter().zip(&b).map(|(x, y)| x + y).collect())
+    }
+
+    /// The texels of rows `rows` with an opacity of at least `min_opacity` (and above 0), per
+    /// layer in texel order: the same values [`Self::synthesize`] gives those texels. Rows in
+    /// parallel, joined in row order.
+    pub fn rows_stored(&self, rows: std::ops::Range<usize>, min_opacity: f32) -> Vec<TexelRun> {
+        let (n, s, per) = (self.ex.layers, self.out_size, self.per);
+        let latent = matches!(self.ex.appearance, Appearance::Latent(_));
+        let per_row: Vec<Vec<TexelRun>> = rows
+            .into_par_iter()
+            .map(|i| {
+                let mut runs = vec![TexelRun::default(); n];
+                let mut colour = [[0.0f32; 3]; 16];
+                let mut lat = [0.0f32; LATENT_DIM];
+                self.visit_layers(i, min_opacity, |l, j, p, src| {
+                    if let Some((off, sc, rot, o)) = self.texel_with_sources(p, src, l, min_opacity, &mut colour[..per], &mut lat) {
+                        if o > 0.0 {
+                            runs[l].push((i * s + j) as u32, off, sc, rot, o, &colour[..per], latent.then_some(&lat));
+                        }
+                    }
+                });
+                runs
+            })
+            .collect();
+        let mut out = vec![TexelRun::default(); n];
+        for mut row in per_row {
+            for (o, r) in out.iter_mut().zip(row.iter_mut()) {
+                o.append(r);
+            }
+        }
+        out
+    }
+
     /// The whole `size`² output texture, rows in parallel, written in place (deterministic:
     /// each texel is a pure function of its coordinates).
     pub fn synthesize(&self) -> GaussianTexture {
@@ -597,10 +708,7 @@ impl<'a> Synthesizer<'a> {
             rotations,
             opacities,
             appearance,
-            source: format!(
-                "gtex synth {:?} seed {} from {}×{}×{} ({})",
-                self.params.method, self.params.seed, self.ex.layers, self.ex.height, self.ex.width, self.ex.source
-            ),
+            source: self.head().source,
         }
     }
 }

@@ -233,17 +233,30 @@ pub fn structure_score(peaks: &[Peak], ex_maps: &[&[f32]], ew: usize, eh: usize,
         return None;
     }
     let (mut kept, mut want) = (0.0, 0.0);
-    let (fx, fy) = (ow as f64 / ew as f64, oh as f64 / eh as f64);
     for (e, o) in ex_maps.iter().zip(out_maps) {
-        // A constant exemplar map holds no structure; a constant output map lost all of its.
-        let Some(se) = spectrum(&[e], ew, eh, true) else { continue };
-        let so = spectrum(&[o], ow, oh, true);
-        for p in peaks {
-            let a = window(&se, ew, eh, p.bin[0] as f64, p.bin[1] as f64, 1.0);
-            let b = so.as_ref().map_or(0.0, |so| window(so, ow, oh, p.bin[0] as f64 * fx, p.bin[1] as f64 * fy, fx.max(1.0)));
-            kept += a.min(b);
-            want += a;
-        }
+        let (k, w) = structure_pair(peaks, e, ew, eh, o, ow, oh);
+        kept += k;
+        want += w;
     }
     Some(if want > 0.0 { (kept / want).clamp(0.0, 1.0) } else { 1.0 })
+}
+
+/// One map pair's share of [`structure_score`]: (peak energy the output keeps, peak energy the
+/// exemplar has), summed over `peaks`; (0, 0) without peaks or for a constant exemplar map.
+pub fn structure_pair(peaks: &[Peak], e: &[f32], ew: usize, eh: usize, o: &[f32], ow: usize, oh: usize) -> (f64, f64) {
+    if peaks.is_empty() {
+        return (0.0, 0.0);
+    }
+    let (fx, fy) = (ow as f64 / ew as f64, oh as f64 / eh as f64);
+    // A constant exemplar map holds no structure; a constant output map lost all of its.
+    let Some(se) = spectrum(&[e], ew, eh, true) else { return (0.0, 0.0) };
+    let so = spectrum(&[o], ow, oh, true);
+    let (mut kept, mut want) = (0.0, 0.0);
+    for p in peaks {
+        let a = window(&se, ew, eh, p.bin[0] as f64, p.bin[1] as f64, 1.0);
+        let b = so.as_ref().map_or(0.0, |so| window(so, ow, oh, p.bin[0] as f64 * fx, p.bin[1] as f64 * fy, fx.max(1.0)));
+        kept += a.min(b);
+        want += a;
+    }
+    (kept, want)
 }

@@ -4,7 +4,7 @@
 use crate::core::convention::sh_coeffs;
 use crate::core::splats::{covariance, Sh, Splats};
 use crate::core::texture::{Appearance, GaussianTexture};
-use glam::{DMat3, DQuat, DVec3, Quat};
+use glam::{DMat3, DVec3, Quat};
 
 /// How far past the scale limit a splat may be and still be split rather than clamped: a splat
 /// whose largest scale is at most `SPLIT_REACH` × the limit is replaced by at most
@@ -244,21 +244,9 @@ fn merge(ts: &Splats, members: &[u32]) -> (DVec3, Quat, DVec3, f64, Vec<[f32; 3]
             }
         }
     }
-    let (rot, scale) = decompose(cov);
+    let (rot, scale) = crate::core::splats::decompose_covariance(cov);
     let vol = scale.element_product().max(1e-300);
     (mean, rot, scale, (mass / vol).min(1.0), colour.iter().map(|c| c.map(|v| v as f32)).collect())
-}
-
-/// Rotation and scales of a covariance (scales = √eigenvalues, a proper rotation).
-pub(super) fn decompose(c: DMat3) -> (Quat, DVec3) {
-    let a = nalgebra::Matrix3::from_fn(|r, k| c.col(k)[r]);
-    let e = nalgebra::SymmetricEigen::new(a);
-    let col = |k: usize| DVec3::new(e.eigenvectors[(0, k)], e.eigenvectors[(1, k)], e.eigenvectors[(2, k)]);
-    let (x, y) = (col(0), col(1));
-    let z = x.cross(y);
-    let r = DMat3::from_cols(x, y, z);
-    let s = DVec3::new(e.eigenvalues[0].max(0.0).sqrt(), e.eigenvalues[1].max(0.0).sqrt(), e.eigenvalues[2].max(0.0).sqrt());
-    (DQuat::from_mat3(&r).normalize().as_quat(), s)
 }
 
 #[cfg(test)]
@@ -271,7 +259,7 @@ mod tests {
     fn moment_matching_keeps_a_single_gaussian() {
         let q = Quat::from_rotation_z(0.4) * Quat::from_rotation_x(0.2);
         let s = DVec3::new(0.3, 0.1, 0.02);
-        let (q2, s2) = decompose(covariance(q, s));
+        let (q2, s2) = crate::core::splats::decompose_covariance(covariance(q, s));
         let (c1, c2) = (covariance(q, s), covariance(q2, s2));
         assert!((c1 - c2).to_cols_array().iter().all(|v| v.abs() < 1e-9));
     }

@@ -1,0 +1,180 @@
+//! Textures of any size in bounded memory (issue 16): the packed `.gtex.exr`, synthesis streamed
+//! to it, metrics streamed from it, and the level-of-detail bake.
+
+mod common;
+use common::*;
+use gtex::formats::gtex_exr::{self, Precision};
+use gtex::synth::{metrics, SynthParams, Synthesizer};
+use gtex::{formats, pipeline, GaussianTexture};
+
+fn lawn() -> GaussianTexture {
+    formats::read_texture(&sample_texture()).unwrap()
+}
+
+/// The streamed file holds exactly what in-memory synthesis gives the texels it keeps (f32: bit
+/// for bit; f24: truncated, ≤ 2⁻¹⁵ relative), the empty and cut ones left out.
+#[test]
+fn streamed_synthesis_is_the_in_memory_synthesis() {
+    let ex = lawn();
+    let dir = tempfile::tempdir().unwrap();
+    let syn = Synthesizer::new(&ex, SynthParams::default(), 150).unwrap();
+    let cut = 1.0 / 255.0;
+    let mut want = syn.synthesize();
+    for o in want.opacities.iter_mut() {
+        if *o < cut {
+            *o = 0.0;
+        }
+    }
+    let want = want.with_empty_cleared();
+    for precision in [Precision::F32, Precision::F24] {
+        let path = dir.path().join(format!("s_{}.gtex.exr", precision.name()));
+        let r = pipeline::synthesize_to_file(&path, &syn, cut, precision, &|_, _, _| {}).unwrap();
+        assert_eq!(r.violations, 0);
+        let got = formats::read_texture(&path).unwrap();
+        assert_eq!(r.stored.iter().sum::<usize>(), got.opacities.iter().filter(|&&o| o > 0.0).count());
+        match precision {
+            Precision::F32 => assert!(got == want, "f32 file differs from the synthesis"),
+            _ => {
+                let rel = |a: f32, b: f32| (a - b).abs() / b.abs().max(1e-30);
+                for k in 0..want.texel_count() {
+                    assert_eq!(got.opacities[k] > 0.0, want.opacities[k] > 0.0);
+                    assert!(rel(got.opacities[k], want.opacities[k]) <= 3.1e-5 || want.opacities[k] == 0.0);
+                    for a in 0..3 {
+                        assert!(rel(got.offsets[k][a], want.offsets[k][a]) <= 3.1e-5 || want.offsets[k][a] == 0.0);
+                    }
+                }
+                assert!(got.validate().unwrap().is_empty());
+                // Rewriting what was read gives the same bytes (f24 values are stored exactly).
+                let again = dir.path().join("again.gtex.exr");
+                let mut g2 = got.clone();
+                g2.source = got.source.clone();
+                formats::write_texture(&again, &g2, Precision::F32).unwrap();
+                assert_eq!(std::fs::read(&again).unwrap(), std::fs::read(&path).unwrap());
+            }
+        }
+    }
+}
+
+/// Packed storage: a version-1 (dense) texture reads the same and rewrites smaller; its
+/// occupied texels round-trip bit-exactly.
+#[test]
+fn packed_files_keep_only_what_is_there() {
+    let ex = lawn();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("re.gtex.exr");
+    formats::write_texture(&path, &ex, Precision::F32).unwrap();
+    let back = formats::read_texture(&path).unwrap();
+    assert!(back == ex.with_empty_cleared());
+    let (old, new) = (std::fs::metadata(sample_texture()).unwrap().len(), std::fs::metadata(&path).unwrap().len());
+    let occupied = ex.opacities.iter().filter(|&&o| o > 0.0).count() as f64 / ex.texel_count() as f64;
+    eprintln!("sample texture: version 1 {old} bytes, packed {new} bytes ({:.0} % of texel-layers occupied)", 100.0 * occupied);
+    assert!((new as f64) < old as f64 * 0.9);
+    let (head, counts) = gtex_exr::read_head(std::fs::File::open(&path).unwrap()).unwrap();
+    assert_eq!(head, ex.head());
+    assert_eq!(counts.iter().sum::<usize>(), ex.opacities.iter().filter(|&&o| o > 0.0).count());
+}
+
+/// The same seed gives the same bytes whatever the thread count.
+#[test]
+fn synth_files_do_not_depend_on_the_thread_count() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut files = Vec::new();
+    for threads in ["1", "2"] {
+        let out = dir.path().join(format!("t{threads}.gtex.exr"));
+        let o = gtex()
+            .env("RAYON_NUM_THREADS", threads)
+            .arg("synth")
+            .arg(sample_texture())
+            .arg("-o")
+            .arg(&out)
+            .args(["--size", "300", "-q"])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        files.push(std::fs::read(&out).unwrap());
+    }
+    assert!(files[0] == files[1], "1 and 2 threads wrote different bytes");
+}
+
+/// `metrics` from the file, one layer at a time, equals the in-memory measure.
+#[test]
+fn streamed_metrics_equal_the_in_memory_ones() {
+    let ex = lawn();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.gtex.exr");
+    let syn = Synthesizer::new(&ex, SynthParams::default(), 192).unwrap();
+    pipeline::synthesize_to_file(&path, &syn, 1.0 / 255.0, Precision::F32, &|_, _, _| {}).unwrap();
+    let streamed = pipeline::measure_file(&ex, &path).unwrap();
+    let whole = metrics::measure(&ex, &formats::read_texture(&path).unwrap()).unwrap();
+    assert_eq!(streamed, whole);
+    assert!(streamed.repetition < 0.5 && streamed.wasserstein < 0.05, "{streamed:?}");
+}
+
+/// Sizes memory or the format cannot take are refused before any work, in one line, with no file.
+#[test]
+fn sizes_beyond_the_limits_are_refused_up_front() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("huge.gtex.exr");
+    let t0 = std::time::Instant::now();
+    let o =
+        gtex().arg("synth").arg(sample_texture()).arg("-o").arg(&out).args(["--size", "30000", "--max-memory", "64M"]).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("synthesis") && err.contains("memory budget") && err.contains("about"), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(t0.elapsed().as_secs() < 5);
+    assert!(std::fs::read_dir(dir.path()).unwrap().next().is_none());
+    let o = gtex().arg("synth").arg(sample_texture()).arg("-o").arg(&out).args(["--size", "40000"]).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("32768"), "{err}");
+    assert!(std::fs::read_dir(dir.path()).unwrap().next().is_none());
+}
+
+/// A level-k bake has about 4^-k of the Gaussians; the screen size picks the level whose texel is
+/// no wider than a pixel.
+#[test]
+fn level_of_detail_bakes_have_about_a_quarter_per_level() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = data().join("meshes/spot.obj");
+    let mut counts = Vec::new();
+    for k in 0..3 {
+        let out = dir.path().join(format!("l{k}.ply"));
+        let o = gtex()
+            .args(["bake", "--texture"])
+            .arg(sample_texture())
+            .arg("--mesh")
+            .arg(&mesh)
+            .arg("-o")
+            .arg(&out)
+            .args(["--lod", &k.to_string(), "--json", "-q"])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(v["lod"], k);
+        counts.push(v["gaussians"].as_f64().unwrap());
+    }
+    for k in 1..3 {
+        let ratio = counts[k] / counts[0] * 4f64.powi(k as i32);
+        eprintln!("level {k}: {} Gaussians, {ratio:.2} × 4^-{k} of level 0's {}", counts[k], counts[0]);
+        assert!((0.8..=1.6).contains(&ratio), "level {k}: {ratio}");
+    }
+    let level = |args: &[&str]| {
+        let o = gtex()
+            .args(["bake", "--texture"])
+            .arg(sample_texture())
+            .arg("--mesh")
+            .arg(&mesh)
+            .args(["-o", "x.ply", "--estimate", "--json"])
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap()["lod"].as_u64().unwrap()
+    };
+    assert_eq!(level(&["--screen-size", "100000"]), 0);
+    let (big, small) = (level(&["--screen-size", "200"]), level(&["--screen-size", "25"]));
+    assert!(small > big, "{small} ≤ {big}");
+    assert_eq!(level(&["--max-gaussians", &format!("{}", counts[0] / 3.0)]), 1);
+}
