@@ -424,3 +424,141 @@ pub fn measure_file(ex: &GaussianTexture, path: &Path) -> Result<crate::synth::m
         e => e,
     })
 }
+
+/// One bake setting [`bake_to_budget`] measured.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct BudgetTrial {
+    pub lod: u32,
+    pub min_opacity: f32,
+    pub sh_degree: u8,
+    pub gaussians: usize,
+    /// The lowest PSNR over the views, against the full-detail bake (dB).
+    pub psnr_min: f64,
+}
+
+/// What [`bake_to_budget`] chose, and how it measured.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct BudgetChoice {
+    pub budget_db: f64,
+    pub lod: u32,
+    pub min_opacity: f32,
+    pub sh_degree: u8,
+    pub gaussians: usize,
+    /// The full-detail bake's Gaussians (the default settings).
+    pub full_gaussians: usize,
+    /// PSNR per view against the full-detail bake, in `views` order.
+    pub psnr: Vec<f64>,
+    pub views: Vec<&'static str>,
+    pub render_size: u32,
+    /// Every setting measured, in the order tried.
+    pub tried: Vec<BudgetTrial>,
+}
+
+/// The views a budget is measured on: straight down and three obliques 30° up, around the bake's
+/// bounding box, `up` being the mesh's up axis.
+pub const BUDGET_VIEWS: [(&str, f64, f64); 4] =
+    [("top", 0.0, 89.0), ("oblique_0", 0.0, 30.0), ("oblique_120", 120.0, 30.0), ("oblique_240", 240.0, 30.0)];
+
+/// Opacity cuts a budget tries (with the bake's own, the lowest).
+const BUDGET_CUTS: [f32; 7] = [0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5];
+
+/// Bakes `tex` onto `mesh` with the fewest Gaussians whose renders stay within `budget_db` of the
+/// full-detail bake (`opt` as given): the level of detail (0–3), the opacity cut and then the SH
+/// degree are searched, settings in increasing Gaussian count, each rendered on the CPU from
+/// [`BUDGET_VIEWS`] at `size`² pixels (the mesh's `up` axis up) and compared by PSNR; the first
+/// that holds on every view wins, with the lowest SH degree that still holds. The full bake always
+/// holds, so a choice always exists. `progress(done, total)` counts the settings measured.
+#[allow(clippy::too_many_arguments)]
+pub fn bake_to_budget<'a>(
+    mesh: &'a Mesh,
+    mesh_path: &Path,
+    tex: &'a GaussianTexture,
+    opt: &crate::bake::BakeOptions,
+    budget_db: f64,
+    size: u32,
+    up: glam::Vec3,
+    progress: &dyn Fn(u64, u64),
+) -> Result<(BakeOutput<'a>, BudgetChoice)> {
+    use crate::render::{self, CameraSpec, RenderOptions};
+    if !(budget_db.is_finite() && budget_db > 0.0) {
+        return Err(Error::Usage(format!("an error budget must be a positive number of dB, not {budget_db}")));
+    }
+    let full = bake(mesh, mesh_path, tex, &crate::bake::BakeOptions { lod: 0, ..opt.clone() })?;
+    let cams: Vec<render::Camera> = BUDGET_VIEWS
+        .iter()
+        .map(|&(_, az, el)| {
+            CameraSpec::Orbit { azimuth: az, elevation: el, distance: None }.build(&full.splats, crate::frame::Up::Axis(up), size, size)
+        })
+        .collect();
+    let ro = RenderOptions::default();
+    let shoot = |s: &Splats| -> Vec<render::Frame> { cams.iter().map(|c| render::render(s, c, &ro)).collect() };
+    let reference = shoot(&full.splats);
+    let measure =
+        |s: &Splats| -> Vec<f64> { shoot(s).iter().zip(&reference).map(|(a, b)| crate::render::compare::psnr(&a.rgb, &b.rgb)).collect() };
+    let mut cuts: Vec<f32> = std::iter::once(opt.min_opacity).chain(BUDGET_CUTS.iter().copied().filter(|&c| c > opt.min_opacity)).collect();
+    cuts.dedup();
+    let degree = full.splats.sh.degree;
+    // Every (level, cut), by the Gaussians they keep.
+    let mut bakes: Vec<(u32, BakeOutput<'a>)> = vec![(0, full)];
+    for lod in 1..=3u32 {
+        bakes.push((lod, bake(mesh, mesh_path, tex, &crate::bake::BakeOptions { lod, ..opt.clone() })?));
+    }
+    let keep = |s: &Splats, cut: f32| -> Vec<usize> { (0..s.len()).filter(|&i| s.opacities[i] >= cut as f64).collect() };
+    let mut settings: Vec<(usize, usize, f32)> = Vec::new();
+    for (b, (_, out)) in bakes.iter().enumerate() {
+        for &c in &cuts {
+            settings.push((keep(&out.splats, c).len(), b, c));
+        }
+    }
+    settings.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.cmp(&b.1)));
+    let total = settings.len() as u64;
+    let mut tried = Vec::new();
+    let mut chosen: Option<(usize, f32, u8, Vec<f64>)> = None;
+    for (k, &(_, b, cut)) in settings.iter().enumerate() {
+        let (lod, out) = (&bakes[b].0, &bakes[b].1);
+        let sel = out.splats.select(&keep(&out.splats, cut));
+        let p = measure(&sel);
+        let pmin = p.iter().copied().fold(f64::INFINITY, f64::min);
+        tried.push(BudgetTrial { lod: *lod, min_opacity: cut, sh_degree: degree, gaussians: sel.len(), psnr_min: pmin });
+        progress(k as u64 + 1, total);
+        if pmin < budget_db {
+            continue;
+        }
+        // The lowest SH degree that still holds.
+        let mut best = (degree, p);
+        for d in (0..degree).rev() {
+            let mut s = sel.clone();
+            s.sh.truncate(d);
+            let p = measure(&s);
+            let pmin = p.iter().copied().fold(f64::INFINITY, f64::min);
+            tried.push(BudgetTrial { lod: *lod, min_opacity: cut, sh_degree: d, gaussians: s.len(), psnr_min: pmin });
+            if pmin < budget_db {
+                break;
+            }
+            best = (d, p);
+        }
+        chosen = Some((b, cut, best.0, best.1));
+        break;
+    }
+    let full_gaussians = bakes[0].1.splats.len();
+    // The full bake measures infinite PSNR against itself, so a setting always holds.
+    let (b, cut, d, psnr) = chosen.unwrap_or((0, opt.min_opacity, degree, vec![f64::INFINITY; cams.len()]));
+    let (lod, mut out) = bakes.swap_remove(b);
+    out.splats = out.splats.select(&keep(&out.splats, cut));
+    out.splats.sh.truncate(d);
+    out.report.gaussians = out.splats.len();
+    out.extension.min_opacity = cut;
+    let choice = BudgetChoice {
+        budget_db,
+        lod,
+        min_opacity: cut,
+        sh_degree: d,
+        gaussians: out.splats.len(),
+        full_gaussians,
+        psnr,
+        views: BUDGET_VIEWS.iter().map(|v| v.0).collect(),
+        render_size: size,
+        tried,
+    };
+    Ok((out, choice))
+}

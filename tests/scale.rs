@@ -178,3 +178,52 @@ fn level_of_detail_bakes_have_about_a_quarter_per_level() {
     assert!(small > big, "{small} ≤ {big}");
     assert_eq!(level(&["--max-gaussians", &format!("{}", counts[0] / 3.0)]), 1);
 }
+
+/// `--budget-db 35` on spot: the chosen bake has no more Gaussians than the full one and renders,
+/// measured again from the written files, within 35 dB of it.
+#[test]
+fn an_error_budget_holds_on_the_written_bake() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = data().join("meshes/spot.obj");
+    let bake = |out: &std::path::Path, extra: &[&str]| {
+        let o = gtex()
+            .args(["bake", "--texture"])
+            .arg(sample_texture())
+            .arg("--mesh")
+            .arg(&mesh)
+            .arg("-o")
+            .arg(out)
+            .args(["--json", "-q"])
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap()
+    };
+    let (full, chosen) = (dir.path().join("full.ply"), dir.path().join("b35.ply"));
+    let f = bake(&full, &[]);
+    let v = bake(&chosen, &["--budget-db", "35"]);
+    let b = &v["budget"];
+    eprintln!("budget 35 dB: {b}");
+    assert_eq!(b["full_gaussians"], f["gaussians"]);
+    assert!(b["gaussians"].as_u64().unwrap() <= f["gaussians"].as_u64().unwrap());
+    assert_eq!(v["gaussians"], b["gaussians"]);
+    assert!(b["psnr"].as_array().unwrap().iter().all(|p| p.as_f64().unwrap() >= 35.0), "{b}");
+    for (az, el) in [(0, 89), (120, 30)] {
+        let (cam, a, c) = (dir.path().join("cam.json"), dir.path().join("a.png"), dir.path().join("c.png"));
+        let o = gtex()
+            .arg("render")
+            .arg(&full)
+            .arg("-o")
+            .arg(&a)
+            .args(["--width", "256", "--up", "y", "--camera", &format!("orbit:{az},{el}"), "--print-camera", "-q"])
+            .output()
+            .unwrap();
+        std::fs::write(&cam, &o.stdout).unwrap();
+        assert!(gtex().arg("render").arg(&chosen).arg("-o").arg(&c).arg("--camera-json").arg(&cam).arg("-q").status().unwrap().success());
+        let o = gtex().arg("compare").arg(&a).arg(&c).arg("--json").output().unwrap();
+        let psnr = serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap()["psnr"].as_f64().unwrap();
+        eprintln!("view {az},{el}: {psnr:.2} dB");
+        assert!(psnr >= 35.0 - 0.5, "view {az},{el}: {psnr}");
+    }
+}

@@ -184,6 +184,15 @@ pub struct BakeArgs {
     /// diagonal (the highest level whose texel is no wider than a pixel there).
     #[arg(long, value_name = "PIXELS")]
     screen_size: Option<f64>,
+    /// Choose the level of detail, opacity cut and SH degree with the fewest Gaussians whose CPU renders
+    /// stay at least this many dB PSNR from the full-detail bake's, on four views (top and three 30°
+    /// obliques, --budget-size pixels square); reports the choice and every setting measured (JSON key
+    /// "budget").
+    #[arg(long, value_name = "DB", conflicts_with_all = ["lod", "max_gaussians", "screen_size", "estimate"])]
+    budget_db: Option<f64>,
+    /// Size of the renders a --budget-db choice is measured on.
+    #[arg(long, default_value_t = 256, value_name = "PIXELS")]
+    budget_size: u32,
     /// Only estimate what the bake would make (Gaussians, memory, resolution, level of detail) and write
     /// nothing (JSON keys "gaussians", "bytes", "resolution", "texel_size", "lod").
     #[arg(long)]
@@ -254,12 +263,23 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
         }
         return Ok(());
     }
-    let out = {
-        let _p = ctx.progress("baking");
-        pipeline::bake(&m, &a.mesh, &tex, &opt)?
+    let (out, budget) = match a.budget_db {
+        Some(db) => {
+            let bar = ctx.counter("settings");
+            let (out, choice) = pipeline::bake_to_budget(&m, &a.mesh, &tex, &opt, db, a.budget_size, glam::Vec3::Y, &|d, t| {
+                bar.update("measuring bake settings", d, t)
+            })?;
+            (out, Some(choice))
+        }
+        None => {
+            let _p = ctx.progress("baking");
+            (pipeline::bake(&m, &a.mesh, &tex, &opt)?, None)
+        }
     };
     ctx.stage(0.9, "writing");
-    let written = pipeline::write_bake(&a.output, &out, a.sh_degree)?;
+    // A budget's SH degree is part of its choice: written as chosen.
+    let sh = if budget.is_some() { gtex::ShPolicy::Keep } else { a.sh_degree };
+    let written = pipeline::write_bake(&a.output, &out, sh)?;
     let degree_in = tex.appearance.sh_degree();
     if written.sh_degree < degree_in && written.dropped_sh_energy > 0.0 {
         ctx.warn(&format!("SH degree {degree_in} → {} dropped {:.2e} of the SH energy", written.sh_degree, written.dropped_sh_energy));
@@ -284,6 +304,9 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
         o.insert("gaussians_per_s".into(), json!(rep.gaussians as f64 / rep.seconds.max(1e-9)));
         if let Some(s) = &seams {
             o.insert("seams".into(), json!(s));
+        }
+        if let Some(b) = &budget {
+            o.insert("budget".into(), json!(b));
         }
     }
     if a.json {
@@ -318,6 +341,21 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
             if let (Some(d), Some(c)) = (s.base_density_ratio, s.base_colour_ratio) {
                 eprintln!("seams at the Gaussians' base points: density {d:.3}, colour {:.3} {:.3} {:.3}", c[0], c[1], c[2]);
             }
+        }
+        if let Some(b) = &budget {
+            let worst = b.psnr.iter().copied().fold(f64::INFINITY, f64::min);
+            eprintln!(
+                "budget {} dB: level {}, opacity cut {:.3}, SH degree {}: {} Gaussians against the full bake's {} ({:.1} %), worst view {worst:.1} dB ({} settings measured at {}²)",
+                b.budget_db,
+                b.lod,
+                b.min_opacity,
+                b.sh_degree,
+                b.gaussians,
+                b.full_gaussians,
+                100.0 * b.gaussians as f64 / b.full_gaussians.max(1) as f64,
+                b.tried.len(),
+                b.render_size
+            );
         }
         if let Some(c) = &rep.charts {
             eprintln!(

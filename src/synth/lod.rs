@@ -7,17 +7,17 @@
 //! Gaussians, each standing for what its run showed.
 //!
 //! **Weights and opacity.** What a Gaussian contributes to an image is its optical depth τ =
-//! −ln(1 − o) spread over its footprint a, here the footprint averaged over view directions (a
-//! quarter of the 1-σ ellipsoid's surface, Cauchy's formula). So each child weighs w = τ·a, and
-//! the merge gets τ = Σ w / a' over its own footprint a': the run's alpha mass is kept, whether
-//! the children overlap (τ adds) or sit side by side (it spreads). The colour is what the run
-//! shows from above: each child's mass times the chance its higher neighbours leave it open.
+//! −ln(1 − o) spread over its footprint a, here its 1-σ ellipse seen from above (on the texture
+//! plane, how a surface texture is mostly seen). So each child weighs w = τ·a, and the merge gets
+//! τ = Σ w / a' over its own footprint a': the run's alpha mass is kept, whether the children
+//! overlap (τ adds) or sit side by side (it spreads). The colour is what the run shows from above:
+//! each child's mass times the chance its higher neighbours leave it open.
 //!
-//! **What it costs in accuracy (measured, lawn A on spot, renders 4× supersampled at the
-//! chosen screen size):** level 1 25.7–26.4 dB against the full bake, level 2 22–22.7 dB; the
-//! merged Gaussians cover 10 % less (alpha 0.83 against 0.93 on a flat patch seen from above),
-//! which no choice of the mass measure tried (top-projected area, mean footprint, linear or
-//! optical-depth opacity) or of the grouping (by height, by Morton order) closed.
+//! **What it costs in accuracy (measured, lawn A on spot, renders 4× supersampled at a size
+//! where the level's texel is under a pixel):** level 1 27.0–27.3 dB against the full bake,
+//! level 2 23.2–23.3 dB; the merged Gaussians cover less (alpha 0.86 against 0.93 on a flat patch
+//! seen from above), which none of the mass measures tried (the top-projected area, the footprint
+//! averaged over directions) or groupings (per layer, by height, in Morton order) closed.
 //!
 //! The texels are a pure function of (synthesizer, level, block), so a bake can make only the
 //! blocks its triangles cover, in any order, in parallel: the level is made on demand, never
@@ -48,15 +48,6 @@ pub struct MergedTexel {
 /// occupancy mask may skip empty layers exactly: see [`Synthesizer::sources`]).
 const CHILD_MIN_OPACITY: f32 = 2e-5;
 
-/// A Gaussian's footprint averaged over view directions: by Cauchy's formula a convex body's
-/// mean projected area is a quarter of its surface area, here the 1-σ ellipsoid's (Thomsen's
-/// approximation, within 1.1 %).
-fn footprint(s: DVec3) -> f64 {
-    const P: f64 = 1.6075;
-    let (a, b, c) = (s.x.max(0.0).powf(P), s.y.max(0.0).powf(P), s.z.max(0.0).powf(P));
-    std::f64::consts::PI * ((a * b + a * c + b * c) / 3.0).powf(1.0 / P)
-}
-
 /// Interleaves the low 21 bits of x, y, z (z highest in each triple).
 fn morton3(x: u64, y: u64, z: u64) -> u64 {
     let spread = |mut v: u64| {
@@ -68,6 +59,11 @@ fn morton3(x: u64, y: u64, z: u64) -> u64 {
         (v | v << 2) & 0x1249249249249249
     };
     spread(x) | spread(y) << 1 | spread(z) << 2
+}
+
+/// The area of a covariance's 1-σ ellipse seen from above (on the texture plane).
+fn top_area(c: &DMat3) -> f64 {
+    std::f64::consts::PI * (c.x_axis.x * c.y_axis.y - c.y_axis.x * c.y_axis.x).max(0.0).sqrt()
 }
 
 /// One child of a merge: weight, position, covariance, colour.
@@ -115,7 +111,7 @@ pub fn merged_block(syn: &Synthesizer, k: u32, bi: usize, bj: usize, min_opacity
                     continue;
                 };
                 let cov = covariance(rot, sc.as_dvec3());
-                let area = footprint(sc.as_dvec3());
+                let area = top_area(&cov);
                 let tau = -(1.0 - (o as f64).min(0.999)).ln();
                 let x = grid.uv_center(l, i, j, size) + off.as_dvec3();
                 let top = std::f64::consts::PI * (cov.x_axis.x * cov.y_axis.y - cov.y_axis.x * cov.y_axis.x).max(0.0).sqrt();
@@ -145,7 +141,7 @@ pub fn merged_block(syn: &Synthesizer, k: u32, bi: usize, bj: usize, min_opacity
             m + (c.cov + DMat3::from_cols(d * d.x, d * d.y, d * d.z)) * (c.w / w)
         });
         let (rotation, scale) = decompose_covariance(cov);
-        let area = footprint(scale);
+        let area = top_area(&cov);
         let opacity = if area > 0.0 { (1.0 - (-w / area).exp()) as f32 } else { 0.0 };
         if !(opacity >= min_opacity) {
             continue;
