@@ -7,6 +7,23 @@ use gtex::formats::gtex_exr::{self, Precision};
 use gtex::synth::{metrics, SynthParams, Synthesizer};
 use gtex::{formats, pipeline, GaussianTexture};
 
+/// `gtex bake` of the sample texture on spot to `out` with `extra` flags: its JSON report.
+fn bake_spot(out: &std::path::Path, extra: &[&str]) -> serde_json::Value {
+    let o = gtex()
+        .args(["bake", "--texture"])
+        .arg(sample_texture())
+        .arg("--mesh")
+        .arg(data().join("meshes/spot.obj"))
+        .arg("-o")
+        .arg(out)
+        .args(["--json", "-q"])
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
 fn lawn() -> GaussianTexture {
     formats::read_texture(&sample_texture()).unwrap()
 }
@@ -136,22 +153,9 @@ fn sizes_beyond_the_limits_are_refused_up_front() {
 #[test]
 fn level_of_detail_bakes_have_about_a_quarter_per_level() {
     let dir = tempfile::tempdir().unwrap();
-    let mesh = data().join("meshes/spot.obj");
     let mut counts = Vec::new();
     for k in 0..3 {
-        let out = dir.path().join(format!("l{k}.ply"));
-        let o = gtex()
-            .args(["bake", "--texture"])
-            .arg(sample_texture())
-            .arg("--mesh")
-            .arg(&mesh)
-            .arg("-o")
-            .arg(&out)
-            .args(["--lod", &k.to_string(), "--json", "-q"])
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let v = bake_spot(&dir.path().join(format!("l{k}.ply")), &["--lod", &k.to_string()]);
         assert_eq!(v["lod"], k);
         counts.push(v["gaussians"].as_f64().unwrap());
     }
@@ -161,17 +165,9 @@ fn level_of_detail_bakes_have_about_a_quarter_per_level() {
         assert!((0.8..=1.6).contains(&ratio), "level {k}: {ratio}");
     }
     let level = |args: &[&str]| {
-        let o = gtex()
-            .args(["bake", "--texture"])
-            .arg(sample_texture())
-            .arg("--mesh")
-            .arg(&mesh)
-            .args(["-o", "x.ply", "--estimate", "--json"])
-            .args(args)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap()["lod"].as_u64().unwrap()
+        let mut a = vec!["--estimate"];
+        a.extend_from_slice(args);
+        bake_spot(&dir.path().join("x.ply"), &a)["lod"].as_u64().unwrap()
     };
     assert_eq!(level(&["--screen-size", "100000"]), 0);
     let (big, small) = (level(&["--screen-size", "200"]), level(&["--screen-size", "25"]));
@@ -184,22 +180,7 @@ fn level_of_detail_bakes_have_about_a_quarter_per_level() {
 #[test]
 fn an_error_budget_holds_on_the_written_bake() {
     let dir = tempfile::tempdir().unwrap();
-    let mesh = data().join("meshes/spot.obj");
-    let bake = |out: &std::path::Path, extra: &[&str]| {
-        let o = gtex()
-            .args(["bake", "--texture"])
-            .arg(sample_texture())
-            .arg("--mesh")
-            .arg(&mesh)
-            .arg("-o")
-            .arg(out)
-            .args(["--json", "-q"])
-            .args(extra)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap()
-    };
+    let bake = bake_spot;
     let (full, chosen) = (dir.path().join("full.ply"), dir.path().join("b35.ply"));
     let f = bake(&full, &[]);
     let v = bake(&chosen, &["--budget-db", "35"]);

@@ -166,18 +166,25 @@ impl Ctx {
         let style = indicatif::ProgressStyle::with_template(&format!("{{msg}} {{pos}}/{{len}} {unit} ({{per_sec}}, {{eta}} left)"))
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
         bar.set_style(style);
-        if !self.quiet {
-            let b = bar.clone();
-            std::thread::spawn(move || {
-                std::thread::sleep(Duration::from_secs(1));
-                if !b.is_finished() {
-                    b.set_draw_target(indicatif::ProgressDrawTarget::stderr());
-                    b.enable_steady_tick(Duration::from_millis(200));
-                }
-            });
-        }
+        show_after_a_second(&bar, self.quiet, 200);
         Counter { bar }
     }
+}
+
+/// Draws `bar` on stderr (ticking every `tick_ms`) once it has run a second unfinished, unless
+/// `quiet`; indicatif draws nothing where stderr is not a terminal.
+fn show_after_a_second(bar: &indicatif::ProgressBar, quiet: bool, tick_ms: u64) {
+    if quiet {
+        return;
+    }
+    let b = bar.clone();
+    std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_secs(1));
+        if !b.is_finished() {
+            b.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+            b.enable_steady_tick(Duration::from_millis(tick_ms));
+        }
+    });
 }
 
 /// See [`Ctx::counter`].
@@ -214,16 +221,7 @@ impl Progress {
     fn start(msg: &str, quiet: bool) -> Progress {
         let bar = indicatif::ProgressBar::hidden();
         bar.set_message(msg.to_string());
-        if !quiet {
-            let b = bar.clone();
-            std::thread::spawn(move || {
-                std::thread::sleep(Duration::from_secs(1));
-                if !b.is_finished() {
-                    b.set_draw_target(indicatif::ProgressDrawTarget::stderr());
-                    b.enable_steady_tick(Duration::from_millis(120));
-                }
-            });
-        }
+        show_after_a_second(&bar, quiet, 120);
         Progress { bar }
     }
 }
