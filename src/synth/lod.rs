@@ -1,10 +1,9 @@
 //! Level of detail: the prefiltered texels of a synthesized texture, like the levels of a mipmap.
 //!
-//! Level `k` merges the Gaussians of each 2^k × 2^k block of the full-detail output's texel
-//! columns, sorted by height, in runs of 4^k ([`merged_block`] says why runs and not layers):
-//! each run becomes its moment-matched merge, the mixture's mean and covariance, with the colour
-//! (SH or latent) averaged with the same weights. A level-k bake therefore has about 4^-k of the
-//! Gaussians, each standing for what its run showed.
+//! Level `k` merges level k − 1's Gaussians of each 2×2 block, in runs of 4 ([`merged_block`]
+//! says which and why runs, not layers): each run becomes its moment-matched merge, the
+//! mixture's mean and covariance, with the colour (SH or latent) averaged with the same weights.
+//! A level-k bake therefore has about 4^-k of the Gaussians, each standing for what its run showed.
 //!
 //! **Weights and opacity.** What a Gaussian contributes to an image is its optical depth τ =
 //! −ln(1 − o) spread over its footprint a, here its 1-σ ellipse seen from above (on the texture
@@ -13,11 +12,13 @@
 //! overlap (τ adds) or sit side by side (it spreads). The colour is what the run shows from above:
 //! each child's mass times the chance its higher neighbours leave it open.
 //!
-//! **What it costs in accuracy (measured, lawn A on spot, renders 4× supersampled at a size
-//! where the level's texel is under a pixel):** level 1 27.0–27.3 dB against the full bake,
-//! level 2 23.2–23.3 dB; the merged Gaussians cover less (alpha 0.86 against 0.93 on a flat patch
-//! seen from above), which none of the mass measures tried (the top-projected area, the footprint
-//! averaged over directions) or groupings (per layer, by height, in Morton order) closed.
+//! **What it costs in accuracy (measured, lawn A on spot, renders 4× supersampled at the screen
+//! size `--screen-size` picks the level for):** level 1 (96 px) 25.2–27.1 dB against the full
+//! bake, level 2 (48 px) 23.5–24.4 dB. Level 1's colour matches (mean within 2 %); level 2's
+//! merges still cover less (alpha 0.80 against 0.93 on a flat patch seen from above). Tried and
+//! measured worse: one merge per layer, runs by height across the block, runs in 3-D Morton
+//! order, the footprint averaged over view directions, and opacity matched to the children's
+//! coverage.
 //!
 //! The texels are a pure function of (synthesizer, level, block), so a bake can make only the
 //! blocks its triangles cover, in any order, in parallel: the level is made on demand, never
@@ -48,19 +49,6 @@ pub struct MergedTexel {
 /// occupancy mask may skip empty layers exactly: see [`Synthesizer::sources`]).
 const CHILD_MIN_OPACITY: f32 = 2e-5;
 
-/// Interleaves the low 21 bits of x, y, z (z highest in each triple).
-fn morton3(x: u64, y: u64, z: u64) -> u64 {
-    let spread = |mut v: u64| {
-        v &= 0x1f_ffff;
-        v = (v | v << 32) & 0x1f00000000ffff;
-        v = (v | v << 16) & 0x1f0000ff0000ff;
-        v = (v | v << 8) & 0x100f00f00f00f00f;
-        v = (v | v << 4) & 0x10c30c30c30c30c3;
-        (v | v << 2) & 0x1249249249249249
-    };
-    spread(x) | spread(y) << 1 | spread(z) << 2
-}
-
 /// The area of a covariance's 1-σ ellipse seen from above (on the texture plane).
 fn top_area(c: &DMat3) -> f64 {
     std::f64::consts::PI * (c.x_axis.x * c.y_axis.y - c.y_axis.x * c.y_axis.x).max(0.0).sqrt()
@@ -81,56 +69,54 @@ struct Child {
 
 /// Appends to `out` the level-`k` Gaussians of block (`bi`, `bj`) — rows `bi·2^k ..`, columns
 /// `bj·2^k ..` of `syn`'s full-detail output, every layer — whose merged opacity is at least
-/// `min_opacity`: the block's Gaussians sorted by height, merged in runs of 4^k.
+/// `min_opacity`.
 ///
-/// **Why runs by height rather than one merge per layer.** Real textures are sparse (10–20 % of
+/// **How.** Level k merges level k − 1 (level 0 being the texels): the Gaussians of the block's
+/// four sub-blocks, sub-block by sub-block (Morton order) and each bottom to top, in runs of 4.
+/// So a merge stays within one sub-block or two neighbouring ones, and a block's merges spread
+/// over it as their children did (children of different layers tile the plane between them;
+/// merging across the block at one height would stack the merges near its centre and leave its
+/// corners open), and the column's height profile (what side views see) is kept.
+///
+/// **Why runs rather than one merge per layer.** Real textures are sparse (10–20 % of
 /// texel-layers hold a Gaussian, a grass blade crossing the layers at different texels), so a
 /// 2×2 block of one layer mostly holds a single Gaussian, and merging per layer keeps 68 % of
-/// them at level 1 (measured, lawn A on spot), not 25 %. The block's Gaussians over all layers
-/// sorted by height keep the column's profile (what side views see), and runs of 4^k give
-/// about 4^-k of them at any sparsity.
+/// them at level 1 (measured, lawn A on spot), not 25 %; runs of 4 give about 1/4 at any sparsity.
 pub fn merged_block(syn: &Synthesizer, k: u32, bi: usize, bj: usize, min_opacity: f32, out: &mut Vec<MergedTexel>) {
-    let side = 1usize << k;
-    let n = syn.layers();
-    let per = syn.coeffs_per_texel();
-    let grid = syn.exemplar_grid();
-    let size = syn.size();
-    let mut kids: Vec<Child> = Vec::new();
-    let mut colour = [[0.0f32; 3]; 16];
-    let mut lat = [0.0f32; LATENT_DIM];
-    for a in 0..side {
-        for b in 0..side {
-            let (i, j) = (bi * side + a, bj * side + b);
-            let p = syn.patch(i, j);
-            let src = syn.sources(&p, i, j);
-            for l in 0..n {
-                if l < 64 && src.mask & (1 << l) == 0 {
-                    continue;
-                }
-                let Some((off, sc, rot, o)) = syn.texel_with_sources(&p, &src, l, CHILD_MIN_OPACITY, &mut colour[..per], &mut lat) else {
-                    continue;
-                };
-                let cov = covariance(rot, sc.as_dvec3());
-                let area = top_area(&cov);
-                let tau = -(1.0 - (o as f64).min(0.999)).ln();
-                let x = grid.uv_center(l, i, j, size) + off.as_dvec3();
-                let top = std::f64::consts::PI * (cov.x_axis.x * cov.y_axis.y - cov.y_axis.x * cov.y_axis.x).max(0.0).sqrt();
-                kids.push(Child { layer: l, w: tau * area.max(1e-300), o: o as f64, top, x, cov, colour, latent: lat });
-            }
+    for c in merged_children(syn, k, bi, bj) {
+        if c.o >= min_opacity as f64 {
+            out.push(MergedTexel {
+                layer: c.layer,
+                position: c.x,
+                scale: decompose_covariance(c.cov).1,
+                rotation: decompose_covariance(c.cov).0,
+                opacity: c.o as f32,
+                colour: c.colour,
+                latent: c.latent,
+            });
         }
     }
-    // In Morton (Z-curve) order of their positions in level-0 texels, so each run of 4^k is a
-    // compact cluster in 3-D: merged Gaussians stay where their children were, instead of
-    // stacking at the block's centre (which leaves its corners uncovered). Ties keep the
-    // enumeration order, so the result is a pure function of the block.
-    let origin = DVec3::new((bj * side) as f64, (bi * side) as f64, 0.0);
-    let key = |c: &Child| {
-        let t = c.x * size as f64 - origin;
-        let q = |v: f64| (v * 64.0).clamp(0.0, 1048575.0) as u64;
-        morton3(q(t.x), q(t.y), q(t.z))
-    };
-    kids.sort_by_key(key);
-    for run in kids.chunks(1usize << (2 * k)) {
+}
+
+/// Level `k`'s Gaussians of block (`bi`, `bj`), every one (no opacity cut), as merge inputs.
+fn merged_children(syn: &Synthesizer, k: u32, bi: usize, bj: usize) -> Vec<Child> {
+    let mut kids: Vec<Child> = Vec::new();
+    if k == 0 {
+        texel_children(syn, bi, bj, &mut kids);
+        return kids;
+    }
+    // Sub-block by sub-block in Morton order, each bottom to top (a stable sort: ties keep the
+    // enumeration order, so the result is a pure function of the block).
+    for (a, b) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+        let mut sub = merged_children(syn, k - 1, 2 * bi + a, 2 * bj + b);
+        sub.sort_by(|p, q| p.x.z.total_cmp(&q.x.z));
+        kids.append(&mut sub);
+    }
+    let per = syn.coeffs_per_texel();
+    let size = syn.size();
+    let side = 1usize << k;
+    let mut merged = Vec::with_capacity(kids.len().div_ceil(4));
+    for run in kids.chunks(4) {
         let w: f64 = run.iter().map(|c| c.w).sum();
         if !(w > 0.0) {
             continue;
@@ -140,12 +126,8 @@ pub fn merged_block(syn: &Synthesizer, k: u32, bi: usize, bj: usize, min_opacity
             let d = c.x - mean;
             m + (c.cov + DMat3::from_cols(d * d.x, d * d.y, d * d.z)) * (c.w / w)
         });
-        let (rotation, scale) = decompose_covariance(cov);
-        let area = top_area(&cov);
-        let opacity = if area > 0.0 { (1.0 - (-w / area).exp()) as f32 } else { 0.0 };
-        if !(opacity >= min_opacity) {
-            continue;
-        }
+        let top = top_area(&cov);
+        let opacity = if top > 0.0 { 1.0 - (-w / top).exp() } else { 0.0 };
         let heaviest = run.iter().fold(&run[0], |h, c| if c.w > h.w { c } else { h });
         // The colour is what the run shows from above, not its mass average: each child weighs
         // its mass times the chance that the run's higher children leave it uncovered, each
@@ -158,15 +140,8 @@ pub fn merged_block(syn: &Synthesizer, k: u32, bi: usize, bj: usize, min_opacity
             open *= 1.0 - c.o * (c.top / block).min(1.0);
         }
         let wc: f64 = cw.iter().sum::<f64>().max(1e-300);
-        let mut t = MergedTexel {
-            layer: heaviest.layer,
-            position: mean,
-            scale,
-            rotation,
-            opacity,
-            colour: [[0.0; 3]; 16],
-            latent: [0.0; LATENT_DIM],
-        };
+        // Its mass is what it was made of (τ·a = w): merged again, it weighs the same.
+        let mut t = Child { layer: heaviest.layer, w, o: opacity, top, x: mean, cov, colour: [[0.0; 3]; 16], latent: [0.0; LATENT_DIM] };
         for q in 0..per {
             for ch in 0..3 {
                 t.colour[q][ch] = (run.iter().zip(&cw).map(|(c, v)| c.colour[q][ch] as f64 * v).sum::<f64>() / wc) as f32;
@@ -175,7 +150,34 @@ pub fn merged_block(syn: &Synthesizer, k: u32, bi: usize, bj: usize, min_opacity
         for f in 0..LATENT_DIM {
             t.latent[f] = (run.iter().zip(&cw).map(|(c, v)| c.latent[f] as f64 * v).sum::<f64>() / wc) as f32;
         }
-        out.push(t);
+        merged.push(t);
+    }
+    merged
+}
+
+/// The full-detail texels of block (`bi`, `bj`) at level 0 — one texel, every layer — as merge
+/// inputs.
+fn texel_children(syn: &Synthesizer, i: usize, j: usize, kids: &mut Vec<Child>) {
+    let n = syn.layers();
+    let per = syn.coeffs_per_texel();
+    let grid = syn.exemplar_grid();
+    let size = syn.size();
+    let mut colour = [[0.0f32; 3]; 16];
+    let mut lat = [0.0f32; LATENT_DIM];
+    let p = syn.patch(i, j);
+    let src = syn.sources(&p, i, j);
+    for l in 0..n {
+        if l < 64 && src.mask & (1 << l) == 0 {
+            continue;
+        }
+        let Some((off, sc, rot, o)) = syn.texel_with_sources(&p, &src, l, CHILD_MIN_OPACITY, &mut colour[..per], &mut lat) else {
+            continue;
+        };
+        let cov = covariance(rot, sc.as_dvec3());
+        let top = top_area(&cov);
+        let tau = -(1.0 - (o as f64).min(0.999)).ln();
+        let x = grid.uv_center(l, i, j, size) + off.as_dvec3();
+        kids.push(Child { layer: l, w: tau * top.max(1e-300), o: o as f64, top, x, cov, colour, latent: lat });
     }
 }
 
