@@ -64,8 +64,8 @@ pub struct BakeOptions {
     /// Also record where each Gaussian sits on the mesh ([`bind`]): the output's extra columns
     /// ([`bind::COLUMNS`]), what [`remap`] re-applies to a moved or deformed pose.
     pub bind: bool,
-    /// Level of detail: 0 bakes every texel; level k one Gaussian per 2^k × 2^k block of texels,
-    /// their moment-matched merge ([`crate::synth::lod`]), so about 4^-k of the Gaussians.
+    /// Level of detail: 0 bakes every texel; level k merges level k − 1's Gaussians of each 2×2
+    /// block in runs of 4 ([`crate::synth::lod`]), so about 4^-k of the Gaussians.
     pub lod: u32,
 }
 
@@ -105,7 +105,7 @@ pub struct BakeReport {
     pub effective_texel_size: f64,
     /// Texels per UV unit of the virtual texture.
     pub resolution: usize,
-    /// Level of detail (0 = every texel; k = one Gaussian per 2^k × 2^k texels).
+    /// Level of detail (0 = every texel; k = about 4^-k of the Gaussians, see `BakeOptions::lod`).
     pub lod: u32,
     pub layers: usize,
     pub texels_covered: usize,

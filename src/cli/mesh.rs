@@ -173,8 +173,8 @@ pub struct BakeArgs {
     /// (gtex::bake::remap, gtex remap). PLY columns, or in a .glb/.gltf's GTEX_gaussian_texture; not SPZ.
     #[arg(long)]
     bind: bool,
-    /// Level of detail: one Gaussian per 2^K × 2^K texels (their moment-matched merge), about 4^-K of
-    /// the Gaussians (0 = every texel).
+    /// Level of detail: about 4^-K of the Gaussians, level k merging level k−1's Gaussians of each 2×2
+    /// block of texels in runs of 4 by moment matching (0 = every texel).
     #[arg(long, conflicts_with_all = ["max_gaussians", "screen_size"])]
     lod: Option<u32>,
     /// Choose the lowest level of detail whose expected Gaussians are at most N.

@@ -88,7 +88,7 @@ pub struct SynthArgs {
     #[arg(long, default_value_t = 1.0 / 255.0)]
     min_opacity: f32,
     /// Sample precision on disk: f24 (f32 samples truncated to 24 bits, relative error below
-    /// 3.1e-5, about 60 % of f32's bytes), f32 (lossless) or f16.
+    /// 3.1e-5, about 2/3 of f32's bytes on synthesized textures), f32 (lossless) or f16.
     #[arg(long, default_value = "f24", conflicts_with = "half")]
     precision: gtex::formats::gtex_exr::Precision,
     /// Same as --precision f16 (half the size of f24 again, ~1e-3 relative error).

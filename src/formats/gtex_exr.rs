@@ -67,8 +67,9 @@ pub enum Precision {
     F32,
     /// f32 samples truncated to 24 bits (15-bit mantissa: relative error below 2⁻¹⁵ = 3.1e-5,
     /// never away from zero, so every bound a texel keeps still holds), PXR24-compressed: about
-    /// 60 % of [`Precision::F32`]'s bytes on synthesized textures, whose blended mantissas ZIP
-    /// cannot shrink. The written values round-trip bit-exactly.
+    /// 2/3 of [`Precision::F32`]'s bytes on synthesized textures (311 against 468 MB for the
+    /// 1024² lawn), whose blended mantissas ZIP cannot shrink. The written values round-trip
+    /// bit-exactly.
     F24,
     /// f16 (~1e-3 relative error), PXR24-compressed (lossless for f16).
     F16,
