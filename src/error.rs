@@ -43,6 +43,8 @@ pub enum Error {
     Bake { path: Option<PathBuf>, source: BakeError },
     #[error("{}{source}", prefix(path))]
     Render { path: Option<PathBuf>, source: RenderError },
+    #[error("{}{source}", prefix(path))]
+    Light { path: Option<PathBuf>, source: LightError },
     #[error(transparent)]
     Gpu(#[from] GpuError),
 }
@@ -102,7 +104,21 @@ stage_ctors!(
     bake => Bake(BakeError),
     render => Render(RenderError),
     budget => Budget(BudgetError),
+    light => Light(LightError),
 );
+
+/// Why a light is refused.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum LightError {
+    #[error("light has {0} SH coefficients (expected 1, 4 or 9 RGB triples)")]
+    Count(usize),
+    #[error("light coefficient {0} is not finite")]
+    NonFinite(usize),
+    #[error("light has a negative intensity (DC of channel {0} is {1})")]
+    Negative(usize, f32),
+    #[error("light '{0}': {1}")]
+    Spec(String, String),
+}
 
 impl Error {
     pub fn io(path: impl AsRef<Path>, source: std::io::Error) -> Self {
@@ -132,6 +148,8 @@ pub enum TexturizeError {
     NoSurface,
     #[error("the mesh does not fit the capture: {:.1} % of its Gaussians are farther than {limit:.4} from the surface (at most half may be)", 100.0 * fraction)]
     Misfit { fraction: f64, limit: f64 },
+    #[error("cannot decompose: {0}")]
+    Appearance(String),
 }
 
 /// Synthesis (or a measure of it) was asked for something it cannot do.

@@ -24,23 +24,62 @@ pub struct Scene {
     pub report: ReadReport,
     /// Whether the input was a texture.
     pub from_texture: bool,
-    /// Whether it was a texture with latent (neural) appearance, which renders grey until its
-    /// decoder is evaluated.
-    pub latent: bool,
+    /// A relightable texture's own light (its splats carry their materials as
+    /// `core::shading::PHONG` columns).
+    pub light: Option<crate::core::splats::Sh>,
 }
 
 /// Reads a capture or a texture as a scene to render.
 pub fn read_scene(path: &Path, up: Up) -> Result<Scene> {
     Ok(match formats::read(path)? {
-        Asset::Splats(splats, report) => Scene { splats, up, report, from_texture: false, latent: false },
+        Asset::Splats(splats, report) => Scene { splats, up, report, from_texture: false, light: None },
         Asset::Texture(t) => Scene {
-            latent: matches!(t.appearance, crate::core::texture::Appearance::Latent(_)),
+            light: t.appearance.light().cloned(),
             splats: t.to_splats(),
             up: if up == Up::Auto { Up::Axis(glam::Vec3::Z) } else { up },
             report: ReadReport::default(),
             from_texture: true,
         },
     })
+}
+
+/// The light a render of `scene` shades its materials under: see [`light_for`].
+pub fn scene_light(scene: &Scene, input: &Path, spec: Option<&crate::core::shading::LightSpec>) -> Result<Option<crate::core::splats::Sh>> {
+    light_for(&scene.splats, scene.light.as_ref(), input, spec)
+}
+
+/// The light splats read from `input` are shaded under: `spec`'s (its files read, each error
+/// naming its file), or `own` (a texture's own light) when they carry Phong columns; `None` for
+/// splats without materials and no `spec`. A `spec` for splats without materials is an error
+/// naming `input`.
+pub fn light_for(
+    splats: &crate::core::splats::Splats,
+    own: Option<&crate::core::splats::Sh>,
+    input: &Path,
+    spec: Option<&crate::core::shading::LightSpec>,
+) -> Result<Option<crate::core::splats::Sh>> {
+    let has = crate::core::shading::phong_columns(splats).is_some();
+    match spec {
+        Some(_) if !has => Err(Error::unsupported(
+            input,
+            "no materials to relight (a phong or latent texture, or splats with kd_0…normal_2 columns; texturize --appearance phong makes one)",
+        )),
+        Some(spec) => Ok(Some(formats::light::resolve(spec)?)),
+        None if has => Ok(own.cloned()),
+        None => Ok(None),
+    }
+}
+
+/// Replaces the SH colour of splats with Phong columns by their shading under `light`, projected
+/// onto SH of `degree` (`core::shading::relight`); splats without materials are left alone.
+pub fn relight_splats(s: &mut crate::core::splats::Splats, light: &crate::core::splats::Sh, degree: u8) -> bool {
+    match crate::core::shading::phong_columns(s) {
+        Some(v) => {
+            s.sh = crate::core::shading::relight(&v, light, degree);
+            true
+        }
+        None => false,
+    }
 }
 
 /// Reads `path` as a texture; a capture is texturized with `opt` first (errors name `path`).
@@ -89,6 +128,8 @@ pub struct BakeOutput<'a> {
     /// The coordinates the bake synthesized at when charts were aligned (indexed like
     /// `mesh.uvs`); a GLB carries them as the base mesh's TEXCOORD_1.
     pub synthesis_uvs: Option<Vec<glam::DVec2>>,
+    /// A material bake's light (the one its SH radiance was shaded under).
+    pub light: Option<crate::core::splats::Sh>,
 }
 
 impl BakeOutput<'_> {
@@ -132,8 +173,15 @@ pub fn bake<'a>(mesh: &'a Mesh, mesh_path: &Path, tex: &'a GaussianTexture, opt:
         min_opacity: opt.min_opacity,
         synthesis_uvs: None,
         binding: None,
+        materials: None,
     };
-    Ok(BakeOutput { splats, report, mesh, extension, synthesis_uvs })
+    let light = match &tex.appearance {
+        crate::core::texture::Appearance::Material(m) => {
+            Some(opt.light.clone().unwrap_or_else(|| crate::bake::texture_light_in_world(&m.light)))
+        }
+        crate::core::texture::Appearance::Sh(_) => None,
+    };
+    Ok(BakeOutput { splats, report, mesh, extension, synthesis_uvs, light })
 }
 
 /// Writes a bake: `.glb` (splats, the base mesh beside them and `GTEX_gaussian_texture`, SH bands
@@ -144,10 +192,14 @@ pub fn write_bake(path: &Path, out: &BakeOutput, sh: crate::core::splats::ShPoli
         // The unbaked texture travels along, so an engine can synthesize at run time; the base
         // mesh's TEXCOORD_0 is its atlas, and its TEXCOORD_1 the chart-aligned coordinates the bake
         // synthesized at (when it aligned them).
-        let bound = out.splats.extra.iter().any(|c| c.name == crate::core::splats::BINDING_COLUMNS[0]);
+        let bind: Vec<crate::core::splats::Column> =
+            out.splats.extra.iter().filter(|c| crate::core::splats::BINDING_COLUMNS.contains(&c.name.as_str())).cloned().collect();
+        let mats: Vec<crate::core::splats::Column> =
+            out.splats.extra.iter().filter(|c| crate::core::shading::PHONG.contains(&c.name.as_str())).cloned().collect();
         let ext = gltf::TextureExtension {
             synthesis_uvs: out.synthesis_uvs.as_deref(),
-            binding: bound.then_some(out.splats.extra.as_slice()),
+            binding: (!bind.is_empty()).then_some(bind.as_slice()),
+            materials: out.light.as_ref().filter(|_| !mats.is_empty()).map(|l| (mats.as_slice(), l)),
             ..out.extension.clone()
         };
         let eo = gltf::ExportOptions { sh, texture: Some(ext), ..Default::default() };

@@ -209,25 +209,45 @@ fn convert_refuses_options_that_do_not_apply() {
 }
 
 #[test]
-fn latent_textures_warn_that_they_render_grey() {
-    // 20. A texture with the paper's latent appearance: render and convert say it shows grey.
-    use gtex::core::texture::{Appearance, Decoder, LatentMaterial, LATENT_DIM};
+fn latent_textures_render_through_their_decoder() {
+    // 20. A texture with the paper's latent appearance renders and converts through its decoder
+    // under its own light (it rendered grey before the decoder was evaluated).
+    use gtex::core::texture::{Appearance, Decoder, DenseLayer, Material, MaterialModel, LATENT_DIM};
     let dir = tempfile::tempdir().unwrap();
     let mut t = gtex::samples::grass_texture(1, 16);
     let n = t.texel_count();
-    t.appearance = Appearance::Latent(LatentMaterial {
-        features: vec![[0.5; LATENT_DIM]; n],
-        decoder: Decoder { layers: Vec::new() },
-        light: gtex::Sh { degree: 0, coeffs: vec![[1.0; 3]] },
+    // A decoder whose kd output is +3 (sigmoid 0.95) and the rest 0: layer sizes 8 → 32 → 32 → 8.
+    let mut w0 = vec![0.0; 32 * 8];
+    w0[0] = 1.0;
+    let mut w1 = vec![0.0; 32 * 32];
+    w1[0] = 1.0;
+    let mut w2 = vec![0.0; 8 * 32];
+    for r in 0..3 {
+        w2[r * 32] = 3.0 / (1.0 / (1.0 + (-0.5f32).exp()));
+    }
+    let decoder = Decoder {
+        layers: vec![
+            DenseLayer { rows: 32, cols: 8, weights: w0 },
+            DenseLayer { rows: 32, cols: 32, weights: w1 },
+            DenseLayer { rows: 8, cols: 32, weights: w2 },
+        ],
+    };
+    t.appearance = Appearance::Material(Material {
+        values: vec![[0.5; LATENT_DIM]; n],
+        model: MaterialModel::Latent(decoder),
+        light: gtex::Sh { degree: 0, coeffs: vec![[0.5 / 0.282_094_8; 3]] },
     });
     let p = dir.path().join("latent.gtex.exr");
     gtex::formats::write_texture(&p, &t, Default::default()).unwrap();
     let (o, err) = run(gtex().arg("render").arg(&p).arg("-o").arg(dir.path().join("l.png")).args(["--width", "32"]));
     assert!(o.status.success(), "{err}");
-    assert!(err.contains("latent appearance") && err.contains("grey"), "{err}");
     let (o, err) = run(gtex().arg("convert").arg(&p).arg(dir.path().join("l.ply")));
     assert!(o.status.success(), "{err}");
-    assert!(err.contains("latent appearance"), "{err}");
+    // Ambient radiance 0.5: diffuse kd·E = 0.9526·0.5, specular ks·S = sigmoid(0)·0.5.
+    let (s, _) = gtex::formats::read_splats(&dir.path().join("l.ply")).unwrap();
+    let dc = s.sh.coeffs[0][0] * 0.282_094_8 + 0.5;
+    assert!((dc - (0.9526 * 0.5 + 0.25)).abs() < 2e-3, "{dc}");
+    assert!((s.column("kd_0").unwrap()[0] - 0.9526).abs() < 1e-3);
 }
 
 #[test]

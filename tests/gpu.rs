@@ -504,3 +504,28 @@ fn the_live_path_rotates_sh_band_3_like_the_cpu() {
     eprintln!("SH degree 3: live vs CPU bake, worst of two views {worst:.2} dB");
     assert!(worst >= 45.0, "{worst:.2} dB");
 }
+
+#[test]
+fn relit_materials_match_the_cpu_renderer() {
+    // A decomposed lawn shaded per splat towards each camera under a new light (issue 15): the
+    // GPU draws what the CPU draws (≥ 45 dB asked; the shading is one CPU pass both share).
+    let (s, _) = gtex::formats::read_splats(&splat_file("lawn_patch_A_15cm.ply")).unwrap();
+    let t = gtex::texturize::texturize(&s, &Default::default()).unwrap();
+    let (phong, _) = gtex::texturize::decompose::decompose(&t.texture).unwrap();
+    let splats = phong.to_splats();
+    let light = gtex::core::shading::add(
+        &gtex::core::shading::sun(glam::Vec3::new(0.5, -0.2, 0.8), glam::Vec3::new(1.0, 0.9, 0.8)),
+        &gtex::core::shading::ambient(glam::Vec3::splat(0.15)),
+    );
+    let opt = RenderOptions::default();
+    for spec in ["top", "orbit"] {
+        let cam = view_up(&splats, spec, 256, 256, Up::Axis(glam::Vec3::Z));
+        let shaded = render::shaded(&splats, &light, &cam).unwrap();
+        let (p, _) = {
+            let (c, g) = both(&shaded, &cam, &opt);
+            scores(&c, &g)
+        };
+        eprintln!("relit lawn, {spec}: GPU vs CPU {p:.2} dB");
+        assert!(p >= 45.0, "{spec}: {p}");
+    }
+}

@@ -67,6 +67,17 @@ pub struct BakeOptions {
     /// Level of detail: 0 bakes every texel; level k merges level k − 1's Gaussians of each 2×2
     /// block in runs of 4 ([`crate::synth::lod`]), so about 4^-k of the Gaussians.
     pub lod: u32,
+    /// The light a material (phong or latent) texture's bake is shaded under, world frame;
+    /// `None`: the texture's own light, turned so that its up (+z) is the world's +y
+    /// ([`texture_light_in_world`]). SH textures ignore it.
+    pub light: Option<Sh>,
+}
+
+/// A texture's own light as a bake applies it without `BakeOptions::light`: turned by the
+/// rotation taking the texture's +z (its up) to the world's +y, +x to +x (glTF's up axis).
+pub fn texture_light_in_world(light: &Sh) -> Sh {
+    let r = glam::DMat3::from_cols(DVec3::X, -DVec3::Z, DVec3::Y);
+    crate::core::shading::rotate(light, r)
 }
 
 /// Highest level of detail a bake takes (blocks of 256 × 256 texels).
@@ -86,6 +97,7 @@ impl Default for BakeOptions {
             align_charts: true,
             bind: false,
             lod: 0,
+            light: None,
         }
     }
 }
@@ -452,7 +464,11 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
     // Layers outside a texel's occupancy mask are skipped unsynthesized (exact for a positive
     // cut, see `Synthesizer::sources`).
     let skip_empty = opt.min_opacity > 1e-5;
-    let latent = matches!(tex.appearance, Appearance::Latent(_));
+    let material = match &tex.appearance {
+        Appearance::Material(m) => Some(&m.model),
+        Appearance::Sh(_) => None,
+    };
+    let latent = material.is_some();
 
     // Two passes over the triangles, both parallel. The first maps each triangle, lists the
     // texels it covers and counts the Gaussians it will keep (opacity only); the output is then
@@ -530,17 +546,21 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
         /// With `opt.bind`: the triangle that placed each Gaussian and its barycentrics there.
         tri: &'s mut [u32],
         bary: &'s mut [[f32; 2]],
+        /// Material textures: each Gaussian's Phong values, normal in the world frame.
+        mat: &'s mut [[f32; crate::core::texture::LATENT_DIM]],
     }
     if opt.bind && mesh.triangles.len() > bind::MAX_TRIANGLES {
         return Err(crate::error::BindError::TooManyTriangles(mesh.triangles.len()).into());
     }
     let bound = if opt.bind { total } else { 0 };
     let (mut bind_tri, mut bind_bary) = (filled(bound, 0u32), filled(bound, [0.0f32; 2]));
+    let mut mat_out = filled(if latent { total } else { 0 }, [0.0f32; crate::core::texture::LATENT_DIM]);
     let mut slots = Vec::with_capacity(plans.len());
     {
         let (mut pos, mut scale, mut rot) = (&mut out.positions[..], &mut out.scales[..], &mut out.rotations[..]);
         let (mut op, mut sh) = (&mut out.opacities[..], &mut out.sh.coeffs[..]);
         let (mut tri, mut bary) = (&mut bind_tri[..], &mut bind_bary[..]);
+        let mut mat = &mut mat_out[..];
         for p in &plans {
             let n = p.kept;
             let (a, r) = std::mem::take(&mut pos).split_at_mut(n);
@@ -558,7 +578,9 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
             tri = r;
             let (g, r) = std::mem::take(&mut bary).split_at_mut(nb);
             bary = r;
-            slots.push(Slot { pos: a, scale: b, rot: c, op: d, sh: e, tri: f, bary: g });
+            let (h, r) = std::mem::take(&mut mat).split_at_mut(if latent { n } else { 0 });
+            mat = r;
+            slots.push(Slot { pos: a, scale: b, rot: c, op: d, sh: e, tri: f, bary: g, mat: h });
         }
     }
     struct Stats {
@@ -579,7 +601,7 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
             let mut k = 0;
             // Places one texel of the virtual texture, given at its UV point and height: the
             // triangle whose UV holds the point maps it (eq. 3).
-            let mut emit = |uv: DVec2, h: f64, sc: Vec3, rot: Quat, o: f32, colour: &[[f32; 3]], st: &mut Stats| {
+            let mut emit = |uv: DVec2, h: f64, sc: Vec3, rot: Quat, o: f32, colour: &[[f32; 3]], lat: &[f32; 8], st: &mut Stats| {
                 if k == plan.kept {
                     // Cannot happen (both passes apply one predicate); never write past the slice.
                     return;
@@ -606,6 +628,14 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
                     slot.tri[k] = tj as u32;
                     slot.bary[k] = [b.y as f32, b.z as f32];
                 }
+                if let Some(model) = material {
+                    // Phong values (decoded latents); the normal turned into the world frame by
+                    // the map's linear part (R^t, or R^t·F where mirrored), like the SH.
+                    let mut v = crate::core::shading::phong_values(model, lat);
+                    let n = (on.rt * DVec3::new(v[5] as f64, v[6] as f64, v[7] as f64)).normalize_or(on.normal);
+                    (v[5], v[6], v[7]) = (n.x as f32, n.y as f32, n.z as f32);
+                    slot.mat[k] = v;
+                }
                 let c = &mut slot.sh[k * per..(k + 1) * per];
                 if !latent {
                     c.copy_from_slice(&colour[..per]);
@@ -628,7 +658,7 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
             };
             for m in &plan.merged {
                 let (uv, h) = (DVec2::new(m.position.x, m.position.y), m.position.z);
-                emit(uv, h, m.scale.as_vec3(), m.rotation, m.opacity, &m.colour[..per], &mut st);
+                emit(uv, h, m.scale.as_vec3(), m.rotation, m.opacity, &m.colour[..per], &m.latent, &mut st);
             }
             for &(i, j, keep, patch) in &plan.cells {
                 if lod > 0 {
@@ -645,7 +675,7 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
                     };
                     let c = grid.uv_center(l, i, j, res);
                     let uv = DVec2::new(c.x + off.x as f64, c.y + off.y as f64);
-                    emit(uv, c.z + off.z as f64, sc, rot, o, &colour[..per], &mut st);
+                    emit(uv, c.z + off.z as f64, sc, rot, o, &colour[..per], &lat, &mut st);
                 }
             }
             debug_assert_eq!(k, plan.kept);
@@ -678,6 +708,9 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
     if stats.iter().any(|s| s.dropped > 0) {
         let keep: Vec<usize> = (0..out.len()).filter(|&i| out.opacities[i] >= 0.0).collect();
         out = out.select(&keep);
+        if latent {
+            mat_out = keep.iter().map(|&i| mat_out[i]).collect();
+        }
         if opt.bind {
             bind_tri = keep.iter().map(|&i| bind_tri[i]).collect();
             bind_bary = keep.iter().map(|&i| bind_bary[i]).collect();
@@ -686,6 +719,14 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
     if opt.bind {
         out.extra = bind::columns(mesh, &out, &bind_tri, &bind_bary);
         laps.lap("bind");
+    }
+    if let Appearance::Material(m) = &tex.appearance {
+        // Shaded under the scene's light (or the texture's own) into SH radiance, so clients
+        // that know only SH colour show the relit asset; the materials travel as columns.
+        let light = opt.light.clone().unwrap_or_else(|| texture_light_in_world(&m.light));
+        out.sh = crate::core::shading::relight(&mat_out, &light, 3);
+        out.extra.extend(crate::core::shading::phong_to_columns(&mat_out));
+        laps.lap("relight");
     }
     rep.texel_layers = rep.texels_covered * layers;
     rep.gaussians = out.len();

@@ -32,6 +32,12 @@ pub struct Args {
     /// .gtex.exr outputs: half-float samples (lossy, ~half the size).
     #[arg(long)]
     half: bool,
+    /// Splat outputs of a relightable texture (or of splats with Phong columns): write their
+    /// shading under this light (as for `gtex render --light`) as SH radiance, fitted to degree 3
+    /// (then `--sh-degree`); the Phong columns travel along in a PLY. Without it a texture's
+    /// splats carry its own light's shading.
+    #[arg(long)]
+    light: Option<gtex::core::shading::LightSpec>,
     /// Print one JSON object on stdout.
     #[arg(long)]
     json: bool,
@@ -55,6 +61,7 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
                 ("--max-splats", a.max_splats.is_some()),
                 ("--axes", a.axes.is_some()),
                 ("--quantize", a.quantize),
+                ("--light", a.light.is_some()),
             ],
             ".gtex.exr",
         )?;
@@ -89,18 +96,20 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
             t.texel_count()
         }
         Some(_) => {
-            let splats = match asset {
+            let (mut splats, own) = match asset {
                 Asset::Splats(s, r) => {
                     for w in &r.warnings {
                         ctx.warn(&format!("{}: {w}", a.input.display()));
                     }
-                    s
+                    (s, None)
                 }
-                Asset::Texture(t) => {
-                    super::warn_latent(ctx, &a.input, &t);
-                    t.to_splats()
-                }
+                Asset::Texture(t) => (t.to_splats(), t.appearance.light().cloned()),
             };
+            if a.light.is_some() {
+                if let Some(light) = gtex::pipeline::light_for(&splats, own.as_ref(), &a.input, a.light.as_ref())? {
+                    gtex::pipeline::relight_splats(&mut splats, &light, 3);
+                }
+            }
             let splats = match a.max_splats {
                 Some(m) => splats.subsample(m),
                 None => splats,

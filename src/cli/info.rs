@@ -84,7 +84,12 @@ pub fn describe(path: &std::path::Path, asset: &Asset) -> serde_json::Value {
                 "width": t.width,
                 "thickness": t.thickness,
                 "sh_degree": t.appearance.sh_degree(),
-                "appearance": match t.appearance { gtex::core::texture::Appearance::Sh(_) => "sh", _ => "latent" },
+                "appearance": t.appearance.name(),
+                "light": t.appearance.light().map(|l| json!({
+                    "sh_degree": l.degree,
+                    "coeffs": l.coeffs,
+                    "direction": gtex::core::shading::main_direction(l).map(|d| d.to_array()),
+                })),
                 "bbox_min": st.bbox_min,
                 "bbox_max": st.bbox_max,
                 "opacity_min": st.opacity_min,

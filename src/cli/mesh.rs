@@ -1,6 +1,6 @@
 //! `gtex unwrap` and `gtex bake`.
 
-use super::{print_json, warn_latent, Ctx};
+use super::{print_json, Ctx};
 use gtex::bake::BakeOptions;
 use gtex::mesh::{self, unwrap, UvMode, UvOptions};
 use gtex::synth::{Method, SynthParams};
@@ -193,6 +193,14 @@ pub struct BakeArgs {
     /// Size of the renders a --budget-db choice is measured on.
     #[arg(long, default_value_t = 256, value_name = "PIXELS")]
     budget_size: u32,
+    /// Shade a relightable texture's materials (phong or latent) under this light, in the mesh's
+    /// world frame: `sun:DX,DY,DZ[,R,G,B]` (towards the light), `ambient:R,G,B`, `sh:FILE.json` or
+    /// `env:FILE.exr|FILE.hdr`, joined with `+`. The output's SH radiance (degree by --sh-degree)
+    /// shows the relit asset in any splat client; the materials travel as PLY columns and in the
+    /// GLB's GTEX_gaussian_texture. Without it a material texture is lit by its own light, its up
+    /// (+z) turned to the world's +y.
+    #[arg(long)]
+    light: Option<gtex::core::shading::LightSpec>,
     /// Only estimate what the bake would make (Gaussians, memory, resolution, level of detail) and write
     /// nothing (JSON keys "gaussians", "bytes", "resolution", "texel_size", "lod").
     #[arg(long)]
@@ -222,7 +230,17 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
             pipeline::texturize_capture(&s, &a.texture, &Default::default())?
         }
     };
-    warn_latent(ctx, &a.texture, &tex);
+    let light = match &a.light {
+        Some(spec) if !matches!(tex.appearance, gtex::core::texture::Appearance::Material(_)) => {
+            let _ = spec;
+            return Err(Error::unsupported(
+                &a.texture,
+                "--light relights materials, and this texture has SH appearance (texturize --appearance phong makes a relightable one)",
+            ));
+        }
+        Some(spec) => Some(formats::light::resolve(spec)?),
+        None => None,
+    };
     ctx.stage(0.2, "loading mesh");
     let (mut m, _clean) = mesh::load(&a.mesh)?;
     ctx.stage(0.25, "unwrapping");
@@ -236,6 +254,7 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
         align_charts: a.charts == ChartMode::Align,
         bind: a.bind,
         lod: 0,
+        light,
     };
     let target = match (a.lod, a.max_gaussians, a.screen_size) {
         (Some(k), _, _) => Some(gtex::bake::LodTarget::Level(k)),

@@ -252,14 +252,6 @@ pub fn print_line(line: &str) {
     }
 }
 
-/// Warns that a texture with latent (neural) appearance is shown as grey splats: its decoder is
-/// not evaluated yet.
-pub fn warn_latent(ctx: &Ctx, path: &std::path::Path, t: &gtex::GaussianTexture) {
-    if matches!(t.appearance, gtex::core::texture::Appearance::Latent(_)) {
-        ctx.warn(&format!("{}: latent appearance is not decoded yet; the splats are grey (SH DC 0)", path.display()));
-    }
-}
-
 /// Vulkan loaders and Mesa print "XDG_RUNTIME_DIR is invalid or not set" (twice) when a shell has
 /// none; give the process a private one so a successful `render --gpu` prints nothing alarming.
 /// Returns the folder it made, for `run` to remove.

@@ -64,6 +64,12 @@ pub struct Args {
     /// With --live: synthesize at this texel size (world units) instead of the bake's.
     #[arg(long, requires = "live")]
     texel_size: Option<f64>,
+    /// Relight the materials of a relightable texture (phong or latent) or of splats with
+    /// Phong columns: `sun:DX,DY,DZ[,R,G,B]` (towards the light, world frame), `ambient:R,G,B`,
+    /// `sh:FILE.json` or `env:FILE.exr|FILE.hdr`, joined with `+`. Without it a texture shows
+    /// under its own light.
+    #[arg(long)]
+    light: Option<gtex::core::shading::LightSpec>,
     #[arg(long)]
     json: bool,
 }
@@ -90,9 +96,6 @@ fn read_scene(ctx: &Ctx, input: &Path, up: Up) -> gtex::Result<pipeline::Scene> 
     for w in &scene.report.warnings {
         ctx.warn(&format!("{}: {w}", input.display()));
     }
-    if scene.latent {
-        ctx.warn(&format!("{}: latent appearance is not decoded yet; the splats are grey (SH DC 0)", input.display()));
-    }
     Ok(scene)
 }
 
@@ -110,9 +113,12 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
         return live(ctx, &a);
     }
     let scene = read_scene(ctx, &a.input, a.up)?;
+    let light = pipeline::scene_light(&scene, &a.input, a.light.as_ref())?;
     let (splats, up) = (&scene.splats, scene.up);
     let height = a.height.unwrap_or(a.width);
     let Some((cam, out)) = camera_and_output(ctx, &a, || Ok(a.camera.build(splats, up, a.width, height)))? else { return Ok(()) };
+    let shaded = light.as_ref().and_then(|l| render::shaded(splats, l, &cam));
+    let splats = shaded.as_ref().unwrap_or(splats);
     let opt = RenderOptions { dilation: a.dilation, background: a.background, near: a.near };
     let t0 = std::time::Instant::now();
     let (frame, renderer) = {
@@ -270,6 +276,10 @@ pub struct ViewArgs {
     /// `GTEX_gaussian_texture` and base mesh; `[` `]` change the seed, `-` `+` the density.
     #[arg(long)]
     live: bool,
+    /// Relight a relightable texture's materials (as for `gtex render --light`); the viewer
+    /// draws their shading projected onto SH of degree 3 for every view.
+    #[arg(long)]
+    light: Option<gtex::core::shading::LightSpec>,
 }
 
 pub fn view(ctx: &Ctx, a: ViewArgs) -> gtex::Result<()> {
@@ -287,7 +297,10 @@ pub fn view(ctx: &Ctx, a: ViewArgs) -> gtex::Result<()> {
             return Ok(gtex::render::gpu::view::run_live(&mut live, &framing, a.up, &format!("gtex view --live {title}"), opt)?);
         }
     }
-    let scene = read_scene(ctx, &a.input, a.up)?;
+    let mut scene = read_scene(ctx, &a.input, a.up)?;
+    if let Some(light) = pipeline::scene_light(&scene, &a.input, a.light.as_ref())? {
+        pipeline::relight_splats(&mut scene.splats, &light, 3);
+    }
     #[cfg(feature = "view")]
     return Ok(gtex::render::gpu::view::run(&scene.splats, scene.up, &format!("gtex view {title}"), opt)?);
     #[cfg(not(feature = "view"))]

@@ -48,11 +48,22 @@ pub struct Args {
     /// into this folder.
     #[arg(long)]
     renders: Option<PathBuf>,
+    /// The texture's appearance: sh (the capture's view-dependent colour) or phong (a relightable
+    /// material per Gaussian — diffuse colour, specular intensity, glossiness, shading normal — and
+    /// the capture's light, estimated from the SH radiance itself; JSON key "decomposition").
+    #[arg(long, default_value = "sh", value_name = "sh|phong")]
+    appearance: AppearanceArg,
     /// Half-float samples (lossy, ~half the size).
     #[arg(long)]
     half: bool,
     #[arg(long)]
     json: bool,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum AppearanceArg {
+    Sh,
+    Phong,
 }
 
 pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
@@ -73,6 +84,15 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
         }
     };
     let ms = t0.elapsed().as_secs_f64() * 1e3;
+    let decomposition = match a.appearance {
+        AppearanceArg::Sh => None,
+        AppearanceArg::Phong => {
+            let _p = ctx.progress("decomposing into materials and light");
+            let (phong, d) = texturize::decompose::decompose(&t.texture).map_err(|e| Error::texturize(&a.capture, e))?;
+            let sh = std::mem::replace(&mut t.texture, phong);
+            Some((sh, d))
+        }
+    };
     let rep = t.report.clone();
     let tex = &mut t.texture;
     tex.source = format!("gtex texturize {} --res {} --layers {}", a.capture.display(), rep.res, rep.layers);
@@ -110,6 +130,13 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
             causes.insert(v.name.clone(), json!(v.causes));
         }
     }
+    let against_sh = match (&decomposition, a.no_eval) {
+        (Some((sh, _)), false) => {
+            let _p = ctx.progress("measuring the decomposition");
+            Some(texturize::against_sh(sh, &t.texture, a.eval_size))
+        }
+        _ => None,
+    };
     let eval_ms = t1.elapsed().as_secs_f64() * 1e3;
     let bytes = std::fs::metadata(&a.output).map(|m| m.len()).unwrap_or(0);
     let mut v = serde_json::to_value(&rep).unwrap_or_default();
@@ -120,6 +147,15 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
         if let Some(map) = &t.mesh {
             o.insert("mesh".into(), json!(map));
         }
+        if let Some((_, d)) = &decomposition {
+            let mut dj = json!(d);
+            dj["gaussians_per_s"] = json!(d.gaussians as f64 / d.seconds.max(1e-9));
+            if let Some(v) = &against_sh {
+                dj["psnr_against_sh"] = json!(v.iter().map(|(k, p)| (k.clone(), json!(p))).collect::<serde_json::Map<_, _>>());
+            }
+            o.insert("decomposition".into(), dj);
+        }
+        o.insert("appearance".into(), json!(t.texture.appearance.name()));
         if let Some((path, _, [side, row, col])) = &exemplar {
             o.insert("exemplar".into(), json!({"output": path.display().to_string(), "side": side, "row": row, "column": col}));
         }
@@ -156,6 +192,24 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
                 "mapped through the mesh: {} Gaussians off it (farther than {:.4}), mean height {:.4}; bake back 1:1 with --method repeat --charts keep --texel-size {:.6}",
                 map.far, map.far_limit, map.mean_height, map.bake_texel_size
             );
+        }
+        if let Some((_, d)) = &decomposition {
+            let dir = d
+                .light_direction
+                .map(|v| format!("towards ({:.2}, {:.2}, {:.2})", v[0], v[1], v[2]))
+                .unwrap_or_else(|| "without a direction".into());
+            eprintln!(
+                "decomposed {} Gaussians into Phong materials in {:.2} s: capture light {dir}, residual {:.1} % of the radiance, {} diffuse colours at the cap, mean ks {:.3}",
+                d.gaussians,
+                d.seconds,
+                100.0 * d.relative_residual,
+                d.kd_clamped,
+                d.mean_ks
+            );
+            if let Some(v) = &against_sh {
+                let list: Vec<String> = v.iter().map(|(k, p)| format!("{k} {p:.2}")).collect();
+                eprintln!("PSNR of the relit texture against the SH texture (dB): {}", list.join(", "));
+            }
         }
         if !a.no_eval {
             let list: Vec<String> = psnr.iter().map(|(k, v)| format!("{k} {:.2}", v.as_f64().unwrap_or(0.0))).collect();

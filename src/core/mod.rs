@@ -11,6 +11,7 @@ pub mod memory;
 pub mod mesh;
 pub mod params;
 pub mod sh;
+pub mod shading;
 pub mod splats;
 pub mod texture;
 pub mod timing;

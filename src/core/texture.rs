@@ -31,19 +31,32 @@ pub struct DenseLayer {
 }
 
 /// The paper's tiny material decoder (8 → 32 → 32 → 8, ReLU between layers, no biases, no
-/// output activation). Stored, not yet evaluated: evaluation arrives with relighting.
+/// output activation); `core::shading::decode` evaluates it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Decoder {
     pub layers: Vec<DenseLayer>,
 }
 
-/// The paper's material representation: per-texel latents, the decoder, and the lighting SH of
-/// the whole texture.
+/// What a material texel's 8 values mean.
 #[derive(Clone, Debug, PartialEq)]
-pub struct LatentMaterial {
-    /// One latent per texel.
-    pub features: Vec<[f32; LATENT_DIM]>,
-    pub decoder: Decoder,
+pub enum MaterialModel {
+    /// Phong parameters themselves, in the order of [`crate::core::shading::PHONG`]: diffuse
+    /// colour kd (3, linear, ≥ 0), specular intensity ks (1, in [0, 1]), glossiness g (1, ≥ 1) and
+    /// the shading normal (3, texture frame; unit where written, renormalised where used).
+    Phong,
+    /// The paper's latent features, turned into Phong parameters by the decoder.
+    Latent(Decoder),
+}
+
+/// A relightable appearance (paper Sec. 3.5): 8 values per texel — Phong parameters or latent
+/// features, as `model` says — and the light of the whole texture as RGB SH (degree ≤ 2,
+/// radiance; for a decomposed capture, the capture's estimated light, in the texture frame).
+/// One layout for both kinds is what lets synthesis, storage and LOD carry either unchanged.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Material {
+    /// One row of 8 values per texel.
+    pub values: Vec<[f32; LATENT_DIM]>,
+    pub model: MaterialModel,
     /// Lighting as SH (one entry: the whole texture's light).
     pub light: Sh,
 }
@@ -53,26 +66,52 @@ pub struct LatentMaterial {
 pub enum Appearance {
     /// 3DGS view-dependent colour, one entry per texel.
     Sh(Sh),
-    /// Material latent + decoder + lighting (paper Sec. 3.5).
-    Latent(LatentMaterial),
+    /// Phong materials or material latents + decoder, and a light (paper Sec. 3.5).
+    Material(Material),
 }
 
 impl Appearance {
-    /// SH degree of the colour (the light's degree for latent materials).
+    /// SH degree of the colour (the light's degree for materials).
     pub fn sh_degree(&self) -> u8 {
         match self {
             Appearance::Sh(sh) => sh.degree,
-            Appearance::Latent(m) => m.light.degree,
+            Appearance::Material(m) => m.light.degree,
+        }
+    }
+
+    /// `"sh"`, `"phong"` or `"latent"` (what `gtex info --json` reports).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Appearance::Sh(_) => "sh",
+            Appearance::Material(m) => m.model.name(),
+        }
+    }
+
+    /// The texture's light, for materials.
+    pub fn light(&self) -> Option<&Sh> {
+        match self {
+            Appearance::Sh(_) => None,
+            Appearance::Material(m) => Some(&m.light),
+        }
+    }
+}
+
+impl MaterialModel {
+    /// `"phong"` or `"latent"`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            MaterialModel::Phong => "phong",
+            MaterialModel::Latent(_) => "latent",
         }
     }
 }
 
 /// The part of a texture's appearance that every texel shares (what a file's header holds): the
-/// SH degree, or the decoder and light of latent materials.
+/// SH degree, or the material model (and decoder) and light of materials.
 #[derive(Clone, Debug, PartialEq)]
 pub enum AppearanceKind {
     Sh { degree: u8 },
-    Latent { decoder: Decoder, light: Sh },
+    Material { model: MaterialModel, light: Sh },
 }
 
 impl AppearanceKind {
@@ -80,7 +119,7 @@ impl AppearanceKind {
     pub fn coeffs_per_texel(&self) -> usize {
         match self {
             AppearanceKind::Sh { degree } => crate::core::convention::sh_coeffs(*degree),
-            AppearanceKind::Latent { .. } => 0,
+            AppearanceKind::Material { .. } => 0,
         }
     }
 
@@ -88,7 +127,7 @@ impl AppearanceKind {
     pub fn sh_degree(&self) -> u8 {
         match self {
             AppearanceKind::Sh { degree } => *degree,
-            AppearanceKind::Latent { light, .. } => light.degree,
+            AppearanceKind::Material { light, .. } => light.degree,
         }
     }
 }
@@ -318,7 +357,7 @@ impl GaussianTexture {
     pub fn head(&self) -> TextureHead {
         let appearance = match &self.appearance {
             Appearance::Sh(sh) => AppearanceKind::Sh { degree: sh.degree },
-            Appearance::Latent(m) => AppearanceKind::Latent { decoder: m.decoder.clone(), light: m.light.clone() },
+            Appearance::Material(m) => AppearanceKind::Material { model: m.model.clone(), light: m.light.clone() },
         };
         TextureHead { grid: self.grid(), appearance, source: self.source.clone() }
     }
@@ -328,10 +367,10 @@ impl GaussianTexture {
     pub fn from_head(head: &TextureHead) -> GaussianTexture {
         let g = head.grid;
         let mut t = GaussianTexture::empty(g.layers, g.height, g.width, g.thickness, head.appearance.sh_degree());
-        if let AppearanceKind::Latent { decoder, light } = &head.appearance {
-            t.appearance = Appearance::Latent(LatentMaterial {
-                features: vec![[0.0; LATENT_DIM]; t.texel_count()],
-                decoder: decoder.clone(),
+        if let AppearanceKind::Material { model, light } = &head.appearance {
+            t.appearance = Appearance::Material(Material {
+                values: vec![[0.0; LATENT_DIM]; t.texel_count()],
+                model: model.clone(),
                 light: light.clone(),
             });
         }
@@ -350,7 +389,7 @@ impl GaussianTexture {
             if self.opacities[idx] > 0.0 {
                 let (colour, latent) = match &self.appearance {
                     Appearance::Sh(sh) => (&sh.coeffs[idx * per..(idx + 1) * per], None),
-                    Appearance::Latent(m) => (&[][..], Some(&m.features[idx])),
+                    Appearance::Material(m) => (&[][..], Some(&m.values[idx])),
                 };
                 run.push(t as u32, self.offsets[idx], self.scales[idx], self.rotations[idx], self.opacities[idx], colour, latent);
             }
@@ -370,7 +409,7 @@ impl GaussianTexture {
             self.opacities[idx] = run.opacities[k];
             match &mut self.appearance {
                 Appearance::Sh(sh) => sh.coeffs[idx * per..(idx + 1) * per].copy_from_slice(&run.colour[k * per..(k + 1) * per]),
-                Appearance::Latent(m) => m.features[idx] = run.latent[k],
+                Appearance::Material(m) => m.values[idx] = run.latent[k],
             }
         }
     }
@@ -410,18 +449,18 @@ impl GaussianTexture {
                         (Appearance::Sh(src), Appearance::Sh(dst)) => {
                             dst.coeffs[b * per..(b + 1) * per].copy_from_slice(&src.coeffs[a * per..(a + 1) * per])
                         }
-                        (Appearance::Latent(m), _) => feats.push((b, m.features[a])),
+                        (Appearance::Material(m), _) => feats.push((b, m.values[a])),
                         _ => {}
                     }
                 }
             }
         }
-        if let Appearance::Latent(m) = &self.appearance {
+        if let Appearance::Material(m) = &self.appearance {
             let mut f = vec![[0.0; LATENT_DIM]; out.texel_count()];
             for (b, v) in feats {
                 f[b] = v;
             }
-            out.appearance = Appearance::Latent(LatentMaterial { features: f, decoder: m.decoder.clone(), light: m.light.clone() });
+            out.appearance = Appearance::Material(Material { values: f, model: m.model.clone(), light: m.light.clone() });
         }
         out.source = format!("{} (texels {row}..{}, {col}..{})", self.source, row + side, col + side);
         Some(out)
@@ -493,7 +532,7 @@ impl GaussianTexture {
         }
         match &self.appearance {
             Appearance::Sh(sh) if sh.coeffs.len() != n * sh.per_splat() => return Err("SH column length does not match".into()),
-            Appearance::Latent(m) if m.features.len() != n => return Err("latent column length does not match".into()),
+            Appearance::Material(m) if m.values.len() != n => return Err("latent column length does not match".into()),
             _ => {}
         }
         let half = self.texel_extent() * 0.5 * (1.0 + BOUND_SLACK);
@@ -509,7 +548,7 @@ impl GaussianTexture {
             let (d, s, q, o) = (self.offsets[idx], self.scales[idx], self.rotations[idx], self.opacities[idx]);
             let colour_finite = match &self.appearance {
                 Appearance::Sh(sh) => sh.of(idx).iter().flatten().all(|c| c.is_finite()),
-                Appearance::Latent(m) => m.features[idx].iter().all(|c| c.is_finite()),
+                Appearance::Material(m) => m.values[idx].iter().all(|c| c.is_finite()),
             };
             if !(d.is_finite() && s.is_finite() && q.is_finite() && o.is_finite() && colour_finite) {
                 v.non_finite += 1;
@@ -537,11 +576,16 @@ impl GaussianTexture {
     }
 
     /// The texture as splats on the flat patch \[0, 1\]² × \[0, L\] (texture units, z up), one splat
-    /// per texel with non-zero opacity. Latent materials render grey until a decoder runs.
+    /// per texel with non-zero opacity. A material texture's splats carry their Phong parameters
+    /// (decoded, for latents) as the [`crate::core::shading::PHONG`] columns and, as SH colour,
+    /// their shading under the texture's own light (degree 3, [`crate::core::shading::relight`]).
     pub fn to_splats(&self) -> Splats {
-        let degree = self.appearance.sh_degree();
-        let per = crate::core::convention::sh_coeffs(degree);
+        let degree = match &self.appearance {
+            Appearance::Sh(sh) => sh.degree,
+            Appearance::Material(_) => 3,
+        };
         let mut s = Splats::with_capacity(self.texel_count(), degree);
+        let mut values = Vec::new();
         for idx in 0..self.texel_count() {
             if self.opacities[idx] <= 0.0 {
                 continue;
@@ -552,11 +596,12 @@ impl GaussianTexture {
             s.opacities.push(self.opacities[idx] as f64);
             match &self.appearance {
                 Appearance::Sh(sh) => s.sh.coeffs.extend_from_slice(sh.of(idx)),
-                Appearance::Latent(_) => {
-                    s.sh.coeffs.push([0.0; 3]);
-                    s.sh.coeffs.extend(std::iter::repeat_n([0.0; 3], per - 1));
-                }
+                Appearance::Material(m) => values.push(crate::core::shading::phong_values(&m.model, &m.values[idx])),
             }
+        }
+        if let Appearance::Material(m) = &self.appearance {
+            s.sh = crate::core::shading::relight(&values, &m.light, degree);
+            s.extra = crate::core::shading::phong_to_columns(&values);
         }
         s
     }

@@ -18,14 +18,16 @@
 //! | `opacity` | linear opacity in (0, 1] |
 //! | `sh.KK.R`, `sh.KK.G`, `sh.KK.B` | SH coefficient KK (00 = DC, 3DGS basis order) — SH appearance |
 //! | `latent.0` … `latent.7` | material latent — latent appearance |
+//! | `kd.R`, `kd.G`, `kd.B`, `ks`, `gloss`, `normal.x`, `normal.y`, `normal.z` | Phong material (diffuse colour, specular intensity, glossiness ≥ 1, shading normal in the texture frame) — phong appearance |
 //!
 //! Every part's header carries the same metadata (so any one part is self-describing):
 //! `gtex.format` (text), `gtex.format_version` (int, 2), `gtex.layout` (`packed`),
 //! `gtex.layers`, `gtex.height`, `gtex.width`, `gtex.layer` (this part's index), `gtex.count`
 //! (this part's stored texels), `gtex.thickness` (float), `gtex.sh_degree`, `gtex.appearance`
-//! (`sh` | `latent`), `gtex.precision` (`f32` | `f24` | `f16`), `gtex.units` (text),
-//! `gtex.source` (UTF-8 text). Latent textures add `gtex.light.degree`, `gtex.light`
-//! (floatvector of RGB triples), `gtex.decoder.layers`, and per decoder layer `K`
+//! (`sh` | `phong` | `latent`), `gtex.precision` (`f32` | `f24` | `f16`), `gtex.units` (text),
+//! `gtex.source` (UTF-8 text). Phong and latent textures add `gtex.light.degree`
+//! (≤ 3; shading uses bands 0–2), `gtex.light` (floatvector of RGB triples: the light's radiance SH, 3DGS basis, texture
+//! frame; finite, DC ≥ 0), and latent ones `gtex.decoder.layers`, and per decoder layer `K`
 //! `gtex.decoder.K.rows`, `gtex.decoder.K.cols`, `gtex.decoder.K.weights` (floatvector,
 //! row-major).
 //!
@@ -41,7 +43,7 @@
 use crate::core::convention::sh_coeffs;
 use crate::core::splats::Sh;
 use crate::core::texture::{
-    Appearance, AppearanceKind, Decoder, DenseLayer, GaussianTexture, TexelRun, TextureGrid, TextureHead, LATENT_DIM,
+    Appearance, AppearanceKind, Decoder, DenseLayer, GaussianTexture, MaterialModel, TexelRun, TextureGrid, TextureHead, LATENT_DIM,
 };
 use crate::error::EncodeError;
 use crate::error::{bad, ParseError};
@@ -137,6 +139,9 @@ enum Role {
     Latent(usize),
 }
 
+/// Channel names of a Phong texture's 8 material values (`core::shading::PHONG` order).
+const PHONG_CHANNELS: [&str; LATENT_DIM] = ["kd.R", "kd.G", "kd.B", "ks", "gloss", "normal.x", "normal.y", "normal.z"];
+
 /// The channels of a packed part in name order (the order EXR stores them).
 fn channel_roles(appearance: &AppearanceKind) -> Vec<(String, Role)> {
     let xyz = ["x", "y", "z"];
@@ -156,7 +161,12 @@ fn channel_roles(appearance: &AppearanceKind) -> Vec<(String, Role)> {
                 }
             }
         }
-        AppearanceKind::Latent { .. } => v.extend((0..LATENT_DIM).map(|k| (format!("latent.{k}"), Role::Latent(k)))),
+        AppearanceKind::Material { model: MaterialModel::Latent(_), .. } => {
+            v.extend((0..LATENT_DIM).map(|k| (format!("latent.{k}"), Role::Latent(k))))
+        }
+        AppearanceKind::Material { model: MaterialModel::Phong, .. } => {
+            v.extend(PHONG_CHANNELS.iter().enumerate().map(|(k, n)| (n.to_string(), Role::Latent(k))))
+        }
     }
     v.sort_by(|a, b| a.0.cmp(&b.0));
     v
@@ -306,15 +316,17 @@ fn write_stream_inner<F: Read + Write + Seek>(
             AppearanceKind::Sh { .. } => {
                 o.insert(text("gtex.appearance"), AttributeValue::Text(text("sh")));
             }
-            AppearanceKind::Latent { decoder, light } => {
-                o.insert(text("gtex.appearance"), AttributeValue::Text(text("latent")));
+            AppearanceKind::Material { model, light } => {
+                o.insert(text("gtex.appearance"), AttributeValue::Text(text(model.name())));
                 o.insert(text("gtex.light.degree"), AttributeValue::I32(light.degree as i32));
                 o.insert(text("gtex.light"), floatvector(&light.coeffs.iter().flatten().copied().collect::<Vec<_>>()));
-                o.insert(text("gtex.decoder.layers"), AttributeValue::I32(decoder.layers.len() as i32));
-                for (k, d) in decoder.layers.iter().enumerate() {
-                    o.insert(text(&format!("gtex.decoder.{k}.rows")), AttributeValue::I32(d.rows as i32));
-                    o.insert(text(&format!("gtex.decoder.{k}.cols")), AttributeValue::I32(d.cols as i32));
-                    o.insert(text(&format!("gtex.decoder.{k}.weights")), floatvector(&d.weights));
+                if let MaterialModel::Latent(decoder) = model {
+                    o.insert(text("gtex.decoder.layers"), AttributeValue::I32(decoder.layers.len() as i32));
+                    for (k, d) in decoder.layers.iter().enumerate() {
+                        o.insert(text(&format!("gtex.decoder.{k}.rows")), AttributeValue::I32(d.rows as i32));
+                        o.insert(text(&format!("gtex.decoder.{k}.cols")), AttributeValue::I32(d.cols as i32));
+                        o.insert(text(&format!("gtex.decoder.{k}.weights")), floatvector(&d.weights));
+                    }
                 }
             }
         }
@@ -560,25 +572,31 @@ fn head_from_attrs(a: &Attrs) -> Result<(TextureHead, i32), ParseError> {
     };
     let appearance = match attr_text(a, "gtex.appearance").unwrap_or_default().as_str() {
         "sh" => AppearanceKind::Sh { degree: sh_degree },
-        "latent" => {
+        kind @ ("latent" | "phong") => {
             let light_degree = attr_usize(a, "gtex.light.degree", 3)? as u8;
             let light = attr_floats(a, "gtex.light")?;
             if light.len() != 3 * sh_coeffs(light_degree) {
                 return bad("gtex texture: 'gtex.light' length does not match 'gtex.light.degree'");
             }
-            let nl = attr_usize(a, "gtex.decoder.layers", 64)?;
-            let mut decoder = Decoder { layers: Vec::with_capacity(nl) };
-            for k in 0..nl {
-                let rows = attr_usize(a, &format!("gtex.decoder.{k}.rows"), 1 << 12)?;
-                let cols = attr_usize(a, &format!("gtex.decoder.{k}.cols"), 1 << 12)?;
-                let weights = attr_floats(a, &format!("gtex.decoder.{k}.weights"))?;
-                if weights.len() != rows * cols {
-                    return bad(format!("gtex texture: decoder layer {k} has {} weights, expected {rows}×{cols}", weights.len()));
-                }
-                decoder.layers.push(DenseLayer { rows, cols, weights });
-            }
             let light = Sh { degree: light_degree, coeffs: light.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect() };
-            AppearanceKind::Latent { decoder, light }
+            crate::core::shading::check_light(&light).map_err(|e| ParseError(format!("gtex texture: 'gtex.light': {e}")))?;
+            let model = if kind == "phong" {
+                MaterialModel::Phong
+            } else {
+                let nl = attr_usize(a, "gtex.decoder.layers", 64)?;
+                let mut decoder = Decoder { layers: Vec::with_capacity(nl) };
+                for k in 0..nl {
+                    let rows = attr_usize(a, &format!("gtex.decoder.{k}.rows"), 1 << 12)?;
+                    let cols = attr_usize(a, &format!("gtex.decoder.{k}.cols"), 1 << 12)?;
+                    let weights = attr_floats(a, &format!("gtex.decoder.{k}.weights"))?;
+                    if weights.len() != rows * cols {
+                        return bad(format!("gtex texture: decoder layer {k} has {} weights, expected {rows}×{cols}", weights.len()));
+                    }
+                    decoder.layers.push(DenseLayer { rows, cols, weights });
+                }
+                MaterialModel::Latent(decoder)
+            };
+            AppearanceKind::Material { model, light }
         }
         other => return bad(format!("gtex texture: unknown appearance '{other}'")),
     };
@@ -656,7 +674,7 @@ pub fn read_runs(
     let per_layer = (g.width * g.height) as u64;
     let roles = channel_roles(&head.appearance);
     let per = head.appearance.coeffs_per_texel();
-    let latent = matches!(head.appearance, AppearanceKind::Latent { .. });
+    let latent = matches!(head.appearance, AppearanceKind::Material { .. });
     let chunks = reader.filter_chunks(false, |_, _, b| want(b.layer)).map_err(|e| ParseError(format!("EXR: {e}")))?;
     let mut failure: Option<ParseError> = None;
     // The exr crate's decoders have not been hardened against every hostile byte pattern; a
@@ -824,11 +842,11 @@ fn read_dense_parts(bytes: &[u8], tex: &mut GaussianTexture) -> Result<(), Parse
             tex.opacities[base + t] = op[t];
         }
         match &mut tex.appearance {
-            Appearance::Latent(m) => {
+            Appearance::Material(m) => {
                 for k in 0..LATENT_DIM {
                     let v = get(&format!("latent.{k}"))?;
                     for t in 0..width * height {
-                        m.features[base + t][k] = v[t];
+                        m.values[base + t][k] = v[t];
                     }
                 }
             }
@@ -850,7 +868,7 @@ fn read_dense_parts(bytes: &[u8], tex: &mut GaussianTexture) -> Result<(), Parse
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::core::texture::LatentMaterial;
+    use crate::core::texture::Material;
 
     fn sample(latent: bool) -> GaussianTexture {
         let mut t = GaussianTexture::empty(3, 5, 7, 0.3, 2);
@@ -868,14 +886,14 @@ mod tests {
             }
         }
         if latent {
-            t.appearance = Appearance::Latent(LatentMaterial {
-                features: (0..n).map(|i| std::array::from_fn(|k| (i * 8 + k) as f32 * 1e-3)).collect(),
-                decoder: Decoder {
+            t.appearance = Appearance::Material(Material {
+                values: (0..n).map(|i| std::array::from_fn(|k| (i * 8 + k) as f32 * 1e-3)).collect(),
+                model: MaterialModel::Latent(Decoder {
                     layers: vec![
                         DenseLayer { rows: 32, cols: 16, weights: (0..512).map(|v| v as f32 * 0.01).collect() },
                         DenseLayer { rows: 16, cols: 32, weights: (0..512).map(|v| -(v as f32)).collect() },
                     ],
-                },
+                }),
                 light: Sh { degree: 3, coeffs: (0..16).map(|k| [k as f32; 3]).collect() },
             });
         }

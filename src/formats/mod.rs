@@ -10,6 +10,7 @@ pub mod compressed_ply;
 pub mod gltf;
 pub mod gtex_exr;
 pub mod image;
+pub mod light;
 pub mod obj;
 pub mod ply;
 pub mod spz;

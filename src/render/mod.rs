@@ -18,8 +18,20 @@ pub mod gpu;
 pub use camera::{Camera, CameraSpec};
 pub use cpu::{render, Frame, RenderOptions};
 
-use crate::core::splats::Splats;
+use crate::core::splats::{Sh, Splats};
 use crate::error::Result;
+
+/// `s` as camera `cam` sees it under `light`: every splat's Phong columns
+/// (`core::shading::PHONG`) shaded towards the camera's centre, exactly, as degree-0 SH — how
+/// both renderers draw relightable splats (one shading pass per view, then the usual forward
+/// pass). `None` when the splats carry no materials.
+pub fn shaded(s: &Splats, light: &Sh, cam: &Camera) -> Option<Splats> {
+    let values = crate::core::shading::phong_columns(s)?;
+    let eye = cam.center().as_vec3();
+    let mut out = s.clone();
+    out.sh = crate::core::shading::relight_towards(&s.positions, &values, light, eye);
+    Some(out)
+}
 
 /// Which renderer [`render_with`] uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]

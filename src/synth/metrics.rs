@@ -65,9 +65,9 @@ pub fn layer_maps(t: &GaussianTexture, l: usize) -> Vec<Vec<f32>> {
                 maps.push(r.clone().map(|i| dc_to_color(sh.coeffs[i * per][c])).collect());
             }
         }
-        Appearance::Latent(m) => {
+        Appearance::Material(m) => {
             for k in 0..crate::core::texture::LATENT_DIM {
-                maps.push(r.clone().map(|i| m.features[i][k]).collect());
+                maps.push(r.clone().map(|i| m.values[i][k]).collect());
             }
         }
     }
@@ -81,7 +81,7 @@ pub fn empty_layer_maps(appearance: &AppearanceKind, width: usize, height: usize
     let mut maps = vec![vec![0.0f32; n]];
     match appearance {
         AppearanceKind::Sh { .. } => maps.extend((0..3).map(|_| vec![dc_to_color(0.0); n])),
-        AppearanceKind::Latent { .. } => maps.extend((0..crate::core::texture::LATENT_DIM).map(|_| vec![0.0; n])),
+        AppearanceKind::Material { .. } => maps.extend((0..crate::core::texture::LATENT_DIM).map(|_| vec![0.0; n])),
     }
     maps
 }

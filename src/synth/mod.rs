@@ -52,7 +52,7 @@ pub mod structure;
 
 use crate::core::convention::sh_coeffs;
 use crate::core::splats::Sh;
-use crate::core::texture::{Appearance, AppearanceKind, GaussianTexture, LatentMaterial, TexelRun, TextureHead, LATENT_DIM};
+use crate::core::texture::{Appearance, AppearanceKind, GaussianTexture, Material, TexelRun, TextureHead, LATENT_DIM};
 use crate::error::SynthError;
 use autocov::LagSampler;
 use glam::{Quat, Vec3, Vec4};
@@ -207,9 +207,9 @@ impl<'a> Synthesizer<'a> {
                                 }
                             }
                         }
-                        Appearance::Latent(lm) => {
+                        Appearance::Material(lm) => {
                             for k in 0..LATENT_DIM {
-                                m[b].latent[k] += lm.features[t][k];
+                                m[b].latent[k] += lm.values[t][k];
                             }
                         }
                     }
@@ -533,8 +533,8 @@ impl<'a> Synthesizer<'a> {
                     }
                 }
             }
-            Appearance::Latent(lm) => {
-                let f3 = [&lm.features[src[0]], &lm.features[src[1]], &lm.features[src[2]]];
+            Appearance::Material(lm) => {
+                let f3 = [&lm.values[src[0]], &lm.values[src[1]], &lm.values[src[2]]];
                 for (k, v) in latent.iter_mut().enumerate() {
                     *v = blend(&w, [f3[0][k], f3[1][k], f3[2][k]], m.latent[k]);
                 }
@@ -559,7 +559,7 @@ impl<'a> Synthesizer<'a> {
 
     /// SH coefficients per texel (0 for latent materials).
     pub fn coeffs_per_texel(&self) -> usize {
-        if matches!(self.ex.appearance, Appearance::Latent(_)) {
+        if matches!(self.ex.appearance, Appearance::Material(_)) {
             0
         } else {
             self.per
@@ -576,7 +576,7 @@ impl<'a> Synthesizer<'a> {
     pub fn head(&self) -> TextureHead {
         let appearance = match &self.ex.appearance {
             Appearance::Sh(sh) => AppearanceKind::Sh { degree: sh.degree },
-            Appearance::Latent(lm) => AppearanceKind::Latent { decoder: lm.decoder.clone(), light: lm.light.clone() },
+            Appearance::Material(lm) => AppearanceKind::Material { model: lm.model.clone(), light: lm.light.clone() },
         };
         let source = format!(
             "gtex synth {:?} seed {} from {}×{}×{} ({})",
@@ -626,7 +626,7 @@ impl<'a> Synthesizer<'a> {
     /// parallel, joined in row order.
     pub fn rows_stored(&self, rows: std::ops::Range<usize>, min_opacity: f32) -> Vec<TexelRun> {
         let (n, s, per) = (self.ex.layers, self.out_size, self.per);
-        let latent = matches!(self.ex.appearance, Appearance::Latent(_));
+        let latent = matches!(self.ex.appearance, Appearance::Material(_));
         let per_row: Vec<Vec<TexelRun>> = rows
             .into_par_iter()
             .map(|i| {
@@ -657,7 +657,7 @@ impl<'a> Synthesizer<'a> {
     pub fn synthesize(&self) -> GaussianTexture {
         let (n, s, per) = (self.ex.layers, self.out_size, self.per);
         let total = n * s * s;
-        let latent = matches!(self.ex.appearance, Appearance::Latent(_));
+        let latent = matches!(self.ex.appearance, Appearance::Material(_));
         let (mut offsets, mut scales) = (vec![Vec3::ZERO; total], vec![Vec3::ZERO; total]);
         let (mut rotations, mut opacities) = (vec![Quat::IDENTITY; total], vec![0.0f32; total]);
         let mut coeffs = vec![[0.0f32; 3]; if latent { 0 } else { total * per }];
@@ -694,9 +694,7 @@ impl<'a> Synthesizer<'a> {
         }
         let appearance = match &self.ex.appearance {
             Appearance::Sh(sh) => Appearance::Sh(Sh { degree: sh.degree, coeffs }),
-            Appearance::Latent(lm) => {
-                Appearance::Latent(LatentMaterial { features: feats, decoder: lm.decoder.clone(), light: lm.light.clone() })
-            }
+            Appearance::Material(lm) => Appearance::Material(Material { values: feats, model: lm.model.clone(), light: lm.light.clone() }),
         };
         GaussianTexture {
             layers: n,

@@ -53,6 +53,7 @@
 
 pub mod assign;
 pub mod curved;
+pub mod decompose;
 
 use crate::core::sh::ShRotation;
 use crate::core::splats::Splats;
@@ -546,7 +547,7 @@ pub fn evaluate(t: &Texturized, size: u32) -> Vec<ViewScore> {
     let ours = t.texture.to_splats();
     let split = &t.prepared.splats;
     let mut unclamped =
-        GaussianTexture::empty(t.texture.layers, t.texture.height, t.texture.width, t.texture.thickness, t.texture.appearance.sh_degree());
+        GaussianTexture::empty(t.texture.layers, t.texture.height, t.texture.width, t.texture.thickness, t.prepared.splats.sh.degree);
     assign::assign(&t.prepared, &mut unclamped, false);
     let unclamped = unclamped.to_splats();
     let with = |extra: &Splats| {
@@ -561,7 +562,9 @@ pub fn evaluate(t: &Texturized, size: u32) -> Vec<ViewScore> {
         .into_iter()
         .map(|(name, cam)| {
             let reference = render::render(&t.reference, &cam, &opt);
-            let texture = render::render(&ours, &cam, &opt);
+            // A relightable texture shows under its own light, shaded towards this camera.
+            let shaded = t.texture.appearance.light().and_then(|l| render::shaded(&ours, l, &cam));
+            let texture = render::render(shaded.as_ref().unwrap_or(&ours), &cam, &opt);
             let split_view = render::render(split, &cam, &opt);
             let causes = Causes {
                 scale_limit: psnr(&reference, &split_view),
@@ -570,6 +573,23 @@ pub fn evaluate(t: &Texturized, size: u32) -> Vec<ViewScore> {
                 crop: border.as_ref().map(|b| psnr(&render::render(b, &cam, &opt), &reference)),
             };
             ViewScore { name, psnr: psnr(&reference, &texture), reference, texture, causes }
+        })
+        .collect()
+}
+
+/// PSNR per evaluation view of `relit` (a material texture, under its own light, shaded towards
+/// each camera) against `sh` (the SH texture it was decomposed from): what the decomposition
+/// costs on its own.
+pub fn against_sh(sh: &GaussianTexture, relit: &GaussianTexture, size: u32) -> Vec<(String, f64)> {
+    let opt = RenderOptions::default();
+    let (a, b) = (sh.to_splats(), relit.to_splats());
+    evaluation_cameras(sh.thickness, size)
+        .into_iter()
+        .map(|(name, cam)| {
+            let shaded = relit.appearance.light().and_then(|l| render::shaded(&b, l, &cam));
+            let fa = render::render(&a, &cam, &opt);
+            let fb = render::render(shaded.as_ref().unwrap_or(&b), &cam, &opt);
+            (name, render::compare::psnr(&fa.rgb, &fb.rgb))
         })
         .collect()
 }

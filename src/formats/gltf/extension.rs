@@ -33,6 +33,10 @@ pub struct TextureExtension<'a> {
     /// A bound bake's binding columns (`bake --bind`, `bake::bind`), one value per splat in the
     /// splats' order: written under `"binding"`, one float accessor per column.
     pub binding: Option<&'a [crate::core::splats::Column]>,
+    /// A material bake's per-splat Phong columns (`core::shading::PHONG`, normals in the world
+    /// frame) and the light its SH radiance was shaded under: written under `"materials"` (one
+    /// float accessor per column) and `"light"`, so a runtime can relight.
+    pub materials: Option<(&'a [crate::core::splats::Column], &'a crate::core::splats::Sh)>,
 }
 
 /// The binding columns a GLB carries under `"binding"`, in the order they are written.
@@ -62,12 +66,20 @@ pub(crate) fn write(t: &TextureExtension, b: &mut Builder) -> Value {
                 .collect();
             json!({"kind": "sh", "shDegree": sh.degree, "shCoefficients": coeffs})
         }
-        Appearance::Latent(m) => {
-            let f: Vec<f32> = m.features.iter().flatten().copied().collect();
+        Appearance::Material(m) => {
+            let f: Vec<f32> = m.values.iter().flatten().copied().collect();
             let feats = b.floats(&f, 1, "SCALAR", false);
-            let dec: Vec<Value> = m.decoder.layers.iter().map(|d| json!({"rows": d.rows, "cols": d.cols, "weights": d.weights})).collect();
-            json!({"kind": "latent", "latentDim": crate::core::texture::LATENT_DIM, "latents": feats, "decoder": dec,
-                "lightShDegree": m.light.degree, "light": m.light.coeffs.iter().flatten().collect::<Vec<_>>()})
+            let light = m.light.coeffs.iter().flatten().collect::<Vec<_>>();
+            match &m.model {
+                crate::core::texture::MaterialModel::Latent(d) => {
+                    let dec: Vec<Value> = d.layers.iter().map(|d| json!({"rows": d.rows, "cols": d.cols, "weights": d.weights})).collect();
+                    json!({"kind": "latent", "latentDim": crate::core::texture::LATENT_DIM, "latents": feats, "decoder": dec,
+                        "lightShDegree": m.light.degree, "light": light})
+                }
+                crate::core::texture::MaterialModel::Phong => json!({"kind": "phong", "materials": feats,
+                    "materialLayout": ["kd.r", "kd.g", "kd.b", "ks", "gloss", "normal.x", "normal.y", "normal.z"],
+                    "lightShDegree": m.light.degree, "light": light}),
+            }
         }
     };
     let p = &t.synthesis;
@@ -94,6 +106,12 @@ pub(crate) fn write(t: &TextureExtension, b: &mut Builder) -> Value {
     });
     if let Some(v) = binding {
         out["binding"] = v;
+    }
+    if let Some((cols, light)) = t.materials {
+        let m: serde_json::Map<String, Value> =
+            cols.iter().map(|c| (c.name.clone(), json!(b.floats(&c.values, 1, "SCALAR", false)))).collect();
+        out["materials"] = Value::Object(m);
+        out["light"] = json!({"shDegree": light.degree, "coeffs": light.coeffs.iter().flatten().collect::<Vec<_>>()});
     }
     out
 }
