@@ -614,3 +614,17 @@ pub fn bake_to_budget<'a>(
     };
     Ok((out, choice))
 }
+
+/// Reads the reference implementation's outputs (`formats::reference`): its texture-space PLY,
+/// `light.npy` and decoder parameters (`.npy`), each error naming its file. Returns the texture
+/// and how many Gaussians were clamped into their texel.
+pub fn read_reference(ply: &Path, light: &Path, decoder: &Path) -> Result<(GaussianTexture, usize)> {
+    let npy = |p: &Path| -> Result<formats::npy::Array> {
+        let bytes = std::fs::read(p).map_err(|e| Error::io(p, e))?;
+        formats::npy::parse(&bytes).map_err(|e| Error::format(p, e.0))
+    };
+    let dec = formats::reference::tcnn_decoder(&npy(decoder)?.values).map_err(|e| Error::format(decoder, e.0))?;
+    let l = formats::reference::grey_light(&npy(light)?.values).map_err(|e| Error::format(light, e.0))?;
+    let (s, _) = formats::read_splats(ply)?;
+    formats::reference::texture(&s, dec, l).map_err(|e| Error::format(ply, e.0))
+}

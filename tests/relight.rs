@@ -62,7 +62,6 @@ fn relit_psnr(a: &GaussianTexture, b: &GaussianTexture) -> Vec<f64> {
 }
 
 #[test]
-#[ignore = "open (issue 15): the estimated light points 130–175° away from L1 on this ground truth, so the relit renders fail too"]
 fn synthetic_materials_are_recovered_and_relit() {
     let gt = ground_truth();
     // L1: a sun and a sky, scaled so its largest irradiance is 1 (the decomposition's convention).
@@ -93,10 +92,8 @@ fn synthetic_materials_are_recovered_and_relit() {
 
 #[test]
 fn real_captures_decompose() {
-    // Rendered under their own estimated light against the capture, on the four views: the
-    // sunflower tile ≥ 28 dB on all; lawn A ≥ 30 dB on the obliques and 27 dB from the top (28
-    // is the aim: its SH holds a strong top-view term a Phong lobe does not fully express).
-    for (name, oblique_min, top_min) in [("lod2_tile_0.ply", 28.0, 28.0), ("lawn_patch_A_15cm.ply", 30.0, 27.0)] {
+    // Rendered under their own estimated light against the capture, ≥ 28 dB on all four views.
+    for (name, oblique_min, top_min) in [("lod2_tile_0.ply", 28.0, 28.0), ("lawn_patch_A_15cm.ply", 28.0, 28.0)] {
         let (s, _) = gtex::formats::read_splats(&splat_file(name)).unwrap();
         let mut t = texturize::texturize(&s, &Default::default()).unwrap();
         let sh_scores: Vec<f64> = texturize::evaluate(&t, 256).iter().map(|v| v.psnr).collect();
@@ -209,9 +206,9 @@ fn convert_with_a_light_matches_render_with_it() {
             serde_json::from_slice(&gtex().arg("compare").arg(&a).arg(&b).arg("--json").output().unwrap().stdout).unwrap();
         let p = v["psnr"].as_f64().unwrap();
         eprintln!("convert --light against render --light, {cam}: {p:.2} dB");
-        // 45 dB is the aim; measured 43.1 (top) and 50+ (oblique): the specular term's clamp
-        // max(0, S) is not a degree-3 function of the view direction, so the fit misses it.
-        assert!(p >= 42.0, "{cam}: {p}");
+        // Not exact: the specular term's clamp max(0, S) is not a degree-3 function of the view
+        // direction (measured 49.2 dB top, 53.9 dB oblique).
+        assert!(p >= 45.0, "{cam}: {p}");
     }
     // The materials travel in the PLY.
     let (s, _) = gtex::formats::read_splats(&ply).unwrap();

@@ -140,3 +140,47 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
     }
     Ok(())
 }
+
+#[derive(clap::Args)]
+pub struct ImportArgs {
+    /// The texture-space PLY (point_cloud/iteration_N/point_cloud.ply of stages 2–3).
+    ply: PathBuf,
+    /// Its light.npy ((1, 16) grey SH; the first 9 coefficients are used).
+    #[arg(long)]
+    light: PathBuf,
+    /// The decoder's parameters as a .npy of 2,048 values (tiny-cuda-nn layout: W0 32×16, W1 32×32,
+    /// W2 16×32, row-major), e.g. `np.save("decoder.npy", torch.load("decoder_params.pth")[...].cpu().numpy())`.
+    #[arg(long)]
+    decoder: PathBuf,
+    /// The texture to write (.gtex.exr).
+    #[arg(short, long)]
+    output: PathBuf,
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn import_reference(ctx: &Ctx, a: ImportArgs) -> gtex::Result<()> {
+    let (mut t, clamped) = gtex::pipeline::read_reference(&a.ply, &a.light, &a.decoder)?;
+    t.source = format!("gtex import-reference {}", a.ply.display());
+    formats::write_texture(&a.output, &t, Precision::F32)?;
+    let occupied = t.opacities.iter().filter(|&&o| o > 0.0).count();
+    if a.json {
+        print_json(&json!({
+            "output": a.output.display().to_string(),
+            "layers": t.layers,
+            "res": t.width,
+            "occupied_texels": occupied,
+            "clamped": clamped,
+            "appearance": t.appearance.name(),
+        }));
+    } else if !ctx.quiet {
+        eprintln!(
+            "wrote {} ({}×{}×{} texels, {occupied} occupied, {clamped} clamped into their texel; latent appearance)",
+            a.output.display(),
+            t.layers,
+            t.width,
+            t.width
+        );
+    }
+    Ok(())
+}

@@ -73,6 +73,9 @@ enum Command {
     #[command(after_help = "Examples:\n  gtex convert biker.spz biker.ply\n  gtex convert guitar.compressed.ply guitar.ply --json\n  \
 gtex convert tex.gtex.exr patch.ply   (a texture becomes its flat patch of splats)")]
     Convert(convert::Args),
+    /// Read the reference implementation's outputs (texture-space PLY with latent_0..7, light.npy,
+    /// decoder parameters as .npy) into a latent-material texture (.gtex.exr).
+    ImportReference(convert::ImportArgs),
     /// Render a capture or texture with the CPU reference renderer, or on the GPU with --gpu.
     #[command(after_help = "Examples:\n  gtex render lawn.ply -o lawn.png --camera top\n  \
 gtex render lawn.ply -o oblique.png --camera orbit:30,45 --width 800 --height 600\n  \
@@ -307,6 +310,7 @@ pub fn run() -> ExitCode {
     let result = match cli.command {
         Command::Info(a) => info::run(&ctx, a),
         Command::Convert(a) => convert::run(&ctx, a),
+        Command::ImportReference(a) => convert::import_reference(&ctx, a),
         Command::Demo(a) => demo::run(&ctx, a),
         Command::Render(a) => render::run(&ctx, a),
         Command::View(a) => render::view(&ctx, a),

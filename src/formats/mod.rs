@@ -11,8 +11,10 @@ pub mod gltf;
 pub mod gtex_exr;
 pub mod image;
 pub mod light;
+pub mod npy;
 pub mod obj;
 pub mod ply;
+pub mod reference;
 pub mod spz;
 
 use crate::core::convention as cv;

@@ -6,18 +6,26 @@
 //! 2. **Samples**: the radiance max(0, 0.5 + SH) towards [`VIEW_DIRECTIONS`] directions of the
 //!    upper hemisphere at least 17° above the surface (lower ones no capture camera saw reliably),
 //!    cosine-distributed (a view weighs as much as the patch's projected area towards it).
-//! 3. **Light** (the albedo–light ambiguity): the paper's prior is that kd is smooth between
-//!    neighbours. With kd = y / E(n) (y the mean luminance), neighbouring occupied texels i, j
-//!    (along rows, columns and layers) should have y_i·E(n_j) − y_j·E(n_i) ≈ 0: that is linear in
-//!    E's 9 SH coefficients e, so the light is the generalized eigenvector of smallest eigenvalue
-//!    of Σ aaᵀ against Σ (bbᵀ + ccᵀ) (b = y_i·Y(n_j), c = y_j·Y(n_i): a relative roughness of kd,
-//!    free of the light's scale), with a small pull of bands 1–2 towards zero so that directions
-//!    no normal probes stay dark. Its sign makes E positive on average, its scale puts the
-//!    largest irradiance over all normals at 1 (see the convention in `core::shading`).
-//!    **Known gap:** on synthetic ground truth (random normals within 50° of up, smooth kd) this
-//!    estimate points ~150° away from the true sun (the weighting lets E vanish over most
-//!    Gaussians and fit a few better than the truth fits all); tests/relight.rs keeps that check,
-//!    ignored, until it holds.
+//! 3. **Light** (the albedo–light ambiguity), modelled as a sun and a sky:
+//!    - *direction* from the highlights: a specular lobe is linear in the light, so one
+//!      least-squares fit of every Gaussian's view-dependent radiance c(ω) − c̄ by the light's
+//!      bands 1–2 seen at the reflected direction r = 2(n·ω)n − ω gives a band-1 vector along the
+//!      sun ([`highlight_direction`]); a capture without view-dependent colour gets a sun from
+//!      above (+z);
+//!    - *sun and sky irradiance* from the paper's prior that kd is smooth between neighbours:
+//!      with kd = y / E(n), neighbouring occupied texels i, j (rows, columns, layers) should have
+//!      y_i·E(n_j) − y_j·E(n_i) ≈ 0, linear in (sky, sun), solved as the generalized eigenvector
+//!      of a 2 × 2 problem, y each Gaussian's darkest view sample (the diffuse term with the
+//!      least highlight in it; [`sun_and_sky`]). Measured on synthetic ground truth: the same
+//!      prior over all 9 SH coefficients, with the mean colour, absorbs the highlights into the
+//!      light and points it 130–175° away; this form is 0.03° off;
+//!    - *the split kept*: the prior's share of sun, or one of 0, 0.2, …, 1 where it lets the
+//!      materials explain the capture clearly better on a subsample ([`best_split`]): where normals are
+//!      noisy (grass blades' shortest axes) the prior leaves the split loose (lawn A: 28.1 dB top
+//!      view with the chosen split, 26.2 with the prior's).
+//!
+//!    The light is grey, its scale puts the largest irradiance over all normals at 1 (see the
+//!    convention in `core::shading`).
 //! 4. **Materials**: per Gaussian, per shading normal (the geometric one, or one of
 //!    [`NORMAL_CANDIDATES`] over the hemisphere when its residual is 20 % smaller: a capture's
 //!    view-dependent colour is mostly a specular lobe whose direction the normal sets) and per
@@ -59,12 +67,23 @@ pub struct DecomposeReport {
     pub light: Vec<[f32; 3]>,
     /// Its main direction (towards the light) and the band-1 share of its irradiance.
     pub light_direction: Option<[f32; 3]>,
+    /// Share of the capture's view-dependent radiance the highlights' light direction explains
+    /// (below 0.05 the direction came from the diffuse prior alone).
+    pub highlight_share: f64,
     /// Share of the luminance the fit leaves unexplained (RMS residual / RMS radiance).
     pub relative_residual: f64,
     /// Gaussians whose kd reached [`KD_MAX`].
     pub kd_clamped: usize,
     pub mean_ks: f64,
     pub seconds: f64,
+}
+
+/// One Gaussian as the decomposition sees it: its geometric normal, its radiance towards the view
+/// samples and the darkest one's luminance.
+struct G {
+    normal: Vec3,
+    samples: Vec<Vec3>,
+    dark: f32,
 }
 
 fn directions() -> Vec<Vec3> {
@@ -134,12 +153,7 @@ pub fn decompose(tex: &GaussianTexture) -> Result<(GaussianTexture, DecomposeRep
         return Err(TexturizeError::Empty);
     }
     let dirs = directions();
-    // Per occupied texel: normal, samples, mean luminance.
-    struct G {
-        normal: Vec3,
-        samples: Vec<Vec3>,
-        y: f32,
-    }
+    // Per occupied texel: normal, samples, darkest luminance.
     let gs: Vec<G> = occupied
         .par_iter()
         .map(|&idx| {
@@ -155,131 +169,43 @@ pub fn decompose(tex: &GaussianTexture) -> Result<(GaussianTexture, DecomposeRep
             let normal = if axis.z < 0.0 { -axis } else { axis }.normalize_or(Vec3::Z);
             let c = shc.of(idx);
             let samples: Vec<Vec3> = dirs.iter().map(|w| Vec3::from(sh::eval(c, (-*w).to_array()))).collect();
-            let y = samples.iter().map(|c| (c.x + c.y + c.z) / 3.0).sum::<f32>() / samples.len() as f32;
-            G { normal, samples, y }
+            let lum = |c: &Vec3| (c.x + c.y + c.z) / 3.0;
+            let dark = samples.iter().map(lum).fold(f32::INFINITY, f32::min);
+            G { normal, samples, dark }
         })
         .collect();
-    // Neighbour pairs over the texel grid.
+    // Neighbour pairs over the texel grid (rows, columns, layers), weighted by the lesser opacity.
     let mut slot = vec![u32::MAX; n];
     for (k, &idx) in occupied.iter().enumerate() {
         slot[idx] = k as u32;
     }
-    let (w, h, layers) = (tex.width, tex.height, tex.layers);
-    let mut m = SMatrix::<f64, 9, 9>::zeros();
-    let mut q = SMatrix::<f64, 9, 9>::zeros();
-    let mut pairs = 0usize;
+    let mut pairs: Vec<(usize, usize, f64)> = Vec::new();
     for (k, &idx) in occupied.iter().enumerate() {
         let (l, i, j) = tex.coords(idx);
-        let mut nb = [usize::MAX; 3];
-        if j + 1 < w {
-            nb[0] = tex.index(l, i, j + 1);
-        }
-        if i + 1 < h {
-            nb[1] = tex.index(l, i + 1, j);
-        }
-        if l + 1 < layers {
-            nb[2] = tex.index(l + 1, i, j);
-        }
-        for o in nb {
-            if o == usize::MAX || slot[o] == u32::MAX {
-                continue;
+        let nb = [
+            (j + 1 < tex.width).then(|| tex.index(l, i, j + 1)),
+            (i + 1 < tex.height).then(|| tex.index(l, i + 1, j)),
+            (l + 1 < tex.layers).then(|| tex.index(l + 1, i, j)),
+        ];
+        for o in nb.into_iter().flatten() {
+            if slot[o] != u32::MAX {
+                pairs.push((k, slot[o] as usize, tex.opacities[idx].min(tex.opacities[o]) as f64));
             }
-            let (a, b) = (&gs[k], &gs[slot[o] as usize]);
-            let wt = (tex.opacities[idx].min(tex.opacities[o])) as f64;
-            let (ya, yb) = (a.y as f64, b.y as f64);
-            let (pa, pb) = (basis9(a.normal), basis9(b.normal));
-            // y_i·E(n_j) − y_j·E(n_i) = E_i·E_j·(kd_i − kd_j): zero where kd is smooth.
-            let d = pb * ya - pa * yb;
-            m += d * d.transpose() * wt;
-            let (u, v) = (pb * ya, pa * yb);
-            q += (u * u.transpose() + v * v.transpose()) * wt;
-            pairs += 1;
         }
     }
-    // Regularise: bands 1–2 pulled towards zero where no normal probes them, and Q made definite.
-    let (tm, tq) = (m.trace().max(1e-30), q.trace().max(1e-30));
-    for k in 0..9 {
-        if k > 0 {
-            m[(k, k)] += 1e-3 * tm / 9.0;
-        }
-        q[(k, k)] += 1e-6 * tq / 9.0;
-    }
-    let e = smallest_generalized(&m, &q);
-    // E's coefficients → the light's radiance (÷ Â_l/π), grey.
-    let band = |k: usize| match k {
-        0 => 1.0,
-        1..=3 => 2.0 / 3.0,
-        _ => 0.25,
+    let weights: Vec<f64> = occupied.iter().map(|&i| tex.opacities[i] as f64).collect();
+    // The sun's direction from the highlights; without any, from above the surface (+z).
+    let (d, highlight) = match highlight_direction(&gs, &dirs, &weights) {
+        Some((d, explained)) if explained > MIN_HIGHLIGHT_SHARE => (d, explained),
+        _ => (Vec3::Z, 0.0),
     };
-    let mut light = Sh { degree: shading::LIGHT_DEGREE, coeffs: (0..9).map(|k| [(e[k] / band(k)) as f32; 3]).collect() };
-    let mean_e: f32 = gs.iter().map(|g| shading::irradiance(&light, g.normal).x).sum();
-    if mean_e < 0.0 {
-        light.coeffs.iter_mut().for_each(|c| *c = c.map(|v| -v));
-    }
-    let peak = max_irradiance(&light);
-    if !(peak.is_finite() && peak > 0.0) {
-        return Err(TexturizeError::Appearance("the capture's radiance gives no light to decompose it under".into()));
-    }
-    light.coeffs.iter_mut().for_each(|c| *c = c.map(|v| v / peak));
+    let (sky, sun) = sun_and_sky(&gs, &pairs, d);
+    let pairs = pairs.len();
+    let light = best_split(&gs, &dirs, d, sun / (sun + sky).max(1e-30));
 
     // Materials.
     let normals = hemisphere(NORMAL_CANDIDATES);
-    struct Fit {
-        values: [f32; LATENT_DIM],
-        residual: f64,
-        energy: f64,
-        clamped: bool,
-    }
-    let fits: Vec<Fit> = gs
-        .par_iter()
-        .map(|g| {
-            let kk = g.samples.len() as f32;
-            let mean: Vec3 = g.samples.iter().copied().sum::<Vec3>() / kk;
-            let energy: f64 = g.samples.iter().map(|c| c.length_squared() as f64).sum();
-            // The geometric normal first; another candidate wins only if it explains clearly more.
-            let mut best: Option<(f64, Vec3, f32, f32, Vec3)> = None;
-            for (ci, normal) in std::iter::once(g.normal).chain(normals.iter().copied()).enumerate() {
-                let e = shading::irradiance(&light, normal).x.max(0.0).max(E_FLOOR);
-                // The light's band sums at each reflected direction: S_g = B0 + a1(g)·B1 + a2(g)·B2.
-                let bands: Vec<[f32; 3]> = dirs
-                    .iter()
-                    .map(|w| {
-                        let r = 2.0 * normal.dot(*w) * normal - *w;
-                        let b = basis9(r);
-                        let mut o = [0.0f32; 3];
-                        for (k, c) in light.coeffs.iter().enumerate().take(9) {
-                            o[band_of(k)] += (b[k] as f32) * c[0];
-                        }
-                        o
-                    })
-                    .collect();
-                for &gl in &GLOSSES {
-                    let (a1, a2) = ((-1.0 / (2.0 * gl)).exp(), (-4.0 / (2.0 * gl)).exp());
-                    let s: Vec<f32> = bands.iter().map(|b| (b[0] + a1 * b[1] + a2 * b[2]).max(0.0)).collect();
-                    let sm = s.iter().sum::<f32>() / kk;
-                    let (mut num, mut den) = (0.0f32, 0.0f32);
-                    for (c, sk) in g.samples.iter().zip(&s) {
-                        let ds = sk - sm;
-                        num += (*c - mean).element_sum() * ds;
-                        den += 3.0 * ds * ds;
-                    }
-                    let ks = if den > 1e-12 { (num / den).clamp(0.0, 1.0) } else { 0.0 };
-                    let kd = ((mean - Vec3::splat(ks * sm)) / e).clamp(Vec3::ZERO, Vec3::splat(KD_MAX));
-                    let mut res: f64 =
-                        g.samples.iter().zip(&s).map(|(c, sk)| (*c - (kd * e + Vec3::splat(ks * sk))).length_squared() as f64).sum();
-                    if ci > 0 {
-                        res /= NORMAL_PREFERENCE;
-                    }
-                    if best.as_ref().is_none_or(|b| res < b.0) {
-                        best = Some((res, kd, ks, gl, normal));
-                    }
-                }
-            }
-            let (res, kd, ks, gl, normal) = best.expect("GLOSSES is not empty");
-            let clamped = kd.max_element() >= KD_MAX;
-            Fit { values: Phong { kd, ks, gloss: gl, normal }.to_values(), residual: res, energy, clamped }
-        })
-        .collect();
+    let fits: Vec<Fit> = gs.par_iter().map(|g| fit_material(g, &light, &dirs, &normals)).collect();
     let mut values = vec![[0.0; LATENT_DIM]; n];
     for (k, &idx) in occupied.iter().enumerate() {
         values[idx] = fits[k].values;
@@ -290,6 +216,7 @@ pub fn decompose(tex: &GaussianTexture) -> Result<(GaussianTexture, DecomposeRep
         pairs,
         light: light.coeffs.clone(),
         light_direction: shading::main_direction(&light).map(|d| d.to_array()),
+        highlight_share: highlight,
         relative_residual: (res / en.max(1e-30)).sqrt(),
         kd_clamped: fits.iter().filter(|f| f.clamped).count(),
         mean_ks: fits.iter().map(|f| f.values[3] as f64).sum::<f64>() / fits.len() as f64,
@@ -300,18 +227,182 @@ pub fn decompose(tex: &GaussianTexture) -> Result<(GaussianTexture, DecomposeRep
     Ok((out, rep))
 }
 
-/// The e minimising eᵀMe / eᵀQe (Q positive definite): Q = LLᵀ, the smallest eigenvector of
-/// L⁻¹ M L⁻ᵀ, mapped back.
-fn smallest_generalized(m: &SMatrix<f64, 9, 9>, q: &SMatrix<f64, 9, 9>) -> SVector<f64, 9> {
-    let Some(chol) = q.cholesky() else {
-        let mut e = SVector::<f64, 9>::zeros();
-        e[0] = 1.0;
-        return e;
+struct Fit {
+    values: [f32; LATENT_DIM],
+    residual: f64,
+    energy: f64,
+    clamped: bool,
+}
+
+/// One Gaussian's Phong material under `light`: per shading normal (the geometric one, or a
+/// candidate of `normals` when its residual is [`NORMAL_PREFERENCE`] of it or less) and per
+/// glossiness, the least-squares ks (grey, [0, 1]) and kd (RGB, [0, KD_MAX]); the smallest
+/// residual wins.
+fn fit_material(g: &G, light: &Sh, dirs: &[Vec3], normals: &[Vec3]) -> Fit {
+    let kk = g.samples.len() as f32;
+    let mean: Vec3 = g.samples.iter().copied().sum::<Vec3>() / kk;
+    let energy: f64 = g.samples.iter().map(|c| c.length_squared() as f64).sum();
+    let mut best: Option<(f64, Vec3, f32, f32, Vec3)> = None;
+    for (ci, normal) in std::iter::once(g.normal).chain(normals.iter().copied()).enumerate() {
+        let e = shading::irradiance(light, normal).x.max(0.0).max(E_FLOOR);
+        // The light's band sums at each reflected direction: S_g = B0 + a1(g)·B1 + a2(g)·B2.
+        let bands: Vec<[f32; 3]> = dirs
+            .iter()
+            .map(|w| {
+                let r = 2.0 * normal.dot(*w) * normal - *w;
+                let b = basis9(r);
+                let mut o = [0.0f32; 3];
+                for (k, c) in light.coeffs.iter().enumerate().take(9) {
+                    o[band_of(k)] += (b[k] as f32) * c[0];
+                }
+                o
+            })
+            .collect();
+        for &gl in &GLOSSES {
+            let (a1, a2) = ((-1.0 / (2.0 * gl)).exp(), (-4.0 / (2.0 * gl)).exp());
+            let s: Vec<f32> = bands.iter().map(|b| (b[0] + a1 * b[1] + a2 * b[2]).max(0.0)).collect();
+            let sm = s.iter().sum::<f32>() / kk;
+            let (mut num, mut den) = (0.0f32, 0.0f32);
+            for (c, sk) in g.samples.iter().zip(&s) {
+                let ds = sk - sm;
+                num += (*c - mean).element_sum() * ds;
+                den += 3.0 * ds * ds;
+            }
+            let ks = if den > 1e-12 { (num / den).clamp(0.0, 1.0) } else { 0.0 };
+            let kd = ((mean - Vec3::splat(ks * sm)) / e).clamp(Vec3::ZERO, Vec3::splat(KD_MAX));
+            let mut res: f64 = g.samples.iter().zip(&s).map(|(c, sk)| (*c - (kd * e + Vec3::splat(ks * sk))).length_squared() as f64).sum();
+            if ci > 0 {
+                res /= NORMAL_PREFERENCE;
+            }
+            if best.as_ref().is_none_or(|b| res < b.0) {
+                best = Some((res, kd, ks, gl, normal));
+            }
+        }
+    }
+    let (res, kd, ks, gl, normal) = best.unwrap_or((0.0, Vec3::ZERO, 0.0, 1.0, g.normal));
+    Fit { values: Phong { kd, ks, gloss: gl, normal }.to_values(), residual: res, energy, clamped: kd.max_element() >= KD_MAX }
+}
+
+/// How much smaller another split's residual must be than the prior's to replace it.
+const SPLIT_PREFERENCE: f64 = 0.9;
+
+/// Gaussians the sun–sky split is chosen on (an even subsample).
+const SPLIT_SAMPLE: usize = 3000;
+
+/// The sun towards `d` and sky, normalised to a peak irradiance of 1, whose materials explain the
+/// capture best: the prior's share of sun (`prior`), replaced by one of the shares 0, 0.2, …, 1
+/// only when its residual is [`SPLIT_PREFERENCE`] of the prior's or less, each fitted on an even subsample of the Gaussians (with
+/// 12 candidate normals); the smallest total residual wins. The smoothness prior alone leaves the split loose where normals are noisy (grass blades'
+/// shortest axes), and the split sets how much view-dependent colour highlights can carry.
+fn best_split(gs: &[G], dirs: &[Vec3], d: Vec3, prior: f32) -> Sh {
+    let step = (gs.len() / SPLIT_SAMPLE).max(1);
+    let sample: Vec<&G> = gs.iter().step_by(step).collect();
+    let normals = hemisphere(12);
+    let make = |f: f32| {
+        let l = shading::add(&shading::sun(d, Vec3::splat(f)), &shading::ambient(Vec3::splat(1.0 - f)));
+        let peak = max_irradiance(&l);
+        Sh { degree: l.degree, coeffs: l.coeffs.iter().map(|c| c.map(|v| v / peak)).collect() }
     };
-    let li = chol.l().try_inverse().unwrap_or_else(SMatrix::identity);
+    let score = |f: f32| -> f64 {
+        let l = make(f);
+        // Collected, then summed in order: the same bits for any thread count.
+        let res: Vec<f64> = sample.par_iter().map(|g| fit_material(g, &l, dirs, &normals).residual).collect();
+        res.iter().sum()
+    };
+    // The prior's split stands unless another explains the capture clearly better.
+    let prior = prior.clamp(0.0, 1.0);
+    let mut best = (score(prior) * SPLIT_PREFERENCE, prior);
+    for f in [0.0, 0.2, 0.4, 0.6, 0.8, 1.0] {
+        let r = score(f);
+        if r < best.0 {
+            best = (r, f);
+        }
+    }
+    make(best.1)
+}
+
+/// Share of the view-dependent radiance the highlights' direction must explain to be used (a
+/// capture without view-dependent colour has none to read: its sun is then taken from above).
+const MIN_HIGHLIGHT_SHARE: f64 = 1e-4;
+
+/// The light direction the capture's highlights point at: one least-squares fit, over every
+/// Gaussian and view sample, of the view-dependent radiance c(ω) − c̄ by the light's bands 1–2
+/// seen at the reflected direction r = 2(n·ω)n − ω (Y_k(r) − mean over ω), weighted by opacity.
+/// A specular lobe is linear in the light, so its band-1 vector is the light's direction (scaled
+/// by ks and the glossiness' attenuation, which only a positive factor changes). Returns the
+/// direction and the share of the view-dependent energy the fit explains.
+fn highlight_direction(gs: &[G], dirs: &[Vec3], weights: &[f64]) -> Option<(Vec3, f64)> {
+    let (ata, atb, tt) = gs
+        .par_iter()
+        .zip(weights.par_iter())
+        .map(|(g, &wt)| {
+            let rows: Vec<[f64; 9]> = dirs
+                .iter()
+                .map(|w| {
+                    let r = 2.0 * g.normal.dot(*w) * g.normal - *w;
+                    let b = basis9(r);
+                    std::array::from_fn(|k| b[k])
+                })
+                .collect();
+            let nd = rows.len() as f64;
+            let mean_row: [f64; 9] = std::array::from_fn(|k| rows.iter().map(|r| r[k]).sum::<f64>() / nd);
+            let lum: Vec<f64> = g.samples.iter().map(|c| ((c.x + c.y + c.z) / 3.0) as f64).collect();
+            let ml = lum.iter().sum::<f64>() / nd;
+            let mut ata = SMatrix::<f64, 8, 8>::zeros();
+            let mut atb = SVector::<f64, 8>::zeros();
+            let mut tt = 0.0;
+            for (r, l) in rows.iter().zip(&lum) {
+                let a = SVector::<f64, 8>::from_fn(|k, _| r[k + 1] - mean_row[k + 1]);
+                let t = l - ml;
+                ata += a * a.transpose() * wt;
+                atb += a * (t * wt);
+                tt += t * t * wt;
+            }
+            (ata, atb, tt)
+        })
+        .collect::<Vec<_>>()
+        .into_iter()
+        // Summed in order: the same bits for any thread count.
+        .fold((SMatrix::zeros(), SVector::zeros(), 0.0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2));
+    if tt <= 1e-12 {
+        return None;
+    }
+    let v = ata.cholesky()?.solve(&atb);
+    let explained = (v.dot(&atb) / tt).clamp(0.0, 1.0);
+    // Band 1 of the 3DGS basis is (−C1·y, C1·z, −C1·x).
+    let d = Vec3::new(-(v[2] as f32), -(v[0] as f32), v[1] as f32).try_normalize()?;
+    Some((d, explained))
+}
+
+/// The sky (ambient irradiance) and sun (irradiance) of a light towards `d` that make kd = y / E
+/// smoothest between neighbours (the 2 × 2 form of [`smooth_light`]'s problem), y each
+/// Gaussian's darkest view sample (the diffuse term with the least highlight in it); each is
+/// kept ≥ 0.
+fn sun_and_sky(gs: &[G], pairs: &[(usize, usize, f64)], d: Vec3) -> (f32, f32) {
+    let unit = shading::sun(d, Vec3::ONE);
+    let f = |g: &G| nalgebra::Vector2::new(1.0, shading::irradiance(&unit, g.normal).x as f64);
+    let mut m = nalgebra::Matrix2::<f64>::zeros();
+    let mut q = nalgebra::Matrix2::<f64>::zeros();
+    for &(i, j, wt) in pairs {
+        let (a, b) = (&gs[i], &gs[j]);
+        let (ya, yb) = (a.dark as f64, b.dark as f64);
+        let (u, v) = (f(b) * ya, f(a) * yb);
+        let dd = u - v;
+        m += dd * dd.transpose() * wt;
+        q += (u * u.transpose() + v * v.transpose()) * wt;
+    }
+    let tq = q.trace().max(1e-30);
+    q += nalgebra::Matrix2::identity() * (1e-9 * tq);
+    let Some(ch) = q.cholesky() else { return (1.0, 0.0) };
+    let li = ch.l().try_inverse().unwrap_or_else(nalgebra::Matrix2::identity);
     let c = li * m * li.transpose();
-    let c = (c + c.transpose()) * 0.5;
-    let eig = c.symmetric_eigen();
-    let k = eig.eigenvalues.imin();
-    li.transpose() * eig.eigenvectors.column(k).into_owned()
+    let eig = ((c + c.transpose()) * 0.5).symmetric_eigen();
+    let e = li.transpose() * eig.eigenvectors.column(eig.eigenvalues.imin()).into_owned();
+    let e = if e[0] + e[1] < 0.0 { -e } else { e };
+    let (sky, sun) = (e[0].max(0.0) as f32, e[1].max(0.0) as f32);
+    if sky + sun <= 0.0 {
+        (1.0, 0.0)
+    } else {
+        (sky, sun)
+    }
 }

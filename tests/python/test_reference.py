@@ -1,0 +1,100 @@
+"""The reference implementation's outputs read into a texture (`gtex import-reference`), and
+the material decoder evaluated by gtex against an independent numpy forward pass of the same
+weights (REFERENCES §2: 8 → 32 → 32 → 8, ReLU, no biases, tiny-cuda-nn padding to 16; input
+sigmoid(latent); kd, ks = sigmoid, gloss = softplus + 1, normal = o / (|o| + 1e-4))."""
+
+import os
+import subprocess
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+GTEX = os.environ.get("GTEX_BIN", str(ROOT / "target" / "debug" / "gtex"))
+
+
+def gtex(*args):
+    return subprocess.run([GTEX, *map(str, args)], check=True, capture_output=True, text=True)
+
+
+def write_reference_ply(path, res, layers, latents, rng):
+    names = ["x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2"] + [f"f_rest_{k}" for k in range(45)]
+    names += ["opacity", "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3"] + [f"latent_{k}" for k in range(8)]
+    n = res * res * layers
+    a = np.zeros(n, dtype=[(k, "<f4") for k in names])
+    g = np.arange(n)
+    l, j, i = g % layers, (g // layers) % res, g // (layers * res)
+    a["x"] = (j + 0.5) * 2 / res - 1
+    a["y"] = (i + 0.5) * 2 / res - 1
+    a["z"] = (l + 0.5) * 2 / layers - 1
+    a["opacity"] = 2.0
+    for k in range(3):
+        a[f"scale_{k}"] = np.log(0.3 / res)
+    a["rot_0"] = 1.0
+    for k in range(8):
+        a[f"latent_{k}"] = latents[:, k]
+    header = "ply\nformat binary_little_endian 1.0\nelement vertex %d\n" % n
+    header += "".join(f"property float {k}\n" for k in names) + "end_header\n"
+    path.write_bytes(header.encode() + a.tobytes())
+
+
+def read_ply_columns(path):
+    data = path.read_bytes()
+    end = data.index(b"end_header\n") + len(b"end_header\n")
+    lines = data[:end].decode().splitlines()
+    n = int(next(x for x in lines if x.startswith("element vertex")).split()[2])
+    props = [x.split()[2] for x in lines if x.startswith("property float")]
+    return np.frombuffer(data[end:], dtype=[(p, "<f4") for p in props], count=n)
+
+
+def forward(params, latents):
+    """The decoder, from the format description alone, in float64."""
+    p = params.astype(np.float64)
+    w0, w1, w2 = p[:512].reshape(32, 16), p[512:1536].reshape(32, 32), p[1536:].reshape(16, 32)
+    x = np.zeros((len(latents), 16))
+    x[:, :8] = 1 / (1 + np.exp(-latents.astype(np.float64)))
+    h = np.maximum(x @ w0.T, 0)
+    h = np.maximum(h @ w1.T, 0)
+    o = (h @ w2.T)[:, :8]
+    sig = lambda v: 1 / (1 + np.exp(-v))
+    nrm = o[:, 5:8] / (np.linalg.norm(o[:, 5:8], axis=1, keepdims=True) + 1e-4)
+    return np.column_stack([sig(o[:, :3]), sig(o[:, 3]), np.log1p(np.exp(o[:, 4])) + 1, nrm])
+
+
+def test_decoder_matches_numpy(tmp_path):
+    rng = np.random.default_rng(3)
+    res, layers = 8, 2
+    n = res * res * layers
+    latents = rng.normal(0, 1.5, (n, 8)).astype(np.float32)
+    params = rng.normal(0, 0.35, 2048).astype(np.float16)
+    write_reference_ply(tmp_path / "point_cloud.ply", res, layers, latents, rng)
+    np.save(tmp_path / "decoder.npy", params)
+    np.save(tmp_path / "light.npy", np.array([[1.2] + [0.1] * 15], dtype=np.float32))
+    out = tmp_path / "ref.gtex.exr"
+    gtex("import-reference", tmp_path / "point_cloud.ply", "--light", tmp_path / "light.npy",
+         "--decoder", tmp_path / "decoder.npy", "-o", out, "-q")
+    info = gtex("info", out, "--json").stdout
+    assert '"appearance": "latent"' in info or '"appearance":"latent"' in info
+    gtex("convert", out, tmp_path / "decoded.ply", "-q")
+    cols = read_ply_columns(tmp_path / "decoded.ply")
+    names = ["kd_0", "kd_1", "kd_2", "ks", "gloss", "normal_0", "normal_1", "normal_2"]
+    ours = np.column_stack([cols[k] for k in names]).astype(np.float64)
+    # gtex's splats follow texel order (l·H + i)·W + j; the reference grid is (i·res + j)·layers + l.
+    g = np.arange(n)
+    l, j, i = g % layers, (g // layers) % res, g // (layers * res)
+    order = np.argsort((l * res + i) * res + j)
+    want = forward(params, latents)[order]
+    err = np.abs(ours - want).max()
+    print("decoder: largest difference to numpy", err)
+    assert err <= 1e-5, err
+
+
+def test_bad_reference_files_fail_in_one_line(tmp_path):
+    rng = np.random.default_rng(4)
+    write_reference_ply(tmp_path / "p.ply", 4, 2, rng.normal(size=(32, 8)).astype(np.float32), rng)
+    np.save(tmp_path / "short.npy", np.zeros(100, dtype=np.float32))
+    np.save(tmp_path / "light.npy", np.ones((1, 16), dtype=np.float32))
+    r = subprocess.run([GTEX, "import-reference", tmp_path / "p.ply", "--light", tmp_path / "light.npy",
+                        "--decoder", tmp_path / "short.npy", "-o", tmp_path / "x.gtex.exr"], capture_output=True, text=True)
+    assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1 and "short.npy" in r.stderr, r.stderr
+    assert not (tmp_path / "x.gtex.exr").exists()
