@@ -10,17 +10,17 @@
 //!    - *direction* from the highlights: a specular lobe is linear in the light, so one
 //!      least-squares fit of every Gaussian's view-dependent radiance c(ω) − c̄ by the light's
 //!      bands 1–2 seen at the reflected direction r = 2(n·ω)n − ω gives a band-1 vector along the
-//!      sun ([`highlight_direction`]); a capture without view-dependent colour gets a sun from
+//!      sun (`highlight_direction`); a capture without view-dependent colour gets a sun from
 //!      above (+z);
 //!    - *sun and sky irradiance* from the paper's prior that kd is smooth between neighbours:
 //!      with kd = y / E(n), neighbouring occupied texels i, j (rows, columns, layers) should have
 //!      y_i·E(n_j) − y_j·E(n_i) ≈ 0, linear in (sky, sun), solved as the generalized eigenvector
 //!      of a 2 × 2 problem, y each Gaussian's darkest view sample (the diffuse term with the
-//!      least highlight in it; [`sun_and_sky`]). Measured on synthetic ground truth: the same
+//!      least highlight in it; `sun_and_sky`). Measured on synthetic ground truth: the same
 //!      prior over all 9 SH coefficients, with the mean colour, absorbs the highlights into the
 //!      light and points it 130–175° away; this form is 0.03° off;
 //!    - *the split kept*: the prior's share of sun, or one of 0, 0.2, …, 1 where it lets the
-//!      materials explain the capture clearly better on a subsample ([`best_split`]): where normals are
+//!      materials explain the capture clearly better on a subsample (`best_split`): where normals are
 //!      noisy (grass blades' shortest axes) the prior leaves the split loose (lawn A: 28.1 dB top
 //!      view with the chosen split, 26.2 with the prior's).
 //!
