@@ -716,3 +716,49 @@ def test_a_follower_whose_mesh_lost_its_vertices_stops_with_one_message(addon, g
     obj.data = small
     bpy.context.scene.frame_set(2)
     assert follow.FOLLOW_KEY not in splat and "vertex" in splat["gtex_follow_error"], dict(splat)
+
+
+def test_bake_with_scene_lighting(addon, gtex, out_dir):
+    """The scene's sun lamps and world colour reach `gtex bake --light` (issue 15): the spec names the
+    sun's direction towards it (its world +Z) and irradiance, and the world as ambient; a relightable
+    texture bakes with it, an SH texture is refused in one line."""
+    import sys
+    lighting = sys.modules[addon.__name__ + ".com.lighting"]
+    scene = bpy.context.scene
+    for o in [o for o in scene.objects if o.type == "LIGHT"]:
+        bpy.data.objects.remove(o)
+    ld = bpy.data.lights.new("gtex_test_sun", "SUN")
+    ld.energy, ld.color = 2.0, (1.0, 0.5, 0.25)
+    sun = bpy.data.objects.new("gtex_test_sun", ld)
+    sun.rotation_euler = (np.radians(90.0), 0.0, 0.0)  # +Z turned to -Y: the sun lies towards -Y
+    scene.collection.objects.link(sun)
+    world = bpy.data.worlds.new("gtex_test_world")
+    try:
+        world.use_nodes = True
+    except (AttributeError, TypeError):
+        pass
+    bg = next(n for n in world.node_tree.nodes if n.type == "BACKGROUND")
+    bg.inputs["Color"].default_value = (0.2, 0.2, 0.3, 1.0)
+    bg.inputs["Strength"].default_value = 0.5
+    scene.world = world
+    bpy.context.view_layer.update()
+    spec = lighting.scene_light_spec(scene)
+    terms = spec.split("+")
+    assert len(terms) == 2 and terms[0].startswith("sun:") and terms[1].startswith("ambient:"), spec
+    v = [float(x) for x in terms[0][4:].split(",")]
+    assert np.allclose(v, [0, -1, 0, 2.0, 1.0, 0.5], atol=1e-5), spec
+    assert np.allclose([float(x) for x in terms[1][8:].split(",")], [0.1, 0.1, 0.15], atol=1e-5), spec
+
+    phong = os.path.join(out_dir, "lawn_tiny_phong.gtex.exr")
+    subprocess.run([gtex, "texturize", os.path.join(DATA, "splats", "lawn_patch_tiny_5cm.ply"), "-o", phong,
+                    "--appearance", "phong", "--no-eval", "-q"], check=True)
+    bpy.ops.wm.obj_import(filepath=SPOT)
+    bpy.context.view_layer.objects.active = bpy.context.selected_objects[0]
+    r = bpy.ops.object.gtex_bake(texture=phong, texel_size=0.03, scene_lighting=True, follow_mesh=False)
+    assert r == {"FINISHED"}
+    sh_tex = os.path.join(out_dir, "lawn_tiny_sh.gtex.exr")
+    subprocess.run([gtex, "texturize", os.path.join(DATA, "splats", "lawn_patch_tiny_5cm.ply"), "-o", sh_tex, "--no-eval", "-q"], check=True)
+    with pytest.raises(RuntimeError) as e:
+        bpy.ops.object.gtex_bake(texture=sh_tex, texel_size=0.03, scene_lighting=True, follow_mesh=False)
+    assert "SH appearance" in str(e.value)
+    bpy.data.objects.remove(sun)

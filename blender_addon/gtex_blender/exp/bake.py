@@ -14,6 +14,7 @@ import tempfile
 import bpy
 
 from .. import binary, preferences
+from ..com import lighting
 from ..imp import follow, render_setup, splats
 
 METHODS = (
@@ -47,10 +48,12 @@ def export_mesh_obj(obj, path):
         view_layer.objects.active = active
 
 
-def bake_args(texture, mesh_path, out_path, texel_size, method, seed, bind=False):
+def bake_args(texture, mesh_path, out_path, texel_size, method, seed, bind=False, light=None):
     args = ["bake", "--texture", texture, "--mesh", mesh_path, "-o", out_path, "--method", method, "--seed", str(seed), "-q"]
     if bind:
         args.append("--bind")
+    if light:
+        args += ["--light", light]
     if texel_size > 0:
         args += ["--texel-size", repr(float(texel_size))]
     return args
@@ -100,6 +103,11 @@ class GTEX_OT_bake(bpy.types.Operator):
         description="Bind each Gaussian to its triangle (gtex bake --bind) so the splats follow the mesh as it deforms "
                     "(armature, shape keys), re-mapped on every frame change")
 
+    scene_lighting: bpy.props.BoolProperty(
+        name="Scene lighting", default=False,
+        description="Relight a relightable texture (gtex texturize --appearance phong, or a latent one) with the scene's "
+                    "sun lamps and world colour (gtex bake --light; see com/lighting.py for what is approximated)")
+
     _job = None
     _timer = None
 
@@ -124,8 +132,12 @@ class GTEX_OT_bake(bpy.types.Operator):
         except RuntimeError as e:
             shutil.rmtree(self._job_dir, ignore_errors=True)
             raise binary.GtexError(f"mesh export failed: {e}") from e
+        light = lighting.scene_light_spec(context.scene) if self.scene_lighting else None
+        if self.scene_lighting and light is None:
+            shutil.rmtree(self._job_dir, ignore_errors=True)
+            raise binary.GtexError("scene lighting: the scene has no sun lamp and a black world")
         args = bake_args(bpy.path.abspath(self.texture), mesh_path, self._result, self.texel_size, self.method, self.seed,
-                         self.follow_mesh)
+                         self.follow_mesh, light)
         return gtex, args
 
     def _fail(self, msg):
