@@ -19,13 +19,6 @@ fn assert_one_line_failure(o: &Output, err: &str) {
     assert!(!err.contains("panicked"), "{err}");
 }
 
-/// `gtex bake --texture TEX --mesh spot.obj -o OUT`, for more arguments to follow.
-fn bake_on_spot(tex: &std::path::Path, out: &std::path::Path) -> Command {
-    let mut c = gtex();
-    c.arg("bake").arg("--texture").arg(tex).arg("--mesh").arg(data().join("meshes/spot.obj")).arg("-o").arg(out);
-    c
-}
-
 fn tiny() -> std::path::PathBuf {
     splat_file("lawn_patch_tiny_5cm.ply")
 }

@@ -135,17 +135,7 @@ fn a_sun_from_above_darkens_the_belly() {
     let dir = tempfile::tempdir().unwrap();
     let tex = phong_lawn(dir.path());
     let glb = dir.path().join("spot.glb");
-    let o = gtex()
-        .arg("bake")
-        .arg("--texture")
-        .arg(&tex)
-        .arg("--mesh")
-        .arg(data().join("meshes/spot.obj"))
-        .arg("-o")
-        .arg(&glb)
-        .args(["--light", "sun:0,1,0", "-q"])
-        .output()
-        .unwrap();
+    let o = bake_on_spot(&tex, &glb).args(["--light", "sun:0,1,0", "-q"]).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     // The SH DC as a client reads it, and each Gaussian's surface normal: its nearest triangle's.
     let (s, _) = gtex::formats::read_splats(&glb).unwrap();
@@ -242,18 +232,18 @@ fn bad_lights_fail_in_one_line() {
     ];
     for (spec, expect) in cases {
         for verb in ["render", "convert", "bake"] {
-            let mut c = gtex();
-            match verb {
-                "render" => c.arg("render").arg(&tex).arg("-o").arg(out.join("r.png")),
-                "convert" => c.arg("convert").arg(&tex).arg(out.join("c.ply")),
-                _ => c
-                    .arg("bake")
-                    .arg("--texture")
-                    .arg(&tex)
-                    .arg("--mesh")
-                    .arg(data().join("meshes/spot.obj"))
-                    .arg("-o")
-                    .arg(out.join("b.glb")),
+            let mut c = match verb {
+                "render" => {
+                    let mut c = gtex();
+                    c.arg("render").arg(&tex).arg("-o").arg(out.join("r.png"));
+                    c
+                }
+                "convert" => {
+                    let mut c = gtex();
+                    c.arg("convert").arg(&tex).arg(out.join("c.ply"));
+                    c
+                }
+                _ => bake_on_spot(&tex, &out.join("b.glb")),
             };
             let o = c.arg("--light").arg(&spec).output().unwrap();
             let err = String::from_utf8_lossy(&o.stderr);

@@ -33,6 +33,13 @@ pub fn gtex() -> std::process::Command {
     std::process::Command::new(env!("CARGO_BIN_EXE_gtex"))
 }
 
+/// `gtex bake --texture TEX --mesh spot.obj -o OUT`, for more arguments to follow.
+pub fn bake_on_spot(tex: &std::path::Path, out: &std::path::Path) -> std::process::Command {
+    let mut c = gtex();
+    c.arg("bake").arg("--texture").arg(tex).arg("--mesh").arg(data().join("meshes/spot.obj")).arg("-o").arg(out);
+    c
+}
+
 /// A small deterministic generator for test inputs (SplitMix64).
 pub struct Rng(pub u64);
 
