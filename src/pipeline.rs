@@ -58,7 +58,7 @@ pub fn light_for(
     input: &Path,
     spec: Option<&crate::core::shading::LightSpec>,
 ) -> Result<Option<crate::core::splats::Sh>> {
-    let has = crate::core::shading::phong_columns(splats).is_some();
+    let has = crate::core::shading::has_phong_columns(splats);
     match spec {
         Some(_) if !has => Err(Error::unsupported(
             input,
@@ -72,13 +72,9 @@ pub fn light_for(
 
 /// Replaces the SH colour of splats with Phong columns by their shading under `light`, projected
 /// onto SH of `degree` (`core::shading::relight`); splats without materials are left alone.
-pub fn relight_splats(s: &mut crate::core::splats::Splats, light: &crate::core::splats::Sh, degree: u8) -> bool {
-    match crate::core::shading::phong_columns(s) {
-        Some(v) => {
-            s.sh = crate::core::shading::relight(&v, light, degree);
-            true
-        }
-        None => false,
+pub fn relight_splats(s: &mut crate::core::splats::Splats, light: &crate::core::splats::Sh, degree: u8) {
+    if let Some(v) = crate::core::shading::phong_columns(s) {
+        s.sh = crate::core::shading::relight(&v, light, degree);
     }
 }
 
@@ -175,12 +171,7 @@ pub fn bake<'a>(mesh: &'a Mesh, mesh_path: &Path, tex: &'a GaussianTexture, opt:
         binding: None,
         materials: None,
     };
-    let light = match &tex.appearance {
-        crate::core::texture::Appearance::Material(m) => {
-            Some(opt.light.clone().unwrap_or_else(|| crate::bake::texture_light_in_world(&m.light)))
-        }
-        crate::core::texture::Appearance::Sh(_) => None,
-    };
+    let light = crate::bake::bake_light(tex, opt);
     Ok(BakeOutput { splats, report, mesh, extension, synthesis_uvs, light })
 }
 

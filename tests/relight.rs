@@ -99,9 +99,9 @@ fn real_captures_decompose() {
         let sh_scores: Vec<f64> = texturize::evaluate(&t, 256).iter().map(|v| v.psnr).collect();
         let (phong, rep) = decompose::decompose(&t.texture).unwrap();
         assert!(phong.validate().unwrap().is_empty());
-        let against_sh = texturize::against_sh(&t.texture, &phong, 256);
-        t.texture = phong;
+        let sh = std::mem::replace(&mut t.texture, phong);
         let scores = texturize::evaluate(&t, 256);
+        let against_sh = texturize::against_sh(&sh, &scores);
         eprintln!(
             "{name}: relit {:?} (SH texture {sh_scores:?}), against SH {against_sh:?}, light {:?}, {:.0} Gaussians/s",
             scores.iter().map(|v| (v.name.clone(), v.psnr)).collect::<Vec<_>>(),

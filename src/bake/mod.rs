@@ -80,6 +80,15 @@ pub fn texture_light_in_world(light: &Sh) -> Sh {
     crate::core::shading::rotate(light, r)
 }
 
+/// The light a bake of `tex` shades its materials under (world frame): `opt.light`, else the
+/// texture's own ([`texture_light_in_world`]); `None` for SH textures.
+pub fn bake_light(tex: &GaussianTexture, opt: &BakeOptions) -> Option<Sh> {
+    match &tex.appearance {
+        Appearance::Material(m) => Some(opt.light.clone().unwrap_or_else(|| texture_light_in_world(&m.light))),
+        Appearance::Sh(_) => None,
+    }
+}
+
 /// Highest level of detail a bake takes (blocks of 256 × 256 texels).
 pub const MAX_LOD: u32 = 8;
 
@@ -468,7 +477,7 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
         Appearance::Material(m) => Some(&m.model),
         Appearance::Sh(_) => None,
     };
-    let latent = material.is_some();
+    let has_material = material.is_some();
 
     // Two passes over the triangles, both parallel. The first maps each triangle, lists the
     // texels it covers and counts the Gaussians it will keep (opacity only); the output is then
@@ -554,7 +563,7 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
     }
     let bound = if opt.bind { total } else { 0 };
     let (mut bind_tri, mut bind_bary) = (filled(bound, 0u32), filled(bound, [0.0f32; 2]));
-    let mut mat_out = filled(if latent { total } else { 0 }, [0.0f32; crate::core::texture::LATENT_DIM]);
+    let mut mat_out = filled(if has_material { total } else { 0 }, [0.0f32; crate::core::texture::LATENT_DIM]);
     let mut slots = Vec::with_capacity(plans.len());
     {
         let (mut pos, mut scale, mut rot) = (&mut out.positions[..], &mut out.scales[..], &mut out.rotations[..]);
@@ -578,7 +587,7 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
             tri = r;
             let (g, r) = std::mem::take(&mut bary).split_at_mut(nb);
             bary = r;
-            let (h, r) = std::mem::take(&mut mat).split_at_mut(if latent { n } else { 0 });
+            let (h, r) = std::mem::take(&mut mat).split_at_mut(if has_material { n } else { 0 });
             mat = r;
             slots.push(Slot { pos: a, scale: b, rot: c, op: d, sh: e, tri: f, bary: g, mat: h });
         }
@@ -637,7 +646,7 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
                     slot.mat[k] = v;
                 }
                 let c = &mut slot.sh[k * per..(k + 1) * per];
-                if !latent {
+                if !has_material {
                     c.copy_from_slice(&colour[..per]);
                     if tj == plan.index {
                         if let Some(r) = &shr {
@@ -708,7 +717,7 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
     if stats.iter().any(|s| s.dropped > 0) {
         let keep: Vec<usize> = (0..out.len()).filter(|&i| out.opacities[i] >= 0.0).collect();
         out = out.select(&keep);
-        if latent {
+        if has_material {
             mat_out = keep.iter().map(|&i| mat_out[i]).collect();
         }
         if opt.bind {
@@ -720,10 +729,9 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
         out.extra = bind::columns(mesh, &out, &bind_tri, &bind_bary);
         laps.lap("bind");
     }
-    if let Appearance::Material(m) = &tex.appearance {
+    if let Some(light) = bake_light(tex, opt) {
         // Shaded under the scene's light (or the texture's own) into SH radiance, so clients
         // that know only SH colour show the relit asset; the materials travel as columns.
-        let light = opt.light.clone().unwrap_or_else(|| texture_light_in_world(&m.light));
         out.sh = crate::core::shading::relight(&mat_out, &light, 3);
         out.extra.extend(crate::core::shading::phong_to_columns(&mat_out));
         laps.lap("relight");

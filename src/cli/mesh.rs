@@ -231,8 +231,7 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
         }
     };
     let light = match &a.light {
-        Some(spec) if !matches!(tex.appearance, gtex::core::texture::Appearance::Material(_)) => {
-            let _ = spec;
+        Some(_) if !matches!(tex.appearance, gtex::core::texture::Appearance::Material(_)) => {
             return Err(Error::unsupported(
                 &a.texture,
                 "--light relights materials, and this texture has SH appearance (texturize --appearance phong makes a relightable one)",

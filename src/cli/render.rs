@@ -117,8 +117,7 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
     let (splats, up) = (&scene.splats, scene.up);
     let height = a.height.unwrap_or(a.width);
     let Some((cam, out)) = camera_and_output(ctx, &a, || Ok(a.camera.build(splats, up, a.width, height)))? else { return Ok(()) };
-    let shaded = light.as_ref().and_then(|l| render::shaded(splats, l, &cam));
-    let splats = shaded.as_ref().unwrap_or(splats);
+    let splats = &*render::shaded_or(splats, light.as_ref(), &cam);
     let opt = RenderOptions { dilation: a.dilation, background: a.background, near: a.near };
     let t0 = std::time::Instant::now();
     let (frame, renderer) = {

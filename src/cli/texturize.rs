@@ -115,25 +115,28 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
     let mut causes = serde_json::Map::new();
     let mut min = f64::INFINITY;
     let t1 = std::time::Instant::now();
-    if !a.no_eval {
+    let scores = if a.no_eval {
+        Vec::new()
+    } else {
         let _p = ctx.progress("evaluating");
-        for v in texturize::evaluate(&t, a.eval_size) {
-            if let Some(dir) = &a.renders {
-                std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-                use gtex::formats::image::{save, BitDepth};
-                save(&v.reference, &dir.join(format!("{}_capture.png", v.name)), BitDepth::Eight, Default::default())?;
-                save(&v.texture, &dir.join(format!("{}_texture.png", v.name)), BitDepth::Eight, Default::default())?;
-                save(&v.difference(), &dir.join(format!("{}_difference.png", v.name)), BitDepth::Eight, Default::default())?;
-            }
-            min = min.min(v.psnr);
-            psnr.insert(v.name.clone(), json!(v.psnr));
-            causes.insert(v.name.clone(), json!(v.causes));
+        texturize::evaluate(&t, a.eval_size)
+    };
+    for v in &scores {
+        if let Some(dir) = &a.renders {
+            std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+            use gtex::formats::image::{save, BitDepth};
+            save(&v.reference, &dir.join(format!("{}_capture.png", v.name)), BitDepth::Eight, Default::default())?;
+            save(&v.texture, &dir.join(format!("{}_texture.png", v.name)), BitDepth::Eight, Default::default())?;
+            save(&v.difference(), &dir.join(format!("{}_difference.png", v.name)), BitDepth::Eight, Default::default())?;
         }
+        min = min.min(v.psnr);
+        psnr.insert(v.name.clone(), json!(v.psnr));
+        causes.insert(v.name.clone(), json!(v.causes));
     }
     let against_sh = match (&decomposition, a.no_eval) {
         (Some((sh, _)), false) => {
             let _p = ctx.progress("measuring the decomposition");
-            Some(texturize::against_sh(sh, &t.texture, a.eval_size))
+            Some(texturize::against_sh(sh, &scores))
         }
         _ => None,
     };

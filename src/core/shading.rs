@@ -109,7 +109,7 @@ fn basis9(d: Vec3) -> [f32; 9] {
 }
 
 /// Band of coefficient k.
-fn band(k: usize) -> usize {
+pub fn band(k: usize) -> usize {
     match k {
         0 => 0,
         1..=3 => 1,
@@ -127,22 +127,37 @@ pub fn irradiance(light: &Sh, n: Vec3) -> Vec3 {
     e
 }
 
+/// Per band l ≤ 2, Σ_m L_lm Y_lm(r) per channel: the specular term before attenuation,
+/// S_g(r) = Σ_l a_l(g) · bands_l with a = [`attenuation`] (what a fit over many glossinesses reuses).
+pub fn specular_bands(light: &Sh, r: Vec3) -> [Vec3; 3] {
+    let b = basis9(r);
+    let mut o = [Vec3::ZERO; 3];
+    for (k, c) in light.coeffs.iter().take(9).enumerate() {
+        o[band(k)] += Vec3::from(*c) * b[k];
+    }
+    o
+}
+
+/// The band attenuation exp(−l²/2g) of glossiness g, for l = 0, 1, 2.
+pub fn attenuation(gloss: f32) -> [f32; 3] {
+    [1.0, (-1.0 / (2.0 * gloss)).exp(), (-4.0 / (2.0 * gloss)).exp()]
+}
+
 /// S(r): the light's radiance at `r` with band attenuation exp(−l²/2g), per channel (unclamped).
 pub fn specular(light: &Sh, r: Vec3, gloss: f32) -> Vec3 {
-    let b = basis9(r);
-    let att = [1.0, (-1.0 / (2.0 * gloss)).exp(), (-4.0 / (2.0 * gloss)).exp()];
-    let mut s = Vec3::ZERO;
-    for (k, c) in light.coeffs.iter().take(9).enumerate() {
-        s += Vec3::from(*c) * (att[band(k)] * b[k]);
-    }
-    s
+    let (b, a) = (specular_bands(light, r), attenuation(gloss));
+    b[0] + b[1] * a[1] + b[2] * a[2]
+}
+
+/// The view direction `towards_viewer` mirrored about the unit normal `n`: 2(n·ω)n − ω.
+pub fn reflect(towards_viewer: Vec3, n: Vec3) -> Vec3 {
+    2.0 * n.dot(towards_viewer) * n - towards_viewer
 }
 
 /// The shaded colour of `m` seen from unit direction `towards_viewer`.
 pub fn shade(light: &Sh, m: &Phong, towards_viewer: Vec3) -> Vec3 {
-    let n = m.normal;
-    let r = 2.0 * n.dot(towards_viewer) * n - towards_viewer;
-    m.kd * irradiance(light, n).max(Vec3::ZERO) + m.ks * specular(light, r, m.gloss).max(Vec3::ZERO)
+    let r = reflect(towards_viewer, m.normal);
+    m.kd * irradiance(light, m.normal).max(Vec3::ZERO) + m.ks * specular(light, r, m.gloss).max(Vec3::ZERO)
 }
 
 /// The light of a unit-irradiance sun towards `d` (any length) of colour `rgb`.
@@ -349,6 +364,11 @@ pub fn fit_directions() -> &'static FitDirections {
         let pinv = a.pseudo_inverse(1e-10).expect("the Fibonacci basis has full rank");
         (dirs, basis, pinv)
     })
+}
+
+/// Whether the splats carry every [`PHONG`] column (a check, not a copy: see [`phong_columns`]).
+pub fn has_phong_columns(s: &Splats) -> bool {
+    PHONG.iter().all(|n| s.column(n).is_some())
 }
 
 /// The Phong values of splat columns, if the splats carry them ([`PHONG`]).

@@ -33,6 +33,15 @@ pub fn shaded(s: &Splats, light: &Sh, cam: &Camera) -> Option<Splats> {
     Some(out)
 }
 
+/// [`shaded`] under `light` when there is one and the splats carry materials, else `s` as it is:
+/// what a render of possibly relightable splats draws.
+pub fn shaded_or<'a>(s: &'a Splats, light: Option<&Sh>, cam: &Camera) -> std::borrow::Cow<'a, Splats> {
+    match light.and_then(|l| shaded(s, l, cam)) {
+        Some(lit) => std::borrow::Cow::Owned(lit),
+        None => std::borrow::Cow::Borrowed(s),
+    }
+}
+
 /// Which renderer [`render_with`] uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum GpuMode {

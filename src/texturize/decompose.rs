@@ -65,10 +65,10 @@ pub struct DecomposeReport {
     pub pairs: usize,
     /// The estimated light, RGB radiance SH (degree 2, texture frame).
     pub light: Vec<[f32; 3]>,
-    /// Its main direction (towards the light) and the band-1 share of its irradiance.
+    /// Its main direction (towards the light; `None` for a sky alone).
     pub light_direction: Option<[f32; 3]>,
     /// Share of the capture's view-dependent radiance the highlights' light direction explains
-    /// (below 0.05 the direction came from the diffuse prior alone).
+    /// (0: the capture has none, and the sun was taken from above, +z).
     pub highlight_share: f64,
     /// Share of the luminance the fit leaves unexplained (RMS residual / RMS radiance).
     pub relative_residual: f64,
@@ -86,56 +86,38 @@ struct G {
     dark: f32,
 }
 
-fn directions() -> Vec<Vec3> {
+/// `n` Fibonacci-spaced unit directions, the i-th at height `z(i)` (golden-angle azimuths).
+fn fibonacci(n: usize, z: impl Fn(usize) -> f32) -> Vec<Vec3> {
     let golden = std::f32::consts::PI * (3.0 - 5f32.sqrt());
-    let zmin = 0.3f32;
-    (0..VIEW_DIRECTIONS)
+    (0..n)
         .map(|i| {
-            // Cosine-weighted: a view's share of the fit is the patch's projected area towards it.
-            let u = (1.0 - zmin * zmin) * (i as f32 + 0.5) / VIEW_DIRECTIONS as f32;
-            let z = (1.0 - u).sqrt();
+            let z = z(i);
             let r = (1.0 - z * z).sqrt();
             let a = golden * i as f32;
             Vec3::new(r * a.cos(), r * a.sin(), z)
         })
         .collect()
+}
+
+/// The view samples: cosine-weighted over the hemisphere above 17° (a view's share of the fit is
+/// the patch's projected area towards it).
+fn directions() -> Vec<Vec3> {
+    let zmin = 0.3f32;
+    fibonacci(VIEW_DIRECTIONS, |i| (1.0 - (1.0 - zmin * zmin) * (i as f32 + 0.5) / VIEW_DIRECTIONS as f32).sqrt())
 }
 
 /// `n` unit directions over the upper hemisphere (z > 0), Fibonacci-spaced.
 fn hemisphere(n: usize) -> Vec<Vec3> {
-    let golden = std::f32::consts::PI * (3.0 - 5f32.sqrt());
-    (0..n)
-        .map(|i| {
-            let z = 1.0 - (i as f32 + 0.5) / n as f32;
-            let r = (1.0 - z * z).sqrt();
-            let a = golden * i as f32;
-            Vec3::new(r * a.cos(), r * a.sin(), z)
-        })
-        .collect()
-}
-
-fn band_of(k: usize) -> usize {
-    match k {
-        0 => 0,
-        1..=3 => 1,
-        _ => 2,
-    }
-}
-
-fn basis9(d: Vec3) -> SVector<f64, 9> {
-    let b = sh::basis([d.x as f64, d.y as f64, d.z as f64]);
-    SVector::<f64, 9>::from_fn(|k, _| b[k])
+    fibonacci(n, |i| 1.0 - (i as f32 + 0.5) / n as f32)
 }
 
 /// The largest irradiance E(n) of `light` over all normals (luminance), on a fine sphere.
 pub fn max_irradiance(light: &Sh) -> f32 {
     let n = 2048;
-    let golden = std::f32::consts::PI * (3.0 - 5f32.sqrt());
-    (0..n)
-        .map(|i| {
-            let z = 1.0 - 2.0 * (i as f32 + 0.5) / n as f32;
-            let r = (1.0 - z * z).sqrt();
-            let e = shading::irradiance(light, Vec3::new(r * (golden * i as f32).cos(), r * (golden * i as f32).sin(), z));
+    fibonacci(n, |i| 1.0 - 2.0 * (i as f32 + 0.5) / n as f32)
+        .into_iter()
+        .map(|d| {
+            let e = shading::irradiance(light, d);
             (e.x + e.y + e.z) / 3.0
         })
         .fold(f32::MIN, f32::max)
@@ -245,22 +227,11 @@ fn fit_material(g: &G, light: &Sh, dirs: &[Vec3], normals: &[Vec3]) -> Fit {
     let mut best: Option<(f64, Vec3, f32, f32, Vec3)> = None;
     for (ci, normal) in std::iter::once(g.normal).chain(normals.iter().copied()).enumerate() {
         let e = shading::irradiance(light, normal).x.max(0.0).max(E_FLOOR);
-        // The light's band sums at each reflected direction: S_g = B0 + a1(g)·B1 + a2(g)·B2.
-        let bands: Vec<[f32; 3]> = dirs
-            .iter()
-            .map(|w| {
-                let r = 2.0 * normal.dot(*w) * normal - *w;
-                let b = basis9(r);
-                let mut o = [0.0f32; 3];
-                for (k, c) in light.coeffs.iter().enumerate().take(9) {
-                    o[band_of(k)] += (b[k] as f32) * c[0];
-                }
-                o
-            })
-            .collect();
+        // The (grey) light's band sums at each reflected direction, once for every glossiness.
+        let bands: Vec<[Vec3; 3]> = dirs.iter().map(|w| shading::specular_bands(light, shading::reflect(*w, normal))).collect();
         for &gl in &GLOSSES {
-            let (a1, a2) = ((-1.0 / (2.0 * gl)).exp(), (-4.0 / (2.0 * gl)).exp());
-            let s: Vec<f32> = bands.iter().map(|b| (b[0] + a1 * b[1] + a2 * b[2]).max(0.0)).collect();
+            let a = shading::attenuation(gl);
+            let s: Vec<f32> = bands.iter().map(|b| (b[0].x + a[1] * b[1].x + a[2] * b[2].x).max(0.0)).collect();
             let sm = s.iter().sum::<f32>() / kk;
             let (mut num, mut den) = (0.0f32, 0.0f32);
             for (c, sk) in g.samples.iter().zip(&s) {
@@ -336,12 +307,11 @@ fn highlight_direction(gs: &[G], dirs: &[Vec3], weights: &[f64]) -> Option<(Vec3
         .par_iter()
         .zip(weights.par_iter())
         .map(|(g, &wt)| {
-            let rows: Vec<[f64; 9]> = dirs
+            let rows: Vec<[f64; 16]> = dirs
                 .iter()
                 .map(|w| {
-                    let r = 2.0 * g.normal.dot(*w) * g.normal - *w;
-                    let b = basis9(r);
-                    std::array::from_fn(|k| b[k])
+                    let r = shading::reflect(*w, g.normal);
+                    sh::basis([r.x as f64, r.y as f64, r.z as f64])
                 })
                 .collect();
             let nd = rows.len() as f64;

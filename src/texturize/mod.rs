@@ -563,8 +563,7 @@ pub fn evaluate(t: &Texturized, size: u32) -> Vec<ViewScore> {
         .map(|(name, cam)| {
             let reference = render::render(&t.reference, &cam, &opt);
             // A relightable texture shows under its own light, shaded towards this camera.
-            let shaded = t.texture.appearance.light().and_then(|l| render::shaded(&ours, l, &cam));
-            let texture = render::render(shaded.as_ref().unwrap_or(&ours), &cam, &opt);
+            let texture = render::render(&render::shaded_or(&ours, t.texture.appearance.light(), &cam), &cam, &opt);
             let split_view = render::render(split, &cam, &opt);
             let causes = Causes {
                 scale_limit: psnr(&reference, &split_view),
@@ -577,20 +576,17 @@ pub fn evaluate(t: &Texturized, size: u32) -> Vec<ViewScore> {
         .collect()
 }
 
-/// PSNR per evaluation view of `relit` (a material texture, under its own light, shaded towards
-/// each camera) against `sh` (the SH texture it was decomposed from): what the decomposition
-/// costs on its own.
-pub fn against_sh(sh: &GaussianTexture, relit: &GaussianTexture, size: u32) -> Vec<(String, f64)> {
+/// PSNR per evaluation view of a relit texture's renders (`relit`, from [`evaluate`]: under its own
+/// light, shaded towards each camera) against `sh`, the SH texture it was decomposed from, on the
+/// same cameras: what the decomposition costs on its own.
+pub fn against_sh(sh: &GaussianTexture, relit: &[ViewScore]) -> Vec<(String, f64)> {
     let opt = RenderOptions::default();
-    let (a, b) = (sh.to_splats(), relit.to_splats());
+    let a = sh.to_splats();
+    let size = relit.first().map_or(0, |v| v.texture.width) as u32;
     evaluation_cameras(sh.thickness, size)
         .into_iter()
-        .map(|(name, cam)| {
-            let shaded = relit.appearance.light().and_then(|l| render::shaded(&b, l, &cam));
-            let fa = render::render(&a, &cam, &opt);
-            let fb = render::render(shaded.as_ref().unwrap_or(&b), &cam, &opt);
-            (name, render::compare::psnr(&fa.rgb, &fb.rgb))
-        })
+        .zip(relit)
+        .map(|((name, cam), v)| (name, render::compare::psnr(&render::render(&a, &cam, &opt).rgb, &v.texture.rgb)))
         .collect()
 }
 
