@@ -30,6 +30,10 @@ pub enum Error {
     /// A bad argument or an impossible request, not tied to a file.
     #[error("{0}")]
     Usage(String),
+    /// An option of a request (`pipeline::BakeRequest`) out of its range, by the request's own
+    /// (snake_case) name; front ends may spell the name their way (the CLI as `--kebab-case`).
+    #[error("{name} {value}: {msg}")]
+    BadOption { name: &'static str, value: String, msg: String },
     /// A request whose estimated memory exceeds the budget.
     #[error("{}{source}", prefix(path))]
     Budget { path: Option<PathBuf>, source: BudgetError },

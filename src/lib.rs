@@ -13,6 +13,7 @@
 //! formats  every file format: PLY, compressed PLY, SPZ, .gtex.exr, OBJ, images, glTF
 //! stages   frame::fit → texturize → synth → mesh (load, UVs) → bake;  render (cpu, gpu)
 //! pipeline compositions a front end needs (read a scene, texturize-or-read, bake to a file)
+//! batch    manifests of bakes, cached by content hash (gtex batch, the Python package, Ray)
 //! ```
 //!
 //! A library user who does not want the GPU renderer, the viewer or the CLI builds with
@@ -34,6 +35,7 @@ pub mod error;
 pub mod formats;
 
 pub mod bake;
+pub mod batch;
 pub mod frame;
 /// The run-time path: synthesis and mapping on the GPU (feature `gpu`).
 #[cfg(feature = "gpu")]

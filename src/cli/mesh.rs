@@ -1,9 +1,8 @@
 //! `gtex unwrap` and `gtex bake`.
 
 use super::{print_json, Ctx};
-use gtex::bake::BakeOptions;
 use gtex::mesh::{self, unwrap, UvMode, UvOptions};
-use gtex::synth::{Method, SynthParams};
+use gtex::synth::Method;
 use gtex::{formats, pipeline, Error, ShPolicy};
 use serde_json::json;
 use std::path::PathBuf;
@@ -42,12 +41,8 @@ impl XatlasArgs {
     }
 }
 
-/// `mesh::prepare_uvs` with errors naming the mesh (and, for `keep`, the way out).
 fn prepare_uvs(m: &mut mesh::Mesh, opt: &UvOptions, path: &std::path::Path) -> gtex::Result<Option<unwrap::UnwrapReport>> {
-    mesh::prepare_uvs(m, opt).map_err(|e| match (opt.mode, e) {
-        (UvMode::Keep, e) => Error::invalid(path, format!("{e}; use --uv xatlas")),
-        (_, e) => Error::mesh(path, e),
-    })
+    pipeline::prepare_uvs(m, opt, path)
 }
 
 #[derive(clap::Args)]
@@ -119,13 +114,6 @@ pub fn unwrap_cmd(ctx: &Ctx, a: UnwrapArgs) -> gtex::Result<()> {
     Ok(())
 }
 
-/// Where the bake reads the texture (`--charts`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum ChartMode {
-    Align,
-    Keep,
-}
-
 #[derive(clap::Args)]
 pub struct BakeArgs {
     /// The texture (.gtex.exr), or a capture to texturize with the defaults.
@@ -161,7 +149,7 @@ pub struct BakeArgs {
     /// size, turned and moved so the texture turns and runs on across its seams) or keep (read it at
     /// the mesh's own UVs).
     #[arg(long, default_value = "align", value_name = "align|keep")]
-    charts: ChartMode,
+    charts: pipeline::Charts,
     /// Also measure the bake across the mesh's UV seams: density, colour and orientation of the
     /// Gaussians within 2 texels of a seam against the rest, at their footpoints and at their base
     /// points on the surface (JSON key "seams").
@@ -199,8 +187,8 @@ pub struct BakeArgs {
     /// shows the relit asset in any splat client; the materials travel as PLY columns and in the
     /// GLB's GTEX_gaussian_texture. Without it a material texture is lit by its own light, its up
     /// (+z) turned to the world's +y.
-    #[arg(long)]
-    light: Option<gtex::core::shading::LightSpec>,
+    #[arg(long, value_parser = parse_light)]
+    light: Option<String>,
     /// Only estimate what the bake would make (Gaussians, memory, resolution, level of detail) and write
     /// nothing (JSON keys "gaussians", "bytes", "resolution", "texel_size", "lod").
     #[arg(long)]
@@ -209,66 +197,42 @@ pub struct BakeArgs {
     json: bool,
 }
 
+/// A `--light` spec checked at parse time (the request keeps its text).
+fn parse_light(s: &str) -> Result<String, gtex::error::LightError> {
+    s.parse::<gtex::core::shading::LightSpec>().map(|_| s.to_string())
+}
+
+impl BakeArgs {
+    fn request(&self) -> pipeline::BakeRequest {
+        pipeline::BakeRequest {
+            texel_size: self.texel_size,
+            method: self.method,
+            seed: self.seed,
+            uv: self.uv,
+            min_opacity: self.min_opacity,
+            sh_degree: self.sh_degree,
+            charts: self.charts,
+            bind: self.bind,
+            lod: self.lod,
+            max_gaussians: self.max_gaussians,
+            screen_size: self.screen_size,
+            budget_db: self.budget_db,
+            budget_size: self.budget_size,
+            light: self.light.clone(),
+            pack_attempts: self.xatlas.pack_attempts,
+            chart_triangles: self.xatlas.chart_triangles,
+        }
+    }
+}
+
 pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
-    if let Some(t) = a.texel_size {
-        if !(t > 0.0 && t.is_finite()) {
-            return Err(Error::Usage(format!("--texel-size {t}: give a positive world length")));
-        }
-    }
-    let kind = formats::SplatOutput::from_path(&a.output)?;
-    if a.bind && kind == formats::SplatOutput::Spz {
-        return Err(Error::Usage(format!(
-            "--bind writes its columns to PLY or glTF (GTEX_gaussian_texture); {} is SPZ",
-            a.output.display()
-        )));
-    }
-    ctx.stage(0.0, "reading texture");
-    let tex = match formats::read(&a.texture)? {
-        formats::Asset::Texture(t) => t,
-        formats::Asset::Splats(s, _) => {
-            ctx.stage(0.05, "texturizing");
-            pipeline::texturize_capture(&s, &a.texture, &Default::default())?
-        }
-    };
-    let light = match &a.light {
-        Some(_) if !matches!(tex.appearance, gtex::core::texture::Appearance::Material(_)) => {
-            return Err(Error::unsupported(
-                &a.texture,
-                "--light relights materials, and this texture has SH appearance (texturize --appearance phong makes a relightable one)",
-            ));
-        }
-        Some(spec) => Some(formats::light::resolve(spec)?),
-        None => None,
-    };
-    ctx.stage(0.2, "loading mesh");
-    let (mut m, _clean) = mesh::load(&a.mesh)?;
-    ctx.stage(0.25, "unwrapping");
-    let unwrap_rep = prepare_uvs(&mut m, &a.xatlas.options(a.uv), &a.mesh)?;
+    let req = a.request();
+    let prep =
+        pipeline::prepare_bake(&a.texture, &a.mesh, &a.output, &req, std::path::Path::new(""), ctx.budget.0, &|f, s| ctx.stage(f, s))?;
+    let (m, tex, opt, unwrap_rep) = (&prep.mesh, &prep.texture, &prep.options, &prep.unwrap);
     ctx.stage(0.35, "baking");
-    let opt = BakeOptions {
-        texel_size: a.texel_size,
-        synth: SynthParams { method: a.method, seed: a.seed, ..Default::default() },
-        min_opacity: a.min_opacity,
-        max_bytes: ctx.budget.0,
-        align_charts: a.charts == ChartMode::Align,
-        bind: a.bind,
-        lod: 0,
-        light,
-    };
-    let target = match (a.lod, a.max_gaussians, a.screen_size) {
-        (Some(k), _, _) => Some(gtex::bake::LodTarget::Level(k)),
-        (_, Some(n), _) if n >= 1.0 => Some(gtex::bake::LodTarget::MaxGaussians(n)),
-        (_, Some(n), _) => return Err(Error::Usage(format!("--max-gaussians {n}: give at least 1"))),
-        (_, _, Some(p)) if p >= 1.0 && p.is_finite() => Some(gtex::bake::LodTarget::ScreenSize(p)),
-        (_, _, Some(p)) => return Err(Error::Usage(format!("--screen-size {p}: give a size in pixels, at least 1"))),
-        _ => None,
-    };
-    let opt = match target {
-        Some(t) => BakeOptions { lod: gtex::bake::choose_lod(&m, &tex, &opt, t).map_err(|e| Error::bake(&a.mesh, e))?, ..opt },
-        None => opt,
-    };
     if a.estimate {
-        let e = gtex::bake::estimate(&m, &tex, &opt).map_err(|e| Error::bake(&a.mesh, e))?;
+        let e = gtex::bake::estimate(m, tex, opt).map_err(|e| Error::bake(&a.mesh, e))?;
         if a.json {
             print_json(&json!(e));
         } else if !ctx.quiet {
@@ -281,23 +245,16 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
         }
         return Ok(());
     }
-    let (out, budget) = match a.budget_db {
-        Some(db) => {
-            let bar = ctx.counter("settings");
-            let (out, choice) = pipeline::bake_to_budget(&m, &a.mesh, &tex, &opt, db, a.budget_size, glam::Vec3::Y, &|d, t| {
-                bar.update("measuring bake settings", d, t)
-            })?;
-            (out, Some(choice))
-        }
-        None => {
-            let _p = ctx.progress("baking");
-            (pipeline::bake(&m, &a.mesh, &tex, &opt)?, None)
-        }
+    let (out, budget) = if a.budget_db.is_some() {
+        let bar = ctx.counter("settings");
+        prep.bake(&a.mesh, &|d, t| bar.update("measuring bake settings", d, t))?
+    } else {
+        let _p = ctx.progress("baking");
+        prep.bake(&a.mesh, &|_, _| {})?
     };
     ctx.stage(0.9, "writing");
     // A budget's SH degree is part of its choice: written as chosen.
-    let sh = if budget.is_some() { gtex::ShPolicy::Keep } else { a.sh_degree };
-    let written = pipeline::write_bake(&a.output, &out, sh)?;
+    let written = pipeline::write_requested(&a.output, &out, budget.as_ref(), &req)?;
     let degree_in = tex.appearance.sh_degree();
     if written.sh_degree < degree_in && written.dropped_sh_energy > 0.0 {
         ctx.warn(&format!("SH degree {degree_in} → {} dropped {:.2e} of the SH energy", written.sh_degree, written.dropped_sh_energy));
@@ -306,11 +263,11 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
     let seams = a.seams.then(|| {
         let _p = ctx.progress("measuring seams");
         let syn = out.synthesis_mesh();
-        let mut s = gtex::bake::seams::measure_aligned(&m, &syn, &out.splats, 2.0 * rep.effective_texel_size, rep.max_height);
+        let mut s = gtex::bake::seams::measure_aligned(m, &syn, &out.splats, 2.0 * rep.effective_texel_size, rep.max_height);
         if out.synthesis_uvs.is_some() {
-            s.atlas_frame_jump_deg = Some(gtex::bake::seams::frame_jumps(&m).0);
+            s.atlas_frame_jump_deg = Some(gtex::bake::seams::frame_jumps(m).0);
         }
-        gtex::bake::seams::at_base_points(&mut s, &m, &syn, &tex, &opt).map(|_| s)
+        gtex::bake::seams::at_base_points(&mut s, m, &syn, tex, opt).map(|_| s)
     });
     let seams = seams.transpose()?;
     let mut v = serde_json::to_value(&rep).unwrap_or_default();

@@ -7,6 +7,7 @@ macro_rules! outln {
     };
 }
 
+mod batch;
 mod bench;
 mod compare;
 mod convert;
@@ -119,6 +120,15 @@ gtex bake --texture lawn.ply --mesh Duck.glb -o duck.ply --texel-size 0.5 --seed
     #[command(after_help = "Example:\n  gtex bake --texture lawn.gtex.exr --mesh arm.obj -o arm.ply --bind\n  \
 gtex remap arm.ply --mesh arm_posed.obj -o arm_posed.ply")]
     Remap(mesh::RemapArgs),
+    /// Bake a manifest of jobs (mesh × texture × options), each output named by a content hash of its
+    /// inputs and options and skipped when it exists; parallel across jobs, resumable, deterministic.
+    #[command(after_help = "Example:\n  gtex batch jobs.json --workers 2 --json\n\n\
+Manifest: {\"version\": 1, \"output_dir\": \"baked\", \"defaults\": {OPTIONS}, \"jobs\": [{\"name\": \"cow\", \"mesh\": \"spot.obj\", \
+\"texture\": \"lawn.gtex.exr\", \"format\": \"glb\", \"options\": {OPTIONS}}, …]}. OPTIONS are bake's flags in snake_case \
+(texel_size, method, seed, uv, min_opacity, sh_degree, charts, bind, lod, max_gaussians, screen_size, budget_db, budget_size, \
+light, pack_attempts, chart_triangles). Paths are relative to the manifest; each output is OUTPUT_DIR/NAME.HASH.EXT with its \
+report beside it (.json).")]
+    Batch(batch::BatchArgs),
     /// Benchmarks: speed against error, measured in one run.
     #[command(subcommand)]
     Bench(bench::Bench),
@@ -206,6 +216,10 @@ impl Counter {
             self.bar.reset_elapsed();
         }
         self.bar.set_position(done);
+    }
+    /// Runs `f` (which prints) with the bar hidden, so lines and bar do not mix.
+    pub fn suspend<R>(&self, f: impl FnOnce() -> R) -> R {
+        self.bar.suspend(f)
     }
 }
 
@@ -320,6 +334,7 @@ pub fn run() -> ExitCode {
         Command::Synth(a) => synth::synth(&ctx, a),
         Command::Unwrap(a) => mesh::unwrap_cmd(&ctx, a),
         Command::Bake(a) => mesh::bake_cmd(&ctx, a),
+        Command::Batch(a) => batch::run(&ctx, a),
         Command::Remap(a) => mesh::remap_cmd(&ctx, a),
         Command::Metrics(a) => synth::metrics_cmd(&ctx, a),
         Command::Ablation(a) => synth::ablation(&ctx, a),
@@ -334,8 +349,13 @@ pub fn run() -> ExitCode {
             ExitCode::SUCCESS
         }
         Err(e) => {
-            // One line: the library's errors already name the file and the cause.
-            print_error(ctx.progress_lines, &e.to_string());
+            // One line: the library's errors already name the file and the cause; an option
+            // is named as its flag.
+            let msg = match &e {
+                gtex::Error::BadOption { name, value, msg } => format!("--{} {value}: {msg}", name.replace('_', "-")),
+                e => e.to_string(),
+            };
+            print_error(ctx.progress_lines, &msg);
             ExitCode::FAILURE
         }
     }

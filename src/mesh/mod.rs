@@ -49,6 +49,16 @@ impl std::str::FromStr for UvMode {
     }
 }
 
+impl std::fmt::Display for UvMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            UvMode::Auto => "auto",
+            UvMode::Keep => "keep",
+            UvMode::Xatlas => "xatlas",
+        })
+    }
+}
+
 /// How [`prepare_uvs`] unwraps when it does.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct UvOptions {

@@ -14,6 +14,9 @@ use crate::render::Camera;
 use crate::texturize::{self, TexturizeOptions};
 use std::path::Path;
 
+mod request;
+pub use request::{bake_file, prepare_bake, prepare_uvs, write_requested, BakeRequest, BakedFile, Charts, PreparedBake};
+
 /// What `render` and `view` show: a capture's splats, or a texture's flat patch.
 pub struct Scene {
     pub splats: Splats,

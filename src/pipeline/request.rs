@@ -1,0 +1,364 @@
+//! A bake of one texture file on one mesh file, described as data: [`BakeRequest`] holds the
+//! options of `gtex bake` by the same names (snake_case), so that the CLI, a batch manifest's
+//! `options` and the Python package's keyword arguments are one set of names with one set of
+//! defaults and one validation, and the same request gives the same bytes through each.
+
+use super::{bake, bake_to_budget, write_bake, BakeOutput, BudgetChoice};
+use crate::bake::{BakeOptions, LodTarget};
+use crate::core::mesh::Mesh;
+use crate::core::params::{Method, SynthParams};
+use crate::core::shading::{LightSpec, LightTerm};
+use crate::core::splats::ShPolicy;
+use crate::core::texture::{Appearance, GaussianTexture};
+use crate::error::{Error, Result};
+use crate::formats;
+use crate::mesh::{unwrap, UvMode, UvOptions};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Where a bake reads the texture: at chart-aligned coordinates (`align`, the default: each UV
+/// chart un-mirrored, scaled to one texel size and turned so the texture runs on across its
+/// seams) or at the mesh's own UVs (`keep`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Charts {
+    #[default]
+    Align,
+    Keep,
+}
+
+impl std::str::FromStr for Charts {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Charts, String> {
+        match s {
+            "align" => Ok(Charts::Align),
+            "keep" => Ok(Charts::Keep),
+            _ => Err(format!("'{s}' is not a chart mode (align or keep)")),
+        }
+    }
+}
+
+/// The options of one bake (`gtex bake`'s flags, snake_case). Deserialized with every field
+/// optional and unknown fields refused, so a manifest or a keyword argument with a typo is an
+/// error rather than a silently different bake. See `gtex bake --help` for each option.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BakeRequest {
+    /// World size of one texel; `None`: √(surface area) / 256.
+    pub texel_size: Option<f64>,
+    pub method: Method,
+    pub seed: u32,
+    #[serde(with = "via_str")]
+    pub uv: UvMode,
+    pub min_opacity: f32,
+    #[serde(with = "via_str")]
+    pub sh_degree: ShPolicy,
+    pub charts: Charts,
+    pub bind: bool,
+    /// At most one of `lod`, `max_gaussians`, `screen_size` and `budget_db`.
+    pub lod: Option<u32>,
+    pub max_gaussians: Option<f64>,
+    pub screen_size: Option<f64>,
+    pub budget_db: Option<f64>,
+    pub budget_size: u32,
+    /// A light spec (`sun:…`, `ambient:…`, `sh:FILE.json`, `env:FILE`, joined with `+`); files
+    /// in it are relative to the directory [`BakeRequest::resolve_light`] is given.
+    pub light: Option<String>,
+    pub pack_attempts: i32,
+    pub chart_triangles: usize,
+}
+
+impl Default for BakeRequest {
+    fn default() -> Self {
+        BakeRequest {
+            texel_size: None,
+            method: Method::Full,
+            seed: 1,
+            uv: UvMode::Auto,
+            min_opacity: 1.0 / 255.0,
+            sh_degree: ShPolicy::Auto,
+            charts: Charts::Align,
+            bind: false,
+            lod: None,
+            max_gaussians: None,
+            screen_size: None,
+            budget_db: None,
+            budget_size: 256,
+            light: None,
+            pack_attempts: 32,
+            chart_triangles: unwrap::CHART_TRIANGLES,
+        }
+    }
+}
+
+/// Serde through `FromStr`/`Display` (the command line's spelling: `auto`, `keep`, `2`, …).
+mod via_str {
+    pub fn serialize<T: std::fmt::Display, S: serde::Serializer>(v: &T, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(v)
+    }
+    pub fn deserialize<'de, T, D>(d: D) -> Result<T, D::Error>
+    where
+        T: std::str::FromStr<Err = String>,
+        D: serde::Deserializer<'de>,
+    {
+        // Numbers too (an SH degree of 2), as their text.
+        let v = serde_json::Value::deserialize(d)?;
+        let text = match v {
+            serde_json::Value::String(s) => s,
+            serde_json::Value::Number(n) => n.to_string(),
+            other => return Err(serde::de::Error::custom(format!("expected a string, found {other}"))),
+        };
+        text.parse().map_err(serde::de::Error::custom)
+    }
+    use serde::Deserialize;
+}
+
+fn bad(name: &'static str, value: impl std::fmt::Display, msg: &str) -> Error {
+    Error::BadOption { name, value: value.to_string(), msg: msg.into() }
+}
+
+impl BakeRequest {
+    /// The request from a JSON object of options (a manifest's `options`, Python keyword
+    /// arguments); unknown names and wrong types are errors naming the option.
+    pub fn from_json(v: &serde_json::Value) -> Result<BakeRequest> {
+        let r: BakeRequest = serde_json::from_value(v.clone()).map_err(|e| Error::Usage(format!("options: {e}")))?;
+        r.check()?;
+        Ok(r)
+    }
+
+    /// Checks values that need no file: positive sizes, at most one level-of-detail choice.
+    pub fn check(&self) -> Result<()> {
+        if let Some(t) = self.texel_size {
+            if !(t > 0.0 && t.is_finite()) {
+                return Err(bad("texel_size", t, "give a positive world length"));
+            }
+        }
+        if !(self.min_opacity >= 0.0 && self.min_opacity < 1.0) {
+            return Err(bad("min_opacity", self.min_opacity, "give an opacity in [0, 1)"));
+        }
+        if let Some(n) = self.max_gaussians {
+            if !(n >= 1.0) {
+                return Err(bad("max_gaussians", n, "give at least 1"));
+            }
+        }
+        if let Some(p) = self.screen_size {
+            if !(p >= 1.0 && p.is_finite()) {
+                return Err(bad("screen_size", p, "give a size in pixels, at least 1"));
+            }
+        }
+        if let Some(db) = self.budget_db {
+            if !(db > 0.0 && db.is_finite()) {
+                return Err(bad("budget_db", db, "give a positive number of dB"));
+            }
+        }
+        if self.budget_size < 16 {
+            return Err(bad("budget_size", self.budget_size, "give at least 16 pixels"));
+        }
+        let chosen: Vec<&str> = [
+            ("lod", self.lod.is_some()),
+            ("max_gaussians", self.max_gaussians.is_some()),
+            ("screen_size", self.screen_size.is_some()),
+            ("budget_db", self.budget_db.is_some()),
+        ]
+        .iter()
+        .filter(|c| c.1)
+        .map(|c| c.0)
+        .collect();
+        if chosen.len() > 1 {
+            return Err(Error::Usage(format!("{} each choose the level of detail: give one", chosen.join(" and "))));
+        }
+        Ok(())
+    }
+
+    /// The light spec with its files taken relative to `dir` (absolute paths kept).
+    pub fn resolve_light(&self, dir: &Path) -> Result<Option<LightSpec>> {
+        let Some(text) = &self.light else { return Ok(None) };
+        let spec: LightSpec = text.parse().map_err(|e: crate::error::LightError| Error::Usage(format!("light: {e}")))?;
+        let terms = spec
+            .0
+            .into_iter()
+            .map(|t| match t {
+                LightTerm::ShFile(p) => LightTerm::ShFile(dir.join(p)),
+                LightTerm::Env(p) => LightTerm::Env(dir.join(p)),
+                t => t,
+            })
+            .collect();
+        Ok(Some(LightSpec(terms)))
+    }
+
+    /// The files the light spec reads, relative to `dir` (for a content hash of the inputs).
+    pub fn light_files(&self, dir: &Path) -> Result<Vec<PathBuf>> {
+        Ok(self
+            .resolve_light(dir)?
+            .map(|s| {
+                s.0.into_iter()
+                    .filter_map(|t| match t {
+                        LightTerm::ShFile(p) | LightTerm::Env(p) => Some(p),
+                        _ => None,
+                    })
+                    .collect()
+            })
+            .unwrap_or_default())
+    }
+
+    /// The UV options of this request.
+    pub fn uv_options(&self) -> UvOptions {
+        UvOptions { mode: self.uv, pack_attempts: self.pack_attempts, chart_triangles: self.chart_triangles }
+    }
+
+    fn lod_target(&self) -> Option<LodTarget> {
+        match (self.lod, self.max_gaussians, self.screen_size) {
+            (Some(k), _, _) => Some(LodTarget::Level(k)),
+            (_, Some(n), _) => Some(LodTarget::MaxGaussians(n)),
+            (_, _, Some(p)) => Some(LodTarget::ScreenSize(p)),
+            _ => None,
+        }
+    }
+}
+
+/// A texture, a mesh with its UVs and the bake options resolved from a request: what
+/// [`PreparedBake::bake`] (and the CLI's `--estimate` and `--seams`) work from.
+pub struct PreparedBake {
+    pub texture: GaussianTexture,
+    pub mesh: Mesh,
+    pub clean: crate::core::mesh::CleanReport,
+    /// What unwrapping did (`None`: the mesh's own UVs).
+    pub unwrap: Option<unwrap::UnwrapReport>,
+    /// The options, the light read and the level of detail chosen.
+    pub options: BakeOptions,
+    pub budget_db: Option<f64>,
+    pub budget_size: u32,
+}
+
+/// `mesh::prepare_uvs` with errors naming the mesh (for `keep`, with the way out).
+pub fn prepare_uvs(m: &mut Mesh, opt: &UvOptions, path: &Path) -> Result<Option<unwrap::UnwrapReport>> {
+    crate::mesh::prepare_uvs(m, opt).map_err(|e| match (opt.mode, e) {
+        (UvMode::Keep, e) => Error::invalid(path, format!("{e}; use the xatlas UV mode")),
+        (_, e) => Error::mesh(path, e),
+    })
+}
+
+/// Reads the texture (a capture is texturized with the defaults) and the mesh, checks the
+/// request against them, unwraps and resolves the light (its files relative to `light_dir`) and
+/// the level of detail. `stage(fraction, name)` is told as each step starts (the
+/// `--progress-lines` stages). `max_bytes` is the memory budget a bake is refused beyond.
+pub fn prepare_bake(
+    texture: &Path,
+    mesh_path: &Path,
+    output: &Path,
+    req: &BakeRequest,
+    light_dir: &Path,
+    max_bytes: u64,
+    stage: &dyn Fn(f64, &str),
+) -> Result<PreparedBake> {
+    req.check()?;
+    let kind = formats::SplatOutput::from_path(output)?;
+    if req.bind && kind == formats::SplatOutput::Spz {
+        return Err(Error::Usage(format!("bind writes its columns to PLY or glTF (GTEX_gaussian_texture); {} is SPZ", output.display())));
+    }
+    let spec = req.resolve_light(light_dir)?;
+    stage(0.0, "reading texture");
+    let tex = match formats::read(texture)? {
+        formats::Asset::Texture(t) => t,
+        formats::Asset::Splats(s, _) => {
+            stage(0.05, "texturizing");
+            super::texturize_capture(&s, texture, &Default::default())?
+        }
+    };
+    let light = match &spec {
+        Some(_) if !matches!(tex.appearance, Appearance::Material(_)) => {
+            return Err(Error::unsupported(
+                texture,
+                "a light relights materials, and this texture has SH appearance (texturize --appearance phong makes a relightable one)",
+            ));
+        }
+        Some(spec) => Some(formats::light::resolve(spec)?),
+        None => None,
+    };
+    stage(0.2, "loading mesh");
+    let (mut m, clean) = crate::mesh::load(mesh_path)?;
+    stage(0.25, "unwrapping");
+    let unwrap = prepare_uvs(&mut m, &req.uv_options(), mesh_path)?;
+    let mut opt = BakeOptions {
+        texel_size: req.texel_size,
+        synth: SynthParams { method: req.method, seed: req.seed, ..Default::default() },
+        min_opacity: req.min_opacity,
+        max_bytes,
+        align_charts: req.charts == Charts::Align,
+        bind: req.bind,
+        lod: 0,
+        light,
+    };
+    if let Some(t) = req.lod_target() {
+        opt.lod = crate::bake::choose_lod(&m, &tex, &opt, t).map_err(|e| Error::bake(mesh_path, e))?;
+    }
+    Ok(PreparedBake { texture: tex, mesh: m, clean, unwrap, options: opt, budget_db: req.budget_db, budget_size: req.budget_size })
+}
+
+impl PreparedBake {
+    /// Bakes (through [`bake_to_budget`] when the request has a `budget_db`; `progress(done,
+    /// total)` counts its settings).
+    pub fn bake(&self, mesh_path: &Path, progress: &dyn Fn(u64, u64)) -> Result<(BakeOutput<'_>, Option<BudgetChoice>)> {
+        match self.budget_db {
+            Some(db) => {
+                let (out, choice) =
+                    bake_to_budget(&self.mesh, mesh_path, &self.texture, &self.options, db, self.budget_size, glam::Vec3::Y, progress)?;
+                Ok((out, Some(choice)))
+            }
+            None => Ok((bake(&self.mesh, mesh_path, &self.texture, &self.options)?, None)),
+        }
+    }
+}
+
+/// Writes a bake as a request asks: its SH degree policy, or the degree a budget chose.
+pub fn write_requested(output: &Path, out: &BakeOutput, budget: Option<&BudgetChoice>, req: &BakeRequest) -> Result<formats::WriteReport> {
+    let sh = if budget.is_some() { ShPolicy::Keep } else { req.sh_degree };
+    write_bake(output, out, sh)
+}
+
+/// What [`bake_file`] made.
+#[derive(Clone, Debug, Serialize)]
+pub struct BakedFile {
+    pub output: PathBuf,
+    pub gaussians: usize,
+    pub triangles: usize,
+    pub sh_degree: u8,
+    pub bytes: u64,
+    /// Bake time (the stage's own, without reading and writing).
+    pub bake_seconds: f64,
+    /// The lowest render PSNR of a budget's choice against the full bake (`budget_db` only).
+    pub psnr: Option<f64>,
+    pub report: crate::bake::BakeReport,
+    pub budget: Option<BudgetChoice>,
+}
+
+/// Bakes the texture file on the mesh file as `req` asks and writes `output` (atomically): what
+/// `gtex bake` does without its printing, one job of a batch, and the Python package's
+/// `bake_file`.
+pub fn bake_file(
+    texture: &Path,
+    mesh_path: &Path,
+    output: &Path,
+    req: &BakeRequest,
+    light_dir: &Path,
+    max_bytes: u64,
+    stage: &dyn Fn(f64, &str),
+) -> Result<BakedFile> {
+    let prep = prepare_bake(texture, mesh_path, output, req, light_dir, max_bytes, stage)?;
+    stage(0.35, "baking");
+    let (out, budget) = prep.bake(mesh_path, &|_, _| {})?;
+    stage(0.9, "writing");
+    let written = write_requested(output, &out, budget.as_ref(), req)?;
+    let bytes = std::fs::metadata(output).map_err(|e| Error::io(output, e))?.len();
+    Ok(BakedFile {
+        output: output.to_path_buf(),
+        gaussians: out.report.gaussians,
+        triangles: out.report.triangles,
+        sh_degree: written.sh_degree,
+        bytes,
+        bake_seconds: out.report.seconds,
+        psnr: budget.as_ref().map(|b| b.psnr.iter().copied().fold(f64::INFINITY, f64::min)),
+        report: out.report.clone(),
+        budget,
+    })
+}
