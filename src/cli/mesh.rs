@@ -254,7 +254,7 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
     };
     ctx.stage(0.9, "writing");
     // A budget's SH degree is part of its choice: written as chosen.
-    let written = pipeline::write_requested(&a.output, &out, budget.as_ref(), &req)?;
+    let written = pipeline::write_requested(&a.output, &out, budget.as_ref(), &prep)?;
     let degree_in = tex.appearance.sh_degree();
     if written.sh_degree < degree_in && written.dropped_sh_energy > 0.0 {
         ctx.warn(&format!("SH degree {degree_in} → {} dropped {:.2e} of the SH energy", written.sh_degree, written.dropped_sh_energy));

@@ -22,10 +22,7 @@ mod texturize;
 /// atomic writer registers them), so an interrupted run leaves nothing behind.
 mod gtex_cli_signals {
     pub fn install() {
-        let _ = ctrlc::set_handler(|| {
-            gtex::formats::remove_pending_temporaries();
-            std::process::exit(130);
-        });
+        let _ = ctrlc::set_handler(|| gtex::formats::remove_pending_temporaries_and_exit(130));
     }
 }
 

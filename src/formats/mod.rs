@@ -266,13 +266,22 @@ pub fn remove_pending_temporaries() {
     }
 }
 
-fn pending(path: &Path, add: bool) {
-    if let Ok(mut p) = PENDING.lock() {
-        if add {
-            p.push(path.to_path_buf());
-        } else {
-            p.retain(|q| q != path);
+/// [`remove_pending_temporaries`], then ends the process with `code` while still holding the
+/// list, so that no other thread (a batch's workers) can start a write in between.
+pub fn remove_pending_temporaries_and_exit(code: i32) -> ! {
+    let guard = PENDING.lock();
+    if let Ok(mut p) = guard {
+        for f in p.drain(..) {
+            let _ = std::fs::remove_file(f);
         }
+        std::process::exit(code)
+    }
+    std::process::exit(code)
+}
+
+fn unlist(path: &Path) {
+    if let Ok(mut p) = PENDING.lock() {
+        p.retain(|q| q != path);
     }
 }
 
@@ -290,9 +299,14 @@ pub fn write_atomic(path: &Path, f: impl FnOnce(&mut std::fs::File) -> Result<()
             std::io::Error::new(std::io::ErrorKind::NotFound, format!("the folder {} does not exist", dir.display())),
         ));
     }
-    let mut tmp = tempfile::Builder::new().prefix(".gtex-").suffix(".tmp").tempfile_in(dir).map_err(|e| Error::io(path, e))?;
+    // Created and listed under the list's lock: an interrupt's handler sees every temporary.
+    let mut tmp = {
+        let mut listed = PENDING.lock().unwrap_or_else(|e| e.into_inner());
+        let t = tempfile::Builder::new().prefix(".gtex-").suffix(".tmp").tempfile_in(dir).map_err(|e| Error::io(path, e))?;
+        listed.push(t.path().to_path_buf());
+        t
+    };
     let tmp_path = tmp.path().to_path_buf();
-    pending(&tmp_path, true);
     let result = (|| {
         f(tmp.as_file_mut())?;
         tmp.as_file_mut().flush().map_err(|e| Error::io(path, e))?;
@@ -305,7 +319,7 @@ pub fn write_atomic(path: &Path, f: impl FnOnce(&mut std::fs::File) -> Result<()
         tmp.persist(path).map_err(|e| Error::io(path, e.error))?;
         Ok(())
     })();
-    pending(&tmp_path, false);
+    unlist(&tmp_path);
     result
 }
 

@@ -15,7 +15,9 @@ use crate::texturize::{self, TexturizeOptions};
 use std::path::Path;
 
 mod request;
-pub use request::{bake_file, prepare_bake, prepare_uvs, write_requested, BakeRequest, BakedFile, Charts, PreparedBake};
+pub use request::{
+    bake_file, check_output, prepare_bake, prepare_uvs, write_requested, BakeRequest, Baked, BakedFile, Charts, PreparedBake,
+};
 
 /// What `render` and `view` show: a capture's splats, or a texture's flat patch.
 pub struct Scene {
@@ -181,26 +183,39 @@ pub fn bake<'a>(mesh: &'a Mesh, mesh_path: &Path, tex: &'a GaussianTexture, opt:
 /// Writes a bake: `.glb` (splats, the base mesh beside them and `GTEX_gaussian_texture`, SH bands
 /// chosen by `sh`), or any other splat output through [`formats::write_splats`].
 pub fn write_bake(path: &Path, out: &BakeOutput, sh: crate::core::splats::ShPolicy) -> Result<formats::WriteReport> {
+    write_bake_parts(path, &out.splats, out.mesh, &out.extension, out.synthesis_uvs.as_deref(), out.light.as_ref(), sh)
+}
+
+/// [`write_bake`] from a bake's parts (shared with `Baked::write`).
+fn write_bake_parts(
+    path: &Path,
+    splats: &Splats,
+    mesh: &Mesh,
+    extension: &gltf::TextureExtension,
+    synthesis_uvs: Option<&[glam::DVec2]>,
+    light: Option<&crate::core::splats::Sh>,
+    sh: crate::core::splats::ShPolicy,
+) -> Result<formats::WriteReport> {
     if formats::SplatOutput::from_path(path)? == formats::SplatOutput::Glb {
         // The bake is in the mesh's own frame: written as is, with the base mesh beside the splats.
         // The unbaked texture travels along, so an engine can synthesize at run time; the base
         // mesh's TEXCOORD_0 is its atlas, and its TEXCOORD_1 the chart-aligned coordinates the bake
         // synthesized at (when it aligned them).
         let bind: Vec<crate::core::splats::Column> =
-            out.splats.extra.iter().filter(|c| crate::core::splats::BINDING_COLUMNS.contains(&c.name.as_str())).cloned().collect();
+            splats.extra.iter().filter(|c| crate::core::splats::BINDING_COLUMNS.contains(&c.name.as_str())).cloned().collect();
         let mats: Vec<crate::core::splats::Column> =
-            out.splats.extra.iter().filter(|c| crate::core::shading::PHONG.contains(&c.name.as_str())).cloned().collect();
+            splats.extra.iter().filter(|c| crate::core::shading::PHONG.contains(&c.name.as_str())).cloned().collect();
         let ext = gltf::TextureExtension {
-            synthesis_uvs: out.synthesis_uvs.as_deref(),
+            synthesis_uvs,
             binding: (!bind.is_empty()).then_some(bind.as_slice()),
-            materials: out.light.as_ref().filter(|_| !mats.is_empty()).map(|l| (mats.as_slice(), l)),
-            ..out.extension.clone()
+            materials: light.filter(|_| !mats.is_empty()).map(|l| (mats.as_slice(), l)),
+            ..extension.clone()
         };
         let eo = gltf::ExportOptions { sh, texture: Some(ext), ..Default::default() };
-        let r = formats::write_glb(path, &out.splats, Some(out.mesh), &eo)?;
+        let r = formats::write_glb(path, splats, Some(mesh), &eo)?;
         return Ok(formats::WriteReport { splats: r.splats, sh_degree: r.sh_degree, dropped_sh_energy: r.dropped_sh_energy });
     }
-    formats::write_splats(path, &out.splats, &formats::WriteOptions { sh, ..Default::default() })
+    formats::write_splats(path, splats, &formats::WriteOptions { sh, ..Default::default() })
 }
 
 /// What the run-time path (`live`) renders from: a bake GLB's base mesh and its

@@ -228,6 +228,9 @@ pub struct PreparedBake {
     pub options: BakeOptions,
     pub budget_db: Option<f64>,
     pub budget_size: u32,
+    /// The SH degree policy the output is written with (a budget's choice overrides it).
+    pub sh_degree: ShPolicy,
+    pub bind: bool,
 }
 
 /// `mesh::prepare_uvs` with errors naming the mesh (for `keep`, with the way out).
@@ -236,6 +239,18 @@ pub fn prepare_uvs(m: &mut Mesh, opt: &UvOptions, path: &Path) -> Result<Option<
         (UvMode::Keep, e) => Error::invalid(path, format!("{e}; use the xatlas UV mode")),
         (_, e) => Error::mesh(path, e),
     })
+}
+
+/// Refuses an output that cannot hold what the request makes (a binding in SPZ).
+pub fn check_output(output: &Path, req: &BakeRequest) -> Result<()> {
+    check_bind_output(output, req.bind)
+}
+
+fn check_bind_output(output: &Path, bind: bool) -> Result<()> {
+    if bind && formats::SplatOutput::from_path(output)? == formats::SplatOutput::Spz {
+        return Err(bad("bind", output.display(), "a binding's columns go to PLY or glTF (GTEX_gaussian_texture), not SPZ"));
+    }
+    Ok(())
 }
 
 /// Reads the texture (a capture is texturized with the defaults) and the mesh, checks the
@@ -252,11 +267,9 @@ pub fn prepare_bake(
     stage: &dyn Fn(f64, &str),
 ) -> Result<PreparedBake> {
     req.check()?;
-    let kind = formats::SplatOutput::from_path(output)?;
-    if req.bind && kind == formats::SplatOutput::Spz {
-        return Err(Error::Usage(format!("bind writes its columns to PLY or glTF (GTEX_gaussian_texture); {} is SPZ", output.display())));
-    }
-    let spec = req.resolve_light(light_dir)?;
+    check_output(output, req)?;
+    // The light's files are read before the long steps, so a bad one fails fast.
+    let spec = req.resolve_light(light_dir)?.map(|s| formats::light::resolve(&s)).transpose()?;
     stage(0.0, "reading texture");
     let tex = match formats::read(texture)? {
         formats::Asset::Texture(t) => t,
@@ -265,37 +278,78 @@ pub fn prepare_bake(
             super::texturize_capture(&s, texture, &Default::default())?
         }
     };
-    let light = match &spec {
-        Some(_) if !matches!(tex.appearance, Appearance::Material(_)) => {
-            return Err(Error::unsupported(
-                texture,
-                "a light relights materials, and this texture has SH appearance (texturize --appearance phong makes a relightable one)",
-            ));
-        }
-        Some(spec) => Some(formats::light::resolve(spec)?),
-        None => None,
-    };
+    check_light(&tex, texture, spec.is_some())?;
     stage(0.2, "loading mesh");
-    let (mut m, clean) = crate::mesh::load(mesh_path)?;
+    let (m, clean) = crate::mesh::load(mesh_path)?;
     stage(0.25, "unwrapping");
-    let unwrap = prepare_uvs(&mut m, &req.uv_options(), mesh_path)?;
-    let mut opt = BakeOptions {
-        texel_size: req.texel_size,
-        synth: SynthParams { method: req.method, seed: req.seed, ..Default::default() },
-        min_opacity: req.min_opacity,
-        max_bytes,
-        align_charts: req.charts == Charts::Align,
-        bind: req.bind,
-        lod: 0,
-        light,
-    };
-    if let Some(t) = req.lod_target() {
-        opt.lod = crate::bake::choose_lod(&m, &tex, &opt, t).map_err(|e| Error::bake(mesh_path, e))?;
+    PreparedBake::new(tex, m, clean, mesh_path, req, spec, max_bytes)
+}
+
+fn check_light(tex: &GaussianTexture, texture: &Path, lit: bool) -> Result<()> {
+    if lit && !matches!(tex.appearance, Appearance::Material(_)) {
+        return Err(Error::unsupported(
+            texture,
+            "a light relights materials, and this texture has SH appearance (texturize --appearance phong makes a relightable one)",
+        ));
     }
-    Ok(PreparedBake { texture: tex, mesh: m, clean, unwrap, options: opt, budget_db: req.budget_db, budget_size: req.budget_size })
+    Ok(())
 }
 
 impl PreparedBake {
+    /// A texture and a loaded mesh (errors blame `mesh_path`), prepared as `req` asks: UVs
+    /// unwrapped by `req.uv`, the light given (already read) and the level of detail chosen.
+    pub fn from_loaded(
+        tex: GaussianTexture,
+        texture_path: &Path,
+        mesh: Mesh,
+        mesh_path: &Path,
+        req: &BakeRequest,
+        light_dir: &Path,
+        max_bytes: u64,
+    ) -> Result<PreparedBake> {
+        req.check()?;
+        let light = req.resolve_light(light_dir)?.map(|s| formats::light::resolve(&s)).transpose()?;
+        check_light(&tex, texture_path, light.is_some())?;
+        let clean = crate::core::mesh::CleanReport::default();
+        PreparedBake::new(tex, mesh, clean, mesh_path, req, light, max_bytes)
+    }
+
+    fn new(
+        tex: GaussianTexture,
+        mut m: Mesh,
+        clean: crate::core::mesh::CleanReport,
+        mesh_path: &Path,
+        req: &BakeRequest,
+        light: Option<crate::core::splats::Sh>,
+        max_bytes: u64,
+    ) -> Result<PreparedBake> {
+        let unwrap = prepare_uvs(&mut m, &req.uv_options(), mesh_path)?;
+        let mut opt = BakeOptions {
+            texel_size: req.texel_size,
+            synth: SynthParams { method: req.method, seed: req.seed, ..Default::default() },
+            min_opacity: req.min_opacity,
+            max_bytes,
+            align_charts: req.charts == Charts::Align,
+            bind: req.bind,
+            lod: 0,
+            light,
+        };
+        if let Some(t) = req.lod_target() {
+            opt.lod = crate::bake::choose_lod(&m, &tex, &opt, t).map_err(|e| Error::bake(mesh_path, e))?;
+        }
+        Ok(PreparedBake {
+            texture: tex,
+            mesh: m,
+            clean,
+            unwrap,
+            options: opt,
+            budget_db: req.budget_db,
+            budget_size: req.budget_size,
+            sh_degree: req.sh_degree,
+            bind: req.bind,
+        })
+    }
+
     /// Bakes (through [`bake_to_budget`] when the request has a `budget_db`; `progress(done,
     /// total)` counts its settings).
     pub fn bake(&self, mesh_path: &Path, progress: &dyn Fn(u64, u64)) -> Result<(BakeOutput<'_>, Option<BudgetChoice>)> {
@@ -310,10 +364,71 @@ impl PreparedBake {
     }
 }
 
-/// Writes a bake as a request asks: its SH degree policy, or the degree a budget chose.
-pub fn write_requested(output: &Path, out: &BakeOutput, budget: Option<&BudgetChoice>, req: &BakeRequest) -> Result<formats::WriteReport> {
-    let sh = if budget.is_some() { ShPolicy::Keep } else { req.sh_degree };
+/// Writes a bake as prepared: the request's SH degree policy, or the degree a budget chose.
+pub fn write_requested(
+    output: &Path,
+    out: &BakeOutput,
+    budget: Option<&BudgetChoice>,
+    prep: &PreparedBake,
+) -> Result<formats::WriteReport> {
+    let sh = if budget.is_some() { ShPolicy::Keep } else { prep.sh_degree };
     write_bake(output, out, sh)
+}
+
+/// A finished bake that owns its inputs (what [`PreparedBake::bake_owned`] returns, and what the
+/// Python package keeps): [`Baked::write`] writes it as [`write_bake`] writes a [`BakeOutput`].
+pub struct Baked {
+    pub prepared: PreparedBake,
+    pub splats: crate::core::splats::Splats,
+    pub report: crate::bake::BakeReport,
+    pub synthesis_uvs: Option<Vec<glam::DVec2>>,
+    pub light: Option<crate::core::splats::Sh>,
+    pub budget: Option<BudgetChoice>,
+    resolution: usize,
+    texel_size: f64,
+    min_opacity: f32,
+}
+
+impl PreparedBake {
+    /// [`PreparedBake::bake`], keeping the inputs with the result.
+    pub fn bake_owned(self, mesh_path: &Path, progress: &dyn Fn(u64, u64)) -> Result<Baked> {
+        let (splats, report, synthesis_uvs, light, budget, resolution, texel_size, min_opacity) = {
+            let (o, budget) = self.bake(mesh_path, progress)?;
+            (o.splats, o.report, o.synthesis_uvs, o.light, budget, o.extension.resolution, o.extension.texel_size, o.extension.min_opacity)
+        };
+        Ok(Baked { prepared: self, splats, report, synthesis_uvs, light, budget, resolution, texel_size, min_opacity })
+    }
+}
+
+impl Baked {
+    /// The `GTEX_gaussian_texture` data and the base mesh, borrowed.
+    fn parts(&self) -> (super::gltf::TextureExtension<'_>, &Mesh) {
+        let ext = super::gltf::TextureExtension {
+            texture: &self.prepared.texture,
+            synthesis: self.prepared.options.synth.clone(),
+            resolution: self.resolution,
+            texel_size: self.texel_size,
+            min_opacity: self.min_opacity,
+            synthesis_uvs: None,
+            binding: None,
+            materials: None,
+        };
+        (ext, &self.prepared.mesh)
+    }
+
+    /// Writes the bake (`.glb` with its base mesh and `GTEX_gaussian_texture`, or any splat
+    /// format), with the request's SH degree policy or the degree a budget chose.
+    pub fn write(&self, output: &Path) -> Result<formats::WriteReport> {
+        if self.prepared.bind && formats::SplatOutput::from_path(output)? == formats::SplatOutput::Spz {
+            return Err(Error::Usage(format!(
+                "bind writes its columns to PLY or glTF (GTEX_gaussian_texture); {} is SPZ",
+                output.display()
+            )));
+        }
+        let sh = if self.budget.is_some() { ShPolicy::Keep } else { self.prepared.sh_degree };
+        let (extension, mesh) = self.parts();
+        super::write_bake_parts(output, &self.splats, mesh, &extension, self.synthesis_uvs.as_deref(), self.light.as_ref(), sh)
+    }
 }
 
 /// What [`bake_file`] made.
@@ -346,19 +461,19 @@ pub fn bake_file(
 ) -> Result<BakedFile> {
     let prep = prepare_bake(texture, mesh_path, output, req, light_dir, max_bytes, stage)?;
     stage(0.35, "baking");
-    let (out, budget) = prep.bake(mesh_path, &|_, _| {})?;
+    let baked = prep.bake_owned(mesh_path, &|_, _| {})?;
     stage(0.9, "writing");
-    let written = write_requested(output, &out, budget.as_ref(), req)?;
+    let written = baked.write(output)?;
     let bytes = std::fs::metadata(output).map_err(|e| Error::io(output, e))?.len();
     Ok(BakedFile {
         output: output.to_path_buf(),
-        gaussians: out.report.gaussians,
-        triangles: out.report.triangles,
+        gaussians: baked.report.gaussians,
+        triangles: baked.report.triangles,
         sh_degree: written.sh_degree,
         bytes,
-        bake_seconds: out.report.seconds,
-        psnr: budget.as_ref().map(|b| b.psnr.iter().copied().fold(f64::INFINITY, f64::min)),
-        report: out.report.clone(),
-        budget,
+        bake_seconds: baked.report.seconds,
+        psnr: baked.budget.as_ref().map(|b| b.psnr.iter().copied().fold(f64::INFINITY, f64::min)),
+        report: baked.report.clone(),
+        budget: baked.budget.clone(),
     })
 }
