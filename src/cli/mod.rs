@@ -9,6 +9,7 @@ macro_rules! outln {
 
 mod batch;
 mod bench;
+mod check;
 mod compare;
 mod convert;
 mod demo;
@@ -126,6 +127,16 @@ Manifest: {\"version\": 1, \"output_dir\": \"baked\", \"defaults\": {OPTIONS}, \
 light, pack_attempts, chart_triangles). Paths are relative to the manifest; each output is OUTPUT_DIR/NAME.HASH.EXT with its \
 report beside it (.json).")]
     Batch(batch::BatchArgs),
+    /// Compare two splat files splat by splat (position, covariance, opacity, colour) and by renders; exit 1
+    /// beyond the limits given (for round-trip checks in CI).
+    #[command(
+        after_help = "Examples:\n  gtex diff lawn.ply lawn.glb --json\n  gtex diff lawn.ply lawn.spz --min-psnr 40 --max-position-error 1e-3\n  \
+gtex diff a.ply b.ply --unordered --max-position-error 1e-6"
+    )]
+    Diff(check::DiffArgs),
+    /// Check a splat glTF against the KHR_gaussian_splatting rules: one line per rule broken, exit 1 if any.
+    #[command(after_help = "Example:\n  gtex validate spot.glb")]
+    Validate(check::ValidateArgs),
     /// Benchmarks: speed against error, measured in one run.
     #[command(subcommand)]
     Bench(bench::Bench),
@@ -332,6 +343,8 @@ pub fn run() -> ExitCode {
         Command::Unwrap(a) => mesh::unwrap_cmd(&ctx, a),
         Command::Bake(a) => mesh::bake_cmd(&ctx, a),
         Command::Batch(a) => batch::run(&ctx, a),
+        Command::Diff(a) => check::diff_cmd(&ctx, a),
+        Command::Validate(a) => check::validate_cmd(&ctx, a),
         Command::Remap(a) => mesh::remap_cmd(&ctx, a),
         Command::Metrics(a) => synth::metrics_cmd(&ctx, a),
         Command::Ablation(a) => synth::ablation(&ctx, a),

@@ -201,6 +201,21 @@ pub fn read(path: &Path) -> Result<Asset> {
     Ok(Asset::Splats(splats, report))
 }
 
+/// Checks a splat glTF (`.glb` or `.gltf`) against the `KHR_gaussian_splatting` rules
+/// ([`gltf::validate`]); a file that is not glTF, or not readable as glTF, is an error.
+pub fn validate_gltf(path: &Path) -> Result<(Vec<gltf::validate::Violation>, gltf::validate::Summary)> {
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_lowercase();
+    let bytes = read_bytes(path)?;
+    let doc = if name.ends_with(".gltf") {
+        gltf::Document::from_gltf(&bytes, path.parent().unwrap_or(Path::new("."))).map_err(|m| Error::format(path, m))?
+    } else if bytes.starts_with(b"glTF") {
+        gltf::Document::from_glb(&bytes).map_err(|m| Error::format(path, m))?
+    } else {
+        return Err(Error::unsupported(path, "validate checks glTF files (.glb or .gltf)"));
+    };
+    Ok(gltf::validate::validate(&doc))
+}
+
 /// The splats of a glTF document (GLB or `.gltf`), through the same final pass as every reader.
 fn read_gltf_splats(path: &Path, doc: &gltf::Document, report: &mut ReadReport) -> Result<Splats> {
     let mut s = gltf::splats::read(doc).map_err(|m| Error::format(path, m))?;

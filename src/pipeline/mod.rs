@@ -14,6 +14,7 @@ use crate::render::Camera;
 use crate::texturize::{self, TexturizeOptions};
 use std::path::Path;
 
+pub mod diff;
 mod request;
 pub use request::{
     bake_file, check_output, prepare_bake, prepare_uvs, write_requested, BakeRequest, Baked, BakedFile, Charts, PreparedBake,

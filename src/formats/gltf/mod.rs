@@ -11,6 +11,7 @@ pub mod document;
 pub mod extension;
 pub mod mesh;
 pub mod splats;
+pub mod validate;
 
 pub use document::Document;
 pub use extension::{TextureExtension, TextureExtensionData};

@@ -1,0 +1,137 @@
+//! `gtex diff` and `gtex validate`, the checks for other projects' CI: a capture against its own
+//! float GLB is 0 errors and exit 0, against its SPZ export errors and exit 1 under --min-psnr 60;
+//! reordered splats match by position; every GLB gtex writes validates, and a GLB with a
+//! non-unit rotation and a negative scale gets one line for each.
+
+mod common;
+use common::*;
+use std::path::Path;
+
+fn run(args: &[&std::ffi::OsStr]) -> (Option<i32>, String, String) {
+    let o = gtex().args(args).output().unwrap();
+    (o.status.code(), String::from_utf8_lossy(&o.stdout).into(), String::from_utf8_lossy(&o.stderr).into())
+}
+
+fn os<P: AsRef<std::ffi::OsStr> + ?Sized>(p: &P) -> &std::ffi::OsStr {
+    p.as_ref()
+}
+
+#[test]
+fn diff_of_a_capture_against_its_exports() {
+    let dir = tempfile::tempdir().unwrap();
+    let cap = splat_file("lawn_patch_A_15cm.ply");
+    let (glb, spz) = (dir.path().join("a.glb"), dir.path().join("a.spz"));
+    for out in [&glb, &spz] {
+        assert!(gtex().arg("convert").arg(&cap).arg(out).arg("-q").status().unwrap().success());
+    }
+    let (code, out, err) =
+        run(&[os("diff"), os(&cap), os(&glb), os("--json"), os("--min-psnr"), os("60"), os("--max-position-error"), os("0")]);
+    assert_eq!(code, Some(0), "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    for k in ["position", "covariance", "opacity", "color", "sh"] {
+        assert_eq!(v[k]["max"], 0.0, "{k}: {v}");
+    }
+    assert_eq!(v["matched"], 22_633);
+    assert!(v["psnr"].as_array().unwrap().iter().all(|p| p == 100.0), "{v}");
+    assert_eq!(v["pass"], true);
+    // The SPZ export is lossy: errors reported, and a 60 dB floor fails with one line.
+    let (code, out, err) = run(&[os("diff"), os(&cap), os(&spz), os("--json"), os("--min-psnr"), os("60")]);
+    assert_eq!(code, Some(1));
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("a.spz") && err.contains("psnr"), "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(v["position"]["max"].as_f64().unwrap() > 0.0 && v["pass"] == false, "{v}");
+    let worst = v["psnr_min"].as_f64().unwrap();
+    assert!((30.0..60.0).contains(&worst), "{worst}");
+}
+
+#[test]
+fn unordered_diff_matches_by_position() {
+    let dir = tempfile::tempdir().unwrap();
+    let cap = splat_file("lawn_patch_tiny_5cm.ply");
+    let (s, _) = gtex::formats::read_splats(&cap).unwrap();
+    let rev: Vec<usize> = (0..s.len()).rev().collect();
+    let out = dir.path().join("rev.ply");
+    gtex::formats::write_splats(&out, &s.select(&rev), &Default::default()).unwrap();
+    let (code, _, _) = run(&[os("diff"), os(&cap), os(&out), os("--max-position-error"), os("1e-3")]);
+    assert_eq!(code, Some(1), "by order the reversed file differs");
+    let (code, out, err) = run(&[os("diff"), os(&cap), os(&out), os("--unordered"), os("--json"), os("--max-position-error"), os("0")]);
+    assert_eq!(code, Some(0), "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["matching"], "nearest");
+    assert_eq!(v["color"]["max"], 0.0);
+}
+
+/// Scales the rotation of splat `ri` by 2 and negates the first scale of splat `si`, in place.
+fn break_glb(path: &Path, ri: usize, si: usize) {
+    let mut bytes = std::fs::read(path).unwrap();
+    let json_len = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
+    let doc: serde_json::Value = serde_json::from_slice(&bytes[20..20 + json_len]).unwrap();
+    let bin = 20 + json_len + 8;
+    let attrs = &doc["meshes"][0]["primitives"][0]["attributes"];
+    let offset = |name: &str| {
+        let acc = &doc["accessors"][attrs[name].as_u64().unwrap() as usize];
+        assert_eq!(acc["componentType"], 5126);
+        let view = &doc["bufferViews"][acc["bufferView"].as_u64().unwrap() as usize];
+        bin + view["byteOffset"].as_u64().unwrap_or(0) as usize + acc["byteOffset"].as_u64().unwrap_or(0) as usize
+    };
+    let f = |b: &[u8]| f32::from_le_bytes(b.try_into().unwrap());
+    let r = offset("KHR_gaussian_splatting:ROTATION") + 16 * ri;
+    for k in 0..4 {
+        let v = f(&bytes[r + 4 * k..r + 4 * k + 4]) * 2.0;
+        bytes[r + 4 * k..r + 4 * k + 4].copy_from_slice(&v.to_le_bytes());
+    }
+    let s = offset("KHR_gaussian_splatting:SCALE") + 12 * si;
+    let v = -f(&bytes[s..s + 4]);
+    bytes[s..s + 4].copy_from_slice(&v.to_le_bytes());
+    std::fs::write(path, bytes).unwrap();
+}
+
+#[test]
+fn validate_passes_what_gtex_writes_and_flags_broken_values() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut written = Vec::new();
+    for (name, _, _) in CAPTURES {
+        for (tag, extra) in [("float", None), ("quantized", Some("--quantize"))] {
+            let out = dir.path().join(format!("{name}.{tag}.glb"));
+            let mut c = gtex();
+            c.arg("convert").arg(splat_file(name)).arg(&out).arg("-q").args(extra);
+            assert!(c.status().unwrap().success());
+            written.push(out);
+        }
+    }
+    let gltf = dir.path().join("tiny.gltf");
+    assert!(gtex().arg("convert").arg(splat_file("lawn_patch_tiny_5cm.ply")).arg(&gltf).arg("-q").status().unwrap().success());
+    written.push(gltf);
+    for (tag, extra) in [("bake", vec![]), ("bound", vec!["--bind"])] {
+        let out = dir.path().join(format!("{tag}.glb"));
+        let mut c = bake_on_spot(&sample_texture(), &out);
+        c.args(["--texel-size", "0.03", "-q"]).args(extra);
+        assert!(c.status().unwrap().success());
+        written.push(out);
+    }
+    for f in &written {
+        let (code, out, err) = run(&[os("validate"), os(f)]);
+        assert_eq!(code, Some(0), "{}: {out}{err}", f.display());
+        assert!(out.is_empty() && err.contains("valid ("), "{out}{err}");
+    }
+    let broken = dir.path().join("broken.glb");
+    std::fs::copy(dir.path().join("lawn_patch_tiny_5cm.ply.float.glb"), &broken).unwrap();
+    break_glb(&broken, 3, 5);
+    let (code, out, err) = run(&[os("validate"), os(&broken)]);
+    assert_eq!(code, Some(1));
+    let lines: Vec<&str> = out.lines().collect();
+    assert_eq!(lines.len(), 2, "{out}");
+    assert!(lines.iter().any(|l| l.contains("rotation-unit") && l.contains("1 of 2285 splats") && l.contains("splat 3")), "{out}");
+    assert!(lines.iter().any(|l| l.contains("scale-positive") && l.contains("1 of 2285 splats") && l.contains("splat 5")), "{out}");
+    assert!(lines.iter().all(|l| l.starts_with(&broken.display().to_string())), "{out}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    // JSON for tools; and a file that is not glTF is one error line.
+    let (_, out, _) = run(&[os("validate"), os(&broken), os("--json")]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["valid"], false);
+    assert_eq!(v["violations"].as_array().unwrap().len(), 2);
+    let (code, _, err) = run(&[os("validate"), os(&splat_file("lawn_patch_tiny_5cm.ply"))]);
+    assert_eq!(code, Some(1));
+    assert!(err.lines().count() == 1 && err.contains("validate checks glTF"), "{err}");
+}
