@@ -454,17 +454,21 @@ fn write(py: Python<'_>, splats: &Bound<'_, PyAny>, path: PathBuf, sh_degree: Op
     write_report(py, &r)
 }
 
-/// Writes a GLB (KHR_gaussian_splatting): a Bake with its base mesh and GTEX_gaussian_texture,
-/// or plain splats (`quantize`: KHR_mesh_quantization for positions).
+/// Writes a GLB (KHR_gaussian_splatting): a Bake with its base mesh and GTEX_gaussian_texture
+/// (its own options), or plain splats (`quantize`: rotations and opacities as normalized
+/// integers; `compress="spz"`: the splats as an SPZ payload, KHR_gaussian_splatting_compression_spz_2).
 #[pyfunction]
-#[pyo3(signature = (splats, path, sh_degree=None, quantize=false))]
+#[pyo3(signature = (splats, path, sh_degree=None, quantize=false, compress="none"))]
 fn write_glb(
     py: Python<'_>,
     splats: &Bound<'_, PyAny>,
     path: PathBuf,
     sh_degree: Option<&Bound<'_, PyAny>>,
     quantize: bool,
+    compress: &str,
 ) -> PyResult<Py<PyAny>> {
+    let compress: gtex::formats::gltf::Compression =
+        compress.parse().map_err(|e: String| PyValueError::new_err(format!("compress: {e}")))?;
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_lowercase();
     if !name.ends_with(".glb") {
         return Err(err(gtex::Error::unsupported(&path, "write_glb writes .glb files (write() takes any splat format)")));
@@ -476,7 +480,7 @@ fn write_glb(
     let sh = sh_policy_or_default(sh_degree)?;
     let inner = s.get().get();
     let r = py
-        .detach(|| gtex::formats::write_splats(&path, inner, &gtex::formats::WriteOptions { sh, quantize, ..Default::default() }))
+        .detach(|| gtex::formats::write_splats(&path, inner, &gtex::formats::WriteOptions { sh, quantize, compress, ..Default::default() }))
         .map_err(err)?;
     write_report(py, &r)
 }
@@ -550,7 +554,8 @@ fn unwrap(py: Python<'_>, mesh: &Mesh, uv: &str, pack_attempts: i32, chart_trian
 
 /// Bakes a texture onto a mesh (paper Sec. 3.4). Keyword options are `gtex bake`'s, in
 /// snake_case (texel_size, method, seed, uv, min_opacity, sh_degree, charts, bind, lod,
-/// max_gaussians, screen_size, budget_db, budget_size, light, pack_attempts, chart_triangles);
+/// max_gaussians, screen_size, budget_db, budget_size, light, pack_attempts, chart_triangles,
+/// compress);
 /// the same options give the same bytes as `gtex bake` once written.
 #[pyfunction]
 #[pyo3(signature = (texture, mesh, **options))]

@@ -29,6 +29,10 @@ pub struct Args {
     /// glTF outputs: rotation and opacity as normalized 16-bit integers (lossy).
     #[arg(long)]
     quantize: bool,
+    /// spz: the splats as an SPZ payload inside the glTF (KHR_gaussian_splatting_compression_spz_2, listed in
+    /// extensionsRequired; lossy as SPZ is: positions to 1/4096, the rest to 8 bits); none: accessors.
+    #[arg(long, value_name = "none|spz")]
+    compress: Option<gtex::formats::gltf::Compression>,
     /// .gtex.exr outputs: half-float samples (lossy, ~half the size).
     #[arg(long)]
     half: bool,
@@ -61,6 +65,7 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
                 ("--max-splats", a.max_splats.is_some()),
                 ("--axes", a.axes.is_some()),
                 ("--quantize", a.quantize),
+                ("--compress", a.compress.is_some()),
                 ("--light", a.light.is_some()),
             ],
             ".gtex.exr",
@@ -71,7 +76,7 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
         let gltf = matches!(kind, SplatOutput::Glb | SplatOutput::Gltf);
         refuse(&[("--half", a.half)], "splat")?;
         if !gltf {
-            refuse(&[("--axes", a.axes.is_some()), ("--quantize", a.quantize)], "non-glTF")?;
+            refuse(&[("--axes", a.axes.is_some()), ("--quantize", a.quantize), ("--compress", a.compress.is_some())], "non-glTF")?;
         }
         if kind != SplatOutput::Spz {
             refuse(&[("--spz-version", a.spz_version.is_some())], "non-SPZ")?;
@@ -119,6 +124,7 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
                 spz_version: a.spz_version.unwrap_or(3),
                 axes: a.axes.unwrap_or_default(),
                 quantize: a.quantize,
+                compress: a.compress.unwrap_or_default(),
             };
             let r = formats::write_splats(&a.output, &splats, &opt)?;
             if r.sh_degree < splats.sh.degree && r.dropped_sh_energy > 0.0 {

@@ -189,6 +189,10 @@ pub struct BakeArgs {
     /// (+z) turned to the world's +y.
     #[arg(long, value_parser = parse_light)]
     light: Option<String>,
+    /// spz: a .glb/.gltf output's splats as an SPZ payload (KHR_gaussian_splatting_compression_spz_2); the base
+    /// mesh and GTEX_gaussian_texture stay as they are.
+    #[arg(long, default_value = "none", value_name = "none|spz")]
+    compress: gtex::formats::gltf::Compression,
     /// Only estimate what the bake would make (Gaussians, memory, resolution, level of detail) and write
     /// nothing (JSON keys "gaussians", "bytes", "resolution", "texel_size", "lod").
     #[arg(long)]
@@ -221,6 +225,7 @@ impl BakeArgs {
             light: self.light.clone(),
             pack_attempts: self.xatlas.pack_attempts,
             chart_triangles: self.xatlas.chart_triangles,
+            compress: self.compress,
         }
     }
 }

@@ -387,11 +387,14 @@ pub struct WriteOptions {
     pub axes: gltf::Axes,
     /// Rotation and opacity as normalized 16-bit integers (glTF only, lossy).
     pub quantize: bool,
+    /// The splats as an SPZ payload inside the glTF (`KHR_gaussian_splatting_compression_spz_2`;
+    /// glTF only, lossy as SPZ is).
+    pub compress: gltf::Compression,
 }
 
 impl Default for WriteOptions {
     fn default() -> Self {
-        WriteOptions { sh: ShPolicy::Keep, spz_version: 3, axes: gltf::Axes::AsIs, quantize: false }
+        WriteOptions { sh: ShPolicy::Keep, spz_version: 3, axes: gltf::Axes::AsIs, quantize: false, compress: gltf::Compression::None }
     }
 }
 
@@ -410,8 +413,11 @@ pub struct WriteReport {
 /// refused rather than ignored.
 pub fn write_splats(path: &Path, splats: &Splats, opt: &WriteOptions) -> Result<WriteReport> {
     let kind = SplatOutput::from_path(path)?;
-    if !kind.is_gltf() && (opt.axes != gltf::Axes::AsIs || opt.quantize) {
-        return Err(Error::Usage(format!("{}: axes conversion and quantization apply to glTF outputs only", path.display())));
+    if !kind.is_gltf() && (opt.axes != gltf::Axes::AsIs || opt.quantize || opt.compress != gltf::Compression::None) {
+        return Err(Error::Usage(format!("{}: axes conversion, quantization and compression apply to glTF outputs only", path.display())));
+    }
+    if opt.quantize && opt.compress != gltf::Compression::None {
+        return Err(Error::Usage(format!("{}: quantization and SPZ compression are two encodings; choose one", path.display())));
     }
     splats.check().map_err(|m| Error::invalid(path, m))?;
     let degree = opt.sh.degree_for(&splats.sh);
@@ -425,7 +431,7 @@ pub fn write_splats(path: &Path, splats: &Splats, opt: &WriteOptions) -> Result<
     } else {
         splats
     };
-    let gopt = gltf::ExportOptions { axes: opt.axes, sh: ShPolicy::Keep, texture: None, quantize: opt.quantize };
+    let gopt = gltf::ExportOptions { axes: opt.axes, sh: ShPolicy::Keep, texture: None, quantize: opt.quantize, compress: opt.compress };
     match kind {
         SplatOutput::Gltf => {
             // JSON + a .bin beside it: the buffer is written first, then the JSON that names it.

@@ -266,6 +266,14 @@ fn q8(v: f32) -> u8 {
     v.round().clamp(0.0, 255.0) as u8
 }
 
+/// Fixed-point steps per unit of the positions [`encode`] writes (12 fractional bits).
+pub const POSITION_SCALE: f32 = 4096.0;
+
+/// A coordinate as [`encode`] stores it and a reader decodes it (exactly, in f32).
+pub fn stored_position(v: f32) -> f32 {
+    (v * POSITION_SCALE).round() / POSITION_SCALE
+}
+
 /// Encodes `s` as SPZ `version` (2, 3 or 4) with 12 fractional bits. Lossy: positions to
 /// 1/4096 units, everything else to 8 bits.
 pub fn encode(s: &Splats, version: u32) -> Result<Vec<u8>, EncodeError> {
@@ -284,7 +292,7 @@ fn encode_inner(s: &Splats, version: u32) -> Result<Vec<u8>, String> {
     let limit = (1 << 23) - 1;
     for i in 0..n {
         for v in s.positions[i].to_array() {
-            let f = (v * 4096.0).round();
+            let f = (v * POSITION_SCALE).round();
             if !(f.abs() <= limit as f32) {
                 return Err(format!("splat {i}: position {v} does not fit SPZ's 24-bit fixed point"));
             }

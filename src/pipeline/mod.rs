@@ -182,9 +182,14 @@ pub fn bake<'a>(mesh: &'a Mesh, mesh_path: &Path, tex: &'a GaussianTexture, opt:
 }
 
 /// Writes a bake: `.glb` (splats, the base mesh beside them and `GTEX_gaussian_texture`, SH bands
-/// chosen by `sh`), or any other splat output through [`formats::write_splats`].
-pub fn write_bake(path: &Path, out: &BakeOutput, sh: crate::core::splats::ShPolicy) -> Result<formats::WriteReport> {
-    write_bake_parts(path, &out.splats, out.mesh, &out.extension, out.synthesis_uvs.as_deref(), out.light.as_ref(), sh)
+/// chosen by `sh`, the splats as SPZ inside with `compress`), or any other splat output through [`formats::write_splats`].
+pub fn write_bake(
+    path: &Path,
+    out: &BakeOutput,
+    sh: crate::core::splats::ShPolicy,
+    compress: gltf::Compression,
+) -> Result<formats::WriteReport> {
+    write_bake_parts(path, &out.splats, out.mesh, &out.extension, out.synthesis_uvs.as_deref(), out.light.as_ref(), sh, compress)
 }
 
 /// [`write_bake`] from a bake's parts (shared with `Baked::write`).
@@ -196,6 +201,7 @@ fn write_bake_parts(
     synthesis_uvs: Option<&[glam::DVec2]>,
     light: Option<&crate::core::splats::Sh>,
     sh: crate::core::splats::ShPolicy,
+    compress: gltf::Compression,
 ) -> Result<formats::WriteReport> {
     if formats::SplatOutput::from_path(path)? == formats::SplatOutput::Glb {
         // The bake is in the mesh's own frame: written as is, with the base mesh beside the splats.
@@ -212,11 +218,11 @@ fn write_bake_parts(
             materials: light.filter(|_| !mats.is_empty()).map(|l| (mats.as_slice(), l)),
             ..extension.clone()
         };
-        let eo = gltf::ExportOptions { sh, texture: Some(ext), ..Default::default() };
+        let eo = gltf::ExportOptions { sh, texture: Some(ext), compress, ..Default::default() };
         let r = formats::write_glb(path, splats, Some(mesh), &eo)?;
         return Ok(formats::WriteReport { splats: r.splats, sh_degree: r.sh_degree, dropped_sh_energy: r.dropped_sh_energy });
     }
-    formats::write_splats(path, splats, &formats::WriteOptions { sh, ..Default::default() })
+    formats::write_splats(path, splats, &formats::WriteOptions { sh, compress, ..Default::default() })
 }
 
 /// What the run-time path (`live`) renders from: a bake GLB's base mesh and its

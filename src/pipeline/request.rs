@@ -66,6 +66,9 @@ pub struct BakeRequest {
     pub light: Option<String>,
     pub pack_attempts: i32,
     pub chart_triangles: usize,
+    /// `spz`: a glTF output's splats as an SPZ payload (`KHR_gaussian_splatting_compression_spz_2`).
+    #[serde(with = "via_str")]
+    pub compress: crate::formats::gltf::Compression,
 }
 
 impl Default for BakeRequest {
@@ -87,6 +90,7 @@ impl Default for BakeRequest {
             light: None,
             pack_attempts: 32,
             chart_triangles: unwrap::CHART_TRIANGLES,
+            compress: crate::formats::gltf::Compression::None,
         }
     }
 }
@@ -231,6 +235,7 @@ pub struct PreparedBake {
     /// The SH degree policy the output is written with (a budget's choice overrides it).
     pub sh_degree: ShPolicy,
     pub bind: bool,
+    pub compress: crate::formats::gltf::Compression,
 }
 
 /// `mesh::prepare_uvs` with errors naming the mesh (for `keep`, with the way out).
@@ -243,7 +248,12 @@ pub fn prepare_uvs(m: &mut Mesh, opt: &UvOptions, path: &Path) -> Result<Option<
 
 /// Refuses an output that cannot hold what the request makes (a binding in SPZ).
 pub fn check_output(output: &Path, req: &BakeRequest) -> Result<()> {
-    check_bind_output(output, req.bind)
+    check_bind_output(output, req.bind)?;
+    let kind = formats::SplatOutput::from_path(output)?;
+    if req.compress != crate::formats::gltf::Compression::None && !matches!(kind, formats::SplatOutput::Glb | formats::SplatOutput::Gltf) {
+        return Err(bad("compress", req.compress, &format!("SPZ compression goes inside glTF (.glb, .gltf); {} is not", output.display())));
+    }
+    Ok(())
 }
 
 fn check_bind_output(output: &Path, bind: bool) -> Result<()> {
@@ -347,6 +357,7 @@ impl PreparedBake {
             budget_size: req.budget_size,
             sh_degree: req.sh_degree,
             bind: req.bind,
+            compress: req.compress,
         })
     }
 
@@ -372,7 +383,7 @@ pub fn write_requested(
     prep: &PreparedBake,
 ) -> Result<formats::WriteReport> {
     let sh = if budget.is_some() { ShPolicy::Keep } else { prep.sh_degree };
-    write_bake(output, out, sh)
+    write_bake(output, out, sh, prep.compress)
 }
 
 /// A finished bake that owns its inputs (what [`PreparedBake::bake_owned`] returns, and what the
@@ -427,7 +438,16 @@ impl Baked {
         }
         let sh = if self.budget.is_some() { ShPolicy::Keep } else { self.prepared.sh_degree };
         let (extension, mesh) = self.parts();
-        super::write_bake_parts(output, &self.splats, mesh, &extension, self.synthesis_uvs.as_deref(), self.light.as_ref(), sh)
+        super::write_bake_parts(
+            output,
+            &self.splats,
+            mesh,
+            &extension,
+            self.synthesis_uvs.as_deref(),
+            self.light.as_ref(),
+            sh,
+            self.prepared.compress,
+        )
     }
 }
 

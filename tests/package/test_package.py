@@ -167,3 +167,15 @@ def test_no_python_loop_in_the_package():
     for f in files:
         for node in ast.walk(ast.parse(f.read_text())):
             assert not isinstance(node, (ast.For, ast.While, ast.ListComp, ast.GeneratorExp, ast.DictComp, ast.SetComp)), f"{f}:{node.lineno}"
+
+
+def test_spz_inside_glb_through_the_package(tmp_path):
+    s = gtex.read(DATA / "splats" / "lawn_patch_tiny_5cm.ply")
+    gtex.write_glb(s, tmp_path / "f.glb")
+    gtex.write_glb(s, tmp_path / "c.glb", compress="spz")
+    back = gtex.read(tmp_path / "c.glb")
+    assert len(back) == len(s) and back.sh_degree == s.sh_degree
+    assert np.abs(back.positions - s.positions).max() <= 0.5 / 4096 + 1e-7
+    assert (tmp_path / "c.glb").stat().st_size * 4 < (tmp_path / "f.glb").stat().st_size
+    with pytest.raises(ValueError):
+        gtex.write_glb(s, tmp_path / "x.glb", compress="zip")

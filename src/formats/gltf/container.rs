@@ -11,6 +11,19 @@ pub struct Builder {
     pub accessors: Vec<Value>,
 }
 
+/// Per-component min and max of `n`-component elements.
+fn min_max(values: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
+    let mut lo = vec![f32::INFINITY; n];
+    let mut hi = vec![f32::NEG_INFINITY; n];
+    for e in values.chunks_exact(n) {
+        for k in 0..n {
+            lo[k] = lo[k].min(e[k]);
+            hi[k] = hi[k].max(e[k]);
+        }
+    }
+    (lo, hi)
+}
+
 /// Accessor component types.
 pub const FLOAT: u32 = 5126;
 pub const UNSIGNED_INT: u32 = 5125;
@@ -41,14 +54,21 @@ impl Builder {
         let count = values.len() / n;
         let mut a = json!({"bufferView": view, "componentType": FLOAT, "count": count, "type": kind});
         if bounds && count > 0 {
-            let mut lo = vec![f32::INFINITY; n];
-            let mut hi = vec![f32::NEG_INFINITY; n];
-            for e in values.chunks_exact(n) {
-                for k in 0..n {
-                    lo[k] = lo[k].min(e[k]);
-                    hi[k] = hi[k].max(e[k]);
-                }
-            }
+            let (lo, hi) = min_max(values, n);
+            a["min"] = json!(lo);
+            a["max"] = json!(hi);
+        }
+        self.accessors.push(a);
+        self.accessors.len() - 1
+    }
+
+    /// Adds an accessor of `values`' count and type without a buffer view (its data comes from an
+    /// extension, as SPZ compression's do); `bounds` adds min/max of `values` (POSITION's).
+    pub fn placeholder(&mut self, values: &[f32], n: usize, kind: &str, bounds: bool) -> usize {
+        let count = values.len() / n;
+        let mut a = json!({"componentType": FLOAT, "count": count, "type": kind});
+        if bounds && count > 0 {
+            let (lo, hi) = min_max(values, n);
             a["min"] = json!(lo);
             a["max"] = json!(hi);
         }

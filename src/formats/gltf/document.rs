@@ -190,6 +190,19 @@ impl Document {
         Ok(out)
     }
 
+    /// The bytes of buffer view `idx` (checked to lie inside its buffer): an extension's payload.
+    pub fn view_bytes(&self, idx: &Value) -> Result<&[u8], ParseError> {
+        let v = idx.as_u64().ok_or("a buffer view index is not a number")?;
+        let view =
+            usize::try_from(v).ok().and_then(|v| self.json["bufferViews"].get(v)).ok_or(format!("buffer view {v} does not exist"))?;
+        let b = view["buffer"].as_u64().unwrap_or(0);
+        let buf = usize::try_from(b).ok().and_then(|b| self.buffers.get(b)).ok_or(format!("buffer view {v}: buffer {b} does not exist"))?;
+        let off = usize::try_from(view["byteOffset"].as_u64().unwrap_or(0)).unwrap_or(usize::MAX);
+        let len = usize::try_from(view["byteLength"].as_u64().unwrap_or(0)).unwrap_or(usize::MAX);
+        let end = off.checked_add(len).filter(|&e| e <= buf.len()).ok_or(format!("buffer view {v} reaches past its buffer"))?;
+        Ok(&buf[off..end])
+    }
+
     /// As [`read`](Self::read), in f32 (the splat attributes' own precision).
     pub fn read_f32(&self, idx: &Value, comps: usize, kind: Components) -> Result<Vec<f32>, ParseError> {
         Ok(self.read(idx, comps, kind)?.into_iter().map(|v| v as f32).collect())

@@ -16,7 +16,7 @@ pub mod validate;
 pub use document::Document;
 pub use extension::{TextureExtension, TextureExtensionData};
 pub use mesh::write_mesh_glb;
-pub use splats::{write_glb, write_gltf, Axes, ExportOptions, ExportReport};
+pub use splats::{write_glb, write_gltf, Axes, Compression, ExportOptions, ExportReport};
 
 use crate::error::ParseError;
 

@@ -27,6 +27,72 @@ use serde_json::{json, Value};
 /// The extension this module reads and writes.
 pub const EXT: &str = "KHR_gaussian_splatting";
 
+/// SPZ inside glTF (Khronos draft, PR KhronosGroup/glTF#2531): the primitive's
+/// `KHR_gaussian_splatting` object carries `{"extensions": {SPZ_EXT: {"bufferView": N}}}`, view N
+/// holding an SPZ file, and the attributes keep their accessors with `count` (and `POSITION`'s
+/// min/max) but no `bufferView`: the data is the payload's. The payload is in SPZ's own RUB frame,
+/// which is glTF's turned 180° about +Y (the spec asks writers to pack from glTF's LUF), so
+/// positions, rotations and SH are turned on the way in and out ([`GLTF_TO_SPZ`]).
+pub const SPZ_EXT: &str = "KHR_gaussian_splatting_compression_spz_2";
+
+/// The SPZ version of payloads written: the extension builds on the SPZ library 2.0, whose
+/// files are versions 2 and 3 (gzip); version 4 (ZSTD) is not allowed there.
+pub const SPZ_PAYLOAD_VERSION: u32 = 3;
+
+/// glTF (+X left… as the SPZ library names it, LUF) ↔ SPZ's RUB: 180° about +Y, its own inverse.
+pub const GLTF_TO_SPZ: DMat3 = DMat3::from_cols(DVec3::NEG_X, DVec3::Y, DVec3::NEG_Z);
+
+/// How a glTF's splat attributes are stored.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Compression {
+    /// Accessors (float, or quantized with `quantize`).
+    #[default]
+    None,
+    /// An SPZ payload ([`SPZ_EXT`]).
+    Spz,
+}
+
+impl std::str::FromStr for Compression {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Compression, String> {
+        match s {
+            "none" => Ok(Compression::None),
+            "spz" => Ok(Compression::Spz),
+            _ => Err(format!("'{s}' is not a compression (none or spz)")),
+        }
+    }
+}
+
+impl std::fmt::Display for Compression {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Compression::None => "none",
+            Compression::Spz => "spz",
+        })
+    }
+}
+
+/// `s` turned by the proper rotation `m` (positions, rotations and SH).
+fn turned(s: &Splats, m: DMat3) -> Splats {
+    let q = DQuat::from_mat3(&m);
+    let shr = ShRotation::new(m);
+    let mut t = Splats {
+        positions: s.positions.iter().map(|p| (m * p.as_dvec3()).as_vec3()).collect(),
+        rotations: s.rotations.iter().map(|r| (q * r.as_dquat()).normalize().as_quat()).collect(),
+        scales: s.scales.clone(),
+        opacities: s.opacities.clone(),
+        sh: s.sh.clone(),
+        normals: None,
+        extra: Vec::new(),
+    };
+    let per = t.sh.per_splat();
+    for c in t.sh.coeffs.chunks_exact_mut(per) {
+        shr.apply(c);
+    }
+    t
+}
+
 /// The frame conversion applied on export.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize)]
 #[serde(rename_all = "kebab-case")]
@@ -68,6 +134,8 @@ pub struct ExportOptions<'a> {
     pub texture: Option<TextureExtension<'a>>,
     /// Rotation as normalized i16 and opacity as normalized u16 instead of f32.
     pub quantize: bool,
+    /// The splats as an SPZ payload ([`SPZ_EXT`]) instead of accessors (`quantize` then does not apply).
+    pub compress: Compression,
 }
 
 /// What the export wrote.
@@ -92,7 +160,7 @@ fn srgb_to_linear(c: f32) -> f32 {
 
 /// Writes `splats` (and an optional base mesh) as GLB.
 pub fn write_glb(splats: &Splats, mesh: Option<&Mesh>, opt: &ExportOptions, w: &mut dyn std::io::Write) -> std::io::Result<ExportReport> {
-    let (b, doc, mut rep) = build(splats, mesh, opt);
+    let (b, doc, mut rep) = build(splats, mesh, opt).map_err(std::io::Error::other)?;
     let mut out = Vec::new();
     b.finish(doc, &mut out)?;
     w.write_all(&out)?;
@@ -109,13 +177,13 @@ pub fn write_gltf(
     bin_name: &str,
     json: &mut dyn std::io::Write,
 ) -> std::io::Result<(ExportReport, Vec<u8>)> {
-    let (b, doc, mut rep) = build(splats, mesh, opt);
+    let (b, doc, mut rep) = build(splats, mesh, opt).map_err(std::io::Error::other)?;
     let bin = b.finish_gltf(doc, bin_name, json)?;
     rep.bytes = bin.len();
     Ok((rep, bin))
 }
 
-fn build(splats: &Splats, mesh: Option<&Mesh>, opt: &ExportOptions) -> (Builder, Value, ExportReport) {
+fn build(splats: &Splats, mesh: Option<&Mesh>, opt: &ExportOptions) -> Result<(Builder, Value, ExportReport), String> {
     let n = splats.len();
     let per_in = splats.sh.per_splat();
     let degree = opt.sh.degree_for(&splats.sh);
@@ -153,28 +221,63 @@ fn build(splats: &Splats, mesh: Option<&Mesh>, opt: &ExportOptions) -> (Builder,
     }
     let mut b = Builder::default();
     let mut attrs = serde_json::Map::new();
-    attrs.insert("POSITION".into(), json!(b.floats(&pos, 3, "VEC3", true)));
-    if opt.quantize {
-        attrs.insert(format!("{EXT}:ROTATION"), json!(b.normalized(&quat, 4, "VEC4", true)));
-    } else {
-        attrs.insert(format!("{EXT}:ROTATION"), json!(b.floats(&quat, 4, "VEC4", false)));
-    }
-    attrs.insert(format!("{EXT}:SCALE"), json!(b.floats(&scale, 3, "VEC3", false)));
-    if opt.quantize {
-        attrs.insert(format!("{EXT}:OPACITY"), json!(b.normalized(&opac, 1, "SCALAR", false)));
-    } else {
-        attrs.insert(format!("{EXT}:OPACITY"), json!(b.floats(&opac, 1, "SCALAR", false)));
-    }
-    for l in 0..=degree as usize {
-        for m in 0..(2 * l + 1) {
-            let k = l * l + m;
-            attrs.insert(format!("{EXT}:SH_DEGREE_{l}_COEF_{m}"), json!(b.floats(&coeffs[k], 3, "VEC3", false)));
+    let mut prim_ext = json!({"kernel": "ellipse", "colorSpace": "srgb_rec709_display"});
+    if opt.compress == Compression::Spz {
+        // The payload: the splats as written here (axes applied, SH cut to `degree`), in SPZ's frame.
+        let mut t = Splats {
+            positions: pos.chunks_exact(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect(),
+            rotations: quat.chunks_exact(4).map(|c| Quat::from_xyzw(c[0], c[1], c[2], c[3])).collect(),
+            scales: splats.scales.clone(),
+            opacities: splats.opacities.clone(),
+            sh: Sh { degree, coeffs: Vec::with_capacity(n * per) },
+            normals: None,
+            extra: Vec::new(),
+        };
+        for i in 0..n {
+            t.sh.coeffs.extend((0..per).map(|k| [coeffs[k][3 * i], coeffs[k][3 * i + 1], coeffs[k][3 * i + 2]]));
         }
+        let payload = super::super::spz::encode(&turned(&t, GLTF_TO_SPZ), SPZ_PAYLOAD_VERSION).map_err(|e| e.0)?;
+        let view = b.view(&payload, None);
+        prim_ext["extensions"] = json!({SPZ_EXT: {"bufferView": view}});
+        // Bounds of the positions as the payload decodes them (to 1/4096), so they hold every one.
+        let stored: Vec<f32> = pos.iter().map(|&v| super::super::spz::stored_position(v)).collect();
+        attrs.insert("POSITION".into(), json!(b.placeholder(&stored, 3, "VEC3", true)));
+        attrs.insert(format!("{EXT}:ROTATION"), json!(b.placeholder(&quat, 4, "VEC4", false)));
+        attrs.insert(format!("{EXT}:SCALE"), json!(b.placeholder(&scale, 3, "VEC3", false)));
+        attrs.insert(format!("{EXT}:OPACITY"), json!(b.placeholder(&opac, 1, "SCALAR", false)));
+        for l in 0..=degree as usize {
+            for m in 0..(2 * l + 1) {
+                let k = l * l + m;
+                attrs.insert(format!("{EXT}:SH_DEGREE_{l}_COEF_{m}"), json!(b.placeholder(&coeffs[k], 3, "VEC3", false)));
+            }
+        }
+        attrs.insert("COLOR_0".into(), json!(b.placeholder(&colour, 4, "VEC4", false)));
+    } else {
+        attrs.insert("POSITION".into(), json!(b.floats(&pos, 3, "VEC3", true)));
     }
-    attrs.insert("COLOR_0".into(), json!(b.floats(&colour, 4, "VEC4", false)));
+    if opt.compress == Compression::None {
+        if opt.quantize {
+            attrs.insert(format!("{EXT}:ROTATION"), json!(b.normalized(&quat, 4, "VEC4", true)));
+        } else {
+            attrs.insert(format!("{EXT}:ROTATION"), json!(b.floats(&quat, 4, "VEC4", false)));
+        }
+        attrs.insert(format!("{EXT}:SCALE"), json!(b.floats(&scale, 3, "VEC3", false)));
+        if opt.quantize {
+            attrs.insert(format!("{EXT}:OPACITY"), json!(b.normalized(&opac, 1, "SCALAR", false)));
+        } else {
+            attrs.insert(format!("{EXT}:OPACITY"), json!(b.floats(&opac, 1, "SCALAR", false)));
+        }
+        for l in 0..=degree as usize {
+            for m in 0..(2 * l + 1) {
+                let k = l * l + m;
+                attrs.insert(format!("{EXT}:SH_DEGREE_{l}_COEF_{m}"), json!(b.floats(&coeffs[k], 3, "VEC3", false)));
+            }
+        }
+        attrs.insert("COLOR_0".into(), json!(b.floats(&colour, 4, "VEC4", false)));
+    }
     let splat_mesh = json!({"name": "gaussian splats", "primitives": [{
         "attributes": attrs, "mode": 0,
-        "extensions": {EXT: {"kernel": "ellipse", "colorSpace": "srgb_rec709_display"}}
+        "extensions": {EXT: prim_ext}
     }]});
     let mut meshes = vec![splat_mesh];
     let mut nodes = vec![json!({"name": "splats", "mesh": 0})];
@@ -196,8 +299,15 @@ fn build(splats: &Splats, mesh: Option<&Mesh>, opt: &ExportOptions) -> (Builder,
         doc["extensions"] = json!({extension::NAME: extension::write(t, &mut b)});
         doc["extensionsUsed"] = json!([EXT, extension::NAME]);
     }
+    if opt.compress == Compression::Spz {
+        // Without the extension a reader finds accessors without data: nothing to fall back to.
+        if let Some(u) = doc["extensionsUsed"].as_array_mut() {
+            u.push(json!(SPZ_EXT));
+        }
+        doc["extensionsRequired"] = json!([EXT, SPZ_EXT]);
+    }
     let rep = ExportReport { splats: n, sh_degree: degree, dropped_sh_energy: splats.sh.dropped_energy(degree), triangles, bytes: 0 };
-    (b, doc, rep)
+    Ok((b, doc, rep))
 }
 
 /// Reads every `KHR_gaussian_splatting` primitive of a document (node transforms applied; a
@@ -216,23 +326,11 @@ pub fn read(doc: &Document) -> Result<Splats, ParseError> {
                 return Err(format!("a {EXT} primitive must have mode POINTS (0)").into());
             }
             let a = &prim["attributes"];
-            let get = |name: &str, comps: usize, kind: Components| doc.read_f32(&a[name], comps, kind).map_err(|e| format!("{name}: {e}"));
-            let pos = get("POSITION", 3, Components::Float)?;
+            let (pos, rot, scl, opa, sh, degree) = match prim["extensions"][EXT]["extensions"].get(SPZ_EXT) {
+                Some(spz) => spz_attributes(doc, spz, a)?,
+                None => accessor_attributes(doc, a)?,
+            };
             let n = pos.len() / 3;
-            let rot = get(&format!("{EXT}:ROTATION"), 4, Components::FloatOrNormalized)?;
-            let scl = get(&format!("{EXT}:SCALE"), 3, Components::Float)?;
-            let opa = get(&format!("{EXT}:OPACITY"), 1, Components::FloatOrNormalized)?;
-            let mut degree = 0u8;
-            while degree < 3 && a.get(format!("{EXT}:SH_DEGREE_{}_COEF_0", degree + 1)).is_some() {
-                degree += 1;
-            }
-            let per = sh_coeffs(degree);
-            let mut sh: Vec<Vec<f32>> = Vec::with_capacity(per);
-            for l in 0..=degree as usize {
-                for m in 0..(2 * l + 1) {
-                    sh.push(get(&format!("{EXT}:SH_DEGREE_{l}_COEF_{m}"), 3, Components::Float)?);
-                }
-            }
             if rot.len() != 4 * n || scl.len() != 3 * n || opa.len() != n || sh.iter().any(|c| c.len() != 3 * n) {
                 return Err(format!("{EXT} attributes have different counts").into());
             }
@@ -270,6 +368,49 @@ pub fn read(doc: &Document) -> Result<Splats, ParseError> {
         }
     }
     out.ok_or(format!("the file has no {EXT} primitive").into())
+}
+
+/// Positions, rotations, scales, opacities, SH coefficient columns (flat) and the SH degree.
+pub(crate) type Attributes = (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>, Vec<Vec<f32>>, u8);
+
+/// A primitive's splat attributes read from its accessors.
+fn accessor_attributes(doc: &Document, a: &Value) -> Result<Attributes, ParseError> {
+    let get = |name: &str, comps: usize, kind: Components| doc.read_f32(&a[name], comps, kind).map_err(|e| format!("{name}: {e}"));
+    let pos = get("POSITION", 3, Components::Float)?;
+    let rot = get(&format!("{EXT}:ROTATION"), 4, Components::FloatOrNormalized)?;
+    let scl = get(&format!("{EXT}:SCALE"), 3, Components::Float)?;
+    let opa = get(&format!("{EXT}:OPACITY"), 1, Components::FloatOrNormalized)?;
+    let mut degree = 0u8;
+    while degree < 3 && a.get(format!("{EXT}:SH_DEGREE_{}_COEF_0", degree + 1)).is_some() {
+        degree += 1;
+    }
+    let mut sh: Vec<Vec<f32>> = Vec::with_capacity(sh_coeffs(degree));
+    for l in 0..=degree as usize {
+        for m in 0..(2 * l + 1) {
+            sh.push(get(&format!("{EXT}:SH_DEGREE_{l}_COEF_{m}"), 3, Components::Float)?);
+        }
+    }
+    Ok((pos, rot, scl, opa, sh, degree))
+}
+
+/// A primitive's splat attributes decoded from its SPZ payload ([`SPZ_EXT`]), turned from SPZ's
+/// frame to glTF's; the accessors' count must be the payload's.
+pub(crate) fn spz_attributes(doc: &Document, spz: &Value, a: &Value) -> Result<Attributes, ParseError> {
+    let bytes = doc.view_bytes(&spz["bufferView"]).map_err(|e| format!("{SPZ_EXT}: {e}"))?;
+    let s = super::super::spz::read(bytes, &mut crate::formats::ReadReport::default()).map_err(|e| format!("{SPZ_EXT} payload: {e}"))?;
+    let count = doc.accessor_count(&a["POSITION"]).map_err(|e| format!("POSITION: {e}"))?;
+    if count != s.len() {
+        return Err(format!("{SPZ_EXT}: POSITION's count is {count} but the SPZ payload holds {} splats", s.len()).into());
+    }
+    let s = turned(&s, GLTF_TO_SPZ);
+    let n = s.len();
+    let per = s.sh.per_splat();
+    let pos = s.positions.iter().flat_map(|p| p.to_array()).collect();
+    let rot = s.rotations.iter().flat_map(|q| q.to_array()).collect();
+    let scl = s.scales.iter().flat_map(|v| v.as_vec3().to_array()).collect();
+    let opa = s.opacities.iter().map(|&o| o as f32).collect();
+    let sh = (0..per).map(|k| (0..n).flat_map(|i| s.sh.coeffs[i * per + k]).collect()).collect();
+    Ok((pos, rot, scl, opa, sh, s.sh.degree))
 }
 
 /// Whether any `KHR_gaussian_splatting` primitive stores its rotations as normalized integers

@@ -100,6 +100,10 @@ fn check_primitive(doc: &Document, prim: &Value, at: (usize, usize), quantizatio
             v("sh-set", format!("degree {l} lacks {}", missing.join(", ")));
         }
     }
+    if let Some(spz) = prim["extensions"][EXT]["extensions"].get(super::splats::SPZ_EXT) {
+        check_spz(doc, spz, a, &names, at, out, sum);
+        return;
+    }
     let float_q = if quantization { Components::FloatOrNormalized } else { Components::Float };
     let required: [(&str, usize, Components); 5] = [
         ("POSITION", 3, float_q),
@@ -108,7 +112,7 @@ fn check_primitive(doc: &Document, prim: &Value, at: (usize, usize), quantizatio
         ("OPACITY", 1, Components::FloatOrNormalized),
         ("SH_DEGREE_0_COEF_0", 3, float_q),
     ];
-    let mut values: Vec<Option<Vec<f64>>> = Vec::new();
+    let mut values: Values = Vec::new();
     let mut counts: Vec<(String, usize)> = Vec::new();
     for (short, comps, kind) in required {
         let name = if short == "POSITION" { short.to_string() } else { format!("{EXT}:{short}") };
@@ -153,6 +157,74 @@ fn check_primitive(doc: &Document, prim: &Value, at: (usize, usize), quantizatio
         sum.splats += n;
     }
     sum.sh_degree = sum.sh_degree.max(degree as u8);
+    check_values(doc, a, &values, &sh_vals, at, out);
+}
+
+type Values = Vec<Option<Vec<f64>>>;
+
+/// A primitive compressed with SPZ: its accessors (type, count, no data) and the decoded values.
+fn check_spz(doc: &Document, spz: &Value, a: &Value, names: &[String], at: (usize, usize), out: &mut Vec<Violation>, sum: &mut Summary) {
+    let ext = super::splats::SPZ_EXT;
+    let used = doc.json["extensionsUsed"].as_array().into_iter().flatten().any(|u| u.as_str() == Some(ext));
+    if !used {
+        out.push(Violation {
+            rule: "extension-used",
+            primitive: Some(at),
+            message: format!("{ext} is used but not listed in extensionsUsed"),
+        });
+    }
+    let (pos, rot, scl, opa, sh, degree) = match super::splats::spz_attributes(doc, spz, a) {
+        Ok(x) => x,
+        Err(e) => {
+            out.push(Violation { rule: "spz-payload", primitive: Some(at), message: e.0 });
+            return;
+        }
+    };
+    let n = pos.len() / 3;
+    sum.splats += n;
+    sum.sh_degree = sum.sh_degree.max(degree);
+    let mut expect: Vec<(String, &str)> = ["POSITION", "ROTATION", "SCALE", "OPACITY"]
+        .iter()
+        .zip(["VEC3", "VEC4", "VEC3", "SCALAR"])
+        .map(|(k, t)| (if *k == "POSITION" { k.to_string() } else { format!("{EXT}:{k}") }, t))
+        .collect();
+    for l in 0..=degree as usize {
+        for m in 0..=2 * l {
+            expect.push((format!("{EXT}:SH_DEGREE_{l}_COEF_{m}"), "VEC3"));
+        }
+    }
+    for (name, ty) in &expect {
+        let acc = a.get(name).and_then(Value::as_u64).and_then(|i| doc.json["accessors"].get(i as usize));
+        match acc {
+            None => out.push(Violation { rule: "attribute-missing", primitive: Some(at), message: format!("{name} is missing") }),
+            Some(acc) if acc["type"].as_str() != Some(ty) || acc["count"].as_u64() != Some(n as u64) => out.push(Violation {
+                rule: "count",
+                primitive: Some(at),
+                message: format!("{name} is {} × {} where the SPZ payload needs {ty} × {n}", acc["type"], acc["count"]),
+            }),
+            Some(_) => {}
+        }
+    }
+    let extra: Vec<&String> = names.iter().filter(|k| k.contains("SH_DEGREE_") && !expect.iter().any(|e| &e.0 == *k)).collect();
+    if !extra.is_empty() {
+        out.push(Violation {
+            rule: "sh-set",
+            primitive: Some(at),
+            message: format!("{} beyond the payload's SH degree {degree}", extra.len()),
+        });
+    }
+    let f = |v: Vec<f32>| Some(v.into_iter().map(f64::from).collect::<Vec<f64>>());
+    let mut sh = sh.into_iter();
+    let dc = sh.next().and_then(f);
+    let values = vec![f(pos), f(rot), f(scl), f(opa), dc];
+    let rest: Vec<Vec<f64>> = sh.filter_map(f).collect();
+    check_values(doc, a, &values, &rest, at, out);
+}
+
+/// The value rules on a primitive's attributes (POSITION, ROTATION, SCALE, OPACITY, the DC term
+/// and the higher SH coefficients).
+fn check_values(doc: &Document, a: &Value, values: &Values, sh_vals: &[Vec<f64>], at: (usize, usize), out: &mut Vec<Violation>) {
+    let mut v = |rule: &'static str, message: String| out.push(Violation { rule, primitive: Some(at), message });
     let report = |what: &str, hit: Option<(usize, usize)>, total: usize| {
         hit.map(|(count, first)| format!("{count} of {total} splats {what} (the first is splat {first})"))
     };
@@ -205,7 +277,7 @@ fn check_primitive(doc: &Document, prim: &Value, at: (usize, usize), quantizatio
         }
     }
     let dc = values[4].iter();
-    for c in dc.chain(sh_vals.iter()) {
+    for c in dc.chain(sh_vals) {
         if let Some(m) = report("have a non-finite SH coefficient", first_bad(c, 3, |e| e.iter().any(|x| !x.is_finite())), c.len() / 3) {
             v("sh-finite", m);
             break;
