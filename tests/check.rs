@@ -135,3 +135,29 @@ fn validate_passes_what_gtex_writes_and_flags_broken_values() {
     assert_eq!(code, Some(1));
     assert!(err.lines().count() == 1 && err.contains("validate checks glTF"), "{err}");
 }
+
+#[test]
+fn max_loss_db_picks_the_smallest_encoding_that_holds() {
+    let dir = tempfile::tempdir().unwrap();
+    let cap = splat_file("lawn_patch_A_15cm.ply");
+    let float = dir.path().join("float.glb");
+    assert!(gtex().arg("convert").arg(&cap).arg(&float).arg("-q").status().unwrap().success());
+    for (db, expect) in [(30.0, "spz"), (99.0, "float")] {
+        let out = dir.path().join(format!("{db}.glb"));
+        let (code, stdout, err) = run(&[os("convert"), os(&cap), os(&out), os("--json"), os("--max-loss-db"), os(&db.to_string())]);
+        assert_eq!(code, Some(0), "{err}");
+        let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+        let e = &v["encoding"];
+        assert_eq!(e["chosen"]["encoding"], expect, "{e}");
+        // Every smaller encoding measured below the floor; the written file is the one measured.
+        let chosen = e["chosen"]["bytes"].as_u64().unwrap();
+        assert_eq!(std::fs::metadata(&out).unwrap().len(), chosen);
+        let tried = e["tried"].as_array().unwrap();
+        assert_eq!(tried.len(), 9, "3 encodings × SH degrees 0–2");
+        assert!(tried.iter().filter(|t| t["bytes"].as_u64().unwrap() < chosen).all(|t| t["psnr_min"].as_f64().unwrap() < db), "{e}");
+        let (code, d, _) = run(&[os("diff"), os(&float), os(&out), os("--json"), os("--min-psnr"), os(&db.to_string())]);
+        assert_eq!(code, Some(0), "{d}");
+    }
+    let (code, _, err) = run(&[os("convert"), os(&cap), os(&dir.path().join("x.ply")), os("--max-loss-db"), os("30")]);
+    assert!(code == Some(1) && err.contains("--max-loss-db"), "{err}");
+}

@@ -33,6 +33,11 @@ pub struct Args {
     /// extensionsRequired; lossy as SPZ is: positions to 1/4096, the rest to 8 bits); none: accessors.
     #[arg(long, value_name = "none|spz")]
     compress: Option<gtex::formats::gltf::Compression>,
+    /// glTF outputs: the most compact encoding (float, quantized or SPZ, at any SH degree up to the input's) whose
+    /// renders stay at least DB dB PSNR from the float export's on four views (top and three 30° obliques, 256²);
+    /// reports the choice and every encoding measured (JSON key "encoding").
+    #[arg(long, value_name = "DB", conflicts_with_all = ["quantize", "compress", "sh_degree"])]
+    max_loss_db: Option<f64>,
     /// .gtex.exr outputs: half-float samples (lossy, ~half the size).
     #[arg(long)]
     half: bool,
@@ -66,6 +71,7 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
                 ("--axes", a.axes.is_some()),
                 ("--quantize", a.quantize),
                 ("--compress", a.compress.is_some()),
+                ("--max-loss-db", a.max_loss_db.is_some()),
                 ("--light", a.light.is_some()),
             ],
             ".gtex.exr",
@@ -76,7 +82,15 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
         let gltf = matches!(kind, SplatOutput::Glb | SplatOutput::Gltf);
         refuse(&[("--half", a.half)], "splat")?;
         if !gltf {
-            refuse(&[("--axes", a.axes.is_some()), ("--quantize", a.quantize), ("--compress", a.compress.is_some())], "non-glTF")?;
+            refuse(
+                &[
+                    ("--axes", a.axes.is_some()),
+                    ("--quantize", a.quantize),
+                    ("--compress", a.compress.is_some()),
+                    ("--max-loss-db", a.max_loss_db.is_some()),
+                ],
+                "non-glTF",
+            )?;
         }
         if kind != SplatOutput::Spz {
             refuse(&[("--spz-version", a.spz_version.is_some())], "non-SPZ")?;
@@ -92,6 +106,7 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
         Asset::Splats(_, r) => serde_json::to_value(r.format).unwrap_or_default(),
         Asset::Texture(_) => json!("gtex_exr"),
     };
+    let mut encoding = None;
     let count = match kind {
         None => {
             let Asset::Texture(t) = &asset else {
@@ -119,13 +134,31 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
                 Some(m) => splats.subsample(m),
                 None => splats,
             };
-            let opt = WriteOptions {
+            let mut opt = WriteOptions {
                 sh: a.sh_degree.unwrap_or(ShPolicy::Exactly(3)),
                 spz_version: a.spz_version.unwrap_or(3),
                 axes: a.axes.unwrap_or_default(),
                 quantize: a.quantize,
                 compress: a.compress.unwrap_or_default(),
             };
+            if let Some(db) = a.max_loss_db {
+                let _p = ctx.progress("measuring encodings");
+                let c = gtex::pipeline::encoding::choose_encoding(&splats, db, 256)?;
+                (opt.sh, opt.quantize, opt.compress) = c.options();
+                if !a.json && !ctx.quiet {
+                    eprintln!(
+                        "encoding within {db} dB: {} at SH degree {}, {} against float's {} ({:.2}×), worst view {:.1} dB ({} encodings measured)",
+                        c.chosen.encoding,
+                        c.chosen.sh_degree,
+                        gtex::error::human_bytes(c.chosen.bytes as u64),
+                        gtex::error::human_bytes(c.float_bytes as u64),
+                        c.float_bytes as f64 / c.chosen.bytes.max(1) as f64,
+                        c.chosen.psnr_min,
+                        c.tried.len()
+                    );
+                }
+                encoding = Some(c);
+            }
             let r = formats::write_splats(&a.output, &splats, &opt)?;
             if r.sh_degree < splats.sh.degree && r.dropped_sh_energy > 0.0 {
                 ctx.warn(&format!("SH degree {} → {} dropped {:.2e} of the SH energy", splats.sh.degree, r.sh_degree, r.dropped_sh_energy));
@@ -140,6 +173,7 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
             "format_in": format_in,
             "count": count,
             "bytes": std::fs::metadata(&a.output).map(|m| m.len()).unwrap_or(0),
+            "encoding": encoding,
         }));
     } else if !ctx.quiet {
         eprintln!("wrote {} ({count} {})", a.output.display(), if texture_out { "texels" } else { "splats" });

@@ -15,6 +15,7 @@ use crate::texturize::{self, TexturizeOptions};
 use std::path::Path;
 
 pub mod diff;
+pub mod encoding;
 mod request;
 pub use request::{
     bake_file, check_output, prepare_bake, prepare_uvs, write_requested, BakeRequest, Baked, BakedFile, Charts, PreparedBake,

@@ -1,0 +1,92 @@
+//! `--max-loss-db`: the most compact glTF encoding of a set of splats whose renders stay within
+//! a PSNR floor of the float export's.
+//!
+//! Candidates are every SH degree up to the splats' own, each as float accessors, quantized
+//! accessors (rotations and opacities as normalized integers) and an SPZ payload
+//! (`KHR_gaussian_splatting_compression_spz_2`). Each is encoded in memory, read back through
+//! gtex's own reader (so what is measured is what a client decodes) and rendered from
+//! [`DIFF_VIEWS`](super::diff::DIFF_VIEWS) against the float export at full degree; the smallest
+//! whose worst view holds wins. The float export at full degree measures 100 dB against itself,
+//! so a choice always exists.
+
+use crate::core::splats::{ShPolicy, Splats};
+use crate::error::{Error, Result};
+use crate::formats::gltf::{self, Compression};
+use serde::Serialize;
+
+/// One encoding measured.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EncodingTrial {
+    /// "float", "quantized" or "spz".
+    pub encoding: &'static str,
+    pub sh_degree: u8,
+    /// The splats' GLB bytes (without a base mesh).
+    pub bytes: usize,
+    /// Worst view's PSNR (dB) against the float export.
+    pub psnr_min: f64,
+}
+
+/// What [`choose_encoding`] chose, and everything it measured (smallest first).
+#[derive(Clone, Debug, Serialize)]
+pub struct EncodingChoice {
+    pub max_loss_db: f64,
+    pub chosen: EncodingTrial,
+    pub float_bytes: usize,
+    pub render_size: u32,
+    pub tried: Vec<EncodingTrial>,
+}
+
+impl EncodingChoice {
+    /// The export options of the choice.
+    pub fn options(&self) -> (ShPolicy, bool, Compression) {
+        let sh = ShPolicy::Exactly(self.chosen.sh_degree);
+        match self.chosen.encoding {
+            "quantized" => (sh, true, Compression::None),
+            "spz" => (sh, false, Compression::Spz),
+            _ => (sh, false, Compression::None),
+        }
+    }
+}
+
+fn encode(s: &Splats, degree: u8, quantize: bool, compress: Compression) -> Result<Vec<u8>> {
+    let opt = gltf::ExportOptions { sh: ShPolicy::Exactly(degree), quantize, compress, ..Default::default() };
+    let mut out = Vec::new();
+    gltf::write_glb(s, None, &opt, &mut out).map_err(|e| Error::Usage(format!("encoding the splats: {e}")))?;
+    Ok(out)
+}
+
+fn decode(bytes: &[u8]) -> Result<Splats> {
+    let doc = gltf::Document::from_glb(bytes).map_err(|e| Error::Usage(format!("reading an encoding back: {e}")))?;
+    gltf::splats::read(&doc).map_err(|e| Error::Usage(format!("reading an encoding back: {e}")))
+}
+
+/// Chooses the most compact encoding of `s` within `max_loss_db` of the float export (see the
+/// module docs); renders are `size`² pixels.
+pub fn choose_encoding(s: &Splats, max_loss_db: f64, size: u32) -> Result<EncodingChoice> {
+    if !(max_loss_db > 0.0 && max_loss_db.is_finite()) {
+        return Err(Error::BadOption { name: "max_loss_db", value: max_loss_db.to_string(), msg: "give a positive number of dB".into() });
+    }
+    let full = s.sh.degree;
+    let float = encode(s, full, false, Compression::None)?;
+    let reference = decode(&float)?;
+    let opt = super::diff::DiffOptions { unordered: false, render_size: size };
+    let mut tried = Vec::new();
+    for degree in 0..=full {
+        for (name, quantize, compress) in
+            [("float", false, Compression::None), ("quantized", true, Compression::None), ("spz", false, Compression::Spz)]
+        {
+            let bytes = if degree == full && name == "float" { float.clone() } else { encode(s, degree, quantize, compress)? };
+            let back = decode(&bytes)?;
+            let d = super::diff::diff(&reference, &back, &opt);
+            tried.push(EncodingTrial { encoding: name, sh_degree: degree, bytes: bytes.len(), psnr_min: d.psnr_min.unwrap_or(100.0) });
+        }
+    }
+    tried.sort_by(|a, b| a.bytes.cmp(&b.bytes).then(b.psnr_min.total_cmp(&a.psnr_min)));
+    let chosen = tried.iter().find(|t| t.psnr_min >= max_loss_db).cloned().unwrap_or(EncodingTrial {
+        encoding: "float",
+        sh_degree: full,
+        bytes: float.len(),
+        psnr_min: 100.0,
+    });
+    Ok(EncodingChoice { max_loss_db, chosen, float_bytes: float.len(), render_size: size, tried })
+}
