@@ -68,6 +68,22 @@ fn cache_hits_rebakes_and_workers() {
     let (ok, _, err) = batch(&b, &["--workers", "1"]);
     assert!(ok, "{err}");
     assert_eq!(outputs(&b), first);
+    // Jobs in the reverse order (from a manifest elsewhere, paths made absolute): the same names and bytes.
+    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(manifest()).unwrap()).unwrap();
+    let base = manifest().parent().unwrap().to_path_buf();
+    let mut jobs: Vec<serde_json::Value> = m["jobs"].as_array().unwrap().clone();
+    jobs.reverse();
+    for j in &mut jobs {
+        for k in ["mesh", "texture"] {
+            j[k] = serde_json::json!(base.join(j[k].as_str().unwrap()));
+        }
+    }
+    let reversed = dir.path().join("reversed.json");
+    std::fs::write(&reversed, serde_json::to_string(&serde_json::json!({"defaults": m["defaults"], "jobs": jobs})).unwrap()).unwrap();
+    let c = dir.path().join("c");
+    let o = gtex().arg("batch").arg(&reversed).arg("--output-dir").arg(&c).args(["--workers", "2", "-q"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(outputs(&c), first);
     // And the same bytes as `gtex bake` with the job's options.
     let cli = dir.path().join("cli.glb");
     let o = gtex()

@@ -249,9 +249,13 @@ pub fn prepare_uvs(m: &mut Mesh, opt: &UvOptions, path: &Path) -> Result<Option<
 /// Refuses an output that cannot hold what the request makes (a binding in SPZ).
 pub fn check_output(output: &Path, req: &BakeRequest) -> Result<()> {
     check_bind_output(output, req.bind)?;
+    check_compress_output(output, req.compress)
+}
+
+fn check_compress_output(output: &Path, compress: crate::formats::gltf::Compression) -> Result<()> {
     let kind = formats::SplatOutput::from_path(output)?;
-    if req.compress != crate::formats::gltf::Compression::None && !matches!(kind, formats::SplatOutput::Glb | formats::SplatOutput::Gltf) {
-        return Err(bad("compress", req.compress, &format!("SPZ compression goes inside glTF (.glb, .gltf); {} is not", output.display())));
+    if compress != crate::formats::gltf::Compression::None && !matches!(kind, formats::SplatOutput::Glb | formats::SplatOutput::Gltf) {
+        return Err(bad("compress", compress, &format!("SPZ compression goes inside glTF (.glb, .gltf); {} is not", output.display())));
     }
     Ok(())
 }
