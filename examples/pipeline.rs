@@ -67,7 +67,7 @@ fn run() -> gtex::Result<()> {
 
     // 4. GLB out, read back.
     let glb = out.join("baked.glb");
-    let w = pipeline::write_bake(&glb, &baked, gtex::ShPolicy::Auto, Default::default())?;
+    let w = pipeline::write_bake(&glb, &baked, &pipeline::Encoding { sh: gtex::ShPolicy::Auto, ..Default::default() })?;
     let (back, _) = formats::read_splats(&glb)?;
     assert_eq!(back.len(), baked.splats.len());
     println!(

@@ -161,3 +161,32 @@ fn max_loss_db_picks_the_smallest_encoding_that_holds() {
     let (code, _, err) = run(&[os("convert"), os(&cap), os(&dir.path().join("x.ply")), os("--max-loss-db"), os("30")]);
     assert!(code == Some(1) && err.contains("--max-loss-db"), "{err}");
 }
+
+#[test]
+fn a_bake_with_max_loss_db_holds_its_floor() {
+    let dir = tempfile::tempdir().unwrap();
+    let (float, chosen) = (dir.path().join("f.glb"), dir.path().join("c.glb"));
+    assert!(bake_on_spot(&sample_texture(), &float).args(["-q", "--texel-size", "0.02"]).status().unwrap().success());
+    let o = bake_on_spot(&sample_texture(), &chosen).args(["--json", "--texel-size", "0.02", "--max-loss-db", "40"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let e = &v["encoding"]["chosen"];
+    assert!(e["psnr_min"].as_f64().unwrap() >= 40.0, "{e}");
+    assert!(std::fs::metadata(&chosen).unwrap().len() < std::fs::metadata(&float).unwrap().len());
+    let (code, d, err) = run(&[os("diff"), os(&float), os(&chosen), os("--min-psnr"), os("40")]);
+    assert_eq!(code, Some(0), "{d}{err}");
+    let (code, _, err) = run(&[
+        os("bake"),
+        os("--texture"),
+        os(&sample_texture()),
+        os("--mesh"),
+        os(&data().join("meshes/spot.obj")),
+        os("-o"),
+        os(&dir.path().join("x.glb")),
+        os("--max-loss-db"),
+        os("40"),
+        os("--compress"),
+        os("spz"),
+    ]);
+    assert!(code == Some(1) && err.contains("max_loss_db"), "{err}");
+}

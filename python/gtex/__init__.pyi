@@ -117,7 +117,7 @@ def unwrap(mesh: Mesh, uv: Literal["auto", "keep", "xatlas"] = "xatlas", pack_at
 def bake(texture: Texture, mesh: Mesh, **options: Any) -> Bake:
     """Options: texel_size, method, seed, uv, min_opacity, sh_degree, charts, bind, lod,
     max_gaussians, screen_size, budget_db, budget_size, light, pack_attempts, chart_triangles,
-    compress ("none" or "spz": a glTF output's splats as SPZ inside)."""
+    compress ("none" or "spz": a glTF output's splats as SPZ inside), max_loss_db."""
 
 def bake_file(texture: _Path, mesh: _Path, output: _Path, **options: Any) -> dict[str, Any]: ...
 def render(

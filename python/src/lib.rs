@@ -410,8 +410,11 @@ impl Bake {
     /// Writes the bake: .glb (with the base mesh and GTEX_gaussian_texture), .gltf, .ply or .spz,
     /// with the bake's SH degree option. Returns {"splats", "sh_degree", "dropped_sh_energy"}.
     fn write(&self, py: Python<'_>, path: PathBuf) -> PyResult<Py<PyAny>> {
-        let r = py.detach(|| self.baked.write(&path)).map_err(err)?;
-        write_report(py, &r)
+        let (r, choice) = py.detach(|| self.baked.write(&path)).map_err(err)?;
+        to_py(
+            py,
+            &serde_json::json!({"splats": r.splats, "sh_degree": r.sh_degree, "dropped_sh_energy": r.dropped_sh_energy, "encoding": choice}),
+        )
     }
 }
 
@@ -555,7 +558,7 @@ fn unwrap(py: Python<'_>, mesh: &Mesh, uv: &str, pack_attempts: i32, chart_trian
 /// Bakes a texture onto a mesh (paper Sec. 3.4). Keyword options are `gtex bake`'s, in
 /// snake_case (texel_size, method, seed, uv, min_opacity, sh_degree, charts, bind, lod,
 /// max_gaussians, screen_size, budget_db, budget_size, light, pack_attempts, chart_triangles,
-/// compress);
+/// compress, max_loss_db);
 /// the same options give the same bytes as `gtex bake` once written.
 #[pyfunction]
 #[pyo3(signature = (texture, mesh, **options))]

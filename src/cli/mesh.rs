@@ -193,6 +193,11 @@ pub struct BakeArgs {
     /// mesh and GTEX_gaussian_texture stay as they are.
     #[arg(long, default_value = "none", value_name = "none|spz")]
     compress: gtex::formats::gltf::Compression,
+    /// A .glb/.gltf output in the most compact encoding (float, quantized or SPZ, at any SH degree) whose renders
+    /// stay at least DB dB PSNR from the float export's on four views (instead of --sh-degree and --compress;
+    /// JSON key "encoding").
+    #[arg(long, value_name = "DB")]
+    max_loss_db: Option<f64>,
     /// Only estimate what the bake would make (Gaussians, memory, resolution, level of detail) and write
     /// nothing (JSON keys "gaussians", "bytes", "resolution", "texel_size", "lod").
     #[arg(long)]
@@ -226,6 +231,7 @@ impl BakeArgs {
             pack_attempts: self.xatlas.pack_attempts,
             chart_triangles: self.xatlas.chart_triangles,
             compress: self.compress,
+            max_loss_db: self.max_loss_db,
         }
     }
 }
@@ -259,9 +265,9 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
     };
     ctx.stage(0.9, "writing");
     // A budget's SH degree is part of its choice: written as chosen.
-    let written = pipeline::write_requested(&a.output, &out, budget.as_ref(), &prep)?;
+    let (written, encoding) = pipeline::write_requested(&a.output, &out, budget.as_ref(), &prep)?;
     let degree_in = tex.appearance.sh_degree();
-    if written.sh_degree < degree_in && written.dropped_sh_energy > 0.0 {
+    if encoding.is_none() && written.sh_degree < degree_in && written.dropped_sh_energy > 0.0 {
         ctx.warn(&format!("SH degree {degree_in} → {} dropped {:.2e} of the SH energy", written.sh_degree, written.dropped_sh_energy));
     }
     let rep = out.report.clone();
@@ -287,6 +293,9 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
         }
         if let Some(b) = &budget {
             o.insert("budget".into(), json!(b));
+        }
+        if let Some(e) = &encoding {
+            o.insert("encoding".into(), json!(e));
         }
     }
     if a.json {
@@ -335,6 +344,17 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
                 100.0 * b.gaussians as f64 / b.full_gaussians.max(1) as f64,
                 b.tried.len(),
                 b.render_size
+            );
+        }
+        if let Some(e) = &encoding {
+            eprintln!(
+                "encoding within {} dB: {} at SH degree {} ({:.2}× smaller than float, worst view {:.1} dB, {} encodings measured)",
+                e.max_loss_db,
+                e.chosen.encoding,
+                e.chosen.sh_degree,
+                e.float_bytes as f64 / e.chosen.bytes.max(1) as f64,
+                e.chosen.psnr_min,
+                e.tried.len()
             );
         }
         if let Some(c) = &rep.charts {

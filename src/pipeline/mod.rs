@@ -183,14 +183,17 @@ pub fn bake<'a>(mesh: &'a Mesh, mesh_path: &Path, tex: &'a GaussianTexture, opt:
 }
 
 /// Writes a bake: `.glb` (splats, the base mesh beside them and `GTEX_gaussian_texture`, SH bands
-/// chosen by `sh`, the splats as SPZ inside with `compress`), or any other splat output through [`formats::write_splats`].
-pub fn write_bake(
-    path: &Path,
-    out: &BakeOutput,
-    sh: crate::core::splats::ShPolicy,
-    compress: gltf::Compression,
-) -> Result<formats::WriteReport> {
-    write_bake_parts(path, &out.splats, out.mesh, &out.extension, out.synthesis_uvs.as_deref(), out.light.as_ref(), sh, compress)
+/// and encoding chosen by `enc`), or any other splat output through [`formats::write_splats`].
+pub fn write_bake(path: &Path, out: &BakeOutput, enc: &Encoding) -> Result<formats::WriteReport> {
+    write_bake_parts(path, &out.splats, out.mesh, &out.extension, out.synthesis_uvs.as_deref(), out.light.as_ref(), enc)
+}
+
+/// How a bake's splats are encoded: SH bands kept, quantized accessors, SPZ inside glTF.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Encoding {
+    pub sh: crate::core::splats::ShPolicy,
+    pub quantize: bool,
+    pub compress: gltf::Compression,
 }
 
 /// [`write_bake`] from a bake's parts (shared with `Baked::write`).
@@ -201,9 +204,9 @@ fn write_bake_parts(
     extension: &gltf::TextureExtension,
     synthesis_uvs: Option<&[glam::DVec2]>,
     light: Option<&crate::core::splats::Sh>,
-    sh: crate::core::splats::ShPolicy,
-    compress: gltf::Compression,
+    enc: &Encoding,
 ) -> Result<formats::WriteReport> {
+    let Encoding { sh, quantize, compress } = *enc;
     if formats::SplatOutput::from_path(path)? == formats::SplatOutput::Glb {
         // The bake is in the mesh's own frame: written as is, with the base mesh beside the splats.
         // The unbaked texture travels along, so an engine can synthesize at run time; the base
@@ -219,11 +222,15 @@ fn write_bake_parts(
             materials: light.filter(|_| !mats.is_empty()).map(|l| (mats.as_slice(), l)),
             ..extension.clone()
         };
-        let eo = gltf::ExportOptions { sh, texture: Some(ext), compress, ..Default::default() };
+        let eo = gltf::ExportOptions { sh, texture: Some(ext), compress, quantize, ..Default::default() };
         let r = formats::write_glb(path, splats, Some(mesh), &eo)?;
         return Ok(formats::WriteReport { splats: r.splats, sh_degree: r.sh_degree, dropped_sh_energy: r.dropped_sh_energy });
     }
-    formats::write_splats(path, splats, &formats::WriteOptions { sh, compress, ..Default::default() })
+    if (quantize || compress != gltf::Compression::None) && !matches!(formats::SplatOutput::from_path(path)?, formats::SplatOutput::Gltf) {
+        // A non-glTF output keeps its own encoding (what max_loss_db measured was glTF's).
+        return formats::write_splats(path, splats, &formats::WriteOptions { sh, ..Default::default() });
+    }
+    formats::write_splats(path, splats, &formats::WriteOptions { sh, compress, quantize, ..Default::default() })
 }
 
 /// What the run-time path (`live`) renders from: a bake GLB's base mesh and its

@@ -69,6 +69,9 @@ pub struct BakeRequest {
     /// `spz`: a glTF output's splats as an SPZ payload (`KHR_gaussian_splatting_compression_spz_2`).
     #[serde(with = "via_str")]
     pub compress: crate::formats::gltf::Compression,
+    /// A glTF output in the most compact encoding (float, quantized, SPZ; SH degree) whose renders
+    /// stay within this many dB of the float export's (instead of `sh_degree` and `compress`).
+    pub max_loss_db: Option<f64>,
 }
 
 impl Default for BakeRequest {
@@ -91,6 +94,7 @@ impl Default for BakeRequest {
             pack_attempts: 32,
             chart_triangles: unwrap::CHART_TRIANGLES,
             compress: crate::formats::gltf::Compression::None,
+            max_loss_db: None,
         }
     }
 }
@@ -153,6 +157,14 @@ impl BakeRequest {
         if let Some(db) = self.budget_db {
             if !(db > 0.0 && db.is_finite()) {
                 return Err(bad("budget_db", db, "give a positive number of dB"));
+            }
+        }
+        if let Some(db) = self.max_loss_db {
+            if !(db > 0.0 && db.is_finite()) {
+                return Err(bad("max_loss_db", db, "give a positive number of dB"));
+            }
+            if self.compress != crate::formats::gltf::Compression::None || self.sh_degree != ShPolicy::Auto {
+                return Err(Error::Usage("max_loss_db chooses the SH degree and the compression: give neither with it".into()));
             }
         }
         if self.budget_size < 16 {
@@ -236,6 +248,7 @@ pub struct PreparedBake {
     pub sh_degree: ShPolicy,
     pub bind: bool,
     pub compress: crate::formats::gltf::Compression,
+    pub max_loss_db: Option<f64>,
 }
 
 /// `mesh::prepare_uvs` with errors naming the mesh (for `keep`, with the way out).
@@ -253,6 +266,7 @@ pub fn check_output(output: &Path, req: &BakeRequest) -> Result<()> {
 }
 
 fn check_compress_output(output: &Path, compress: crate::formats::gltf::Compression) -> Result<()> {
+    // (max_loss_db may choose SPZ; it applies to glTF outputs, checked when it chooses.)
     let kind = formats::SplatOutput::from_path(output)?;
     if compress != crate::formats::gltf::Compression::None && !matches!(kind, formats::SplatOutput::Glb | formats::SplatOutput::Gltf) {
         return Err(bad("compress", compress, &format!("SPZ compression goes inside glTF (.glb, .gltf); {} is not", output.display())));
@@ -362,6 +376,7 @@ impl PreparedBake {
             sh_degree: req.sh_degree,
             bind: req.bind,
             compress: req.compress,
+            max_loss_db: req.max_loss_db,
         })
     }
 
@@ -379,15 +394,39 @@ impl PreparedBake {
     }
 }
 
-/// Writes a bake as prepared: the request's SH degree policy, or the degree a budget chose.
+/// Writes a bake encoded as prepared ([`PreparedBake::encoding`]); returns the encoding choice
+/// when the request asked for one.
 pub fn write_requested(
     output: &Path,
     out: &BakeOutput,
     budget: Option<&BudgetChoice>,
     prep: &PreparedBake,
-) -> Result<formats::WriteReport> {
-    let sh = if budget.is_some() { ShPolicy::Keep } else { prep.sh_degree };
-    write_bake(output, out, sh, prep.compress)
+) -> Result<(formats::WriteReport, Option<super::encoding::EncodingChoice>)> {
+    let (enc, choice) = prep.encoding(&out.splats, budget)?;
+    Ok((write_bake(output, out, &enc)?, choice))
+}
+
+impl PreparedBake {
+    /// How the bake's splats are written: a budget's SH degree as chosen; with `max_loss_db`,
+    /// the most compact encoding within it ([`super::encoding::choose_encoding`], measured on
+    /// `splats`); else the request's SH degree policy and compression.
+    pub fn encoding(
+        &self,
+        splats: &crate::core::splats::Splats,
+        budget: Option<&BudgetChoice>,
+    ) -> Result<(super::Encoding, Option<super::encoding::EncodingChoice>)> {
+        if budget.is_some() {
+            return Ok((super::Encoding { sh: ShPolicy::Keep, compress: self.compress, quantize: false }, None));
+        }
+        match self.max_loss_db {
+            Some(db) => {
+                let c = super::encoding::choose_encoding(splats, db, 256)?;
+                let (sh, quantize, compress) = c.options();
+                Ok((super::Encoding { sh, quantize, compress }, Some(c)))
+            }
+            None => Ok((super::Encoding { sh: self.sh_degree, compress: self.compress, quantize: false }, None)),
+        }
+    }
 }
 
 /// A finished bake that owns its inputs (what [`PreparedBake::bake_owned`] returns, and what the
@@ -432,26 +471,15 @@ impl Baked {
     }
 
     /// Writes the bake (`.glb` with its base mesh and `GTEX_gaussian_texture`, or any splat
-    /// format), with the request's SH degree policy or the degree a budget chose.
-    pub fn write(&self, output: &Path) -> Result<formats::WriteReport> {
-        if self.prepared.bind && formats::SplatOutput::from_path(output)? == formats::SplatOutput::Spz {
-            return Err(Error::Usage(format!(
-                "bind writes its columns to PLY or glTF (GTEX_gaussian_texture); {} is SPZ",
-                output.display()
-            )));
-        }
-        let sh = if self.budget.is_some() { ShPolicy::Keep } else { self.prepared.sh_degree };
+    /// format), encoded as prepared ([`PreparedBake::encoding`]); returns the encoding choice
+    /// when the request asked for one (`max_loss_db`).
+    pub fn write(&self, output: &Path) -> Result<(formats::WriteReport, Option<super::encoding::EncodingChoice>)> {
+        check_bind_output(output, self.prepared.bind)?;
+        check_compress_output(output, self.prepared.compress)?;
+        let (enc, choice) = self.prepared.encoding(&self.splats, self.budget.as_ref())?;
         let (extension, mesh) = self.parts();
-        super::write_bake_parts(
-            output,
-            &self.splats,
-            mesh,
-            &extension,
-            self.synthesis_uvs.as_deref(),
-            self.light.as_ref(),
-            sh,
-            self.prepared.compress,
-        )
+        let r = super::write_bake_parts(output, &self.splats, mesh, &extension, self.synthesis_uvs.as_deref(), self.light.as_ref(), &enc)?;
+        Ok((r, choice))
     }
 }
 
@@ -469,6 +497,8 @@ pub struct BakedFile {
     pub psnr: Option<f64>,
     pub report: crate::bake::BakeReport,
     pub budget: Option<BudgetChoice>,
+    /// The encoding a `max_loss_db` request chose.
+    pub encoding: Option<super::encoding::EncodingChoice>,
 }
 
 /// Bakes the texture file on the mesh file as `req` asks and writes `output` (atomically): what
@@ -487,7 +517,7 @@ pub fn bake_file(
     stage(0.35, "baking");
     let baked = prep.bake_owned(mesh_path, &|_, _| {})?;
     stage(0.9, "writing");
-    let written = baked.write(output)?;
+    let (written, encoding) = baked.write(output)?;
     let bytes = std::fs::metadata(output).map_err(|e| Error::io(output, e))?.len();
     Ok(BakedFile {
         output: output.to_path_buf(),
@@ -499,5 +529,6 @@ pub fn bake_file(
         psnr: baked.budget.as_ref().map(|b| b.psnr.iter().copied().fold(f64::INFINITY, f64::min)),
         report: baked.report.clone(),
         budget: baked.budget.clone(),
+        encoding,
     })
 }
