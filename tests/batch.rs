@@ -184,3 +184,21 @@ fn bad_jobs_fail_alone() {
     assert!(err.contains("broken.json") && err.contains("manifest"), "{err}");
     assert!(!dir.path().join("none").exists());
 }
+
+#[test]
+fn planning_checks_outputs_and_names_the_option() {
+    let dir = tempfile::tempdir().unwrap();
+    let spot = data().join("meshes/spot.obj");
+    let m = serde_json::json!({"jobs": [
+        {"name": "spz-in-ply", "mesh": spot, "texture": sample_texture(), "format": "ply", "options": {"compress": "spz"}},
+        {"name": "typed", "mesh": spot, "texture": sample_texture(), "options": {"seed": "2"}},
+        {"name": "fine", "mesh": spot, "texture": sample_texture(), "format": "ply"},
+    ]});
+    let path = dir.path().join("m.json");
+    std::fs::write(&path, serde_json::to_string(&m).unwrap()).unwrap();
+    let plan = gtex::batch::plan(&path, Some(&dir.path().join("out"))).unwrap();
+    assert_eq!(plan.jobs.len(), 1);
+    let errors: Vec<&str> = plan.invalid.iter().map(|j| j.error.as_str()).collect();
+    assert!(errors[0].contains("\"spz-in-ply\"") && errors[0].contains("compress"), "{errors:?}");
+    assert!(errors[1].contains("\"typed\"") && errors[1].contains("seed"), "{errors:?}");
+}

@@ -188,5 +188,17 @@ fn a_bake_with_max_loss_db_holds_its_floor() {
         os("--compress"),
         os("spz"),
     ]);
-    assert!(code == Some(1) && err.contains("max_loss_db"), "{err}");
+    assert!(code == Some(1) && err.contains("--max-loss-db 40") && err.lines().count() == 1, "{err}");
+}
+
+#[test]
+fn diff_counts_a_dropped_sh_band() {
+    let dir = tempfile::tempdir().unwrap();
+    let cap = splat_file("lawn_patch_tiny_5cm.ply");
+    let cut = dir.path().join("cut.glb");
+    assert!(gtex().arg("convert").arg(&cap).arg(&cut).args(["--sh-degree", "0", "-q"]).status().unwrap().success());
+    let (code, out, _) = run(&[os("diff"), os(&cap), os(&cut), os("--json"), os("--max-sh-error"), os("1e-3")]);
+    assert_eq!(code, Some(1));
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(v["sh"]["max"].as_f64().unwrap() > 1e-3 && v["sh_degree_b"] == 0, "{v}");
 }

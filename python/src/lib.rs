@@ -693,14 +693,12 @@ fn run_job(py: Python<'_>, manifest: PathBuf, name: &str, output_dir: Option<Pat
     let r = py
         .detach(|| -> gtex::Result<gtex::batch::JobReport> {
             let plan = gtex::batch::plan(&manifest, output_dir.as_deref())?;
-            if let Some(bad) = plan.invalid.iter().find(|j| j.name == name) {
-                return Err(gtex::Error::Usage(bad.error.clone()));
-            }
-            let job = plan
-                .jobs
-                .iter()
-                .find(|j| j.name == name)
-                .ok_or_else(|| gtex::Error::invalid(&manifest, format!("no job named {name:?}")))?;
+            let Some(job) = plan.jobs.iter().find(|j| j.name == name) else {
+                return Err(match plan.invalid.iter().find(|j| j.name == name) {
+                    Some(bad) => gtex::Error::Usage(bad.error.clone()),
+                    None => gtex::Error::invalid(&manifest, format!("no job named {name:?}")),
+                });
+            };
             let r = gtex::batch::run_job(&plan, job, budget());
             match (&r.status, &r.error) {
                 (gtex::batch::Status::Failed, Some(e)) => Err(gtex::Error::Usage(e.clone())),

@@ -73,6 +73,8 @@ pub struct Job {
     /// Position in the manifest's `jobs`.
     pub index: usize,
     pub name: String,
+    /// Whether the manifest named the job (else its name is made from its inputs and seed).
+    pub explicit_name: bool,
     pub mesh: PathBuf,
     pub texture: PathBuf,
     pub request: BakeRequest,
@@ -188,6 +190,7 @@ pub fn plan(manifest: &Path, output_dir: Option<&Path>) -> Result<Plan> {
     let mut hashes = FileHashes::default();
     let mut jobs = Vec::new();
     let mut invalid = Vec::new();
+    // A job is addressed by its name (reports, `run_job`, array-job indices), so names are unique.
     let mut names: HashMap<String, usize> = HashMap::new();
     for (index, v) in file.jobs.iter().enumerate() {
         let fallback = v.get("name").and_then(Value::as_str).map(str::to_string).unwrap_or_else(|| format!("#{index}"));
@@ -196,8 +199,9 @@ pub fn plan(manifest: &Path, output_dir: Option<&Path>) -> Result<Plan> {
                 Some(&first) => invalid.push(InvalidJob {
                     index,
                     error: format!(
-                        "job {:?} (jobs[{index}]): the same name, so the same output, as jobs[{first}]; give each job its own name",
-                        job.name
+                        "job {:?} (jobs[{index}]): the same name, so the same output, as jobs[{first}]; give each job its own name{}",
+                        job.name,
+                        if job.explicit_name { "" } else { " (a job without one is named MESH-TEXTURE-sSEED)" }
                     ),
                     name: job.name,
                 }),
@@ -247,8 +251,9 @@ fn gltf_buffer_uris(path: &Path) -> Result<Vec<String>> {
         .map(|b| {
             b.iter()
                 .filter_map(|b| b.get("uri").and_then(Value::as_str))
+                // As the reader takes them: the URI as written, beside the .gltf.
                 .filter(|u| !u.starts_with("data:"))
-                .map(|u| u.replace("%20", " "))
+                .map(str::to_string)
                 .collect()
         })
         .unwrap_or_default())
@@ -301,6 +306,7 @@ fn plan_job(
     if !FORMATS.contains(&format.as_str()) {
         return Err(Error::Usage(format!("format {format:?}: give one of {}", FORMATS.join(", "))));
     }
+    let explicit_name = j.name.is_some();
     let name = match j.name {
         Some(n) => n,
         None => format!("{}-{}-s{}", file_stem(&j.mesh), file_stem(&j.texture), request.seed),
@@ -315,7 +321,8 @@ fn plan_job(
     let light: Vec<String> = request.light_files(base)?.iter().map(|p| hashes.of(p)).collect::<Result<_>>()?;
     let hash = job_hash(&format, &request, &th, &mh, &light);
     let output = output_dir.join(format!("{name}.{}.{format}", &hash[..HASH_DIGITS]));
-    Ok(Job { index, name, mesh, texture, request, hash, output })
+    pipeline::check_output(&output, &request)?;
+    Ok(Job { index, name, explicit_name, mesh, texture, request, hash, output })
 }
 
 /// The report file kept beside an output.
@@ -333,7 +340,15 @@ pub fn run_job(plan: &Plan, job: &Job, max_bytes: u64) -> JobReport {
         let kept = std::fs::read_to_string(report_path(&job.output)).ok().and_then(|t| serde_json::from_str::<JobReport>(&t).ok());
         let bytes = std::fs::metadata(&job.output).map(|m| m.len()).ok();
         return match kept {
-            Some(r) => JobReport { index: job.index, name: job.name.clone(), status: Status::Cached, bytes, ..r },
+            Some(r) => JobReport {
+                index: job.index,
+                name: job.name.clone(),
+                status: Status::Cached,
+                output: Some(job.output.clone()),
+                hash: Some(job.hash.clone()),
+                bytes,
+                ..r
+            },
             None => JobReport {
                 status: Status::Cached,
                 error: None,
@@ -418,7 +433,8 @@ pub fn run(plan: &Plan, opt: &RunOptions, progress: &(dyn Fn(usize, usize, &JobR
             s.spawn(|| loop {
                 let k = next.fetch_add(1, Ordering::SeqCst);
                 let Some(job) = plan.jobs.get(k) else { break };
-                report(run_job(plan, job, opt.max_bytes));
+                // The memory budget is shared by the bakes running at once.
+                report(run_job(plan, job, opt.max_bytes / workers as u64));
             });
         }
     });

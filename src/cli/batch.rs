@@ -47,7 +47,7 @@ pub fn run(ctx: &Ctx, a: BatchArgs) -> gtex::Result<()> {
         bar.update("baking", done as u64, total as u64);
         if r.status == Status::Failed {
             // One line per failed job, as it fails; the others go on.
-            super::print_error(progress_lines, r.error.as_deref().unwrap_or("failed"));
+            bar.suspend(|| super::print_error(progress_lines, r.error.as_deref().unwrap_or("failed")));
         } else if !quiet && !a.json && r.status == Status::Baked {
             bar.suspend(|| {
                 eprintln!(

@@ -75,7 +75,8 @@ pub struct Diff {
     pub opacity: Errors,
     /// Per channel, of the DC colour.
     pub color: Errors,
-    /// The SH coefficients above degree 0 both files have (None when neither has any).
+    /// The SH coefficients above degree 0, up to the larger degree (one a file lacks counts as
+    /// 0); None when neither has any.
     pub sh: Option<Errors>,
     pub views: Vec<&'static str>,
     /// PSNR (dB) of B's render against A's, per view (100 for identical renders).
@@ -105,7 +106,8 @@ pub fn diff(a: &Splats, b: &Splats, opt: &DiffOptions) -> Diff {
         (0..a.len().min(b.len())).map(|i| (i, i)).collect()
     };
     let (mut pos, mut cov, mut opa, mut col, mut sh) = (Acc::default(), Acc::default(), Acc::default(), Acc::default(), Acc::default());
-    let per = a.sh.per_splat().min(b.sh.per_splat());
+    // Up to the larger degree: a coefficient one side lacks counts as 0 (a dropped band is an error).
+    let per = a.sh.per_splat().max(b.sh.per_splat());
     const C0: f64 = 0.282_094_791_773_878_14;
     for &(i, j) in &pairs {
         pos.add((a.positions[i].as_dvec3() - b.positions[j].as_dvec3()).length());
@@ -117,8 +119,9 @@ pub fn diff(a: &Splats, b: &Splats, opt: &DiffOptions) -> Diff {
             col.add(C0 * (sa[0][c] as f64 - sb[0][c] as f64).abs());
         }
         for k in 1..per {
+            let (ka, kb) = (sa.get(k).copied().unwrap_or([0.0; 3]), sb.get(k).copied().unwrap_or([0.0; 3]));
             for c in 0..3 {
-                sh.add((sa[k][c] as f64 - sb[k][c] as f64).abs());
+                sh.add((ka[c] as f64 - kb[c] as f64).abs());
             }
         }
     }

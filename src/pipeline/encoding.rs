@@ -75,7 +75,16 @@ pub fn choose_encoding(s: &Splats, max_loss_db: f64, size: u32) -> Result<Encodi
         for (name, quantize, compress) in
             [("float", false, Compression::None), ("quantized", true, Compression::None), ("spz", false, Compression::Spz)]
         {
-            let bytes = if degree == full && name == "float" { float.clone() } else { encode(s, degree, quantize, compress)? };
+            let bytes = if degree == full && name == "float" {
+                float.clone()
+            } else {
+                match encode(s, degree, quantize, compress) {
+                    Ok(b) => b,
+                    // SPZ cannot hold positions beyond its 24-bit fixed point: not a candidate here.
+                    Err(_) if compress == Compression::Spz => continue,
+                    Err(e) => return Err(e),
+                }
+            };
             let back = decode(&bytes)?;
             let d = super::diff::diff(&reference, &back, &opt);
             tried.push(EncodingTrial { encoding: name, sh_degree: degree, bytes: bytes.len(), psnr_min: d.psnr_min.unwrap_or(100.0) });

@@ -129,7 +129,13 @@ impl BakeRequest {
     /// The request from a JSON object of options (a manifest's `options`, Python keyword
     /// arguments); unknown names and wrong types are errors naming the option.
     pub fn from_json(v: &serde_json::Value) -> Result<BakeRequest> {
-        let r: BakeRequest = serde_json::from_value(v.clone()).map_err(|e| Error::Usage(format!("options: {e}")))?;
+        let r: BakeRequest = serde_path_to_error::deserialize(v.clone()).map_err(|e| {
+            let path = e.path().to_string();
+            match path.as_str() {
+                "." | "" => Error::Usage(format!("options: {}", e.inner())),
+                p => Error::Usage(format!("options: {p}: {}", e.inner())),
+            }
+        })?;
         r.check()?;
         Ok(r)
     }
@@ -141,8 +147,8 @@ impl BakeRequest {
                 return Err(bad("texel_size", t, "give a positive world length"));
             }
         }
-        if !(self.min_opacity >= 0.0 && self.min_opacity < 1.0) {
-            return Err(bad("min_opacity", self.min_opacity, "give an opacity in [0, 1)"));
+        if !(self.min_opacity < 1.0) {
+            return Err(bad("min_opacity", self.min_opacity, "give an opacity below 1 (a negative one keeps every Gaussian)"));
         }
         if let Some(n) = self.max_gaussians {
             if !(n >= 1.0) {
@@ -163,8 +169,21 @@ impl BakeRequest {
             if !(db > 0.0 && db.is_finite()) {
                 return Err(bad("max_loss_db", db, "give a positive number of dB"));
             }
-            if self.compress != crate::formats::gltf::Compression::None || self.sh_degree != ShPolicy::Auto {
-                return Err(Error::Usage("max_loss_db chooses the SH degree and the compression: give neither with it".into()));
+            if self.compress != crate::formats::gltf::Compression::None || self.sh_degree != ShPolicy::Auto || self.budget_db.is_some() {
+                return Err(bad(
+                    "max_loss_db",
+                    db,
+                    "it chooses the SH degree and the compression: give neither sh_degree, compress nor budget_db with it",
+                ));
+            }
+        }
+        if let Some(db) = self.budget_db {
+            if self.compress != crate::formats::gltf::Compression::None {
+                return Err(bad(
+                    "budget_db",
+                    db,
+                    "the budget is measured on float renders: give it without compress (max_loss_db measures compression)",
+                ));
             }
         }
         if self.budget_size < 16 {
@@ -262,11 +281,21 @@ pub fn prepare_uvs(m: &mut Mesh, opt: &UvOptions, path: &Path) -> Result<Option<
 /// Refuses an output that cannot hold what the request makes (a binding in SPZ).
 pub fn check_output(output: &Path, req: &BakeRequest) -> Result<()> {
     check_bind_output(output, req.bind)?;
-    check_compress_output(output, req.compress)
+    check_compress_output(output, req.compress)?;
+    check_loss_output(output, req.max_loss_db)
+}
+
+/// `max_loss_db` measures glTF encodings, so it applies to glTF outputs only.
+fn check_loss_output(output: &Path, max_loss_db: Option<f64>) -> Result<()> {
+    if let Some(db) = max_loss_db {
+        if !matches!(formats::SplatOutput::from_path(output)?, formats::SplatOutput::Glb | formats::SplatOutput::Gltf) {
+            return Err(bad("max_loss_db", db, &format!("it chooses among glTF encodings (.glb, .gltf); {} is not", output.display())));
+        }
+    }
+    Ok(())
 }
 
 fn check_compress_output(output: &Path, compress: crate::formats::gltf::Compression) -> Result<()> {
-    // (max_loss_db may choose SPZ; it applies to glTF outputs, checked when it chooses.)
     let kind = formats::SplatOutput::from_path(output)?;
     if compress != crate::formats::gltf::Compression::None && !matches!(kind, formats::SplatOutput::Glb | formats::SplatOutput::Gltf) {
         return Err(bad("compress", compress, &format!("SPZ compression goes inside glTF (.glb, .gltf); {} is not", output.display())));
@@ -317,7 +346,7 @@ fn check_light(tex: &GaussianTexture, texture: &Path, lit: bool) -> Result<()> {
     if lit && !matches!(tex.appearance, Appearance::Material(_)) {
         return Err(Error::unsupported(
             texture,
-            "a light relights materials, and this texture has SH appearance (texturize --appearance phong makes a relightable one)",
+            "a light relights materials, and this texture has SH appearance (texturizing with the phong appearance makes a relightable one)",
         ));
     }
     Ok(())
@@ -476,6 +505,7 @@ impl Baked {
     pub fn write(&self, output: &Path) -> Result<(formats::WriteReport, Option<super::encoding::EncodingChoice>)> {
         check_bind_output(output, self.prepared.bind)?;
         check_compress_output(output, self.prepared.compress)?;
+        check_loss_output(output, self.prepared.max_loss_db)?;
         let (enc, choice) = self.prepared.encoding(&self.splats, self.budget.as_ref())?;
         let (extension, mesh) = self.parts();
         let r = super::write_bake_parts(output, &self.splats, mesh, &extension, self.synthesis_uvs.as_deref(), self.light.as_ref(), &enc)?;
