@@ -146,16 +146,7 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
                 let c = gtex::pipeline::encoding::choose_encoding(&splats, db, 256)?;
                 (opt.sh, opt.quantize, opt.compress) = c.options();
                 if !a.json && !ctx.quiet {
-                    eprintln!(
-                        "encoding within {db} dB: {} at SH degree {}, {} against float's {} ({:.2}×), worst view {:.1} dB ({} encodings measured)",
-                        c.chosen.encoding,
-                        c.chosen.sh_degree,
-                        gtex::error::human_bytes(c.chosen.bytes as u64),
-                        gtex::error::human_bytes(c.float_bytes as u64),
-                        c.float_bytes as f64 / c.chosen.bytes.max(1) as f64,
-                        c.chosen.psnr_min,
-                        c.tried.len()
-                    );
+                    eprintln!("{}", c.summary());
                 }
                 encoding = Some(c);
             }

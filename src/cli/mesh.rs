@@ -347,15 +347,7 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
             );
         }
         if let Some(e) = &encoding {
-            eprintln!(
-                "encoding within {} dB: {} at SH degree {} ({:.2}× smaller than float, worst view {:.1} dB, {} encodings measured)",
-                e.max_loss_db,
-                e.chosen.encoding,
-                e.chosen.sh_degree,
-                e.float_bytes as f64 / e.chosen.bytes.max(1) as f64,
-                e.chosen.psnr_min,
-                e.tried.len()
-            );
+            eprintln!("{}", e.summary());
         }
         if let Some(c) = &rep.charts {
             eprintln!(

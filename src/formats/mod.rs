@@ -173,8 +173,7 @@ pub fn detect(path: &Path, bytes: &[u8]) -> Result<Format> {
 pub fn read(path: &Path) -> Result<Asset> {
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_lowercase();
     if name.ends_with(".gltf") {
-        let dir = path.parent().unwrap_or(Path::new("."));
-        let doc = gltf::Document::from_gltf(&read_bytes(path)?, dir).map_err(|m| Error::format(path, m))?;
+        let doc = gltf_document(path, &read_bytes(path)?)?;
         let mut report = ReadReport { format: Some(Format::Glb), ..Default::default() };
         let s = read_gltf_splats(path, &doc, &mut report)?;
         return Ok(Asset::Splats(s, report));
@@ -193,10 +192,7 @@ pub fn read(path: &Path) -> Result<Asset> {
             compressed_ply::read(&bytes, &h, &mut report).at(path)?
         }
         Format::Spz => spz::read(&bytes, &mut report).at(path)?,
-        Format::Glb => {
-            let doc = gltf::Document::from_glb(&bytes).map_err(|m| Error::format(path, m))?;
-            read_gltf_splats(path, &doc, &mut report)?
-        }
+        Format::Glb => read_gltf_splats(path, &gltf_document(path, &bytes)?, &mut report)?,
     };
     Ok(Asset::Splats(splats, report))
 }
@@ -206,14 +202,22 @@ pub fn read(path: &Path) -> Result<Asset> {
 pub fn validate_gltf(path: &Path) -> Result<(Vec<gltf::validate::Violation>, gltf::validate::Summary)> {
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_lowercase();
     let bytes = read_bytes(path)?;
-    let doc = if name.ends_with(".gltf") {
-        gltf::Document::from_gltf(&bytes, path.parent().unwrap_or(Path::new("."))).map_err(|m| Error::format(path, m))?
-    } else if bytes.starts_with(b"glTF") {
-        gltf::Document::from_glb(&bytes).map_err(|m| Error::format(path, m))?
-    } else {
+    if !name.ends_with(".gltf") && !bytes.starts_with(b"glTF") {
         return Err(Error::unsupported(path, "validate checks glTF files (.glb or .gltf)"));
+    }
+    Ok(gltf::validate::validate(&gltf_document(path, &bytes)?))
+}
+
+/// The glTF document in `bytes` read from `path`: JSON with its files beside it for a `.gltf`
+/// name, else a GLB.
+fn gltf_document(path: &Path, bytes: &[u8]) -> Result<gltf::Document> {
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_lowercase();
+    let doc = if name.ends_with(".gltf") {
+        gltf::Document::from_gltf(bytes, path.parent().unwrap_or(Path::new(".")))
+    } else {
+        gltf::Document::from_glb(bytes)
     };
-    Ok(gltf::validate::validate(&doc))
+    doc.map_err(|m| Error::format(path, m))
 }
 
 /// The splats of a glTF document (GLB or `.gltf`), through the same final pass as every reader.

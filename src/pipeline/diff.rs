@@ -13,9 +13,9 @@ use crate::core::splats::Splats;
 use crate::render::{self, CameraSpec, RenderOptions};
 use serde::Serialize;
 
-/// The views renders are compared from: straight down and three obliques 30° up.
-pub const DIFF_VIEWS: [(&str, f64, f64); 4] =
-    [("top", 0.0, 89.0), ("oblique_0", 0.0, 30.0), ("oblique_120", 120.0, 30.0), ("oblique_240", 240.0, 30.0)];
+/// The views renders are compared from: a budget's ([`super::BUDGET_VIEWS`]), straight down and
+/// three obliques 30° up.
+pub const DIFF_VIEWS: [(&str, f64, f64); 4] = super::BUDGET_VIEWS;
 
 /// How [`diff`] matches and renders.
 #[derive(Clone, Debug)]

@@ -37,6 +37,21 @@ pub struct EncodingChoice {
 }
 
 impl EncodingChoice {
+    /// The choice in one line, for front ends.
+    pub fn summary(&self) -> String {
+        format!(
+            "encoding within {} dB: {} at SH degree {}, {} against float's {} ({:.2}× smaller), worst view {:.1} dB ({} encodings measured)",
+            self.max_loss_db,
+            self.chosen.encoding,
+            self.chosen.sh_degree,
+            crate::error::human_bytes(self.chosen.bytes as u64),
+            crate::error::human_bytes(self.float_bytes as u64),
+            self.float_bytes as f64 / self.chosen.bytes.max(1) as f64,
+            self.chosen.psnr_min,
+            self.tried.len()
+        )
+    }
+
     /// The export options of the choice.
     pub fn options(&self) -> (ShPolicy, bool, Compression) {
         let sh = ShPolicy::Exactly(self.chosen.sh_degree);

@@ -223,20 +223,12 @@ fn build(splats: &Splats, mesh: Option<&Mesh>, opt: &ExportOptions) -> Result<(B
     let mut attrs = serde_json::Map::new();
     let mut prim_ext = json!({"kernel": "ellipse", "colorSpace": "srgb_rec709_display"});
     if opt.compress == Compression::Spz {
-        // The payload: the splats as written here (axes applied, SH cut to `degree`), in SPZ's frame.
-        let mut t = Splats {
-            positions: pos.chunks_exact(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect(),
-            rotations: quat.chunks_exact(4).map(|c| Quat::from_xyzw(c[0], c[1], c[2], c[3])).collect(),
-            scales: splats.scales.clone(),
-            opacities: splats.opacities.clone(),
-            sh: Sh { degree, coeffs: Vec::with_capacity(n * per) },
-            normals: None,
-            extra: Vec::new(),
-        };
-        for i in 0..n {
-            t.sh.coeffs.extend((0..per).map(|k| [coeffs[k][3 * i], coeffs[k][3 * i + 1], coeffs[k][3 * i + 2]]));
-        }
-        let payload = super::super::spz::encode(&turned(&t, GLTF_TO_SPZ), SPZ_PAYLOAD_VERSION).map_err(|e| e.0)?;
+        // The payload: the splats as written here (SH cut to `degree`), turned by the axes
+        // conversion and then into SPZ's frame in one rotation.
+        let mut t = splats.clone();
+        t.sh.truncate(degree);
+        let m = GLTF_TO_SPZ * rot.unwrap_or(DMat3::IDENTITY);
+        let payload = super::super::spz::encode(&turned(&t, m), SPZ_PAYLOAD_VERSION).map_err(|e| e.0)?;
         let view = b.view(&payload, None);
         prim_ext["extensions"] = json!({SPZ_EXT: {"bufferView": view}});
         // Bounds of the positions as the payload decodes them (to 1/4096), so they hold every one.
