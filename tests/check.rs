@@ -153,7 +153,7 @@ fn max_loss_db_picks_the_smallest_encoding_that_holds() {
         let chosen = e["chosen"]["bytes"].as_u64().unwrap();
         assert_eq!(std::fs::metadata(&out).unwrap().len(), chosen);
         let tried = e["tried"].as_array().unwrap();
-        assert_eq!(tried.len(), 9, "3 encodings × SH degrees 0–2");
+        assert_eq!(tried.len(), 11, "4 encodings × SH degrees 0–2, less SPZ with all SH bits at degree 0 (no higher bands)");
         assert!(tried.iter().filter(|t| t["bytes"].as_u64().unwrap() < chosen).all(|t| t["psnr_min"].as_f64().unwrap() < db), "{e}");
         let (code, d, _) = run(&[os("diff"), os(&float), os(&out), os("--json"), os("--min-psnr"), os(&db.to_string())]);
         assert_eq!(code, Some(0), "{d}");

@@ -186,6 +186,12 @@ fn bake_glb_carries_the_unbaked_texture_in_gtex_gaussian_texture() {
     let base = &doc["meshes"][1]["primitives"][0]["attributes"];
     assert!(base.get("TEXCOORD_0").is_some() && base.get("TEXCOORD_1").is_some(), "{base}");
     assert!(back.offsets == tex.offsets && back.scales == tex.scales && back.rotations == tex.rotations && back.opacities == tex.opacities);
+    // The exemplar is sparse: the occupied texels only, named by "occupied".
+    let x = &doc["extensions"]["GTEX_gaussian_texture"]["exemplar"];
+    let occupied = tex.opacities.iter().filter(|&&o| o > 0.0).count();
+    assert!(occupied < tex.texel_count());
+    assert_eq!(doc["accessors"][x["occupied"].as_u64().unwrap() as usize]["count"].as_u64().unwrap() as usize, occupied);
+    assert_eq!(doc["accessors"][x["offsets"].as_u64().unwrap() as usize]["count"].as_u64().unwrap() as usize, occupied);
     assert!(back.appearance == tex.appearance);
     assert_eq!((params.method, params.seed), (gtex::synth::Method::Autocov, 9));
     assert_eq!(res_uv as u64, v["resolution"].as_u64().unwrap());

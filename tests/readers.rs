@@ -248,8 +248,9 @@ fn texture_space_ply_keeps_latents() {
 fn spz_versions_2_3_4_round_trip_within_quantisation() {
     let (s, _) = formats::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
     let dir = tempfile::tempdir().unwrap();
-    for version in [2u32, 3, 4] {
-        let bytes = formats::spz::encode(&s, version).unwrap();
+    use formats::spz::{ShBits, SpzOptions};
+    for (version, sh_bits) in [(2u32, ShBits::FULL), (3, ShBits::FULL), (4, ShBits::FULL), (3, ShBits::default()), (4, ShBits::default())] {
+        let bytes = formats::spz::encode(&s, &SpzOptions { version, sh_bits }).unwrap();
         let p = dir.path().join(format!("v{version}.spz"));
         std::fs::write(&p, &bytes).unwrap();
         let (back, r) = formats::read_splats(&p).unwrap();
@@ -266,9 +267,12 @@ fn spz_versions_2_3_4_round_trip_within_quantisation() {
             assert!(rel.iter().all(|&d| d <= 1.0 / 32.0 + 1e-4), "scale {i}: {rel:?}");
             let tol = if version == 2 { 0.02 } else { 0.005 };
             assert!(back.rotations[i].dot(s.rotations[i]).abs() > 1.0 - tol, "rotation {i}");
-            for (a, b) in back.sh.of(i).iter().zip(s.sh.of(i)) {
+            for (k, (a, b)) in back.sh.of(i).iter().zip(s.sh.of(i)).enumerate() {
+                // Half a step of the grid: the DC to 8 bits of its ±3.33 range, degree 1 to
+                // sh_bits.first and degrees 2–3 to sh_bits.rest bits of ±1.
+                let bits = if k <= 3 { sh_bits.first } else { sh_bits.rest };
                 for c in 0..3 {
-                    let dc_or_rest = if std::ptr::eq(a, &back.sh.of(i)[0]) { 0.5 / 255.0 / 0.15 } else { 0.5 / 128.0 };
+                    let dc_or_rest = if k == 0 { 0.5 / 255.0 / 0.15 } else { 0.5 * (1u32 << (8 - bits)) as f32 / 128.0 };
                     let clamp = b[c].clamp(-3.3, 3.3);
                     assert!((a[c] - clamp).abs() <= dc_or_rest + 1e-5 || b[c].abs() > 0.99, "sh {i}: {a:?} vs {b:?}");
                 }

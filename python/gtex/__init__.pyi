@@ -106,7 +106,12 @@ class Bake:
 def read(path: _Path) -> Splats | Texture: ...
 def write(splats: Splats | Bake, path: _Path, sh_degree: _ShDegree | None = None) -> dict[str, Any]: ...
 def write_glb(
-    splats: Splats | Bake, path: _Path, sh_degree: _ShDegree | None = None, quantize: bool = False, compress: Literal["none", "spz"] = "none"
+    splats: Splats | Bake,
+    path: _Path,
+    sh_degree: _ShDegree | None = None,
+    quantize: bool = False,
+    compress: Literal["none", "spz"] = "none",
+    spz_sh_bits: str = "5,4",
 ) -> dict[str, Any]: ...
 def texturize(capture: Splats | _Path, res: int | Literal["auto"] | None = None, layers: int | Literal["auto"] | None = None) -> Texture: ...
 def synth(
@@ -117,7 +122,8 @@ def unwrap(mesh: Mesh, uv: Literal["auto", "keep", "xatlas"] = "xatlas", pack_at
 def bake(texture: Texture, mesh: Mesh, **options: Any) -> Bake:
     """Options: texel_size, method, seed, uv, min_opacity, sh_degree, charts, bind, lod,
     max_gaussians, screen_size, budget_db, budget_size, light, pack_attempts, chart_triangles,
-    compress ("none" or "spz": a glTF output's splats as SPZ inside), max_loss_db."""
+    compress ("none" or "spz": a glTF output's splats as SPZ inside), spz_sh_bits ("B" or "B1,B2": the
+    higher SH bands' bits in SPZ, default "5,4"), max_loss_db."""
 
 def bake_file(texture: _Path, mesh: _Path, output: _Path, **options: Any) -> dict[str, Any]: ...
 def render(

@@ -459,9 +459,10 @@ fn write(py: Python<'_>, splats: &Bound<'_, PyAny>, path: PathBuf, sh_degree: Op
 
 /// Writes a GLB (KHR_gaussian_splatting): a Bake with its base mesh and GTEX_gaussian_texture
 /// (its own options), or plain splats (`quantize`: rotations and opacities as normalized
-/// integers; `compress="spz"`: the splats as an SPZ payload, KHR_gaussian_splatting_compression_spz_2).
+/// integers; `compress="spz"`: the splats as an SPZ payload, KHR_gaussian_splatting_compression_spz_2,
+/// its higher SH bands to `spz_sh_bits`, "B" or "B1,B2").
 #[pyfunction]
-#[pyo3(signature = (splats, path, sh_degree=None, quantize=false, compress="none"))]
+#[pyo3(signature = (splats, path, sh_degree=None, quantize=false, compress="none", spz_sh_bits="5,4"))]
 fn write_glb(
     py: Python<'_>,
     splats: &Bound<'_, PyAny>,
@@ -469,9 +470,12 @@ fn write_glb(
     sh_degree: Option<&Bound<'_, PyAny>>,
     quantize: bool,
     compress: &str,
+    spz_sh_bits: &str,
 ) -> PyResult<Py<PyAny>> {
     let compress: gtex::formats::gltf::Compression =
         compress.parse().map_err(|e: String| PyValueError::new_err(format!("compress: {e}")))?;
+    let sh_bits: gtex::formats::spz::ShBits =
+        spz_sh_bits.parse().map_err(|e: String| PyValueError::new_err(format!("spz_sh_bits={spz_sh_bits}: {e}")))?;
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_lowercase();
     if !name.ends_with(".glb") {
         return Err(err(gtex::Error::unsupported(&path, "write_glb writes .glb files (write() takes any splat format)")));
@@ -482,9 +486,14 @@ fn write_glb(
     let s = splats.cast::<Splats>().map_err(|_| PyTypeError::new_err("expected gtex.Splats or gtex.Bake"))?;
     let sh = sh_policy_or_default(sh_degree)?;
     let inner = s.get().get();
-    let r = py
-        .detach(|| gtex::formats::write_splats(&path, inner, &gtex::formats::WriteOptions { sh, quantize, compress, ..Default::default() }))
-        .map_err(err)?;
+    let opt = gtex::formats::WriteOptions {
+        sh,
+        quantize,
+        compress,
+        spz: gtex::formats::spz::SpzOptions { sh_bits, ..Default::default() },
+        ..Default::default()
+    };
+    let r = py.detach(|| gtex::formats::write_splats(&path, inner, &opt)).map_err(err)?;
     write_report(py, &r)
 }
 

@@ -12,9 +12,14 @@ pub struct Args {
     /// Output, by extension: .ply (INRIA 3DGS PLY), .spz (SPZ, lossy 8-bit), .glb or .gltf (KHR_gaussian_splatting,
     /// float), .gtex.exr (textures only).
     output: PathBuf,
-    /// SPZ version to write (2, 3 or 4; .spz only) [default: 3].
+    /// SPZ version to write (2, 3 or 4; .spz only): 2 and 3 are one gzip stream, 4 ZSTD streams (smaller; newer
+    /// readers only) [default: 3].
     #[arg(long)]
     spz_version: Option<u32>,
+    /// Bits kept of each higher SH coefficient in SPZ (.spz outputs or --compress spz): B, or B1,B2 for degree 1 and
+    /// degrees 2–3 (1 to 8; fewer bits, smaller files) [default: 5,4, the SPZ library's].
+    #[arg(long, value_name = "B1,B2")]
+    spz_sh_bits: Option<gtex::formats::spz::ShBits>,
     /// SH degree to write: 0..3 (higher bands dropped), keep (every band), or auto (drop bands holding < 1e-4 of the
     /// energy); splat outputs only [default: 3].
     #[arg(long)]
@@ -36,7 +41,7 @@ pub struct Args {
     /// glTF outputs: the most compact encoding (float, quantized or SPZ, at any SH degree up to the input's) whose
     /// renders stay at least DB dB PSNR from the float export's on four views (top and three 30° obliques, 256²);
     /// reports the choice and every encoding measured (JSON key "encoding").
-    #[arg(long, value_name = "DB", conflicts_with_all = ["quantize", "compress", "sh_degree"])]
+    #[arg(long, value_name = "DB", conflicts_with_all = ["quantize", "compress", "sh_degree", "spz_sh_bits"])]
     max_loss_db: Option<f64>,
     /// .gtex.exr outputs: half-float samples (lossy, ~half the size).
     #[arg(long)]
@@ -66,6 +71,7 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
         refuse(
             &[
                 ("--spz-version", a.spz_version.is_some()),
+                ("--spz-sh-bits", a.spz_sh_bits.is_some()),
                 ("--sh-degree", a.sh_degree.is_some()),
                 ("--max-splats", a.max_splats.is_some()),
                 ("--axes", a.axes.is_some()),
@@ -94,6 +100,9 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
         }
         if kind != SplatOutput::Spz {
             refuse(&[("--spz-version", a.spz_version.is_some())], "non-SPZ")?;
+            if a.compress != Some(gtex::formats::gltf::Compression::Spz) {
+                refuse(&[("--spz-sh-bits", a.spz_sh_bits.is_some())], "non-SPZ (without --compress spz)")?;
+            }
         }
         if a.max_splats == Some(0) {
             return Err(Error::Usage("--max-splats must be at least 1".into()));
@@ -136,7 +145,7 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
             };
             let mut opt = WriteOptions {
                 sh: a.sh_degree.unwrap_or(ShPolicy::Exactly(3)),
-                spz_version: a.spz_version.unwrap_or(3),
+                spz: formats::spz::SpzOptions { version: a.spz_version.unwrap_or(3), sh_bits: a.spz_sh_bits.unwrap_or_default() },
                 axes: a.axes.unwrap_or_default(),
                 quantize: a.quantize,
                 compress: a.compress.unwrap_or_default(),
@@ -144,7 +153,8 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
             if let Some(db) = a.max_loss_db {
                 let _p = ctx.progress("measuring encodings");
                 let c = gtex::pipeline::encoding::choose_encoding(&splats, db, 256)?;
-                (opt.sh, opt.quantize, opt.compress) = c.options();
+                let e = c.options();
+                (opt.sh, opt.quantize, opt.compress, opt.spz.sh_bits) = (e.sh, e.quantize, e.compress, e.spz_sh_bits);
                 if !a.json && !ctx.quiet {
                     eprintln!("{}", c.summary());
                 }

@@ -193,6 +193,10 @@ pub struct BakeArgs {
     /// mesh and GTEX_gaussian_texture stay as they are.
     #[arg(long, default_value = "none", value_name = "none|spz")]
     compress: gtex::formats::gltf::Compression,
+    /// Bits kept of each higher SH coefficient in SPZ (a .spz output or --compress spz): B, or B1,B2 for degree 1 and
+    /// degrees 2–3 (1 to 8; fewer bits, smaller files). The default is the SPZ library's.
+    #[arg(long, default_value = "5,4", value_name = "B1,B2")]
+    spz_sh_bits: gtex::formats::spz::ShBits,
     /// A .glb/.gltf output in the most compact encoding (float, quantized or SPZ, at any SH degree) whose renders
     /// stay at least DB dB PSNR from the float export's on four views (instead of --sh-degree and --compress;
     /// JSON key "encoding").
@@ -231,6 +235,7 @@ impl BakeArgs {
             pack_attempts: self.xatlas.pack_attempts,
             chart_triangles: self.xatlas.chart_triangles,
             compress: self.compress,
+            spz_sh_bits: self.spz_sh_bits,
             max_loss_db: self.max_loss_db,
         }
     }

@@ -385,8 +385,8 @@ impl SplatOutput {
 pub struct WriteOptions {
     /// Which SH bands to keep (every format).
     pub sh: ShPolicy,
-    /// SPZ version (2, 3 or 4; `.spz` only).
-    pub spz_version: u32,
+    /// SPZ version and SH bits (`.spz` outputs; the SH bits also of an SPZ payload in glTF).
+    pub spz: spz::SpzOptions,
     /// Frame conversion (glTF only).
     pub axes: gltf::Axes,
     /// Rotation and opacity as normalized 16-bit integers (glTF only, lossy).
@@ -398,7 +398,13 @@ pub struct WriteOptions {
 
 impl Default for WriteOptions {
     fn default() -> Self {
-        WriteOptions { sh: ShPolicy::Keep, spz_version: 3, axes: gltf::Axes::AsIs, quantize: false, compress: gltf::Compression::None }
+        WriteOptions {
+            sh: ShPolicy::Keep,
+            spz: spz::SpzOptions::default(),
+            axes: gltf::Axes::AsIs,
+            quantize: false,
+            compress: gltf::Compression::None,
+        }
     }
 }
 
@@ -435,7 +441,14 @@ pub fn write_splats(path: &Path, splats: &Splats, opt: &WriteOptions) -> Result<
     } else {
         splats
     };
-    let gopt = gltf::ExportOptions { axes: opt.axes, sh: ShPolicy::Keep, texture: None, quantize: opt.quantize, compress: opt.compress };
+    let gopt = gltf::ExportOptions {
+        axes: opt.axes,
+        sh: ShPolicy::Keep,
+        texture: None,
+        quantize: opt.quantize,
+        compress: opt.compress,
+        spz_sh_bits: opt.spz.sh_bits,
+    };
     match kind {
         SplatOutput::Gltf => {
             // JSON + a .bin beside it: the buffer is written first, then the JSON that names it.
@@ -451,7 +464,7 @@ pub fn write_splats(path: &Path, splats: &Splats, opt: &WriteOptions) -> Result<
             write_glb(path, splats, None, &gopt)?;
         }
         SplatOutput::Spz => {
-            let bytes = spz::encode(splats, opt.spz_version).map_err(|m| Error::invalid(path, m.0))?;
+            let bytes = spz::encode(splats, &opt.spz).map_err(|m| Error::invalid(path, m.0))?;
             write_atomic(path, |f| f.write_all(&bytes).map_err(|e| Error::io(path, e)))?;
         }
         SplatOutput::Ply => write_atomic(path, |f| {

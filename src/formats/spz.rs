@@ -274,17 +274,113 @@ pub fn stored_position(v: f32) -> f32 {
     (v * POSITION_SCALE).round() / POSITION_SCALE
 }
 
-/// Encodes `s` as SPZ `version` (2, 3 or 4) with 12 fractional bits. Lossy: positions to
-/// 1/4096 units, everything else to 8 bits.
-pub fn encode(s: &Splats, version: u32) -> Result<Vec<u8>, EncodeError> {
-    encode_inner(s, version).map_err(EncodeError)
+/// Significant bits kept of each higher-order SH coefficient: `first` for degree 1, `rest` for
+/// degrees 2 and 3 (1..=8 each). The byte still decodes as (byte − 128) / 128; fewer bits put it
+/// on a coarser grid (multiples of 2^(8 − bits)), which costs little accuracy, because
+/// higher bands carry little energy, and shrinks the compressed file, because the entropy coder
+/// then sees fewer distinct bytes. The default, 5 and 4, is the SPZ library's own (and what
+/// PlayCanvas splat-transform writes); `ShBits::FULL` keeps all 8.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct ShBits {
+    pub first: u8,
+    pub rest: u8,
+}
+
+impl ShBits {
+    /// Every bit of the byte.
+    pub const FULL: ShBits = ShBits { first: 8, rest: 8 };
+    /// The SPZ library's defaults.
+    pub const SPZ_DEFAULT: ShBits = ShBits { first: 5, rest: 4 };
+
+    /// Bits for the coefficients of degree `l` (≥ 1).
+    fn for_degree(self, l: usize) -> u8 {
+        if l <= 1 {
+            self.first
+        } else {
+            self.rest
+        }
+    }
+}
+
+impl Default for ShBits {
+    fn default() -> Self {
+        ShBits::SPZ_DEFAULT
+    }
+}
+
+impl std::str::FromStr for ShBits {
+    type Err = String;
+    /// `B` (every band) or `B1,B2` (degree 1, degrees 2–3), each 1..=8.
+    fn from_str(s: &str) -> Result<ShBits, String> {
+        let parse = |t: &str| match t.trim().parse::<u8>() {
+            Ok(b @ 1..=8) => Ok(b),
+            _ => Err(format!("'{t}' is not a bit count (1 to 8)")),
+        };
+        match s.split_once(',') {
+            Some((a, b)) => Ok(ShBits { first: parse(a)?, rest: parse(b)? }),
+            None => parse(s).map(|b| ShBits { first: b, rest: b }),
+        }
+    }
+}
+
+impl std::fmt::Display for ShBits {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{},{}", self.first, self.rest)
+    }
+}
+
+impl serde::Serialize for ShBits {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for ShBits {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<ShBits, D::Error> {
+        let s = String::deserialize(d)?;
+        s.parse().map_err(serde::de::Error::custom)
+    }
+}
+
+/// How [`encode`] writes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SpzOptions {
+    /// 2, 3 (one gzip stream) or 4 (ZSTD streams).
+    pub version: u32,
+    pub sh_bits: ShBits,
+}
+
+impl Default for SpzOptions {
+    fn default() -> Self {
+        SpzOptions { version: 3, sh_bits: ShBits::default() }
+    }
+}
+
+/// One SH coefficient as a byte on the grid `bits` allows: the nearest multiple of
+/// 2^(8 − bits) to 128 + 128·v, clamped to a byte (the SPZ library rounds twice, to the byte and
+/// then to the grid; rounding once is never farther from `v`).
+fn sh_byte(v: f32, bits: u8) -> u8 {
+    let step = (1u32 << (8 - bits.clamp(1, 8))) as f32;
+    (((v * 128.0 + 128.0) / step).round() * step).clamp(0.0, 255.0) as u8
+}
+
+/// ZSTD level of version-4 streams: 9 is within 1 % of level 12's size on baked lawns at under
+/// half its time (levels ≥ 15 take 20× longer for 3 % less).
+const ZSTD_LEVEL: i32 = 9;
+
+/// Encodes `s` as SPZ (see [`SpzOptions`]) with 12 fractional bits. Lossy: positions to 1/4096
+/// units, higher SH bands to `sh_bits`, everything else to 8 bits.
+pub fn encode(s: &Splats, opt: &SpzOptions) -> Result<Vec<u8>, EncodeError> {
+    encode_inner(s, opt).map_err(EncodeError)
 }
 
 // (the checks themselves, with plain messages)
-fn encode_inner(s: &Splats, version: u32) -> Result<Vec<u8>, String> {
+fn encode_inner(s: &Splats, opt: &SpzOptions) -> Result<Vec<u8>, String> {
+    let version = opt.version;
     if !(2..=4).contains(&version) {
         return Err(format!("SPZ version {version} cannot be written (2, 3 or 4)"));
     }
+    let bits: Vec<u8> = (1..s.sh.per_splat()).map(|k| opt.sh_bits.for_degree((k as f64).sqrt() as usize)).collect();
     let n = s.len();
     let h = SpzHeader { version, count: n, degree: s.sh.degree, fractional_bits: 12, flags: 0 };
     let per = s.sh.per_splat();
@@ -310,7 +406,7 @@ fn encode_inner(s: &Splats, version: u32) -> Result<Vec<u8>, String> {
             sec[4].extend([q.x, q.y, q.z].map(|v| q8(v * 127.5 + 127.5)));
         }
         for k in 1..per {
-            sec[5].extend(c[k].map(|v| q8(v * 128.0 + 128.0)));
+            sec[5].extend(c[k].map(|v| sh_byte(v, bits[k - 1])));
         }
     }
     let mut header = Vec::with_capacity(32);
@@ -332,8 +428,11 @@ fn encode_inner(s: &Splats, version: u32) -> Result<Vec<u8>, String> {
     header.push(parts.len() as u8);
     header.extend_from_slice(&32u32.to_le_bytes());
     header.extend_from_slice(&[0u8; 12]);
-    let frames: Vec<Vec<u8>> =
-        parts.iter().map(|p| ruzstd::encoding::compress_to_vec(p.as_slice(), ruzstd::encoding::CompressionLevel::Fastest)).collect();
+    let frames: Vec<Vec<u8>> = {
+        use rayon::prelude::*;
+        // One frame per section, each compressed alone: the same bytes whatever the thread count.
+        parts.par_iter().map(|p| zstd::bulk::compress(p, ZSTD_LEVEL).map_err(|e| format!("ZSTD: {e}"))).collect::<Result<_, _>>()?
+    };
     let mut out = header;
     for (p, f) in parts.iter().zip(&frames) {
         out.extend_from_slice(&(f.len() as u64).to_le_bytes());
@@ -348,6 +447,31 @@ fn encode_inner(s: &Splats, version: u32) -> Result<Vec<u8>, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sh_bits_parse_and_put_bytes_on_their_grid() {
+        assert_eq!("5,4".parse::<ShBits>(), Ok(ShBits::SPZ_DEFAULT));
+        assert_eq!("8".parse::<ShBits>(), Ok(ShBits::FULL));
+        for bad in ["0", "9", "4,", "a,4", ""] {
+            assert!(bad.parse::<ShBits>().is_err(), "{bad}");
+        }
+        assert_eq!(serde_json::from_str::<ShBits>("\"6,5\"").unwrap(), ShBits { first: 6, rest: 5 });
+        assert_eq!(serde_json::to_string(&ShBits::SPZ_DEFAULT).unwrap(), "\"5,4\"");
+        // 8 bits: the byte nearest 128 + 128 v; fewer: the nearest multiple of the step.
+        assert_eq!(sh_byte(0.0, 4), 128);
+        assert_eq!(sh_byte(0.06, 4), 128); // 135.7 → 128 on the 16-step grid
+        assert_eq!(sh_byte(0.07, 4), 144);
+        assert_eq!(sh_byte(0.03, 8), 132);
+        assert_eq!(sh_byte(1.5, 5), 255);
+        assert_eq!(sh_byte(-1.5, 5), 0);
+        for bits in 1..=8u8 {
+            let step = 1u32 << (8 - bits);
+            for k in -100..=100 {
+                let b = sh_byte(k as f32 / 100.0, bits) as u32;
+                assert!(b % step == 0 || b == 255, "{bits} bits: {b}");
+            }
+        }
+    }
 
     #[test]
     fn smallest_three_round_trip() {

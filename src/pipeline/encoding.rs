@@ -3,7 +3,8 @@
 //!
 //! Candidates are every SH degree up to the splats' own, each as float accessors, quantized
 //! accessors (rotations and opacities as normalized integers) and an SPZ payload
-//! (`KHR_gaussian_splatting_compression_spz_2`). Each is encoded in memory, read back through
+//! (`KHR_gaussian_splatting_compression_spz_2`) with the higher SH bands at the SPZ library's
+//! 5 and 4 bits (`spz`) or at all 8 (`spz_full_sh`). Each is encoded in memory, read back through
 //! gtex's own reader (so what is measured is what a client decodes) and rendered from
 //! [`DIFF_VIEWS`](super::diff::DIFF_VIEWS) against the float export at full degree; the smallest
 //! whose worst view holds wins. The float export at full degree measures 100 dB against itself,
@@ -12,12 +13,13 @@
 use crate::core::splats::{ShPolicy, Splats};
 use crate::error::{Error, Result};
 use crate::formats::gltf::{self, Compression};
+use crate::formats::spz::ShBits;
 use serde::Serialize;
 
 /// One encoding measured.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct EncodingTrial {
-    /// "float", "quantized" or "spz".
+    /// "float", "quantized", "spz" or "spz_full_sh".
     pub encoding: &'static str,
     pub sh_degree: u8,
     /// The splats' GLB bytes (without a base mesh).
@@ -53,18 +55,28 @@ impl EncodingChoice {
     }
 
     /// The export options of the choice.
-    pub fn options(&self) -> (ShPolicy, bool, Compression) {
-        let sh = ShPolicy::Exactly(self.chosen.sh_degree);
-        match self.chosen.encoding {
-            "quantized" => (sh, true, Compression::None),
-            "spz" => (sh, false, Compression::Spz),
-            _ => (sh, false, Compression::None),
-        }
+    pub fn options(&self) -> super::Encoding {
+        encoding_of(self.chosen.encoding, self.chosen.sh_degree)
     }
 }
 
-fn encode(s: &Splats, degree: u8, quantize: bool, compress: Compression) -> Result<Vec<u8>> {
-    let opt = gltf::ExportOptions { sh: ShPolicy::Exactly(degree), quantize, compress, ..Default::default() };
+/// The candidates, by name.
+const CANDIDATES: [&str; 4] = ["float", "quantized", "spz", "spz_full_sh"];
+
+fn encoding_of(name: &str, degree: u8) -> super::Encoding {
+    let sh = ShPolicy::Exactly(degree);
+    let e = super::Encoding { sh, ..Default::default() };
+    match name {
+        "quantized" => super::Encoding { quantize: true, ..e },
+        "spz" => super::Encoding { compress: Compression::Spz, ..e },
+        "spz_full_sh" => super::Encoding { compress: Compression::Spz, spz_sh_bits: ShBits::FULL, ..e },
+        _ => e,
+    }
+}
+
+fn encode(s: &Splats, e: &super::Encoding) -> Result<Vec<u8>> {
+    let opt =
+        gltf::ExportOptions { sh: e.sh, quantize: e.quantize, compress: e.compress, spz_sh_bits: e.spz_sh_bits, ..Default::default() };
     let mut out = Vec::new();
     gltf::write_glb(s, None, &opt, &mut out).map_err(|e| Error::Usage(format!("encoding the splats: {e}")))?;
     Ok(out)
@@ -82,21 +94,23 @@ pub fn choose_encoding(s: &Splats, max_loss_db: f64, size: u32) -> Result<Encodi
         return Err(Error::BadOption { name: "max_loss_db", value: max_loss_db.to_string(), msg: "give a positive number of dB".into() });
     }
     let full = s.sh.degree;
-    let float = encode(s, full, false, Compression::None)?;
+    let float = encode(s, &encoding_of("float", full))?;
     let reference = decode(&float)?;
     let opt = super::diff::DiffOptions { unordered: false, render_size: size };
     let mut tried = Vec::new();
     for degree in 0..=full {
-        for (name, quantize, compress) in
-            [("float", false, Compression::None), ("quantized", true, Compression::None), ("spz", false, Compression::Spz)]
-        {
+        for name in CANDIDATES {
+            if name == "spz_full_sh" && degree == 0 {
+                continue; // no higher bands: the same bytes as "spz"
+            }
+            let e = encoding_of(name, degree);
             let bytes = if degree == full && name == "float" {
                 float.clone()
             } else {
-                match encode(s, degree, quantize, compress) {
+                match encode(s, &e) {
                     Ok(b) => b,
                     // SPZ cannot hold positions beyond its 24-bit fixed point: not a candidate here.
-                    Err(_) if compress == Compression::Spz => continue,
+                    Err(_) if e.compress == Compression::Spz => continue,
                     Err(e) => return Err(e),
                 }
             };

@@ -194,6 +194,8 @@ pub struct Encoding {
     pub sh: crate::core::splats::ShPolicy,
     pub quantize: bool,
     pub compress: gltf::Compression,
+    /// Bits of the higher SH bands in an SPZ output or payload.
+    pub spz_sh_bits: formats::spz::ShBits,
 }
 
 /// [`write_bake`] from a bake's parts (shared with `Baked::write`).
@@ -206,7 +208,8 @@ fn write_bake_parts(
     light: Option<&crate::core::splats::Sh>,
     enc: &Encoding,
 ) -> Result<formats::WriteReport> {
-    let Encoding { sh, quantize, compress } = *enc;
+    let Encoding { sh, quantize, compress, spz_sh_bits } = *enc;
+    let spz = formats::spz::SpzOptions { sh_bits: spz_sh_bits, ..Default::default() };
     if formats::SplatOutput::from_path(path)? == formats::SplatOutput::Glb {
         // The bake is in the mesh's own frame: written as is, with the base mesh beside the splats.
         // The unbaked texture travels along, so an engine can synthesize at run time; the base
@@ -222,15 +225,15 @@ fn write_bake_parts(
             materials: light.filter(|_| !mats.is_empty()).map(|l| (mats.as_slice(), l)),
             ..extension.clone()
         };
-        let eo = gltf::ExportOptions { sh, texture: Some(ext), compress, quantize, ..Default::default() };
+        let eo = gltf::ExportOptions { sh, texture: Some(ext), compress, quantize, spz_sh_bits, ..Default::default() };
         let r = formats::write_glb(path, splats, Some(mesh), &eo)?;
         return Ok(formats::WriteReport { splats: r.splats, sh_degree: r.sh_degree, dropped_sh_energy: r.dropped_sh_energy });
     }
     if (quantize || compress != gltf::Compression::None) && !matches!(formats::SplatOutput::from_path(path)?, formats::SplatOutput::Gltf) {
         // A non-glTF output keeps its own encoding (what max_loss_db measured was glTF's).
-        return formats::write_splats(path, splats, &formats::WriteOptions { sh, ..Default::default() });
+        return formats::write_splats(path, splats, &formats::WriteOptions { sh, spz, ..Default::default() });
     }
-    formats::write_splats(path, splats, &formats::WriteOptions { sh, compress, quantize, ..Default::default() })
+    formats::write_splats(path, splats, &formats::WriteOptions { sh, compress, quantize, spz, ..Default::default() })
 }
 
 /// What the run-time path (`live`) renders from: a bake GLB's base mesh and its

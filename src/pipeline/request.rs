@@ -69,6 +69,9 @@ pub struct BakeRequest {
     /// `spz`: a glTF output's splats as an SPZ payload (`KHR_gaussian_splatting_compression_spz_2`).
     #[serde(with = "via_str")]
     pub compress: crate::formats::gltf::Compression,
+    /// Bits of the higher SH bands in SPZ (a `.spz` output, or `compress: "spz"`): `"B"` or
+    /// `"B1,B2"` (degree 1, degrees 2–3), 1..=8; default `"5,4"`, the SPZ library's.
+    pub spz_sh_bits: crate::formats::spz::ShBits,
     /// A glTF output in the most compact encoding (float, quantized, SPZ; SH degree) whose renders
     /// stay within this many dB of the float export's (instead of `sh_degree` and `compress`).
     pub max_loss_db: Option<f64>,
@@ -94,6 +97,7 @@ impl Default for BakeRequest {
             pack_attempts: 32,
             chart_triangles: unwrap::CHART_TRIANGLES,
             compress: crate::formats::gltf::Compression::None,
+            spz_sh_bits: crate::formats::spz::ShBits::default(),
             max_loss_db: None,
         }
     }
@@ -267,6 +271,7 @@ pub struct PreparedBake {
     pub sh_degree: ShPolicy,
     pub bind: bool,
     pub compress: crate::formats::gltf::Compression,
+    pub spz_sh_bits: crate::formats::spz::ShBits,
     pub max_loss_db: Option<f64>,
 }
 
@@ -405,6 +410,7 @@ impl PreparedBake {
             sh_degree: req.sh_degree,
             bind: req.bind,
             compress: req.compress,
+            spz_sh_bits: req.spz_sh_bits,
             max_loss_db: req.max_loss_db,
         })
     }
@@ -445,15 +451,19 @@ impl PreparedBake {
         budget: Option<&BudgetChoice>,
     ) -> Result<(super::Encoding, Option<super::encoding::EncodingChoice>)> {
         if budget.is_some() {
-            return Ok((super::Encoding { sh: ShPolicy::Keep, compress: self.compress, quantize: false }, None));
+            return Ok((
+                super::Encoding { sh: ShPolicy::Keep, compress: self.compress, quantize: false, spz_sh_bits: self.spz_sh_bits },
+                None,
+            ));
         }
         match self.max_loss_db {
             Some(db) => {
                 let c = super::encoding::choose_encoding(splats, db, 256)?;
-                let (sh, quantize, compress) = c.options();
-                Ok((super::Encoding { sh, quantize, compress }, Some(c)))
+                Ok((c.options(), Some(c)))
             }
-            None => Ok((super::Encoding { sh: self.sh_degree, compress: self.compress, quantize: false }, None)),
+            None => {
+                Ok((super::Encoding { sh: self.sh_degree, compress: self.compress, quantize: false, spz_sh_bits: self.spz_sh_bits }, None))
+            }
         }
     }
 }

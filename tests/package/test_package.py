@@ -179,3 +179,11 @@ def test_spz_inside_glb_through_the_package(tmp_path):
     assert (tmp_path / "c.glb").stat().st_size * 4 < (tmp_path / "f.glb").stat().st_size
     with pytest.raises(ValueError):
         gtex.write_glb(s, tmp_path / "x.glb", compress="zip")
+    # All 8 SH bits: closer SH, more bytes; the same option as a bake keyword.
+    gtex.write_glb(s, tmp_path / "c8.glb", compress="spz", spz_sh_bits="8")
+    assert (tmp_path / "c8.glb").stat().st_size > (tmp_path / "c.glb").stat().st_size
+    err8 = np.abs(gtex.read(tmp_path / "c8.glb").sh - s.sh).mean()
+    assert err8 < np.abs(back.sh - s.sh).mean()
+    with pytest.raises(ValueError, match="spz_sh_bits"):
+        gtex.write_glb(s, tmp_path / "y.glb", compress="spz", spz_sh_bits="9")
+    assert not (tmp_path / "y.glb").exists()

@@ -100,6 +100,14 @@ impl Builder {
         self.accessors.len() - 1
     }
 
+    /// Adds a u32 SCALAR accessor that is not a mesh's index buffer (no buffer-view target).
+    pub fn uints(&mut self, values: &[u32]) -> usize {
+        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let view = self.view(&bytes, None);
+        self.accessors.push(json!({"bufferView": view, "componentType": UNSIGNED_INT, "count": values.len(), "type": "SCALAR"}));
+        self.accessors.len() - 1
+    }
+
     /// Adds a u32 index accessor.
     pub fn indices(&mut self, idx: &[u32]) -> usize {
         let bytes: Vec<u8> = idx.iter().flat_map(|v| v.to_le_bytes()).collect();

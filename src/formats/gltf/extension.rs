@@ -47,27 +47,94 @@ pub fn binding_column_names() -> impl Iterator<Item = &'static str> {
 /// The `GTEX_gaussian_texture` object: exemplar texel data as accessors (layer-major, row-major
 /// within a layer, texture units), synthesis parameters, density, and the base mesh (node 1,
 /// TEXCOORD_0).
-pub(crate) fn write(t: &TextureExtension, b: &mut Builder) -> Value {
+/// The texels a sparse exemplar stores (ascending, layer-major): the occupied ones (opacity > 0),
+/// when every other texel is exactly [`GaussianTexture::empty`]'s, so that reading fills them
+/// back bit for bit; `None` (store every texel) otherwise, or when nothing is empty.
+fn occupied_texels(tex: &GaussianTexture) -> Option<Vec<u32>> {
+    let n = tex.texel_count();
+    let blank = GaussianTexture::empty(1, 1, 1, 0.0, 0);
+    // `empty`'s scale depends on the grid only.
+    let blank_scale = GaussianTexture::empty(tex.layers, tex.height, tex.width, 0.0, 0).scales.first().copied()?;
+    let zero_appearance = |i: usize| match &tex.appearance {
+        Appearance::Sh(sh) => sh.of(i).iter().all(|c| c.iter().all(|v| v.to_bits() == 0)),
+        Appearance::Material(m) => m.values[i].iter().all(|v| v.to_bits() == 0),
+    };
+    let mut occ = Vec::new();
+    for i in 0..n {
+        if tex.opacities[i] > 0.0 {
+            occ.push(u32::try_from(i).ok()?);
+        } else if tex.opacities[i].to_bits() != 0
+            || tex.offsets[i].to_array().map(f32::to_bits) != blank.offsets[0].to_array().map(f32::to_bits)
+            || tex.scales[i].to_array().map(f32::to_bits) != blank_scale.to_array().map(f32::to_bits)
+            || tex.rotations[i].to_array().map(f32::to_bits) != blank.rotations[0].to_array().map(f32::to_bits)
+            || !zero_appearance(i)
+        {
+            return None;
+        }
+    }
+    (occ.len() < n).then_some(occ)
+}
+
+/// The stored texels of an SH exemplar as SPZ splats: position = offset and scale in texels
+/// (texture units × width), so SPZ's fixed point keeps offsets to 1/4096 of a texel.
+fn exemplar_splats(tex: &GaussianTexture, sh: &Sh, texels: &[usize]) -> crate::core::splats::Splats {
+    let w = tex.width as f32;
+    let mut s = crate::core::splats::Splats::with_capacity(texels.len(), sh.degree);
+    for &i in texels {
+        s.positions.push(tex.offsets[i] * w);
+        s.scales.push((tex.scales[i] * w).as_dvec3());
+        s.rotations.push(tex.rotations[i]);
+        s.opacities.push(tex.opacities[i] as f64);
+        s.sh.coeffs.extend_from_slice(sh.of(i));
+    }
+    s
+}
+
+/// Writes the object; `spz`: an SH exemplar's stored texels go in one SPZ payload (lossy, with
+/// these SH bits) instead of float accessors.
+pub(crate) fn write(t: &TextureExtension, b: &mut Builder, spz: Option<super::super::spz::ShBits>) -> Value {
     let tex = t.texture;
-    let flat3 = |v: &[Vec3]| v.iter().flat_map(|x| x.to_array()).collect::<Vec<f32>>();
+    // Real exemplars are 85–90 % empty texels: a sparse exemplar stores the occupied ones only.
+    let occupied = occupied_texels(tex);
+    let texels: Vec<usize> = match &occupied {
+        Some(o) => o.iter().map(|&i| i as usize).collect(),
+        None => (0..tex.texel_count()).collect(),
+    };
+    if let (Some(bits), Appearance::Sh(sh)) = (spz, &tex.appearance) {
+        let splats = exemplar_splats(tex, sh, &texels);
+        let opt = super::super::spz::SpzOptions { version: super::splats::SPZ_PAYLOAD_VERSION, sh_bits: bits };
+        if let Ok(payload) = super::super::spz::encode(&splats, &opt) {
+            let view = b.view(&payload, None);
+            let idx: Vec<u32> = texels.iter().map(|&i| i as u32).collect();
+            let exemplar = json!({
+                "layers": tex.layers, "height": tex.height, "width": tex.width, "thickness": tex.thickness,
+                "occupied": b.uints(&idx), "spz": view,
+                "appearance": {"kind": "sh", "shDegree": sh.degree},
+            });
+            return finish(t, b, exemplar);
+        }
+        // (an exemplar SPZ cannot hold is written as float accessors)
+    }
+    let flat3 = |v: &[Vec3]| texels.iter().flat_map(|&i| v[i].to_array()).collect::<Vec<f32>>();
     let offsets = b.floats(&flat3(&tex.offsets), 3, "VEC3", false);
     let scales = b.floats(&flat3(&tex.scales), 3, "VEC3", false);
-    let rot: Vec<f32> = tex.rotations.iter().flat_map(|q| q.to_array()).collect();
+    let rot: Vec<f32> = texels.iter().flat_map(|&i| tex.rotations[i].to_array()).collect();
     let rotations = b.floats(&rot, 4, "VEC4", false);
-    let opacities = b.floats(&tex.opacities, 1, "SCALAR", false);
+    let op: Vec<f32> = texels.iter().map(|&i| tex.opacities[i]).collect();
+    let opacities = b.floats(&op, 1, "SCALAR", false);
     let appearance = match &tex.appearance {
         Appearance::Sh(sh) => {
             let per = sh.per_splat();
             let coeffs: Vec<usize> = (0..per)
                 .map(|k| {
-                    let v: Vec<f32> = (0..tex.texel_count()).flat_map(|i| sh.coeffs[i * per + k]).collect();
+                    let v: Vec<f32> = texels.iter().flat_map(|&i| sh.coeffs[i * per + k]).collect();
                     b.floats(&v, 3, "VEC3", false)
                 })
                 .collect();
             json!({"kind": "sh", "shDegree": sh.degree, "shCoefficients": coeffs})
         }
         Appearance::Material(m) => {
-            let f: Vec<f32> = m.values.iter().flatten().copied().collect();
+            let f: Vec<f32> = texels.iter().flat_map(|&i| m.values[i]).collect();
             let feats = b.floats(&f, 1, "SCALAR", false);
             let light = m.light.coeffs.iter().flatten().collect::<Vec<_>>();
             match &m.model {
@@ -82,6 +149,19 @@ pub(crate) fn write(t: &TextureExtension, b: &mut Builder) -> Value {
             }
         }
     };
+    let mut exemplar = json!({
+        "layers": tex.layers, "height": tex.height, "width": tex.width, "thickness": tex.thickness,
+        "offsets": offsets, "scales": scales, "rotations": rotations, "opacities": opacities,
+        "appearance": appearance,
+    });
+    if let Some(o) = &occupied {
+        exemplar["occupied"] = json!(b.uints(o));
+    }
+    finish(t, b, exemplar)
+}
+
+/// The object around its `exemplar`.
+fn finish(t: &TextureExtension, b: &mut Builder, exemplar: Value) -> Value {
     let p = &t.synthesis;
     let binding: Option<Value> = t.binding.map(|cols| {
         let m: serde_json::Map<String, Value> =
@@ -89,11 +169,7 @@ pub(crate) fn write(t: &TextureExtension, b: &mut Builder) -> Value {
         Value::Object(m)
     });
     let mut out = json!({
-        "exemplar": {
-            "layers": tex.layers, "height": tex.height, "width": tex.width, "thickness": tex.thickness,
-            "offsets": offsets, "scales": scales, "rotations": rotations, "opacities": opacities,
-            "appearance": appearance,
-        },
+        "exemplar": exemplar,
         "synthesis": {
             "method": p.method, "seed": p.seed, "patchSize": p.patch_size, "sharpness": p.sharpness,
             "randomness": p.randomness, "opacityThreshold": p.opacity_threshold,
@@ -160,23 +236,53 @@ fn read_inner(doc: &Document) -> Result<Option<TextureExtensionData>, String> {
     let dim = |k: &str| x[k].as_u64().map(|v| v as usize).filter(|&v| v > 0 && v <= 1 << 16).ok_or(format!("{NAME}: bad '{k}'"));
     let (layers, height, width) = (dim("layers")?, dim("height")?, dim("width")?);
     let thickness = x["thickness"].as_f64().ok_or(format!("{NAME}: bad 'thickness'"))? as f32;
-    let n = layers * height * width;
+    // A sparse exemplar's size is not bounded by its accessors: by this instead (a 1024² × 16
+    // texture; bakes carry exemplars of about 100² × 30).
+    const MAX_TEXELS: usize = 1 << 24;
+    let n = layers
+        .checked_mul(height)
+        .and_then(|v| v.checked_mul(width))
+        .filter(|&v| v <= MAX_TEXELS)
+        .ok_or(format!("{NAME}: an exemplar of {layers} × {height} × {width} texels is more than gtex reads (2^24)"))?;
+    // A sparse exemplar names the texels it stores (ascending); the others are empty.
+    let texels: Vec<usize> = match x.get("occupied") {
+        Some(acc) => {
+            let idx = doc.read(acc, 1, Components::UnsignedIndex).map_err(|e| format!("{NAME}: occupied: {}", e.0))?;
+            let mut out = Vec::with_capacity(idx.len());
+            for v in idx {
+                let i = v as usize;
+                if i >= n || out.last().is_some_and(|&p| p >= i) {
+                    return Err(format!("{NAME}: occupied: texel {i} is out of order or outside the {n} texels"));
+                }
+                out.push(i);
+            }
+            out
+        }
+        None => (0..n).collect(),
+    };
+    let m = texels.len();
+    let a = &x["appearance"];
+    if let Some(view) = x.get("spz") {
+        if x.get("occupied").is_none() {
+            return Err(format!("{NAME}: an SPZ exemplar needs 'occupied'"));
+        }
+        return read_spz_exemplar(doc, e, view, (layers, height, width, thickness), &texels, a).map(Some);
+    }
     let get = |v: &Value, c: usize| -> Result<Vec<f32>, String> {
         let d = doc.read_f32(v, c, Components::Float).map_err(|e| e.0)?;
-        if d.len() != n * c {
-            return Err(format!("{NAME}: accessor has {} values, expected {}", d.len(), n * c));
+        if d.len() != m * c {
+            return Err(format!("{NAME}: accessor has {} values, expected {}", d.len(), m * c));
         }
         Ok(d)
     };
-    let a = &x["appearance"];
     let degree = a["shDegree"].as_u64().unwrap_or(0).min(3) as u8;
     let mut tex = GaussianTexture::empty(layers, height, width, thickness, degree);
     let (o, s, r, op) = (get(&x["offsets"], 3)?, get(&x["scales"], 3)?, get(&x["rotations"], 4)?, get(&x["opacities"], 1)?);
-    for i in 0..n {
-        tex.offsets[i] = Vec3::new(o[3 * i], o[3 * i + 1], o[3 * i + 2]);
-        tex.scales[i] = Vec3::new(s[3 * i], s[3 * i + 1], s[3 * i + 2]);
-        tex.rotations[i] = Quat::from_xyzw(r[4 * i], r[4 * i + 1], r[4 * i + 2], r[4 * i + 3]);
-        tex.opacities[i] = op[i];
+    for (j, &i) in texels.iter().enumerate() {
+        tex.offsets[i] = Vec3::new(o[3 * j], o[3 * j + 1], o[3 * j + 2]);
+        tex.scales[i] = Vec3::new(s[3 * j], s[3 * j + 1], s[3 * j + 2]);
+        tex.rotations[i] = Quat::from_xyzw(r[4 * j], r[4 * j + 1], r[4 * j + 2], r[4 * j + 3]);
+        tex.opacities[i] = op[j];
     }
     if a["kind"] != "sh" {
         return Err(format!("{NAME}: only SH appearance is read back so far"));
@@ -189,11 +295,52 @@ fn read_inner(doc: &Document) -> Result<Option<TextureExtensionData>, String> {
     let mut coeffs = vec![[0.0f32; 3]; n * per];
     for (k, v) in acc.iter().enumerate() {
         let d = get(v, 3)?;
-        for i in 0..n {
-            coeffs[i * per + k] = [d[3 * i], d[3 * i + 1], d[3 * i + 2]];
+        for (j, &i) in texels.iter().enumerate() {
+            coeffs[i * per + k] = [d[3 * j], d[3 * j + 1], d[3 * j + 2]];
         }
     }
     tex.appearance = Appearance::Sh(Sh { degree, coeffs });
+    read_rest(e, tex).map(Some)
+}
+
+/// An SPZ exemplar (see [`exemplar_splats`]): one SPZ splat per texel `occupied` names.
+fn read_spz_exemplar(
+    doc: &Document,
+    e: &Value,
+    view: &Value,
+    (layers, height, width, thickness): (usize, usize, usize, f32),
+    texels: &[usize],
+    a: &Value,
+) -> Result<TextureExtensionData, String> {
+    if a["kind"] != "sh" {
+        return Err(format!("{NAME}: an SPZ exemplar holds SH appearance only"));
+    }
+    let bytes = doc.view_bytes(view).map_err(|e| format!("{NAME}: spz: {}", e.0))?;
+    let s = super::super::spz::read(bytes, &mut crate::formats::ReadReport::default()).map_err(|e| format!("{NAME}: spz: {e}"))?;
+    if s.len() != texels.len() {
+        return Err(format!("{NAME}: spz: {} splats for {} occupied texels", s.len(), texels.len()));
+    }
+    let degree = s.sh.degree;
+    if a["shDegree"].as_u64() != Some(degree as u64) {
+        return Err(format!("{NAME}: spz: SH degree {degree} where the exemplar says {}", a["shDegree"]));
+    }
+    let mut tex = GaussianTexture::empty(layers, height, width, thickness, degree);
+    let w = width as f32;
+    let mut sh = Sh::zeros(degree, tex.texel_count());
+    let per = sh.per_splat();
+    for (j, &i) in texels.iter().enumerate() {
+        tex.offsets[i] = s.positions[j] / w;
+        tex.scales[i] = s.scales[j].as_vec3() / w;
+        tex.rotations[i] = s.rotations[j];
+        tex.opacities[i] = s.opacities[j] as f32;
+        sh.coeffs[i * per..(i + 1) * per].copy_from_slice(s.sh.of(j));
+    }
+    tex.appearance = Appearance::Sh(sh);
+    read_rest(e, tex)
+}
+
+/// The synthesis parameters and density around an exemplar read.
+fn read_rest(e: &Value, tex: GaussianTexture) -> Result<TextureExtensionData, String> {
     let sp = &e["synthesis"];
     let method: crate::core::params::Method = serde_json::from_value(sp["method"].clone()).map_err(|e| format!("{NAME}: method: {e}"))?;
     let f = |k: &str| sp[k].as_f64().map(|v| v as f32).ok_or(format!("{NAME}: synthesis '{k}' missing"));
@@ -205,7 +352,7 @@ fn read_inner(doc: &Document) -> Result<Option<TextureExtensionData>, String> {
         randomness: f("randomness")?,
         opacity_threshold: f("opacityThreshold")?,
     };
-    Ok(Some(TextureExtensionData {
+    Ok(TextureExtensionData {
         texture: tex,
         synthesis: params,
         resolution: e["resolution"].as_u64().unwrap_or(0) as usize,
@@ -216,5 +363,5 @@ fn read_inner(doc: &Document) -> Result<Option<TextureExtensionData>, String> {
             Some(Some(k @ 0..=1)) => k as u32,
             Some(_) => return Err(format!("{NAME}: 'texCoord' must be 0 or 1")),
         },
-    }))
+    })
 }

@@ -136,6 +136,8 @@ pub struct ExportOptions<'a> {
     pub quantize: bool,
     /// The splats as an SPZ payload ([`SPZ_EXT`]) instead of accessors (`quantize` then does not apply).
     pub compress: Compression,
+    /// Bits of the higher SH bands in an SPZ payload.
+    pub spz_sh_bits: super::super::spz::ShBits,
 }
 
 /// What the export wrote.
@@ -228,7 +230,11 @@ fn build(splats: &Splats, mesh: Option<&Mesh>, opt: &ExportOptions) -> Result<(B
         let mut t = splats.clone();
         t.sh.truncate(degree);
         let m = GLTF_TO_SPZ * rot.unwrap_or(DMat3::IDENTITY);
-        let payload = super::super::spz::encode(&turned(&t, m), SPZ_PAYLOAD_VERSION).map_err(|e| e.0)?;
+        let payload = super::super::spz::encode(
+            &turned(&t, m),
+            &super::super::spz::SpzOptions { version: SPZ_PAYLOAD_VERSION, sh_bits: opt.spz_sh_bits },
+        )
+        .map_err(|e| e.0)?;
         let view = b.view(&payload, None);
         prim_ext["extensions"] = json!({SPZ_EXT: {"bufferView": view}});
         // Bounds of the positions as the payload decodes them (to 1/4096), so they hold every one.
@@ -288,7 +294,8 @@ fn build(splats: &Splats, mesh: Option<&Mesh>, opt: &ExportOptions) -> Result<(B
         "meshes": meshes,
     });
     if let (Some(t), true) = (&opt.texture, mesh.is_some()) {
-        doc["extensions"] = json!({extension::NAME: extension::write(t, &mut b)});
+        doc["extensions"] =
+            json!({extension::NAME: extension::write(t, &mut b, (opt.compress == Compression::Spz).then_some(opt.spz_sh_bits))});
         doc["extensionsUsed"] = json!([EXT, extension::NAME]);
     }
     if opt.compress == Compression::Spz {
