@@ -256,7 +256,8 @@ fn a_bake_renders_the_same_from_glb_and_ply() {
             .unwrap();
         assert!(st.success());
     }
-    let s = compare_renders(&ply, &glb, &["--width", "96", "--camera", "orbit:20,30"], dir.path());
+    // The same splats (the GLB's base mesh left out: the PLY has none).
+    let s = compare_renders(&ply, &glb, &["--width", "96", "--camera", "orbit:20,30", "--no-mesh"], dir.path());
     assert_eq!(s["psnr"].as_f64(), Some(100.0), "{s}");
     // The base mesh carries normals and UVs.
     let (doc, _) = gtex::formats::gltf::container::parse(&std::fs::read(&glb).unwrap()).unwrap();

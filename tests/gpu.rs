@@ -393,7 +393,8 @@ fn cli_render_live_matches_the_baked_glb() {
         .arg(&glb)
         .arg("-o")
         .arg(&cpu)
-        .args(["--camera", "orbit:30,35", "--width", "320", "--print-camera"])
+        // The live path draws the splats only: so does this reference.
+        .args(["--camera", "orbit:30,35", "--width", "320", "--print-camera", "--no-mesh"])
         .output()
         .unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));

@@ -70,6 +70,15 @@ pub struct Args {
     /// under its own light.
     #[arg(long)]
     light: Option<gtex::core::shading::LightSpec>,
+    /// Draw only the splats of a glTF input that has a base mesh. By default the mesh is drawn as
+    /// three.js, Babylon.js and Blender draw it: opaque and unlit in its material's base colour
+    /// (mid grey without a material), each splat depth-tested against it at its centre (CPU
+    /// renderer; `--gpu auto` renders such a scene on the CPU).
+    #[arg(long)]
+    no_mesh: bool,
+    /// The base mesh's colour R,G,B in [0, 1] (display values), instead of its materials'.
+    #[arg(long, value_parser = parse_rgb, conflicts_with = "no_mesh")]
+    mesh_color: Option<[f32; 3]>,
     #[arg(long)]
     json: bool,
 }
@@ -119,15 +128,31 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
     let Some((cam, out)) = camera_and_output(ctx, &a, || Ok(a.camera.build(splats, up, a.width, height)))? else { return Ok(()) };
     let splats = &*render::shaded_or(splats, light.as_ref(), &cam);
     let opt = RenderOptions { dilation: a.dilation, background: a.background, near: a.near };
+    let base = if a.no_mesh { None } else { pipeline::read_base_mesh(&a.input, a.mesh_color)? };
+    if base.is_some() && a.gpu == GpuMode::On {
+        return Err(Error::Usage(format!(
+            "{}: the GPU renderer draws splats only and this file has a base mesh: give --no-mesh, or --gpu auto for the CPU renderer",
+            a.input.display()
+        )));
+    }
+    if a.mesh_color.is_some() && base.is_none() {
+        return Err(Error::Usage(format!("--mesh-color: {} has no base mesh to draw", a.input.display())));
+    }
     let t0 = std::time::Instant::now();
     let (frame, renderer) = {
         let _p = ctx.progress(&format!("rendering {} splats", splats.len()));
-        render::render_with(a.gpu, splats, &cam, &opt).map_err(|e| match e {
-            Error::Gpu(gtex::error::GpuError::NoAdapter(_)) => {
-                Error::Usage(format!("{e}, or use --gpu auto to fall back to the CPU renderer"))
+        match &base {
+            Some(b) => {
+                let layer = render::mesh::rasterize(b, &cam, a.near);
+                (render::cpu::render_over(splats, &cam, &opt, Some(&layer)), "cpu (with the base mesh)".to_string())
             }
-            e => e,
-        })?
+            None => render::render_with(a.gpu, splats, &cam, &opt).map_err(|e| match e {
+                Error::Gpu(gtex::error::GpuError::NoAdapter(_)) => {
+                    Error::Usage(format!("{e}, or use --gpu auto to fall back to the CPU renderer"))
+                }
+                e => e,
+            })?,
+        }
     };
     let ms = t0.elapsed().as_secs_f64() * 1e3;
     save(&a, &frame, out)?;

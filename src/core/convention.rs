@@ -123,6 +123,27 @@ pub fn dc_to_color(dc: f32) -> f32 {
     0.5 + SH_C0 * dc
 }
 
+/// sRGB-encoded display value → linear (IEC 61966-2-1), input clamped to [0, 1]: glTF's
+/// `COLOR_0` and `baseColorFactor` are linear, splat colours display values.
+pub fn srgb_to_linear(c: f32) -> f32 {
+    let c = c.clamp(0.0, 1.0);
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// Inverse of [`srgb_to_linear`].
+pub fn linear_to_srgb(c: f32) -> f32 {
+    let c = c.clamp(0.0, 1.0);
+    if c <= 0.003_130_8 {
+        c * 12.92
+    } else {
+        1.055 * c.powf(1.0 / 2.4) - 0.055
+    }
+}
+
 /// Inverse of [`dc_to_color`].
 pub fn color_to_dc(color: f32) -> f32 {
     (color - 0.5) / SH_C0

@@ -236,6 +236,21 @@ fn write_bake_parts(
     formats::write_splats(path, splats, &formats::WriteOptions { sh, compress, quantize, spz, ..Default::default() })
 }
 
+/// The base mesh a glTF input draws beside its splats ([`crate::render::mesh`]): its triangles
+/// in their material's base colour, or all in `color`; `None` for other inputs and for glTF
+/// without triangles.
+pub fn read_base_mesh(path: &Path, color: Option<[f32; 3]>) -> Result<Option<crate::render::mesh::BaseMesh>> {
+    if !matches!(formats::SplatOutput::from_path(path), Ok(formats::SplatOutput::Glb | formats::SplatOutput::Gltf)) {
+        return Ok(None);
+    }
+    let doc = formats::read_gltf_document(path)?;
+    let Some((mesh, colors)) = gltf::mesh::read_base(&doc).map_err(|m| Error::format(path, m))? else { return Ok(None) };
+    Ok(Some(match color {
+        Some(c) => crate::render::mesh::BaseMesh::uniform(mesh, c),
+        None => crate::render::mesh::BaseMesh { mesh, colors },
+    }))
+}
+
 /// What the run-time path (`live`) renders from: a bake GLB's base mesh and its
 /// `GTEX_gaussian_texture` (the unbaked texture, the synthesis and the density).
 pub struct LiveInput {

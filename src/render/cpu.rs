@@ -142,7 +142,16 @@ pub(crate) fn project(s: &Splats, i: usize, cam: &Camera, opt: &RenderOptions, c
 
 /// Renders `s` through `cam`.
 pub fn render(s: &Splats, cam: &Camera, opt: &RenderOptions) -> Frame {
+    render_over(s, cam, opt, None)
+}
+
+/// Renders `s` through `cam` over an opaque base mesh ([`super::mesh::rasterize`], made with the
+/// same camera), as splat clients composite it: a splat whose view depth is beyond the surface at
+/// a pixel does not reach that pixel, and the surface's colour takes the place of the background
+/// behind the splats that do (alpha 1, depth the surface's where the splats leave transmittance).
+pub fn render_over(s: &Splats, cam: &Camera, opt: &RenderOptions, base: Option<&super::mesh::MeshLayer>) -> Frame {
     let (w, h) = (cam.width as usize, cam.height as usize);
+    let base = base.filter(|l| l.width == w && l.height == h);
     let centre = cam.center();
     let mut laps = crate::core::timing::Laps::new("cpu render");
     // Project in parallel into an array in splat order; culled splats keep an empty rect. The
@@ -174,7 +183,7 @@ pub fn render(s: &Splats, cam: &Camera, opt: &RenderOptions) -> Frame {
             for col in 0..tx {
                 let t = row * tx + col;
                 let list = &lists[counts[t] as usize..counts[t + 1] as usize];
-                tile.raster(col, row, w, h, list, &projected);
+                tile.raster(col, row, w, h, list, &projected, base.map(|l| l.depth.as_slice()));
                 let (bx, by) = (col * TILE, row * TILE);
                 for ly in 0..TILE.min(h - by) {
                     for lx in 0..TILE.min(w - bx) {
@@ -182,9 +191,20 @@ pub fn render(s: &Splats, cam: &Camera, opt: &RenderOptions) -> Frame {
                         let tr = Tile::at(&tile.trans, src);
                         let a = 1.0 - tr;
                         let c = [&tile.r, &tile.g, &tile.b].map(|v| Tile::at(v, src));
-                        rgb[dst] = [0, 1, 2].map(|k| c[k] + tr * opt.background[k]);
-                        alpha[dst] = a;
-                        depth[dst] = if a > 0.0 { Tile::at(&tile.depth, src) / a } else { 0.0 };
+                        let d = Tile::at(&tile.depth, src);
+                        let pixel = (row * TILE + ly) * w + bx + lx;
+                        match base.filter(|l| l.depth[pixel].is_finite()) {
+                            Some(l) => {
+                                rgb[dst] = [0, 1, 2].map(|k| c[k] + tr * l.rgb[pixel][k]);
+                                alpha[dst] = 1.0;
+                                depth[dst] = d + tr * l.depth[pixel];
+                            }
+                            None => {
+                                rgb[dst] = [0, 1, 2].map(|k| c[k] + tr * opt.background[k]);
+                                alpha[dst] = a;
+                                depth[dst] = if a > 0.0 { d / a } else { 0.0 };
+                            }
+                        }
                     }
                 }
             }
@@ -283,9 +303,10 @@ impl Tile {
         v[li / TILE][li % TILE]
     }
 
-    /// Composites `list` (front to back) over tile (tx, ty).
-    fn raster(&mut self, tx: usize, ty: usize, w: usize, h: usize, list: &[u32], proj: &[Projected]) {
-        raster_tile(self, tx, ty, w, h, list, proj)
+    /// Composites `list` (front to back) over tile (tx, ty), each splat hidden where `occluder`
+    /// (the frame's surface depth, row-major) is nearer than it.
+    fn raster(&mut self, tx: usize, ty: usize, w: usize, h: usize, list: &[u32], proj: &[Projected], occluder: Option<&[f32]>) {
+        raster_tile(self, tx, ty, w, h, list, proj, occluder)
     }
 }
 
@@ -381,7 +402,8 @@ fn exp_neg(x: f32) -> f32 {
 /// Each tile is composited by one thread in list order: the result does not depend on the thread
 /// count.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl+avx2+fma", "x86_64+avx2+fma", "x86_64+sse4.1"))]
-fn raster_tile(tile: &mut Tile, tx: usize, ty: usize, w: usize, h: usize, list: &[u32], proj: &[Projected]) {
+#[allow(clippy::too_many_arguments)]
+fn raster_tile(tile: &mut Tile, tx: usize, ty: usize, w: usize, h: usize, list: &[u32], proj: &[Projected], occluder: Option<&[f32]>) {
     *tile = Tile::new();
     let (x_lo, y_lo) = (tx * TILE, ty * TILE);
     let (x_hi, y_hi) = ((x_lo + TILE).min(w), (y_lo + TILE).min(h));
@@ -432,9 +454,23 @@ fn raster_tile(tile: &mut Tile, tx: usize, ty: usize, w: usize, h: usize, list: 
             *span = if disc >= 0.0 && py >= ya && py < yb { bits } else { 0 };
         }
         for ly in ya - y_lo..yb - y_lo {
-            let active = spans[ly] & !(tile.done[ly] as u32);
+            let mut active = spans[ly] & !(tile.done[ly] as u32);
             if active == 0 {
                 continue;
+            }
+            if let Some(occ) = occluder {
+                // Lists are in depth order: a pixel whose surface is nearer than this splat is
+                // nearer than every later one too, so it is done.
+                let row = &occ[(y_lo + ly) * w + x_lo..(y_lo + ly) * w + x_hi];
+                let hidden = row.iter().enumerate().fold(0u32, |m, (lx, &z)| m | ((z <= d) as u32) << lx) & active;
+                if hidden != 0 {
+                    tile.done[ly] |= hidden as u16;
+                    remaining -= hidden.count_ones() as usize;
+                    active &= !hidden;
+                    if active == 0 {
+                        continue;
+                    }
+                }
             }
             let dy = (y_lo + ly) as f32 + 0.5 - g.mean[1];
             let rs = RowSplat { na, cdy2: nc * dy * dy, bdy: cb * dy, min_power, opacity: o, color: [cr, cg, cbl], depth: d };

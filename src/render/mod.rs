@@ -14,6 +14,7 @@ pub mod compare;
 pub mod cpu;
 #[cfg(feature = "gpu")]
 pub mod gpu;
+pub mod mesh;
 
 pub use camera::{Camera, CameraSpec};
 pub use cpu::{render, Frame, RenderOptions};

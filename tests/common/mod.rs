@@ -63,7 +63,20 @@ pub fn compare_renders(a: &std::path::Path, b: &std::path::Path, args: &[&str], 
     let out = gtex().arg("render").arg(a).arg("-o").arg(&ia).args(args).arg("--print-camera").output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     std::fs::write(&cam, &out.stdout).unwrap();
-    assert!(gtex().arg("render").arg(b).arg("-o").arg(&ib).arg("--camera-json").arg(&cam).arg("-q").status().unwrap().success());
+    // `--no-mesh` applies to both sides (the camera comes from the first).
+    let both: Vec<&str> = args.iter().copied().filter(|a| *a == "--no-mesh").collect();
+    assert!(gtex()
+        .arg("render")
+        .arg(b)
+        .arg("-o")
+        .arg(&ib)
+        .arg("--camera-json")
+        .arg(&cam)
+        .args(&both)
+        .arg("-q")
+        .status()
+        .unwrap()
+        .success());
     serde_json::from_slice(&gtex().arg("compare").arg(&ia).arg(&ib).arg("--json").output().unwrap().stdout).unwrap()
 }
 

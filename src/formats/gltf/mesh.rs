@@ -72,8 +72,43 @@ pub fn read(doc: &Document) -> Result<Mesh, ParseError> {
 
 /// [`read`] with the UVs taken from the primitives' TEXCOORD_`set`.
 pub fn read_with_uvs(doc: &Document, set: u32) -> Result<Mesh, ParseError> {
+    read_surface(doc, set).map(|(m, _)| m)
+}
+
+/// One display colour per triangle.
+pub type TriangleColors = Vec<[f32; 3]>;
+
+/// The triangle surface of a document as renderers draw it: the mesh (UVs dropped) and each
+/// triangle's base colour in display (sRGB-encoded) values, from its material's
+/// `baseColorFactor` (glTF stores it linear); `None` when the document has no triangles.
+/// Textures are not sampled: a textured material shows its factor.
+pub fn read_base(doc: &Document) -> Result<Option<(Mesh, TriangleColors)>, ParseError> {
+    let (mut mesh, materials) = read_surface(doc, 0)?;
+    if mesh.triangles.is_empty() {
+        return Ok(None);
+    }
+    mesh.uvs.clear();
+    mesh.uv_triangles = None;
+    let colors = materials
+        .iter()
+        .map(|m| {
+            let f = m.and_then(|i| doc.json["materials"].get(i)).map(|mat| &mat["pbrMetallicRoughness"]["baseColorFactor"]);
+            match f.and_then(|f| f.as_array()).filter(|a| a.len() == 4) {
+                Some(a) => [0, 1, 2].map(|k| crate::core::convention::linear_to_srgb(a[k].as_f64().unwrap_or(1.0).clamp(0.0, 1.0) as f32)),
+                // glTF's default material is white; gtex draws a surface without one mid grey.
+                None if m.is_none() => [0.5; 3],
+                None => [1.0; 3],
+            }
+        })
+        .collect();
+    Ok(Some((mesh, colors)))
+}
+
+/// The triangles (with TEXCOORD_`set` when every primitive has it) and each triangle's material.
+fn read_surface(doc: &Document, set: u32) -> Result<(Mesh, Vec<Option<usize>>), ParseError> {
     let attr = format!("TEXCOORD_{set}");
     let mut mesh = Mesh { uv_triangles: Some(Vec::new()), ..Default::default() };
+    let mut materials = Vec::new();
     let mut any_without_uv = false;
     for (mi, world) in doc.instances(true)? {
         let m = doc.json["meshes"].get(mi).ok_or(format!("mesh {mi} does not exist"))?;
@@ -126,6 +161,8 @@ pub fn read_with_uvs(doc: &Document, set: u32) -> Result<Mesh, ParseError> {
                 _ => (1..idx.len().saturating_sub(1)).map(|k| [idx[0], idx[k], idx[k + 1]]).collect(),
             };
             let b = base as u32;
+            let material = prim["material"].as_u64().map(|m| m as usize);
+            materials.extend(std::iter::repeat_n(material, tris.len()));
             for t in tris {
                 mesh.triangles.push(t.map(|i| i + b));
                 if let Some(u) = mesh.uv_triangles.as_mut() {
@@ -138,5 +175,5 @@ pub fn read_with_uvs(doc: &Document, set: u32) -> Result<Mesh, ParseError> {
         mesh.uv_triangles = None;
         mesh.uvs.clear();
     }
-    Ok(mesh)
+    Ok((mesh, materials))
 }

@@ -151,14 +151,7 @@ pub struct ExportReport {
     pub bytes: usize,
 }
 
-fn srgb_to_linear(c: f32) -> f32 {
-    let c = c.clamp(0.0, 1.0);
-    if c <= 0.04045 {
-        c / 12.92
-    } else {
-        ((c + 0.055) / 1.055).powf(2.4)
-    }
-}
+use crate::core::convention::srgb_to_linear;
 
 /// Writes `splats` (and an optional base mesh) as GLB.
 pub fn write_glb(splats: &Splats, mesh: Option<&Mesh>, opt: &ExportOptions, w: &mut dyn std::io::Write) -> std::io::Result<ExportReport> {
