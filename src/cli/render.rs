@@ -100,8 +100,8 @@ pub fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
 }
 
 /// Reads what `render` and `view` show (read warnings printed once).
-fn read_scene(ctx: &Ctx, input: &Path, up: Up) -> gtex::Result<pipeline::Scene> {
-    let scene = pipeline::read_scene(input, up)?;
+fn read_scene(ctx: &Ctx, input: &Path, up: Up, base: bool) -> gtex::Result<pipeline::Scene> {
+    let scene = pipeline::read_scene_with_base(input, up, base)?;
     for w in &scene.report.warnings {
         ctx.warn(&format!("{}: {w}", input.display()));
     }
@@ -121,14 +121,14 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
     if a.live {
         return live(ctx, &a);
     }
-    let scene = read_scene(ctx, &a.input, a.up)?;
+    let mut scene = read_scene(ctx, &a.input, a.up, !a.no_mesh)?;
+    let base = scene.base.take().map(|s| render::mesh::BaseMesh::from_surface(s, a.mesh_color));
     let light = pipeline::scene_light(&scene, &a.input, a.light.as_ref())?;
     let (splats, up) = (&scene.splats, scene.up);
     let height = a.height.unwrap_or(a.width);
     let Some((cam, out)) = camera_and_output(ctx, &a, || Ok(a.camera.build(splats, up, a.width, height)))? else { return Ok(()) };
     let splats = &*render::shaded_or(splats, light.as_ref(), &cam);
     let opt = RenderOptions { dilation: a.dilation, background: a.background, near: a.near };
-    let base = if a.no_mesh { None } else { pipeline::read_base_mesh(&a.input, a.mesh_color)? };
     if base.is_some() && a.gpu == GpuMode::On {
         return Err(Error::Usage(format!(
             "{}: the GPU renderer draws splats only and this file has a base mesh: give --no-mesh, or --gpu auto for the CPU renderer",
@@ -321,7 +321,7 @@ pub fn view(ctx: &Ctx, a: ViewArgs) -> gtex::Result<()> {
             return Ok(gtex::render::gpu::view::run_live(&mut live, &framing, a.up, &format!("gtex view --live {title}"), opt)?);
         }
     }
-    let mut scene = read_scene(ctx, &a.input, a.up)?;
+    let mut scene = read_scene(ctx, &a.input, a.up, false)?;
     if let Some(light) = pipeline::scene_light(&scene, &a.input, a.light.as_ref())? {
         pipeline::relight_splats(&mut scene.splats, &light, 3);
     }

@@ -338,7 +338,7 @@ impl GaussianTexture {
     /// colour of `sh_degree`.
     pub fn empty(layers: usize, height: usize, width: usize, thickness: f32, sh_degree: u8) -> GaussianTexture {
         let n = layers * height * width;
-        let s = 0.1 * (3.0 / layers.max(height).max(width).max(1) as f32);
+        let s = Self::empty_scale(layers, height, width);
         GaussianTexture {
             layers,
             height,
@@ -351,6 +351,11 @@ impl GaussianTexture {
             appearance: Appearance::Sh(Sh::zeros(sh_degree, n)),
             source: String::new(),
         }
+    }
+
+    /// The scale of an empty texel of [`GaussianTexture::empty`] on this grid (all three axes).
+    pub fn empty_scale(layers: usize, height: usize, width: usize) -> f32 {
+        0.1 * (3.0 / layers.max(height).max(width).max(1) as f32)
     }
 
     /// The texture's header: grid, shared appearance and provenance.

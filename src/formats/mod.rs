@@ -169,20 +169,32 @@ pub fn detect(path: &Path, bytes: &[u8]) -> Result<Format> {
     Err(Error::format(path, msg))
 }
 
+/// A glTF input's triangle surface and each triangle's display colour ([`gltf::mesh::read_base`]).
+pub type BaseSurface = (Mesh, gltf::mesh::TriangleColors);
+
 /// Reads any supported file.
 pub fn read(path: &Path) -> Result<Asset> {
+    read_with_base(path, false).map(|(a, _)| a)
+}
+
+/// [`read`], and with `base` also the triangle surface of a glTF input beside its splats, from
+/// the same document (`None` for other inputs and for glTF without triangles).
+pub fn read_with_base(path: &Path, base: bool) -> Result<(Asset, Option<BaseSurface>)> {
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_lowercase();
+    let gltf_read = |doc: gltf::Document, mut report: ReadReport| -> Result<(Asset, Option<BaseSurface>)> {
+        let s = read_gltf_splats(path, &doc, &mut report)?;
+        let surface = if base { gltf::mesh::read_base(&doc).map_err(|m| Error::format(path, m))? } else { None };
+        Ok((Asset::Splats(s, report), surface))
+    };
     if name.ends_with(".gltf") {
         let doc = gltf_document(path, &read_bytes(path)?)?;
-        let mut report = ReadReport { format: Some(Format::Glb), ..Default::default() };
-        let s = read_gltf_splats(path, &doc, &mut report)?;
-        return Ok(Asset::Splats(s, report));
+        return gltf_read(doc, ReadReport { format: Some(Format::Glb), ..Default::default() });
     }
     let bytes = read_bytes(path)?;
     let format = detect(path, &bytes)?;
     let mut report = ReadReport { format: Some(format), ..Default::default() };
     let splats = match format {
-        Format::GtexExr => return Ok(Asset::Texture(gtex_exr::read(&bytes).at(path)?)),
+        Format::GtexExr => return Ok((Asset::Texture(gtex_exr::read(&bytes).at(path)?), None)),
         Format::InriaPly => {
             let h = ply::parse_header(&bytes).at(path)?;
             ply::read_inria(&bytes, &h, &mut report).at(path)?
@@ -192,9 +204,9 @@ pub fn read(path: &Path) -> Result<Asset> {
             compressed_ply::read(&bytes, &h, &mut report).at(path)?
         }
         Format::Spz => spz::read(&bytes, &mut report).at(path)?,
-        Format::Glb => read_gltf_splats(path, &gltf_document(path, &bytes)?, &mut report)?,
+        Format::Glb => return gltf_read(gltf_document(path, &bytes)?, report),
     };
-    Ok(Asset::Splats(splats, report))
+    Ok((Asset::Splats(splats, report), None))
 }
 
 /// Checks a splat glTF (`.glb` or `.gltf`) against the `KHR_gaussian_splatting` rules
@@ -489,10 +501,7 @@ pub fn write_glb(path: &Path, splats: &Splats, mesh: Option<&Mesh>, opt: &gltf::
 
 /// Opens a glTF document: `.gltf` (with the files beside it) by extension, else a GLB.
 pub fn read_gltf_document(path: &Path) -> Result<gltf::Document> {
-    let bytes = read_bytes(path)?;
-    let gltf_json = path.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.to_ascii_lowercase().ends_with(".gltf"));
-    if gltf_json { gltf::Document::from_gltf(&bytes, path.parent().unwrap_or(Path::new("."))) } else { gltf::Document::from_glb(&bytes) }
-        .map_err(|m| Error::format(path, m))
+    gltf_document(path, &read_bytes(path)?)
 }
 
 /// Reads a triangle mesh: `.obj`, `.ply` (faces as lists) or `.gltf`/`.glb`, by extension. The

@@ -34,18 +34,29 @@ pub struct Scene {
     /// A relightable texture's own light (its splats carry their materials as
     /// `core::shading::PHONG` columns).
     pub light: Option<crate::core::splats::Sh>,
+    /// A glTF input's triangle surface beside its splats (a bake's base mesh), when asked for
+    /// ([`read_scene_with_base`]).
+    pub base: Option<formats::BaseSurface>,
 }
 
 /// Reads a capture or a texture as a scene to render.
 pub fn read_scene(path: &Path, up: Up) -> Result<Scene> {
-    Ok(match formats::read(path)? {
-        Asset::Splats(splats, report) => Scene { splats, up, report, from_texture: false, light: None },
+    read_scene_with_base(path, up, false)
+}
+
+/// [`read_scene`], and with `base` a glTF input's base mesh ([`Scene::base`]), read from the same
+/// document.
+pub fn read_scene_with_base(path: &Path, up: Up, base: bool) -> Result<Scene> {
+    let (asset, surface) = formats::read_with_base(path, base)?;
+    Ok(match asset {
+        Asset::Splats(splats, report) => Scene { splats, up, report, from_texture: false, light: None, base: surface },
         Asset::Texture(t) => Scene {
             light: t.appearance.light().cloned(),
             splats: t.to_splats(),
             up: if up == Up::Auto { Up::Axis(glam::Vec3::Z) } else { up },
             report: ReadReport::default(),
             from_texture: true,
+            base: None,
         },
     })
 }
@@ -234,21 +245,6 @@ fn write_bake_parts(
         return formats::write_splats(path, splats, &formats::WriteOptions { sh, spz, ..Default::default() });
     }
     formats::write_splats(path, splats, &formats::WriteOptions { sh, compress, quantize, spz, ..Default::default() })
-}
-
-/// The base mesh a glTF input draws beside its splats ([`crate::render::mesh`]): its triangles
-/// in their material's base colour, or all in `color`; `None` for other inputs and for glTF
-/// without triangles.
-pub fn read_base_mesh(path: &Path, color: Option<[f32; 3]>) -> Result<Option<crate::render::mesh::BaseMesh>> {
-    if !matches!(formats::SplatOutput::from_path(path), Ok(formats::SplatOutput::Glb | formats::SplatOutput::Gltf)) {
-        return Ok(None);
-    }
-    let doc = formats::read_gltf_document(path)?;
-    let Some((mesh, colors)) = gltf::mesh::read_base(&doc).map_err(|m| Error::format(path, m))? else { return Ok(None) };
-    Ok(Some(match color {
-        Some(c) => crate::render::mesh::BaseMesh::uniform(mesh, c),
-        None => crate::render::mesh::BaseMesh { mesh, colors },
-    }))
 }
 
 /// What the run-time path (`live`) renders from: a bake GLB's base mesh and its

@@ -24,6 +24,15 @@ pub struct BaseMesh {
 }
 
 impl BaseMesh {
+    /// A surface with a colour per triangle (a glTF's materials, `formats::read_with_base`), or
+    /// every triangle in `color` when one is given.
+    pub fn from_surface((mesh, colors): (Mesh, Vec<[f32; 3]>), color: Option<[f32; 3]>) -> BaseMesh {
+        match color {
+            Some(c) => BaseMesh::uniform(mesh, c),
+            None => BaseMesh { mesh, colors },
+        }
+    }
+
     /// Every triangle in one colour.
     pub fn uniform(mesh: Mesh, color: [f32; 3]) -> BaseMesh {
         let colors = vec![color; mesh.triangles.len()];

@@ -102,17 +102,18 @@ impl Builder {
 
     /// Adds a u32 SCALAR accessor that is not a mesh's index buffer (no buffer-view target).
     pub fn uints(&mut self, values: &[u32]) -> usize {
-        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
-        let view = self.view(&bytes, None);
-        self.accessors.push(json!({"bufferView": view, "componentType": UNSIGNED_INT, "count": values.len(), "type": "SCALAR"}));
-        self.accessors.len() - 1
+        self.u32_accessor(values, None)
     }
 
     /// Adds a u32 index accessor.
     pub fn indices(&mut self, idx: &[u32]) -> usize {
-        let bytes: Vec<u8> = idx.iter().flat_map(|v| v.to_le_bytes()).collect();
-        let view = self.view(&bytes, Some(ELEMENT_ARRAY_BUFFER));
-        self.accessors.push(json!({"bufferView": view, "componentType": UNSIGNED_INT, "count": idx.len(), "type": "SCALAR"}));
+        self.u32_accessor(idx, Some(ELEMENT_ARRAY_BUFFER))
+    }
+
+    fn u32_accessor(&mut self, values: &[u32], target: Option<u32>) -> usize {
+        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let view = self.view(&bytes, target);
+        self.accessors.push(json!({"bufferView": view, "componentType": UNSIGNED_INT, "count": values.len(), "type": "SCALAR"}));
         self.accessors.len() - 1
     }
 

@@ -53,8 +53,8 @@ pub fn binding_column_names() -> impl Iterator<Item = &'static str> {
 fn occupied_texels(tex: &GaussianTexture) -> Option<Vec<u32>> {
     let n = tex.texel_count();
     let blank = GaussianTexture::empty(1, 1, 1, 0.0, 0);
-    // `empty`'s scale depends on the grid only.
-    let blank_scale = GaussianTexture::empty(tex.layers, tex.height, tex.width, 0.0, 0).scales.first().copied()?;
+    // `empty`'s scale depends on the grid, its other values do not.
+    let blank_scale = Vec3::splat(GaussianTexture::empty_scale(tex.layers, tex.height, tex.width));
     let zero_appearance = |i: usize| match &tex.appearance {
         Appearance::Sh(sh) => sh.of(i).iter().all(|c| c.iter().all(|v| v.to_bits() == 0)),
         Appearance::Material(m) => m.values[i].iter().all(|v| v.to_bits() == 0),

@@ -72,7 +72,7 @@ pub fn read(doc: &Document) -> Result<Mesh, ParseError> {
 
 /// [`read`] with the UVs taken from the primitives' TEXCOORD_`set`.
 pub fn read_with_uvs(doc: &Document, set: u32) -> Result<Mesh, ParseError> {
-    read_surface(doc, set).map(|(m, _)| m)
+    read_surface(doc, Some(set)).map(|(m, _)| m)
 }
 
 /// One display colour per triangle.
@@ -83,12 +83,10 @@ pub type TriangleColors = Vec<[f32; 3]>;
 /// `baseColorFactor` (glTF stores it linear); `None` when the document has no triangles.
 /// Textures are not sampled: a textured material shows its factor.
 pub fn read_base(doc: &Document) -> Result<Option<(Mesh, TriangleColors)>, ParseError> {
-    let (mut mesh, materials) = read_surface(doc, 0)?;
+    let (mesh, materials) = read_surface(doc, None)?;
     if mesh.triangles.is_empty() {
         return Ok(None);
     }
-    mesh.uvs.clear();
-    mesh.uv_triangles = None;
     let colors = materials
         .iter()
         .map(|m| {
@@ -104,9 +102,10 @@ pub fn read_base(doc: &Document) -> Result<Option<(Mesh, TriangleColors)>, Parse
     Ok(Some((mesh, colors)))
 }
 
-/// The triangles (with TEXCOORD_`set` when every primitive has it) and each triangle's material.
-fn read_surface(doc: &Document, set: u32) -> Result<(Mesh, Vec<Option<usize>>), ParseError> {
-    let attr = format!("TEXCOORD_{set}");
+/// The triangles (with TEXCOORD_`set` when every primitive has it; none for `None`) and each
+/// triangle's material.
+fn read_surface(doc: &Document, set: Option<u32>) -> Result<(Mesh, Vec<Option<usize>>), ParseError> {
+    let attr = set.map(|s| format!("TEXCOORD_{s}"));
     let mut mesh = Mesh { uv_triangles: Some(Vec::new()), ..Default::default() };
     let mut materials = Vec::new();
     let mut any_without_uv = false;
@@ -131,8 +130,8 @@ fn read_surface(doc: &Document, set: u32) -> Result<(Mesh, Vec<Option<usize>>), 
             // Positions are f32 in the file; the transform is applied in f64.
             mesh.positions.extend(p.chunks_exact(3).map(|v| world.transform_point3(DVec3::new(v[0], v[1], v[2]))));
             let uvbase = mesh.uvs.len() as u32;
-            match a.get(&attr) {
-                Some(t) => {
+            match attr.as_ref().and_then(|at| a.get(at).map(|t| (at, t))) {
+                Some((attr, t)) => {
                     let uv = doc.read(t, 2, Components::FloatOrUnsignedNormalized).map_err(|e| ctx(format!("{attr}: {e}")))?;
                     if uv.len() / 2 != count {
                         return Err(ctx(format!("{attr} has {} elements, POSITION {count}", uv.len() / 2)));
