@@ -9,7 +9,7 @@ use std::path::PathBuf;
 pub struct Args {
     /// Input: .ply, .compressed.ply, .spz, .glb, .gltf or .gtex.exr.
     input: PathBuf,
-    /// Output, by extension: .ply (INRIA 3DGS PLY), .spz (SPZ, lossy 8-bit), .glb or .gltf (KHR_gaussian_splatting,
+    /// Output, by extension: .ply (INRIA 3DGS PLY), .spz (SPZ, lossy: 8 bits, higher SH bands fewer), .glb or .gltf (KHR_gaussian_splatting,
     /// float), .gtex.exr (textures only).
     output: PathBuf,
     /// SPZ version to write (2, 3 or 4; .spz only): 2 and 3 are one gzip stream, 4 ZSTD streams (smaller; newer
