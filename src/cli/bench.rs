@@ -39,6 +39,13 @@ gtex bench texturize ../shared/data/splats/lawn_patch_A_15cm.ply --res 64,128 --
     /// CPU bake, same run: times per stage, Gaussians/s, and the PSNR of their renders.
     #[command(after_help = "Example:\n  gtex bench live --texel-size 0.004 --width 1920 --height 1080")]
     Live(LiveArgs),
+    /// The speed-against-error report of the whole pipeline on real captures and a mesh:
+    /// texturize (res × layers), synthesis (every method), bake (texel sizes, levels of detail),
+    /// export (float, quantized, SPZ; every SH degree). Writes report.md (the tables), report.json
+    /// and PNG plots of error against bytes and against time into --out.
+    #[command(after_help = "Examples:\n  gtex bench report                                  # regenerates docs/report/\n  \
+gtex bench report --quick --out out/report         # every stage on the tiny lawn, in seconds")]
+    Report(ReportArgs),
     /// GPU (wgpu) against CPU frame time on random splats, same run, with their PSNR.
     #[command(after_help = "Examples:\n  gtex bench gpu\n  gtex bench gpu --splats 1000000 --width 1920 --height 1080 --no-cpu")]
     Gpu(GpuArgs),
@@ -273,6 +280,7 @@ pub fn run(ctx: &Ctx, b: Bench) -> gtex::Result<()> {
         Bench::Bake(a) => bake_bench(ctx, a),
         Bench::Scale(a) => scale_bench(ctx, a),
         Bench::Live(a) => live_bench(ctx, a),
+        Bench::Report(a) => report_bench(ctx, a),
     }
 }
 
@@ -712,64 +720,6 @@ fn measured_run(args: &[std::ffi::OsString]) -> gtex::Result<(f64, u64)> {
     Ok((secs, usage.ru_maxrss as u64 * 1024))
 }
 
-/// A log-log plot of `series` (points (x, y) each, one colour each) into `w` × `h` pixels, no text:
-/// the legend and the axes' ranges go in the Markdown next to it.
-/// One plotted series: its points and its colour.
-type Series<'a> = (&'a [(f64, f64)], [f32; 3]);
-
-fn loglog_plot(series: &[Series], w: usize, h: usize) -> gtex::core::image::Frame {
-    let mut img =
-        gtex::core::image::Frame { width: w, height: h, rgb: vec![[1.0; 3]; w * h], alpha: vec![1.0; w * h], depth: vec![0.0; w * h] };
-    let pts: Vec<(f64, f64)> = series.iter().flat_map(|s| s.0.iter().copied()).filter(|p| p.0 > 0.0 && p.1 > 0.0).collect();
-    if pts.is_empty() {
-        return img;
-    }
-    let (lx0, lx1) = pts.iter().fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.0.log10()), a.1.max(p.0.log10())));
-    let (ly0, ly1) = pts.iter().fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.1.log10()), a.1.max(p.1.log10())));
-    let m = 20.0;
-    let to = |p: (f64, f64)| {
-        let x = m + (p.0.log10() - lx0) / (lx1 - lx0).max(1e-9) * (w as f64 - 2.0 * m);
-        let y = h as f64 - m - (p.1.log10() - ly0) / (ly1 - ly0).max(1e-9) * (h as f64 - 2.0 * m);
-        (x, y)
-    };
-    let mut put = |x: f64, y: f64, c: [f32; 3]| {
-        if x >= 0.0 && y >= 0.0 && (x as usize) < w && (y as usize) < h {
-            img.rgb[y as usize * w + x as usize] = c;
-        }
-    };
-    // Axes, and a grid line per decade.
-    for d in (lx0.floor() as i32)..=(lx1.ceil() as i32) {
-        let (x, _) = to((10f64.powi(d), 10f64.powf(ly0)));
-        for y in 0..h {
-            put(x, y as f64, [0.85; 3]);
-        }
-    }
-    for d in (ly0.floor() as i32)..=(ly1.ceil() as i32) {
-        let (_, y) = to((10f64.powf(lx0), 10f64.powi(d)));
-        for x in 0..w {
-            put(x as f64, y, [0.85; 3]);
-        }
-    }
-    for (s, c) in series {
-        let p: Vec<(f64, f64)> = s.iter().copied().filter(|p| p.0 > 0.0 && p.1 > 0.0).map(to).collect();
-        for seg in p.windows(2) {
-            let n = ((seg[1].0 - seg[0].0).abs().max((seg[1].1 - seg[0].1).abs()) as usize).max(1);
-            for k in 0..=n {
-                let t = k as f64 / n as f64;
-                put(seg[0].0 + (seg[1].0 - seg[0].0) * t, seg[0].1 + (seg[1].1 - seg[0].1) * t, *c);
-            }
-        }
-        for q in &p {
-            for dy in -3..=3 {
-                for dx in -3..=3 {
-                    put(q.0 + dx as f64, q.1 + dy as f64, *c);
-                }
-            }
-        }
-    }
-    img
-}
-
 fn scale_bench(ctx: &Ctx, a: ScaleArgs) -> gtex::Result<()> {
     use std::ffi::OsString;
     std::fs::create_dir_all(&a.out).map_err(|e| Error::io(&a.out, e))?;
@@ -847,9 +797,17 @@ fn scale_bench(ctx: &Ctx, a: ScaleArgs) -> gtex::Result<()> {
     let synth_m: Vec<(f64, f64)> = pts(&synth_rows, "size", "peak_bytes").into_iter().map(|(n, b)| (n * n, b / 1e6)).collect();
     let bake_t = pts(&bake_rows, "triangles", "seconds");
     let bake_m: Vec<(f64, f64)> = pts(&bake_rows, "triangles", "peak_bytes").into_iter().map(|(n, b)| (n, b / 1e6)).collect();
+    use gtex::core::plot::{plot, Axis, Series, PALETTE};
+    let two = |t: &[(f64, f64)], m: &[(f64, f64)]| {
+        vec![
+            Series { name: "wall s".into(), points: t.to_vec(), colour: PALETTE[0], line: true },
+            Series { name: "peak MB".into(), points: m.to_vec(), colour: PALETTE[1], line: true },
+        ]
+    };
+    let y = Axis { label: "seconds, MB".into(), log: true };
     let (left, right) = (
-        loglog_plot(&[(&synth_t, [0.8, 0.2, 0.1]), (&synth_m, [0.1, 0.3, 0.8])], 480, 360),
-        loglog_plot(&[(&bake_t, [0.8, 0.2, 0.1]), (&bake_m, [0.1, 0.3, 0.8])], 480, 360),
+        plot("synth --method full", &Axis { label: "texels per layer".into(), log: true }, &y, &two(&synth_t, &synth_m), 480, 360),
+        plot("bake (tori)", &Axis { label: "triangles".into(), log: true }, &y, &two(&bake_t, &bake_m), 480, 360),
     );
     let mut sheet = gtex::core::image::Frame {
         width: 960,
@@ -867,10 +825,75 @@ fn scale_bench(ctx: &Ctx, a: ScaleArgs) -> gtex::Result<()> {
     let png = a.out.join("scale.png");
     formats::image::save(&sheet, &png, formats::image::BitDepth::Eight, Default::default())?;
     md += "\n`scale.png`, log-log: left, synthesis against texels per layer (N²); right, bake against triangles; red wall \
-           seconds, blue peak MB, one point per row above, grid lines at powers of ten.\n";
+           seconds, blue peak MB, one point per row above.\n";
     formats::write_atomic(&a.out.join("scale.md"), |f| std::io::Write::write_all(f, md.as_bytes()).map_err(|e| Error::io(&a.out, e)))?;
     let js = serde_json::to_string_pretty(&json!({"synth": synth_rows, "bake": bake_rows})).unwrap_or_default();
     formats::write_atomic(&a.out.join("scale.json"), |f| std::io::Write::write_all(f, js.as_bytes()).map_err(|e| Error::io(&a.out, e)))?;
     outln!("{md}");
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct ReportArgs {
+    /// Folder for report.md, report.json and the plots.
+    #[arg(long, default_value = "docs/report")]
+    out: PathBuf,
+    /// The shared data folder (captures in splats/, meshes in meshes/).
+    #[arg(long, default_value = "../shared/data")]
+    data: PathBuf,
+    /// Every stage with two settings each on the tiny lawn and bunny_2k (seconds, not minutes).
+    #[arg(long)]
+    quick: bool,
+    /// Captures to use instead (the first is also synthesized, baked and exported).
+    #[arg(long, num_args = 1..)]
+    captures: Vec<PathBuf>,
+    /// Mesh to bake onto instead.
+    #[arg(long)]
+    mesh: Option<PathBuf>,
+    /// Print the rows as JSON too.
+    #[arg(long)]
+    json: bool,
+}
+
+fn report_bench(ctx: &Ctx, a: ReportArgs) -> gtex::Result<()> {
+    use gtex::pipeline::report::{self, ReportOptions};
+    let mut opt = if a.quick { ReportOptions::quick(&a.data, ctx.budget.0) } else { ReportOptions::full(&a.data, ctx.budget.0) };
+    if !a.captures.is_empty() {
+        opt.captures = a.captures.clone();
+    }
+    if let Some(m) = &a.mesh {
+        opt.mesh = m.clone();
+    }
+    let bar = ctx.counter("settings");
+    let rep = report::run(&opt, &|step, done, total| bar.update(step, done, total))?;
+    drop(bar);
+    // Made only now, so a failed run leaves nothing behind.
+    std::fs::create_dir_all(&a.out).map_err(|e| Error::io(&a.out, e))?;
+    let mut command = "gtex bench report".to_string();
+    for (flag, on) in [("--quick", a.quick)] {
+        if on {
+            command += &format!(" {flag}");
+        }
+    }
+    if a.out != Path::new("docs/report") {
+        command += &format!(" --out {}", a.out.display());
+    }
+    let md = rep.markdown(&command);
+    let write = |name: &str, bytes: &[u8]| {
+        let p = a.out.join(name);
+        formats::write_atomic(&p, |f| std::io::Write::write_all(f, bytes).map_err(|e| Error::io(&p, e)))
+    };
+    for (name, frame) in rep.plots() {
+        formats::image::save(&frame, &a.out.join(name), formats::image::BitDepth::Eight, Default::default())?;
+    }
+    write("report.md", md.as_bytes())?;
+    let js = serde_json::to_string_pretty(&rep).map_err(|e| Error::Usage(format!("report JSON: {e}")))?;
+    write("report.json", js.as_bytes())?;
+    if a.json {
+        print_json(&serde_json::to_value(&rep).unwrap_or_default());
+    } else {
+        outln!("{md}");
+        outln!("wrote {}", a.out.display());
+    }
     Ok(())
 }

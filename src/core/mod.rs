@@ -10,6 +10,7 @@ pub mod image;
 pub mod memory;
 pub mod mesh;
 pub mod params;
+pub mod plot;
 pub mod sh;
 pub mod shading;
 pub mod splats;

@@ -26,6 +26,9 @@ pub struct EncodingTrial {
     pub bytes: usize,
     /// Worst view's PSNR (dB) against the float export.
     pub psnr_min: f64,
+    /// Seconds to encode the GLB in memory, and to read it back through gtex's reader.
+    pub encode_s: f64,
+    pub decode_s: f64,
 }
 
 /// What [`choose_encoding`] chose, and everything it measured (smallest first).
@@ -87,15 +90,17 @@ fn decode(bytes: &[u8]) -> Result<Splats> {
     gltf::splats::read(&doc).map_err(|e| Error::Usage(format!("reading an encoding back: {e}")))
 }
 
-/// Chooses the most compact encoding of `s` within `max_loss_db` of the float export (see the
-/// module docs); renders are `size`² pixels.
-pub fn choose_encoding(s: &Splats, max_loss_db: f64, size: u32) -> Result<EncodingChoice> {
-    if !(max_loss_db > 0.0 && max_loss_db.is_finite()) {
-        return Err(Error::BadOption { name: "max_loss_db", value: max_loss_db.to_string(), msg: "give a positive number of dB".into() });
-    }
+/// Every candidate encoding of `s` (see the module docs), each encoded, read back and rendered
+/// at `size`² against the float export at full degree; smallest first. Also returns the float
+/// export's bytes.
+pub fn measure_encodings(s: &Splats, size: u32) -> Result<(Vec<EncodingTrial>, usize)> {
     let full = s.sh.degree;
+    let t0 = std::time::Instant::now();
     let float = encode(s, &encoding_of("float", full))?;
+    let float_s = t0.elapsed().as_secs_f64();
+    let t1 = std::time::Instant::now();
     let reference = decode(&float)?;
+    let float_read_s = t1.elapsed().as_secs_f64();
     let opt = super::diff::DiffOptions { unordered: false, render_size: size };
     let mut tried = Vec::new();
     for degree in 0..=full {
@@ -104,27 +109,50 @@ pub fn choose_encoding(s: &Splats, max_loss_db: f64, size: u32) -> Result<Encodi
                 continue; // no higher bands: the same bytes as "spz"
             }
             let e = encoding_of(name, degree);
-            let bytes = if degree == full && name == "float" {
-                float.clone()
+            let t0 = std::time::Instant::now();
+            let (bytes, encode_s) = if degree == full && name == "float" {
+                (float.clone(), float_s)
             } else {
                 match encode(s, &e) {
-                    Ok(b) => b,
+                    Ok(b) => (b, t0.elapsed().as_secs_f64()),
                     // SPZ cannot hold positions beyond its 24-bit fixed point: not a candidate here.
                     Err(_) if e.compress == Compression::Spz => continue,
                     Err(e) => return Err(e),
                 }
             };
+            let t1 = std::time::Instant::now();
             let back = decode(&bytes)?;
+            let decode_s = if degree == full && name == "float" { float_read_s } else { t1.elapsed().as_secs_f64() };
             let d = super::diff::diff(&reference, &back, &opt);
-            tried.push(EncodingTrial { encoding: name, sh_degree: degree, bytes: bytes.len(), psnr_min: d.psnr_min.unwrap_or(100.0) });
+            tried.push(EncodingTrial {
+                encoding: name,
+                sh_degree: degree,
+                bytes: bytes.len(),
+                psnr_min: d.psnr_min.unwrap_or(100.0),
+                encode_s,
+                decode_s,
+            });
         }
     }
     tried.sort_by(|a, b| a.bytes.cmp(&b.bytes).then(b.psnr_min.total_cmp(&a.psnr_min)));
+    Ok((tried, float.len()))
+}
+
+/// Chooses the most compact encoding of `s` within `max_loss_db` of the float export (see the
+/// module docs); renders are `size`² pixels.
+pub fn choose_encoding(s: &Splats, max_loss_db: f64, size: u32) -> Result<EncodingChoice> {
+    if !(max_loss_db > 0.0 && max_loss_db.is_finite()) {
+        return Err(Error::BadOption { name: "max_loss_db", value: max_loss_db.to_string(), msg: "give a positive number of dB".into() });
+    }
+    let (tried, float_bytes) = measure_encodings(s, size)?;
+    // The float export at full degree measures 100 dB against itself, so this always finds one.
     let chosen = tried.iter().find(|t| t.psnr_min >= max_loss_db).cloned().unwrap_or(EncodingTrial {
         encoding: "float",
-        sh_degree: full,
-        bytes: float.len(),
+        sh_degree: s.sh.degree,
+        bytes: float_bytes,
         psnr_min: 100.0,
+        encode_s: 0.0,
+        decode_s: 0.0,
     });
-    Ok(EncodingChoice { max_loss_db, chosen, float_bytes: float.len(), render_size: size, tried })
+    Ok(EncodingChoice { max_loss_db, chosen, float_bytes, render_size: size, tried })
 }

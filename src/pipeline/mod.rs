@@ -16,6 +16,7 @@ use std::path::Path;
 
 pub mod diff;
 pub mod encoding;
+pub mod report;
 mod request;
 pub use request::{
     bake_file, check_output, prepare_bake, prepare_uvs, write_requested, BakeRequest, Baked, BakedFile, Charts, PreparedBake,
