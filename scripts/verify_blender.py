@@ -12,6 +12,9 @@ Run it with the bpy venv (scripts/verify-blender does): for each input it writes
 - ``result.json``: PSNR / SSIM / FLIP, the centroid projection check (pixel positions of every splat
   centre through Blender's own projection against the OpenCV camera's), and with ``--mesh`` an opaque
   silhouette check of the base mesh.
+
+With ``--full-scene`` each input is a bake's .glb rendered whole, as glTF clients show it: the base mesh
+opaque and unlit in its base colour (mid grey without a material) and the splats depth-tested against it.
 """
 
 import argparse
@@ -191,17 +194,51 @@ def silhouette_check(scene, mesh_obj, cam_json, cv, out_dir, engine_setup):
     }
 
 
+def display_material(mat_src, engine_setup):
+    """An unlit material showing a mesh as ``gtex render`` and the glTF clients draw a base mesh: its base
+    colour as the display value (emission 1 under the Raw view transform), mid grey without a material."""
+    colour = (0.5, 0.5, 0.5, 1.0)
+    if mat_src is not None and mat_src.use_nodes:
+        bsdf = next((n for n in mat_src.node_tree.nodes if n.type == "BSDF_PRINCIPLED"), None)
+        if bsdf is not None and not bsdf.inputs["Base Color"].is_linked:
+            colour = tuple(bsdf.inputs["Base Color"].default_value)
+    mat = bpy.data.materials.new("gtex display " + (mat_src.name if mat_src else "grey"))
+    t = engine_setup.ensure_node_tree(mat)
+    t.nodes.clear()
+    e = t.nodes.new("ShaderNodeEmission")
+    e.inputs["Color"].default_value = colour
+    e.inputs["Strength"].default_value = 1.0
+    o = t.nodes.new("ShaderNodeOutputMaterial")
+    t.links.new(e.outputs[0], o.inputs["Surface"])
+    return mat
+
+
+def show_as_clients(mesh_objs, engine_setup):
+    """Give each base mesh the display material of its own (first) material; returns what to restore."""
+    saved = []
+    for ob in mesh_objs:
+        mats = list(ob.data.materials)
+        saved.append((ob, mats))
+        ob.data.materials.clear()
+        ob.data.materials.append(display_material(mats[0] if mats else None, engine_setup))
+    return saved
+
+
 def verify(input_path, out_dir, gtex, addon, max_splats=10000, size=128, camera="orbit:30,45", up="auto",
-           mesh_obj=None, scene_ply=None, kernel="EWA", sh_degree=None, axes="NONE", splat_obj=None):
+           mesh_obj=None, scene_ply=None, kernel="EWA", sh_degree=None, axes="NONE", splat_obj=None, full_scene=False):
     """Render ``input_path`` on both sides and compare; returns the result dict (also in result.json).
     ``splat_obj``: render this splat object (already in the scene, e.g. one that follows a posed mesh) on
-    Blender's side instead of importing ``scene_ply``, which gtex renders."""
+    Blender's side instead of importing ``scene_ply``, which gtex renders. ``full_scene``: the scene is a
+    .glb with its base mesh (``scene_ply`` or ``input_path`` itself); both sides draw the mesh, opaque and
+    unlit in its base colour, with the splats depth-tested against it (gtex's default for such a file)."""
     cv = addon.com.conversions
     os.makedirs(out_dir, exist_ok=True)
     scene = bpy.context.scene
     t0 = time.perf_counter()
     # The scene both sides render, in the file's frame; glTF scenes are imported with the glTF → Blender turn.
     ext = ".glb" if axes == "GLTF" else ".ply"
+    if full_scene:
+        scene_ply, axes = scene_ply or input_path, "GLTF"
     ply = scene_ply or os.path.join(out_dir, "scene" + ext)
     if scene_ply is None:
         args = ["convert", input_path, ply, "--max-splats", max_splats, "-q"]
@@ -211,12 +248,16 @@ def verify(input_path, out_dir, gtex, addon, max_splats=10000, size=128, camera=
     m = cv.file_to_blender_matrix(axes)
     cam_file = json.loads(gtex_run(gtex, "render", ply, "--camera", camera, "--up", up, "--width", size, "--print-camera"))
     cam_in = cv.camera_change_world(cam_file, np.linalg.inv(m))
+    base = []
     if splat_obj is None:
         before = set(bpy.data.objects)
         r = bpy.ops.import_scene.gtex_splats(filepath=ply, axes=axes, kernel=kernel)
         if r != {"FINISHED"}:
             raise RuntimeError(f"import of {ply} failed")
         obj = next(o for o in bpy.data.objects if o not in before and "gtex_splats" in o)
+        base = [o for o in bpy.data.objects if o not in before and o.type == "MESH" and o != obj and len(o.data.polygons) > 0]
+        if full_scene and not base:
+            raise RuntimeError(f"{ply} has no base mesh to render the full scene with")
     else:
         obj = splat_obj
     set_camera(scene, cam_in, cv)
@@ -228,16 +269,22 @@ def verify(input_path, out_dir, gtex, addon, max_splats=10000, size=128, camera=
     cam_roundtrip = float(np.max(np.abs(np.array(cam_gtex["world_to_camera"]) - np.array(cam_file["world_to_camera"]))))
     eevee = os.path.join(out_dir, "eevee.exr")
     scene.render.filepath = eevee
-    others = [o for o in scene.objects if o.type == "MESH" and o != obj and not o.hide_render]
-    for o in others:  # only the splats, as gtex renders them
+    others = [o for o in scene.objects if o.type == "MESH" and o != obj and not o.hide_render and not (full_scene and o in base)]
+    for o in others:  # only the splats (and with full_scene the file's base mesh), as gtex renders them
         o.hide_render = True
+    saved = show_as_clients(base, addon.imp.render_setup) if full_scene else []
     t1 = time.perf_counter()
     bpy.ops.render.render(write_still=True)
     t2 = time.perf_counter()
     for o in others:
         o.hide_render = False
+    for ob, mats in saved:
+        ob.data.materials.clear()
+        for m in mats:
+            ob.data.materials.append(m)
     ref = os.path.join(out_dir, "gtex.exr")
-    gtex_run(gtex, "render", ply, "--camera-json", os.path.join(out_dir, "camera.json"), "--dilation", "0", "-o", ref, "-q")
+    mesh_flag = [] if full_scene else ["--no-mesh"]
+    gtex_run(gtex, "render", ply, "--camera-json", os.path.join(out_dir, "camera.json"), "--dilation", "0", *mesh_flag, "-o", ref, "-q")
     scores = json.loads(gtex_run(gtex, "compare", ref, eevee, "--json", "--diff", os.path.join(out_dir, "diff.png")))
     a, b = load_exr_rgb(ref), load_exr_rgb(eevee)
     save_png(os.path.join(out_dir, "side_by_side.png"), np.concatenate([a, b, np.abs(a - b) * 10], axis=1))
@@ -248,6 +295,7 @@ def verify(input_path, out_dir, gtex, addon, max_splats=10000, size=128, camera=
         "camera": camera,
         "kernel": kernel,
         "axes": axes,
+        "full_scene": full_scene,
         "sh_degree": int(obj["gtex_sh_degree"]),
         "psnr": scores["psnr"],
         "ssim": scores["ssim"],
@@ -280,6 +328,9 @@ def main(argv=None):
     ap.add_argument("--axes", choices=["NONE", "GLTF"], default="NONE",
                     help="GLTF: render a .glb export of each input, imported with the glTF → Blender turn")
     ap.add_argument("--kernel", choices=["RAY", "EWA"], default="EWA", help="the material's splat kernel")
+    ap.add_argument("--full-scene", action="store_true",
+                    help="inputs are .glb bakes: render them whole (base mesh opaque in its base colour, splats "
+                         "depth-tested against it) on both sides instead of the splats alone")
     a = ap.parse_args(argv)
     os.environ["GTEX_BIN"] = a.gtex
     addon = load_addon(a.addon_zip)
@@ -287,7 +338,8 @@ def main(argv=None):
     for inp in a.inputs:
         clear_scene()
         name = os.path.basename(inp).split(".")[0]
-        r = verify(inp, os.path.join(a.out, name), a.gtex, addon, a.max_splats, a.size, a.camera, a.up, kernel=a.kernel, sh_degree=a.sh_degree, axes=a.axes)
+        r = verify(inp, os.path.join(a.out, name), a.gtex, addon, a.max_splats, a.size, a.camera, a.up, kernel=a.kernel, sh_degree=a.sh_degree, axes=a.axes,
+                   full_scene=a.full_scene)
         results.append(r)
         print(f"{inp}: {r['splats']} splats, SH degree {r['sh_degree']}, {r['kernel']}, PSNR {r['psnr']:.2f} dB, SSIM {r['ssim']:.4f}, "
               f"centroids {r['centroid_px_error']:.2e} px -> {os.path.join(a.out, name)}/side_by_side.png")

@@ -725,13 +725,17 @@ fn scale_bench(ctx: &Ctx, a: ScaleArgs) -> gtex::Result<()> {
     std::fs::create_dir_all(&a.out).map_err(|e| Error::io(&a.out, e))?;
     let dir = tempfile::tempdir_in(&a.out).map_err(|e| Error::io(&a.out, e))?;
     let ex = dir.path().join("exemplar.gtex.exr");
-    match formats::read(&a.texture)? {
-        formats::Asset::Texture(t) => formats::write_texture(&ex, &t, Default::default())?,
+    let from_capture = match formats::read(&a.texture)? {
+        formats::Asset::Texture(t) => {
+            formats::write_texture(&ex, &t, Default::default())?;
+            false
+        }
         formats::Asset::Splats(s, _) => {
             let opt = TexturizeOptions { layers: gtex::texturize::Size::Fixed(16), ..Default::default() };
-            formats::write_texture(&ex, &gtex::pipeline::texturize_capture(&s, &a.texture, &opt)?, Default::default())?
+            formats::write_texture(&ex, &gtex::pipeline::texturize_capture(&s, &a.texture, &opt)?, Default::default())?;
+            true
         }
-    }
+    };
     let os = |v: &[&str]| v.iter().map(OsString::from).collect::<Vec<_>>();
     let mut synth_rows = Vec::new();
     for &n in &a.sizes {
@@ -765,9 +769,14 @@ fn scale_bench(ctx: &Ctx, a: ScaleArgs) -> gtex::Result<()> {
         bake_rows.push(json!({"triangles": tris, "seconds": secs, "peak_bytes": rss, "gaussians": gaussians}));
     }
     let mut md = format!(
-        "# Cost curve\n\n`gtex bench scale` on {} ({} threads). Each run is its own process: wall time and peak RSS.\n\n\
+        "# Cost curve\n\n`gtex bench scale --sizes {} --triangles {} --out {}` on {}{} ({} threads). Each run is its own process: \
+         wall time and peak RSS.\n\n\
          | synth size | wall s | s per M texels a layer | peak MB | file MB |\n|---|---|---|---|---|\n",
+        a.sizes.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(","),
+        a.triangles.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(","),
+        a.out.display(),
         a.texture.display(),
+        if from_capture { " texturized at 16 layers" } else { "" },
         rayon::current_num_threads()
     );
     for r in &synth_rows {

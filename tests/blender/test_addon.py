@@ -366,6 +366,30 @@ def test_bake_operator_spot(addon, gtex, lawn_texture, out_dir):
     assert sil["silhouette_pixels"] > 500 and sil["vertices_on_silhouette"] > 0.999 and sil["bbox_error_px"] < 1.5, sil
 
 
+def test_verify_full_scene_bake_glb(addon, gtex, lawn_texture, out_dir):
+    """A bake's GLB rendered whole, as glTF clients show it: the base mesh opaque and unlit in its base colour
+    (mid grey: gtex's bakes carry no material) with the splats depth-tested against it, in EEVEE (the
+    add-on's import: splats, and the base mesh through Blender's glTF importer) and in ``gtex render``
+    (which draws a glTF's base mesh by default). Against gtex's splats alone the same EEVEE image is far off:
+    the mesh hides the far side's grass and shows between the blades."""
+    glb = os.path.join(out_dir, "spot_bake_full.glb")
+    subprocess.run([gtex, "bake", "--texture", lawn_texture, "--mesh", SPOT, "--texel-size", "0.02", "-o", glb, "-q"], check=True)
+    d = os.path.join(out_dir, "spot_bake_full")
+    res = verify_blender.verify(glb, d, gtex, addon, size=256, camera="orbit:120,25", full_scene=True)
+    record(out_dir, "psnr_spot_bake_full_scene", res["psnr"])
+    assert res["full_scene"] and res["axes"] == "GLTF"
+    assert res["splats"] == gtex_json(gtex, "info", "--json", glb)["count"] > 40000
+    assert res["centroid_px_error"] < 1e-2
+    # Measured 49.3 dB on llvmpipe (bpy 4.5).
+    assert res["psnr"] >= 40.0, res
+    alone = os.path.join(d, "gtex_splats_alone.exr")
+    subprocess.run([gtex, "render", glb, "--camera-json", os.path.join(d, "camera.json"), "--dilation", "0", "--no-mesh", "-o", alone, "-q"],
+                   check=True)
+    off = gtex_json(gtex, "compare", alone, os.path.join(d, "eevee.exr"), "--json")["psnr"]
+    record(out_dir, "psnr_spot_bake_full_scene_vs_splats_alone", off)
+    assert off < res["psnr"] - 15.0, (off, res["psnr"])
+
+
 SCENES = {
     "lawn_tiny": (LAWN_TINY, "NONE"),  # the raw capture (SH degree 2)
     "texturized_tiny": ("tiny.gtex.exr", "NONE"),  # its texture's flat patch
