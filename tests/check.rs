@@ -202,3 +202,35 @@ fn diff_counts_a_dropped_sh_band() {
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert!(v["sh"]["max"].as_f64().unwrap() > 1e-3 && v["sh_degree_b"] == 0, "{v}");
 }
+
+#[test]
+fn viewer_safe_exports_keep_their_light_in_viewers_that_clamp() {
+    let dir = tempfile::tempdir().unwrap();
+    for cap in ["lawn_patch_A_15cm.ply", "lod4_tile_0.ply"] {
+        let out = dir.path().join(format!("{cap}.glb"));
+        let o = gtex().arg("convert").arg(splat_file(cap)).arg(&out).args(["--viewer-safe", "--json"]).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let r = &v["viewer_safe"];
+        let (before, after) = (r["psnr_three_before"].as_f64().unwrap(), r["psnr_three_after"].as_f64().unwrap());
+        // Measured: lawn A 32.7 → 35.2 dB (7,869 of 22,633 splats above 1), lod4 32.4 → 39.3 dB.
+        assert!(r["changed"].as_u64().unwrap() > 100, "{r}");
+        assert!(after >= before + 2.0, "{cap}: {r}");
+        assert_eq!(r["tried"].as_array().unwrap().len(), 5);
+        // What it wrote: every base colour within [0, 1], and a valid file.
+        let (s, _) = gtex::formats::read_splats(&out).unwrap();
+        let per = s.sh.per_splat();
+        let top = (0..s.len()).flat_map(|i| s.sh.coeffs[i * per]).map(gtex::core::convention::dc_to_color).fold(f32::MIN, f32::max);
+        assert!(top <= 1.0 + 1e-5, "{cap}: {top}");
+        assert!(gtex().arg("validate").arg(&out).arg("-q").status().unwrap().success());
+    }
+    // A bake: the option is the request's, reported under the same key.
+    let glb = dir.path().join("bake.glb");
+    let o = bake_on_spot(&sample_texture(), &glb).args(["--json", "--texel-size", "0.05", "--viewer-safe"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(v["viewer_safe"]["psnr_three_after"].as_f64() >= v["viewer_safe"]["psnr_three_before"].as_f64(), "{v}");
+    // Refused where it cannot apply.
+    let (code, _, err) = run(&[os("convert"), os(&sample_texture()), os(&dir.path().join("t.gtex.exr")), os("--viewer-safe")]);
+    assert!(code == Some(1) && err.contains("--viewer-safe"), "{err}");
+}

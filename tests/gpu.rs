@@ -98,7 +98,7 @@ fn every_capture_matches_the_cpu_renderer() {
 fn without_dilation_too() {
     let (s, _) = formats::read_splats(&splat_file("lawn_patch_A_15cm.ply")).unwrap();
     let cam = view(&s, "orbit", 400, 300);
-    let opt = RenderOptions { dilation: 0.0, background: [0.2, 0.3, 0.4], near: 0.01 };
+    let opt = RenderOptions { dilation: 0.0, background: [0.2, 0.3, 0.4], near: 0.01, ..Default::default() };
     let (c, g, _) = assert_matches("lawn, dilation 0, grey-blue background", &s, &cam, &opt, 0.01);
     // Depth: alpha-weighted mean view depth agrees where the pixel is well covered.
     let worst =
@@ -276,7 +276,7 @@ fn hard_splats_match_and_stay_finite() {
     s.scales[5] = DVec3::new(0.05, 1e-9, 1e-9); // a needle: nearly singular covariance
     let cam = identity_camera(64, 64, 80.0);
     for dilation in [0.0, 0.3] {
-        let (c, g) = both(&s, &cam, &RenderOptions { dilation, background: [0.0; 3], near: 0.01 });
+        let (c, g) = both(&s, &cam, &RenderOptions { dilation, background: [0.0; 3], near: 0.01, ..Default::default() });
         assert!(g.rgb.iter().flatten().chain(&g.alpha).chain(&g.depth).all(|v| v.is_finite()), "non-finite GPU output");
         assert!(g.alpha.iter().all(|a| (0.0..=1.0).contains(a)));
         let (p, d) = scores(&c, &g);

@@ -7,7 +7,7 @@ use glam::{DVec3, Vec3};
 use gtex::render::{self, camera, RenderOptions};
 
 fn exact() -> RenderOptions {
-    RenderOptions { dilation: 0.0, background: [0.0; 3], near: 0.01 }
+    RenderOptions { dilation: 0.0, background: [0.0; 3], near: 0.01, ..Default::default() }
 }
 
 #[test]
@@ -145,4 +145,50 @@ fn top_camera_frames_the_patch() {
     let p = c.world_to_camera.transform_point3(DVec3::new(1.0, 1.0, 0.0));
     let (u, v) = (c.fx * p.x / p.z + c.cx, c.fy * p.y / p.z + c.cy);
     assert!((u - 97.6).abs() < 1.0 && (v - 2.4).abs() < 1.0, "corner (1,1) lands at ({u}, {v})");
+}
+
+#[test]
+fn three_js_rules_match_their_closed_form() {
+    // One isotropic Gaussian through three.js r187's rules (`--match three`): opacity and base colour
+    // as bytes, α = o·√(det Σ / det(Σ + 0.3))·exp(−½ r²) with Σ dilated by 0.3 px², nothing beyond
+    // 2 σ, no 0.99 cap, colour clamped to [0, 1].
+    let (w, h, f, z, sigma, o) = (64u32, 48u32, 100.0, 2.0f32, 0.2f64, 1.0f64);
+    let rgb = [1.4f32, 0.5, 0.25];
+    let s = splats(&[(Vec3::new(0.0, 0.0, z), sigma, o, rgb)]);
+    let three = RenderOptions { client: render::Client::Three, ..Default::default() };
+    let img = render::render(&s, &cam(w, h, f), &three);
+    let sp2 = (f * sigma / z as f64).powi(2); // σ² in pixels
+    let var = sp2 + 0.3;
+    let ob = (o * 255.0).round() / 255.0;
+    let peak = ob * (sp2 * sp2 / (var * var)).sqrt();
+    let want_rgb = [1.0, (0.5f64 * 255.0).round_ties_even() / 255.0, (0.25f64 * 255.0).round() / 255.0];
+    let mut worst = 0.0f64;
+    let (mut inside, mut cut) = (0, 0);
+    for y in 0..h as usize {
+        for x in 0..w as usize {
+            let (dx, dy) = (x as f64 + 0.5 - w as f64 / 2.0, y as f64 + 0.5 - h as f64 / 2.0);
+            let r2 = (dx * dx + dy * dy) / var;
+            let a = if r2 > 4.0 { 0.0 } else { peak * (-0.5 * r2).exp() };
+            if r2 > 4.0 && r2 < 9.0 {
+                cut += 1;
+            } else if r2 <= 4.0 {
+                inside += 1;
+            }
+            let px = img.rgb[y * w as usize + x];
+            for c in 0..3 {
+                worst = worst.max((px[c] as f64 - want_rgb[c] * a).abs());
+            }
+        }
+    }
+    assert!(inside > 50 && cut > 50, "{inside} {cut}");
+    assert!(worst < 2e-5, "max deviation from three.js's closed form {worst}");
+    // The centre pixel: above the reference's 0.99 cap, and the red channel clamped to 1.
+    let centre = (h as usize / 2) * w as usize + w as usize / 2;
+    assert!(img.alpha[centre] > 0.99 * peak as f32 && peak > 0.99, "{peak}");
+    let unclamped = render::render(&s, &cam(w, h, f), &RenderOptions { client: render::Client::ThreeUnclamped, ..Default::default() });
+    assert!((unclamped.rgb[centre][0] / img.rgb[centre][0] - 1.4).abs() < 0.01, "{:?} {:?}", unclamped.rgb[centre], img.rgb[centre]);
+    // The GPU renderer follows the reference only: asked to match, it refuses (and auto renders on the CPU).
+    assert!(render::render_with(render::GpuMode::On, &s, &cam(w, h, f), &three).is_err());
+    let (auto, name) = render::render_with(render::GpuMode::Auto, &s, &cam(w, h, f), &three).unwrap();
+    assert_eq!((auto.rgb, name.as_str()), (img.rgb, "cpu"));
 }

@@ -567,7 +567,7 @@ fn unwrap(py: Python<'_>, mesh: &Mesh, uv: &str, pack_attempts: i32, chart_trian
 /// Bakes a texture onto a mesh (paper Sec. 3.4). Keyword options are `gtex bake`'s, in
 /// snake_case (texel_size, method, seed, uv, min_opacity, sh_degree, charts, bind, lod,
 /// max_gaussians, screen_size, budget_db, budget_size, light, pack_attempts, chart_triangles,
-/// compress, max_loss_db);
+/// compress, spz_sh_bits, max_loss_db, viewer_safe);
 /// the same options give the same bytes as `gtex bake` once written.
 #[pyfunction]
 #[pyo3(signature = (texture, mesh, **options))]

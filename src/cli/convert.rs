@@ -43,6 +43,11 @@ pub struct Args {
     /// reports the choice and every encoding measured (JSON key "encoding").
     #[arg(long, value_name = "DB", conflicts_with_all = ["quantize", "compress", "sh_degree", "spz_sh_bits"])]
     max_loss_db: Option<f64>,
+    /// Splat outputs, for viewers that clamp each splat's colour to [0, 1] (three.js, Babylon.js): splats brighter
+    /// than 1 get their radiance scaled into [0, 1] and their opacity raised to keep their light; reports how many
+    /// and three.js's render against the reference before and after (JSON key "viewer_safe").
+    #[arg(long)]
+    viewer_safe: bool,
     /// .gtex.exr outputs: half-float samples (lossy, ~half the size).
     #[arg(long)]
     half: bool,
@@ -79,6 +84,7 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
                 ("--compress", a.compress.is_some()),
                 ("--max-loss-db", a.max_loss_db.is_some()),
                 ("--light", a.light.is_some()),
+                ("--viewer-safe", a.viewer_safe),
             ],
             ".gtex.exr",
         )?;
@@ -116,6 +122,7 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
         Asset::Texture(_) => json!("gtex_exr"),
     };
     let mut encoding = None;
+    let mut viewer_safe = None;
     let count = match kind {
         None => {
             let Asset::Texture(t) = &asset else {
@@ -139,10 +146,19 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
                     gtex::pipeline::relight_splats(&mut splats, &light, 3);
                 }
             }
-            let splats = match a.max_splats {
+            let mut splats = match a.max_splats {
                 Some(m) => splats.subsample(m),
                 None => splats,
             };
+            if a.viewer_safe {
+                let _p = ctx.progress("making colours viewer-safe");
+                let (safe, r) = gtex::pipeline::viewer_safe::viewer_safe(&splats, gtex::pipeline::viewer_safe::MEASURE_SIZE);
+                splats = safe;
+                if !a.json && !ctx.quiet {
+                    eprintln!("{}", r.summary());
+                }
+                viewer_safe = Some(r);
+            }
             let mut opt = WriteOptions {
                 sh: a.sh_degree.unwrap_or(ShPolicy::Exactly(3)),
                 spz: formats::spz::SpzOptions { version: a.spz_version.unwrap_or(3), sh_bits: a.spz_sh_bits.unwrap_or_default() },
@@ -175,6 +191,7 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
             "count": count,
             "bytes": std::fs::metadata(&a.output).map(|m| m.len()).unwrap_or(0),
             "encoding": encoding,
+            "viewer_safe": viewer_safe,
         }));
     } else if !ctx.quiet {
         eprintln!("wrote {} ({count} {})", a.output.display(), if texture_out { "texels" } else { "splats" });

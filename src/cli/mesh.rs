@@ -202,6 +202,11 @@ pub struct BakeArgs {
     /// JSON key "encoding").
     #[arg(long, value_name = "DB")]
     max_loss_db: Option<f64>,
+    /// For viewers that clamp each splat's colour to [0, 1] (three.js, Babylon.js): splats brighter than 1 get
+    /// their radiance scaled into [0, 1] and their opacity raised to keep their light; reports how many and
+    /// three.js's render against the reference before and after (JSON key "viewer_safe").
+    #[arg(long)]
+    viewer_safe: bool,
     /// Only estimate what the bake would make (Gaussians, memory, resolution, level of detail) and write
     /// nothing (JSON keys "gaussians", "bytes", "resolution", "texel_size", "lod").
     #[arg(long)]
@@ -237,6 +242,7 @@ impl BakeArgs {
             compress: self.compress,
             spz_sh_bits: self.spz_sh_bits,
             max_loss_db: self.max_loss_db,
+            viewer_safe: self.viewer_safe,
         }
     }
 }
@@ -302,6 +308,9 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
         if let Some(e) = &encoding {
             o.insert("encoding".into(), json!(e));
         }
+        if let Some(r) = &out.viewer_safe {
+            o.insert("viewer_safe".into(), json!(r));
+        }
     }
     if a.json {
         print_json(&v);
@@ -353,6 +362,9 @@ pub fn bake_cmd(ctx: &Ctx, a: BakeArgs) -> gtex::Result<()> {
         }
         if let Some(e) = &encoding {
             eprintln!("{}", e.summary());
+        }
+        if let Some(r) = &out.viewer_safe {
+            eprintln!("{}", r.summary());
         }
         if let Some(c) = &rep.charts {
             eprintln!(

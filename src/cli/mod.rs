@@ -124,7 +124,7 @@ gtex remap arm.ply --mesh arm_posed.obj -o arm_posed.ply")]
 Manifest: {\"version\": 1, \"output_dir\": \"baked\", \"defaults\": {OPTIONS}, \"jobs\": [{\"name\": \"cow\", \"mesh\": \"spot.obj\", \
 \"texture\": \"lawn.gtex.exr\", \"format\": \"glb\", \"options\": {OPTIONS}}, …]}. OPTIONS are bake's flags in snake_case \
 (texel_size, method, seed, uv, min_opacity, sh_degree, charts, bind, lod, max_gaussians, screen_size, budget_db, budget_size, \
-light, pack_attempts, chart_triangles, compress, max_loss_db). Paths are relative to the manifest; each output is OUTPUT_DIR/NAME.HASH.EXT with its \
+light, pack_attempts, chart_triangles, compress, spz_sh_bits, max_loss_db, viewer_safe). Paths are relative to the manifest; each output is OUTPUT_DIR/NAME.HASH.EXT with its \
 report beside it (.json).")]
     Batch(batch::BatchArgs),
     /// Compare two splat files splat by splat (position, covariance, opacity, colour) and by renders; exit 1

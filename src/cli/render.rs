@@ -70,6 +70,13 @@ pub struct Args {
     /// under its own light.
     #[arg(long)]
     light: Option<gtex::core::shading::LightSpec>,
+    /// Reproduce a client's splat rasterization instead of the 3DGS reference: `three` (three.js
+    /// r187's GaussianSplat: colours and opacities as bytes, view-dependent colour clamped to
+    /// [0, 1], its 0.3 px² dilation with the opacity compensated, the kernel cut at 2 σ; --dilation
+    /// is then ignored), so the image is what a three.js page shows; `three-unclamped`: the same
+    /// without the colour clamp (what `--viewer-safe` exports are measured against). CPU renderer.
+    #[arg(long = "match", value_name = "CLIENT", default_value = "reference", value_parser = parse_client)]
+    client: render::Client,
     /// Draw only the splats of a glTF input that has a base mesh. By default the mesh is drawn as
     /// three.js, Babylon.js and Blender draw it: opaque and unlit in its material's base colour
     /// (mid grey without a material), each splat depth-tested against it at its centre (CPU
@@ -88,6 +95,15 @@ fn parse_bits(s: &str) -> Result<u8, String> {
         "8" => Ok(8),
         "16" => Ok(16),
         _ => Err(format!("'{s}': PNG bits are 8 or 16")),
+    }
+}
+
+fn parse_client(s: &str) -> Result<render::Client, String> {
+    match s {
+        "reference" | "3dgs" => Ok(render::Client::Reference),
+        "three" | "threejs" => Ok(render::Client::Three),
+        "three-unclamped" => Ok(render::Client::ThreeUnclamped),
+        _ => Err(format!("'{s}': the clients gtex matches are three (three.js r187), three-unclamped and reference (3DGS)")),
     }
 }
 
@@ -118,6 +134,9 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
     if !(a.near > 0.0 && a.near.is_finite()) {
         return Err(Error::Usage(format!("--near {}: give a positive distance", a.near)));
     }
+    if a.client != render::Client::Reference && (a.live || a.gpu == GpuMode::On) {
+        return Err(Error::Usage("--match is the CPU renderer's: leave out --gpu and --live".into()));
+    }
     if a.live {
         return live(ctx, &a);
     }
@@ -128,7 +147,7 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
     let height = a.height.unwrap_or(a.width);
     let Some((cam, out)) = camera_and_output(ctx, &a, || Ok(a.camera.build(splats, up, a.width, height)))? else { return Ok(()) };
     let splats = &*render::shaded_or(splats, light.as_ref(), &cam);
-    let opt = RenderOptions { dilation: a.dilation, background: a.background, near: a.near };
+    let opt = RenderOptions { dilation: a.dilation, background: a.background, near: a.near, client: a.client };
     if base.is_some() && a.gpu == GpuMode::On {
         return Err(Error::Usage(format!(
             "{}: the GPU renderer draws splats only and this file has a base mesh: give --no-mesh, or --gpu auto for the CPU renderer",
@@ -255,7 +274,7 @@ fn live(ctx: &Ctx, a: &Args) -> gtex::Result<()> {
         Ok(a.camera.build(&framing, a.up, a.width, height))
     };
     let Some((cam, out)) = camera_and_output(ctx, a, framed)? else { return Ok(()) };
-    let ropt = RenderOptions { dilation: a.dilation, background: a.background, near: a.near };
+    let ropt = RenderOptions { dilation: a.dilation, background: a.background, near: a.near, ..Default::default() };
     let t1 = std::time::Instant::now();
     let frame = gpu.render(&scene, &cam, &ropt)?;
     let render_ms = t1.elapsed().as_secs_f64() * 1e3;
@@ -308,7 +327,7 @@ pub struct ViewArgs {
 
 pub fn view(ctx: &Ctx, a: ViewArgs) -> gtex::Result<()> {
     let title = a.input.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let opt = RenderOptions { dilation: a.dilation, background: a.background, near: 0.01 };
+    let opt = RenderOptions { dilation: a.dilation, background: a.background, near: 0.01, ..Default::default() };
     if a.live {
         #[cfg(feature = "view")]
         {

@@ -18,6 +18,7 @@ pub mod diff;
 pub mod encoding;
 pub mod report;
 mod request;
+pub mod viewer_safe;
 pub use request::{
     bake_file, check_output, prepare_bake, prepare_uvs, write_requested, BakeRequest, Baked, BakedFile, Charts, PreparedBake,
 };
@@ -145,6 +146,8 @@ pub struct BakeOutput<'a> {
     pub synthesis_uvs: Option<Vec<glam::DVec2>>,
     /// A material bake's light (the one its SH radiance was shaded under).
     pub light: Option<crate::core::splats::Sh>,
+    /// What a `viewer_safe` request changed and measured.
+    pub viewer_safe: Option<viewer_safe::ViewerSafeReport>,
 }
 
 impl BakeOutput<'_> {
@@ -191,7 +194,7 @@ pub fn bake<'a>(mesh: &'a Mesh, mesh_path: &Path, tex: &'a GaussianTexture, opt:
         materials: None,
     };
     let light = crate::bake::bake_light(tex, opt);
-    Ok(BakeOutput { splats, report, mesh, extension, synthesis_uvs, light })
+    Ok(BakeOutput { splats, report, mesh, extension, synthesis_uvs, light, viewer_safe: None })
 }
 
 /// Writes a bake: `.glb` (splats, the base mesh beside them and `GTEX_gaussian_texture`, SH bands

@@ -75,6 +75,11 @@ pub struct BakeRequest {
     /// A glTF output in the most compact encoding (float, quantized, SPZ; SH degree) whose renders
     /// stay within this many dB of the float export's (instead of `sh_degree` and `compress`).
     pub max_loss_db: Option<f64>,
+    /// Bring colours above 1 into [0, 1] for viewers that clamp, keeping their light
+    /// ([`super::viewer_safe`]); measured. (Left out of the serialized request when false, so the
+    /// content hashes of earlier batch outputs stay.)
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub viewer_safe: bool,
 }
 
 impl Default for BakeRequest {
@@ -99,6 +104,7 @@ impl Default for BakeRequest {
             compress: crate::formats::gltf::Compression::None,
             spz_sh_bits: crate::formats::spz::ShBits::default(),
             max_loss_db: None,
+            viewer_safe: false,
         }
     }
 }
@@ -273,6 +279,7 @@ pub struct PreparedBake {
     pub compress: crate::formats::gltf::Compression,
     pub spz_sh_bits: crate::formats::spz::ShBits,
     pub max_loss_db: Option<f64>,
+    pub viewer_safe: bool,
 }
 
 /// `mesh::prepare_uvs` with errors naming the mesh (for `keep`, with the way out).
@@ -412,20 +419,27 @@ impl PreparedBake {
             compress: req.compress,
             spz_sh_bits: req.spz_sh_bits,
             max_loss_db: req.max_loss_db,
+            viewer_safe: req.viewer_safe,
         })
     }
 
     /// Bakes (through [`bake_to_budget`] when the request has a `budget_db`; `progress(done,
     /// total)` counts its settings).
     pub fn bake(&self, mesh_path: &Path, progress: &dyn Fn(u64, u64)) -> Result<(BakeOutput<'_>, Option<BudgetChoice>)> {
-        match self.budget_db {
+        let (mut out, choice) = match self.budget_db {
             Some(db) => {
                 let (out, choice) =
                     bake_to_budget(&self.mesh, mesh_path, &self.texture, &self.options, db, self.budget_size, glam::Vec3::Y, progress)?;
-                Ok((out, Some(choice)))
+                (out, Some(choice))
             }
-            None => Ok((bake(&self.mesh, mesh_path, &self.texture, &self.options)?, None)),
+            None => (bake(&self.mesh, mesh_path, &self.texture, &self.options)?, None),
+        };
+        if self.viewer_safe {
+            let (safe, rep) = super::viewer_safe::viewer_safe(&out.splats, super::viewer_safe::MEASURE_SIZE);
+            out.splats = safe;
+            out.viewer_safe = Some(rep);
         }
+        Ok((out, choice))
     }
 }
 
@@ -477,6 +491,7 @@ pub struct Baked {
     pub synthesis_uvs: Option<Vec<glam::DVec2>>,
     pub light: Option<crate::core::splats::Sh>,
     pub budget: Option<BudgetChoice>,
+    pub viewer_safe: Option<super::viewer_safe::ViewerSafeReport>,
     resolution: usize,
     texel_size: f64,
     min_opacity: f32,
@@ -485,11 +500,12 @@ pub struct Baked {
 impl PreparedBake {
     /// [`PreparedBake::bake`], keeping the inputs with the result.
     pub fn bake_owned(self, mesh_path: &Path, progress: &dyn Fn(u64, u64)) -> Result<Baked> {
-        let (splats, report, synthesis_uvs, light, budget, resolution, texel_size, min_opacity) = {
+        let (splats, report, synthesis_uvs, light, budget, viewer_safe, resolution, texel_size, min_opacity) = {
             let (o, budget) = self.bake(mesh_path, progress)?;
-            (o.splats, o.report, o.synthesis_uvs, o.light, budget, o.extension.resolution, o.extension.texel_size, o.extension.min_opacity)
+            let (res, texel, cut) = (o.extension.resolution, o.extension.texel_size, o.extension.min_opacity);
+            (o.splats, o.report, o.synthesis_uvs, o.light, budget, o.viewer_safe, res, texel, cut)
         };
-        Ok(Baked { prepared: self, splats, report, synthesis_uvs, light, budget, resolution, texel_size, min_opacity })
+        Ok(Baked { prepared: self, splats, report, synthesis_uvs, light, budget, viewer_safe, resolution, texel_size, min_opacity })
     }
 }
 
@@ -539,6 +555,8 @@ pub struct BakedFile {
     pub budget: Option<BudgetChoice>,
     /// The encoding a `max_loss_db` request chose.
     pub encoding: Option<super::encoding::EncodingChoice>,
+    /// What `viewer_safe` changed and measured.
+    pub viewer_safe: Option<super::viewer_safe::ViewerSafeReport>,
 }
 
 /// Bakes the texture file on the mesh file as `req` asks and writes `output` (atomically): what
@@ -570,5 +588,6 @@ pub fn bake_file(
         report: baked.report.clone(),
         budget: baked.budget.clone(),
         encoding,
+        viewer_safe: baked.viewer_safe.clone(),
     })
 }

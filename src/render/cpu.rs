@@ -17,6 +17,9 @@
 //! result depends on where tile borders fall; ours is the exact sum over all contributions with
 //! `α ≥ 1/255` and does not depend on tiling.
 //!
+//! **Client matching.** [`Client::Three`] replaces these rules by three.js r187's (`gtex render
+//! --match three`), so a render shows what a three.js page shows; see its docs.
+//!
 //! **Numerics.** Non-finite inputs, splats on or behind the near plane, and 2-D covariances whose
 //! determinant is not positive (a zero-area splat with no dilation) are culled; huge footprints
 //! are clamped to the image. The output is NaN-free by construction.
@@ -37,11 +40,66 @@ pub struct RenderOptions {
     pub background: [f32; 3],
     /// Near plane (camera-space z) below which splats are culled.
     pub near: f64,
+    /// Whose splat rasterization to reproduce.
+    pub client: Client,
 }
 
 impl Default for RenderOptions {
     fn default() -> Self {
-        RenderOptions { dilation: 0.3, background: [0.0; 3], near: 0.01 }
+        RenderOptions { dilation: 0.3, background: [0.0; 3], near: 0.01, client: Client::Reference }
+    }
+}
+
+/// Whose rasterization rules a render follows.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Client {
+    /// The 3DGS reference (module docs).
+    #[default]
+    Reference,
+    /// three.js r187's `GaussianSplat` (`examples/jsm/objects/GaussianSplat.js`), so `gtex render
+    /// --match three` shows what a three.js page shows: base colour and opacity stored as bytes
+    /// (`Uint8ClampedArray`: clamped, rounded half to even), higher SH bands as bytes `x·128 + 128`
+    /// read back as `(v − 128)/128`; the view-dependent colour clamped to [0, 1]; no Jacobian clamp,
+    /// centres beyond ±1.4 in NDC culled; the 0.3 px² dilation (`dilation` is ignored) with
+    /// opacity scaled by `√(det Σ / det(Σ + 0.3 I))`; the kernel cut at 2 σ (`dᵀΣ⁻¹d > 4`), with no
+    /// 0.99 cap and no 1/255 floor on α.
+    Three,
+    /// [`Client::Three`] without its colour clamp (and without the byte clamp of the base colour):
+    /// what three.js would show if it kept colours above 1, the reference `--viewer-safe` is
+    /// measured against.
+    ThreeUnclamped,
+}
+
+/// three.js's dilation (`KERNEL_2D_SIZE`).
+const THREE_DILATION: f64 = 0.3;
+
+/// A value in [0, 1] as a `Uint8ClampedArray` stores it (×255, clamped, ties to even), read back.
+fn three_byte(v: f32) -> f32 {
+    (v * 255.0).clamp(0.0, 255.0).round_ties_even() / 255.0
+}
+
+/// An SH coefficient above degree 0 as three.js packs it (`x·128 + 128` into a clamped byte), read back.
+fn three_sh_byte(v: f32) -> f32 {
+    ((v * 128.0 + 128.0).clamp(0.0, 255.0).round_ties_even() - 128.0) / 128.0
+}
+
+/// The colour three.js r187 gives a splat seen along `d` (see [`Client::Three`]); `clamp: false`
+/// for [`Client::ThreeUnclamped`].
+fn three_color(coeffs: &[[f32; 3]], d: [f32; 3], clamp: bool) -> [f32; 3] {
+    let mut b = [0.0f32; 16];
+    crate::core::sh::basis_f32(d, &mut b);
+    let c0 = crate::core::sh::C0 as f32;
+    let byte = |v: f32| if clamp { three_byte(v) } else { (v * 255.0).round_ties_even() / 255.0 };
+    let mut c = coeffs.first().map_or([0.5; 3], |dc| dc.map(|v| byte(0.5 + c0 * v)));
+    for (k, co) in coeffs.iter().enumerate().skip(1) {
+        for ch in 0..3 {
+            c[ch] += b[k] * three_sh_byte(co[ch]);
+        }
+    }
+    if clamp {
+        c.map(|v| v.clamp(0.0, 1.0))
+    } else {
+        c.map(|v| v.max(0.0))
     }
 }
 
@@ -63,12 +121,22 @@ pub(crate) struct Projected {
     pub depth: f32,
     /// Pixel box of the footprint, clamped to the image: x0, y0, x1, y1 (exclusive).
     pub rect: [u32; 4],
+    /// The cap on α: 0.99 for the reference (whose α < 1/255 are skipped), 1 for three.js (no floor).
+    pub max_alpha: f32,
 }
 
 impl Projected {
     /// The stand-in for a splat that reaches no pixel (an empty rect).
-    const CULLED: Projected =
-        Projected { mean: [0.0; 2], conic: [0.0; 3], color: [0.0; 3], opacity: 0.0, min_power: 0.0, depth: 0.0, rect: [0; 4] };
+    const CULLED: Projected = Projected {
+        mean: [0.0; 2],
+        conic: [0.0; 3],
+        color: [0.0; 3],
+        opacity: 0.0,
+        min_power: 0.0,
+        depth: 0.0,
+        rect: [0; 4],
+        max_alpha: 0.0,
+    };
 
     fn is_culled(&self) -> bool {
         self.rect[2] <= self.rect[0]
@@ -77,6 +145,9 @@ impl Projected {
 
 /// Projects one splat, or `None` if it cannot contribute to any pixel.
 pub(crate) fn project(s: &Splats, i: usize, cam: &Camera, opt: &RenderOptions, centre: DVec3) -> Option<Projected> {
+    if opt.client != Client::Reference {
+        return project_three(s, i, cam, opt, centre);
+    }
     let o = s.opacities[i] as f32;
     if !(o * 255.0 > 1.0) {
         return None;
@@ -137,6 +208,64 @@ pub(crate) fn project(s: &Splats, i: usize, cam: &Camera, opt: &RenderOptions, c
         min_power: -(k as f32) / 2.0,
         depth: z as f32,
         rect: [x0 as u32, y0 as u32, x1 as u32, y1 as u32],
+        max_alpha: 0.99,
+    })
+}
+
+/// [`project`] by three.js r187's rules ([`Client::Three`]).
+fn project_three(s: &Splats, i: usize, cam: &Camera, opt: &RenderOptions, centre: DVec3) -> Option<Projected> {
+    let o = three_byte(s.opacities[i] as f32);
+    let p = s.positions[i].as_dvec3();
+    let t = cam.world_to_camera.transform_point3(p);
+    if !(t.z > opt.near) || !t.is_finite() {
+        return None;
+    }
+    let (fx, fy) = (cam.fx, cam.fy);
+    let mx = fx * t.x / t.z + cam.cx;
+    let my = fy * t.y / t.z + cam.cy;
+    // three.js culls a centre outside ±1.4 of clip space (NDC).
+    let (wf, hf) = (cam.width as f64, cam.height as f64);
+    if !((2.0 * mx / wf - 1.0).abs() <= 1.4 && (2.0 * my / hf - 1.0).abs() <= 1.4) {
+        return None;
+    }
+    let m = DMat3::from_mat4(cam.world_to_camera) * DMat3::from_quat(s.rotations[i].as_dquat()) * DMat3::from_diagonal(s.scales[i]);
+    let mt = m.transpose();
+    let (z, z2) = (t.z, t.z * t.z);
+    let j0 = DVec3::new(fx / z, 0.0, -fx * t.x / z2);
+    let j1 = DVec3::new(0.0, fy / z, -fy * t.y / z2);
+    let (t0, t1) = (mt * j0, mt * j1);
+    let (a0, b, c0) = (t0.dot(t0), t0.dot(t1), t1.dot(t1));
+    let (a, c) = (a0 + THREE_DILATION, c0 + THREE_DILATION);
+    let det = a * c - b * b;
+    if !(det > 1e-30) || !det.is_finite() {
+        return None;
+    }
+    let opacity = (o as f64 * ((a0 * c0 - b * b) / det).max(0.0).sqrt()) as f32;
+    if !(opacity > 0.0) {
+        return None;
+    }
+    // The quad reaches 2 σ along each principal axis: dᵀΣ⁻¹d ≤ 4, half-extents √(4 Σxx), √(4 Σyy).
+    let (rx, ry) = ((4.0 * a).sqrt(), (4.0 * c).sqrt());
+    if !(rx.is_finite() && ry.is_finite() && mx.is_finite() && my.is_finite()) {
+        return None;
+    }
+    let x0 = (mx - rx - 0.5).ceil().clamp(0.0, wf);
+    let x1 = (mx + rx - 0.5).floor().clamp(-1.0, wf - 1.0) + 1.0;
+    let y0 = (my - ry - 0.5).ceil().clamp(0.0, hf);
+    let y1 = (my + ry - 0.5).floor().clamp(-1.0, hf - 1.0) + 1.0;
+    if x1 <= x0 || y1 <= y0 {
+        return None;
+    }
+    let dir = (p - centre).normalize_or_zero().as_vec3();
+    Some(Projected {
+        mean: [mx as f32, my as f32],
+        conic: [c / det, -b / det, a / det].map(|v| v as f32),
+        color: three_color(s.sh.of(i), dir.to_array(), opt.client == Client::Three),
+        opacity,
+        min_power: -2.0,
+        depth: z as f32,
+        rect: [x0 as u32, y0 as u32, x1 as u32, y1 as u32],
+        max_alpha: 1.0,
     })
 }
 
@@ -320,6 +449,9 @@ struct RowSplat {
     opacity: f32,
     color: [f32; 3],
     depth: f32,
+    /// The cap on α and the α below which a splat is skipped at a pixel.
+    max_alpha: f32,
+    min_alpha: f32,
 }
 
 /// Composites one splat over `N` consecutive pixels of a tile row (`x0` = the first pixel
@@ -335,8 +467,8 @@ fn composite<const N: usize>(t: &mut [f32; N], acc: [&mut [f32; N]; 4], x0: f32,
     for l in 0..N {
         let dx = x0 + l as f32;
         let power = s.na * dx * dx + s.cdy2 - s.bdy * dx;
-        let alpha = (s.opacity * exp_neg(power)).min(0.99);
-        let valid = (bits >> l) & 1 != 0 && power <= 0.0 && power >= s.min_power && alpha >= 1.0 / 255.0;
+        let alpha = (s.opacity * exp_neg(power)).min(s.max_alpha);
+        let valid = (bits >> l) & 1 != 0 && power <= 0.0 && power >= s.min_power && alpha >= s.min_alpha;
         let tl = t[l];
         let next = tl * (1.0 - alpha);
         let stop = valid && next < 1e-4;
@@ -473,7 +605,18 @@ fn raster_tile(tile: &mut Tile, tx: usize, ty: usize, w: usize, h: usize, list: 
                 }
             }
             let dy = (y_lo + ly) as f32 + 0.5 - g.mean[1];
-            let rs = RowSplat { na, cdy2: nc * dy * dy, bdy: cb * dy, min_power, opacity: o, color: [cr, cg, cbl], depth: d };
+            let min_alpha = if g.max_alpha < 1.0 { 1.0 / 255.0 } else { 0.0 };
+            let rs = RowSplat {
+                na,
+                cdy2: nc * dy * dy,
+                bdy: cb * dy,
+                min_power,
+                opacity: o,
+                color: [cr, cg, cbl],
+                depth: d,
+                max_alpha: g.max_alpha,
+                min_alpha,
+            };
             let x0 = xl as f32 + 0.5 - g.mean[0];
             let stopped = if active & 0xFF != 0 && active >> 8 != 0 {
                 // Both halves: the whole row as one 16-lane vector (two 8-lane ones without AVX-512).

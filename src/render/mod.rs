@@ -17,7 +17,7 @@ pub mod gpu;
 pub mod mesh;
 
 pub use camera::{Camera, CameraSpec};
-pub use cpu::{render, Frame, RenderOptions};
+pub use cpu::{render, Client, Frame, RenderOptions};
 
 use crate::core::splats::{Sh, Splats};
 use crate::error::Result;
@@ -70,8 +70,12 @@ impl std::str::FromStr for GpuMode {
 /// Renders with the renderer `mode` selects. Returns the frame and the name of the renderer
 /// used ("cpu", or the adapter's name).
 pub fn render_with(mode: GpuMode, s: &Splats, cam: &Camera, opt: &RenderOptions) -> Result<(Frame, String)> {
-    if mode == GpuMode::Off {
+    // The GPU renderer follows the reference rules only: a client match is the CPU's.
+    if mode == GpuMode::Off || (mode == GpuMode::Auto && opt.client != Client::Reference) {
         return Ok((cpu::render(s, cam, opt), "cpu".into()));
+    }
+    if opt.client != Client::Reference {
+        return Err(crate::error::Error::Usage(format!("matching {:?} is the CPU renderer's; leave out --gpu", opt.client).to_lowercase()));
     }
     #[cfg(feature = "gpu")]
     {
