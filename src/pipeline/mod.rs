@@ -665,7 +665,9 @@ pub fn read_reference(ply: &Path, light: &Path, decoder: &Path) -> Result<(Gauss
         let bytes = std::fs::read(p).map_err(|e| Error::io(p, e))?;
         formats::npy::parse(&bytes).map_err(|e| Error::format(p, e.0))
     };
-    let dec = formats::reference::tcnn_decoder(&npy(decoder)?.values).map_err(|e| Error::format(decoder, e.0))?;
+    let dec_bytes = std::fs::read(decoder).map_err(|e| Error::io(decoder, e))?;
+    let params = formats::reference::decoder_params(&dec_bytes).map_err(|e| Error::format(decoder, e.0))?;
+    let dec = formats::reference::tcnn_decoder(&params).map_err(|e| Error::format(decoder, e.0))?;
     let l = formats::reference::grey_light(&npy(light)?.values).map_err(|e| Error::format(light, e.0))?;
     let (s, _) = formats::read_splats(ply)?;
     formats::reference::texture(&s, dec, l).map_err(|e| Error::format(ply, e.0))

@@ -3,7 +3,9 @@ the material decoder evaluated by gtex against an independent numpy forward pass
 weights (REFERENCES §2: 8 → 32 → 32 → 8, ReLU, no biases, tiny-cuda-nn padding to 16; input
 sigmoid(latent); kd, ks = sigmoid, gloss = softplus + 1, normal = o / (|o| + 1e-4))."""
 
+import json
 import os
+import struct
 import subprocess
 from pathlib import Path
 
@@ -87,6 +89,49 @@ def test_decoder_matches_numpy(tmp_path):
     err = np.abs(ours - want).max()
     print("decoder: largest difference to numpy", err)
     assert err <= 1e-5, err
+
+
+def write_safetensors(path, tensors):
+    """A .safetensors file from its format description (8-byte little-endian header length, the JSON
+    header, then the tensors' bytes), without the safetensors package."""
+    header, blobs, at = {"__metadata__": {"format": "pt"}}, [], 0
+    for name, arr in tensors.items():
+        b = np.ascontiguousarray(arr).astype(arr.dtype.newbyteorder("<")).tobytes()
+        dtype = {"float16": "F16", "float32": "F32", "float64": "F64"}[arr.dtype.name]
+        header[name] = {"dtype": dtype, "shape": list(arr.shape), "data_offsets": [at, at + len(b)]}
+        blobs.append(b)
+        at += len(b)
+    h = json.dumps(header).encode()
+    h += b" " * (-len(h) % 8)
+    with open(path, "wb") as f:
+        f.write(struct.pack("<Q", len(h)) + h + b"".join(blobs))
+
+
+def test_safetensors_decoder_imports_as_the_npy_one(tmp_path):
+    rng = np.random.default_rng(5)
+    res, layers = 4, 2
+    latents = rng.normal(0, 1.5, (res * res * layers, 8)).astype(np.float32)
+    params = rng.normal(0, 0.35, 2048).astype(np.float16)
+    write_reference_ply(tmp_path / "p.ply", res, layers, latents, rng)
+    np.save(tmp_path / "light.npy", np.array([[1.0] + [0.05] * 15], dtype=np.float32))
+    np.save(tmp_path / "decoder.npy", params)
+    # A state dict's name for it, beside another tensor; and an F32 file with the only tensor.
+    write_safetensors(tmp_path / "state.safetensors", {"mlp.params": params, "step": np.array([7.0], dtype=np.float32)})
+    write_safetensors(tmp_path / "only.safetensors", {"w": params.astype(np.float32)})
+    outs = {}
+    for name in ("decoder.npy", "state.safetensors", "only.safetensors"):
+        out = tmp_path / (name + ".gtex.exr")
+        gtex("import-reference", tmp_path / "p.ply", "--light", tmp_path / "light.npy", "--decoder", tmp_path / name, "-o", out, "-q")
+        gtex("convert", out, tmp_path / (name + ".ply"), "-q")
+        outs[name] = (tmp_path / (name + ".ply")).read_bytes()
+    assert outs["decoder.npy"] == outs["state.safetensors"] == outs["only.safetensors"]
+    # Two tensors and neither is `params`: one line naming the file.
+    write_safetensors(tmp_path / "two.safetensors", {"a": params, "b": params})
+    r = subprocess.run([GTEX, "import-reference", tmp_path / "p.ply", "--light", tmp_path / "light.npy",
+                        "--decoder", tmp_path / "two.safetensors", "-o", tmp_path / "x.gtex.exr"], capture_output=True, text=True)
+    assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "two.safetensors" in r.stderr and "params" in r.stderr, r.stderr
+    assert not (tmp_path / "x.gtex.exr").exists()
 
 
 def test_bad_reference_files_fail_in_one_line(tmp_path):
