@@ -182,8 +182,9 @@ pub struct BakeArgs {
     #[arg(long, default_value_t = 256, value_name = "PIXELS")]
     budget_size: u32,
     /// Shade a relightable texture's materials (phong or latent) under this light, in the mesh's
-    /// world frame: `sun:DX,DY,DZ[,R,G,B]` (towards the light), `ambient:R,G,B`, `sh:FILE.json` or
-    /// `env:FILE.exr|FILE.hdr`, joined with `+`. The output's SH radiance (degree by --sh-degree)
+    /// world frame: `sun:DX,DY,DZ[,R,G,B]` (towards the light), `ambient:R,G,B`, `sh:FILE.json`,
+    /// `env:FILE.exr|FILE.hdr` (equirectangular, +y up) or `world:FILE[,STRENGTH]` (an equirectangular
+    /// map as a Blender world maps it: +z up, the centre towards +x), joined with `+`. The output's SH radiance (degree by --sh-degree)
     /// shows the relit asset in any splat client; the materials travel as PLY columns and in the
     /// GLB's GTEX_gaussian_texture. Without it a material texture is lit by its own light, its up
     /// (+z) turned to the world's +y.

@@ -66,7 +66,8 @@ pub struct Args {
     texel_size: Option<f64>,
     /// Relight the materials of a relightable texture (phong or latent) or of splats with
     /// Phong columns: `sun:DX,DY,DZ[,R,G,B]` (towards the light, world frame), `ambient:R,G,B`,
-    /// `sh:FILE.json` or `env:FILE.exr|FILE.hdr`, joined with `+`. Without it a texture shows
+    /// `sh:FILE.json`, `env:FILE.exr|FILE.hdr` (+y up) or `world:FILE[,STRENGTH]` (a Blender world's
+    /// map: +z up), joined with `+`. Without it a texture shows
     /// under its own light.
     #[arg(long)]
     light: Option<gtex::core::shading::LightSpec>,

@@ -12,8 +12,9 @@
 //!
 //! **Light conventions.** `sun:DX,DY,DZ[,R,G,B]`: a distant light towards (DX, DY, DZ) (need not be
 //! unit) of irradiance (R, G, B) (default 1), L_lm = π·I·Y_lm(d̂), so E(n) ≈ I·max(0, n·d̂);
-//! `ambient:R,G,B`: constant radiance with E = (R, G, B) for every normal; `sh:FILE.json` and
-//! `env:FILE` are read by `formats::light`. Terms joined with `+` add. A decomposed capture's light
+//! `ambient:R,G,B`: constant radiance with E = (R, G, B) for every normal; `sh:FILE.json`,
+//! `env:FILE` and `world:FILE[,STRENGTH]` (a Blender world's equirectangular map: +z up) are read
+//! by `formats::light`. Terms joined with `+` add. A decomposed capture's light
 //! is grey and scaled so that its largest irradiance over all normals is 1: the capture's exposure
 //! lives in kd, and a unit sun facing a surface gives it the brightness it had in the capture.
 //!
@@ -231,6 +232,13 @@ pub enum LightTerm {
     ShFile(std::path::PathBuf),
     /// `env:FILE.exr|FILE.hdr`: an equirectangular map projected to SH (`formats::light`).
     Env(std::path::PathBuf),
+    /// `world:FILE[,STRENGTH]`: an equirectangular map as a Blender world maps it (+z up, the
+    /// centre column towards +x, what the add-on's bakes use: the mesh comes in Blender's axes),
+    /// times STRENGTH (the Background node's; default 1) (`formats::light`).
+    World {
+        path: std::path::PathBuf,
+        strength: f32,
+    },
 }
 
 /// `--light SPEC`: terms joined with `+` (see the module docs).
@@ -260,7 +268,7 @@ impl std::str::FromStr for LightSpec {
             let t = t.trim();
             let (kind, body) = t
                 .split_once(':')
-                .ok_or_else(|| LightError::Spec(t.into(), "expected sun:…, ambient:…, sh:FILE.json or env:FILE".into()))?;
+                .ok_or_else(|| LightError::Spec(t.into(), "expected sun:…, ambient:…, sh:FILE.json, env:FILE or world:FILE".into()))?;
             terms.push(match kind {
                 "sun" => {
                     let v = numbers(t, body, &[3, 6])?;
@@ -283,7 +291,18 @@ impl std::str::FromStr for LightSpec {
                 }
                 "sh" => LightTerm::ShFile(body.into()),
                 "env" => LightTerm::Env(body.into()),
-                _ => return Err(LightError::Spec(t.into(), format!("unknown light kind '{kind}' (sun, ambient, sh, env)"))),
+                "world" => {
+                    // A trailing ",NUMBER" is the strength; anything else is part of the path.
+                    let (path, strength) = match body.rsplit_once(',').map(|(p, v)| (p, v.trim().parse::<f32>())) {
+                        Some((p, Ok(v))) => (p, v),
+                        _ => (body, 1.0),
+                    };
+                    if !(strength.is_finite() && strength >= 0.0) {
+                        return Err(LightError::Spec(t.into(), "the strength must be a finite number ≥ 0".into()));
+                    }
+                    LightTerm::World { path: path.into(), strength }
+                }
+                _ => return Err(LightError::Spec(t.into(), format!("unknown light kind '{kind}' (sun, ambient, sh, env, world)"))),
             });
         }
         Ok(LightSpec(terms))
@@ -306,8 +325,8 @@ pub fn light_of<E>(spec: &LightSpec, mut file: impl FnMut(&LightTerm) -> Result<
 
 /// Projects an equirectangular radiance map (`width` × `height` RGB, row 0 at the top) onto SH of
 /// degree 2. Pixel (x, y) looks towards θ = π(y + ½)/H from +y (up), φ = 2π(x + ½)/W, direction
-/// (sin θ sin φ, cos θ, −sin θ cos φ): the centre column looks along −z, like three.js's and
-/// Blender's (+z up there) equirectangular worlds once their up is this +y.
+/// (sin θ sin φ, cos θ, −sin θ cos φ): the left edge looks along −z, the centre column along +z.
+/// [`BLENDER_WORLD_TURN`] turns this frame into a Blender world's.
 pub fn project_equirect(width: usize, height: usize, rgb: &[[f32; 3]]) -> Sh {
     let mut c = [[0.0f64; 3]; 9];
     let (w, h) = (width as f64, height as f64);
@@ -328,6 +347,12 @@ pub fn project_equirect(width: usize, height: usize, rgb: &[[f32; 3]]) -> Sh {
     }
     Sh { degree: LIGHT_DEGREE, coeffs: c.iter().map(|v| v.map(|x| x as f32)).collect() }
 }
+
+/// The rotation taking [`project_equirect`]'s directions to those a Blender world gives the same
+/// pixel: Blender maps direction d to u = ½ − atan2(d.y, d.x)/2π, v = ½ + asin(d.z)/π (+z up, the
+/// centre column towards +x), so its (x, y, z) is this frame's (z, x, y). A light projected from a map
+/// and turned by it ([`rotate`]) is in Blender's world axes.
+pub const BLENDER_WORLD_TURN: glam::DMat3 = glam::DMat3::from_cols(glam::DVec3::Y, glam::DVec3::Z, glam::DVec3::X);
 
 /// The main direction of a light (towards it): the direction of its band-1 vector, which is a
 /// sun's own direction; `None` without band 1.

@@ -225,6 +225,7 @@ impl BakeRequest {
             .map(|t| match t {
                 LightTerm::ShFile(p) => LightTerm::ShFile(dir.join(p)),
                 LightTerm::Env(p) => LightTerm::Env(dir.join(p)),
+                LightTerm::World { path, strength } => LightTerm::World { path: dir.join(path), strength },
                 t => t,
             })
             .collect();
@@ -238,7 +239,7 @@ impl BakeRequest {
             .map(|s| {
                 s.0.into_iter()
                     .filter_map(|t| match t {
-                        LightTerm::ShFile(p) | LightTerm::Env(p) => Some(p),
+                        LightTerm::ShFile(p) | LightTerm::Env(p) | LightTerm::World { path: p, .. } => Some(p),
                         _ => None,
                     })
                     .collect()

@@ -786,3 +786,74 @@ def test_bake_with_scene_lighting(addon, gtex, out_dir):
         bpy.ops.object.gtex_bake(texture=sh_tex, texel_size=0.03, scene_lighting=True, follow_mesh=False)
     assert "SH appearance" in str(e.value)
     bpy.data.objects.remove(sun)
+
+
+def test_hdri_world_reaches_the_bake_in_blender_axes(addon, gtex, out_dir):
+    """A world lit by an equirectangular Environment Texture becomes ``world:FILE,STRENGTH`` (gtex reads the
+    map as Blender maps it: +Z up, the image's centre towards +X, a quarter in towards +Y; the Rust test
+    `a_blender_world_is_turned_into_blender_axes` checks gtex's side). Here Blender's side: EEVEE, looking
+    along +X and +Y from the origin, sees the map's centre and quarter columns; and the bake operator
+    relights a phong texture with the world."""
+    import sys
+    lighting = sys.modules[addon.__name__ + ".com.lighting"]
+    scene = bpy.context.scene
+    for o in [o for o in scene.objects if o.type == "LIGHT"]:
+        bpy.data.objects.remove(o)
+    w, h = 64, 32
+    px = np.zeros((h, w, 4), np.float32)
+    px[..., :3], px[..., 3] = 0.02, 1.0
+    rows = slice(h // 2 - 3, h // 2 + 3)
+    px[rows, w // 2 - 2:w // 2 + 2, :3] = (8.0, 0.0, 0.0)  # centre column: red
+    px[rows, w // 4 - 2:w // 4 + 2, :3] = (0.0, 8.0, 0.0)  # a quarter in: green
+    px[-3:, :, :3] = (0.0, 0.0, 8.0)  # the top rows (Blender's rows run bottom to top): blue
+    img = bpy.data.images.new("gtex_test_hdri", w, h, alpha=True, float_buffer=True)
+    img.pixels.foreach_set(px.ravel())
+    hdri = os.path.join(out_dir, "test_world.exr")
+    img.filepath_raw, img.file_format = hdri, "OPEN_EXR"
+    img.save()
+    bpy.data.images.remove(img)
+    world = bpy.data.worlds.new("gtex_test_hdri_world")
+    try:
+        world.use_nodes = True
+    except (AttributeError, TypeError):
+        pass
+    nt = world.node_tree
+    bg = next(n for n in nt.nodes if n.type == "BACKGROUND")
+    env = nt.nodes.new("ShaderNodeTexEnvironment")
+    env.image = bpy.data.images.load(hdri)
+    nt.links.new(env.outputs["Color"], bg.inputs["Color"])
+    bg.inputs["Strength"].default_value = 1.5
+    scene.world = world
+    spec = lighting.scene_light_spec(scene)
+    assert spec == "world:%s,1.5" % os.path.abspath(hdri), spec
+    # Blender's own mapping, seen by a narrow camera at the origin (the render setup blacks out the world it
+    # finds, so it runs on a scratch world first).
+    scene.world = bpy.data.worlds.new("gtex scratch")
+    addon.imp.render_setup.configure_scene(scene)
+    scene.world = world
+    data = bpy.data.cameras.new("gtex hdri camera")
+    data.lens, data.sensor_width = 200.0, 36.0
+    cam = bpy.data.objects.new("gtex hdri camera", data)
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    scene.render.resolution_x = scene.render.resolution_y = 16
+    seen = {}
+    for name, euler in (("+x", (np.pi / 2, 0.0, -np.pi / 2)), ("+y", (np.pi / 2, 0.0, 0.0)), ("+z", (np.pi, 0.0, 0.0))):
+        cam.rotation_euler = euler
+        bpy.context.view_layer.update()
+        path = os.path.join(out_dir, f"hdri_{name[1]}.exr")
+        scene.render.filepath = path
+        bpy.ops.render.render(write_still=True)
+        seen[name] = verify_blender.load_exr_rgb(path)[8, 8]
+    assert seen["+x"][0] > 1.0 and seen["+x"][1] < 0.5, seen  # the centre column: red, towards +X
+    assert seen["+y"][1] > 1.0 and seen["+y"][0] < 0.5, seen  # a quarter in: green, towards +Y
+    assert seen["+z"][2] > 1.0 and seen["+z"][0] < 0.5, seen  # the top row: blue, up (+Z)
+    bpy.data.objects.remove(cam)
+    # The operator passes it to gtex, which reads and turns it.
+    phong = os.path.join(out_dir, "lawn_tiny_phong_hdri.gtex.exr")
+    subprocess.run([gtex, "texturize", os.path.join(DATA, "splats", "lawn_patch_tiny_5cm.ply"), "-o", phong,
+                    "--appearance", "phong", "--no-eval", "-q"], check=True)
+    bpy.ops.wm.obj_import(filepath=SPOT)
+    bpy.context.view_layer.objects.active = bpy.context.selected_objects[0]
+    r = bpy.ops.object.gtex_bake(texture=phong, texel_size=0.05, scene_lighting=True, follow_mesh=False)
+    assert r == {"FINISHED"}

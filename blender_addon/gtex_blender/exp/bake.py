@@ -106,7 +106,7 @@ class GTEX_OT_bake(bpy.types.Operator):
     scene_lighting: bpy.props.BoolProperty(
         name="Scene lighting", default=False,
         description="Relight a relightable texture (gtex texturize --appearance phong, or a latent one) with the scene's "
-                    "sun lamps and world colour (gtex bake --light; see com/lighting.py for what is approximated)")
+                    "sun lamps and world colour or HDRI (gtex bake --light; see com/lighting.py for what is approximated)")
 
     _job = None
     _timer = None
