@@ -7,6 +7,12 @@
 // the bit): α = min(0.99, o·exp(power)),
 // skipped when power > 0, power < min_power or α < 1/255; a pixel stops before the splat that
 // would bring T·(1 − α) below 1e-4. The workgroup stops when all its pixels have.
+//
+// **Base mesh.** With `frame.background.w == 1`, `surface` holds per pixel an opaque surface drawn
+// before the splats (`render::mesh::rasterize` on the host): RGB and camera depth (+inf where
+// there is none). As `render::cpu::render_over` does, a pixel stops at the first splat of its list
+// at or beyond the surface's depth, and the surface's colour takes the background's place (alpha
+// 1, depth the splats' plus T · the surface's).
 
 // 4 rows per thread: on lavapipe the raster took 1.65 s instead of 2.5 s (1M splats, 1280×720)
 // with bit-identical output; 8 rows gains another 8 % there but halves the threads a real GPU
@@ -21,6 +27,32 @@ const THREADS: u32 = 64u; // TILE * TILE / ROWS
 // RGB + coverage alpha (1 − T), and alpha-weighted mean depth, per pixel (row-major).
 @group(0) @binding(4) var<storage, read_write> out_color: array<vec4<f32>>;
 @group(0) @binding(5) var<storage, read_write> out_depth: array<f32>;
+// The base mesh's colour and depth per pixel (one unused entry without a mesh).
+@group(0) @binding(6) var<storage, read> surface: array<vec4<f32>>;
+
+fn has_surface() -> bool {
+    return frame.background.w == 1.0;
+}
+
+// The surface's depth at a pixel (+inf where there is no surface).
+fn surface_depth(px: u32, py: u32) -> f32 {
+    if has_surface() && px < frame.width && py < frame.height {
+        return surface[py * frame.width + px].w;
+    }
+    return bitcast<f32>(0x7f800000u);
+}
+
+// The output of a pixel: over the surface where there is one, else over the background.
+fn finish(o: u32, rgb: vec3<f32>, t: f32, depth: f32, sd: f32) {
+    let a = 1.0 - t;
+    if sd < bitcast<f32>(0x7f800000u) {
+        out_color[o] = vec4<f32>(rgb + t * surface[o].xyz, 1.0);
+        out_depth[o] = depth + t * sd;
+    } else {
+        out_color[o] = vec4<f32>(rgb + t * frame.background.xyz, a);
+        out_depth[o] = select(0.0, depth / a, a > 0.0);
+    }
+}
 
 var<workgroup> s_mean: array<vec4<f32>, WG>; // mean x, mean y, opacity, min_power
 var<workgroup> s_conic: array<vec4<f32>, WG>; // a, b, c, depth
@@ -40,6 +72,8 @@ struct Row {
     rgb: vec3<f32>,
     depth: f32,
     done: bool,
+    // The surface's depth (+inf: none).
+    sd: f32,
 }
 
 // This invocation's column of ROWS = 4 rows, as four values rather than arrays (no indexing, so
@@ -81,6 +115,12 @@ fn blend_row(j: u32, py: u32, dx: f32, y_lo: u32, y_hi: u32, row: Row) -> Row {
     }
     let m = s_mean[j];
     let co = s_conic[j];
+    if co.w >= r.sd {
+        // Behind the surface, as every later splat of the list is.
+        r.done = true;
+        atomicAdd(&done_count, 1u);
+        return r;
+    }
     let dy = f32(py) + 0.5 - m.y;
     let power = -0.5 * (co.x * dx * dx + co.z * dy * dy) - co.y * dx * dy;
     if power > 0.0 || power < m.w {
@@ -130,15 +170,12 @@ fn blend_splat(j: u32, n: u32, px: u32, py0: u32, column: Column) -> Column {
 }
 
 fn new_row(px: u32, py: u32) -> Row {
-    return Row(1.0, vec3<f32>(0.0), 0.0, px >= frame.width || py >= frame.height);
+    return Row(1.0, vec3<f32>(0.0), 0.0, px >= frame.width || py >= frame.height, surface_depth(px, py));
 }
 
 fn write_row(px: u32, py: u32, r: Row) {
     if px < frame.width && py < frame.height {
-        let a = 1.0 - r.t;
-        let o = py * frame.width + px;
-        out_color[o] = vec4<f32>(r.rgb + r.t * frame.background.xyz, a);
-        out_depth[o] = select(0.0, r.depth / a, a > 0.0);
+        finish(py * frame.width + px, r.rgb, r.t, r.depth, r.sd);
     }
 }
 
@@ -151,12 +188,14 @@ fn short_list(px: u32, py0: u32, lid: u32, range: vec2<u32>) {
     var t: array<f32, ROWS>;
     var rgb: array<vec3<f32>, ROWS>;
     var depth: array<f32, ROWS>;
+    var sd: array<f32, ROWS>;
     var live = 0u;
     for (var r = 0u; r < ROWS; r++) {
         done[r] = px >= frame.width || py0 + r >= frame.height;
         t[r] = 1.0;
         rgb[r] = vec3<f32>(0.0);
         depth[r] = 0.0;
+        sd[r] = surface_depth(px, py0 + r);
         live += u32(!done[r]);
     }
     if live < ROWS {
@@ -202,6 +241,13 @@ fn short_list(px: u32, py0: u32, lid: u32, range: vec2<u32>) {
                     if done[r] || py0 + r < y_lo || py0 + r >= y_hi {
                         continue;
                     }
+                    if co.w >= sd[r] {
+                        // Behind the surface, as every later splat of the list is.
+                        done[r] = true;
+                        live -= 1u;
+                        atomicAdd(&done_count, 1u);
+                        continue;
+                    }
                     let dy = f32(py0 + r) + 0.5 - m.y;
                     let power = -0.5 * (co.x * dx * dx + co.z * dy * dy) - co.y * dx * dy;
                     if power > 0.0 || power < m.w {
@@ -230,10 +276,7 @@ fn short_list(px: u32, py0: u32, lid: u32, range: vec2<u32>) {
     for (var r = 0u; r < ROWS; r++) {
         let py = py0 + r;
         if px < frame.width && py < frame.height {
-            let a = 1.0 - t[r];
-            let o = py * frame.width + px;
-            out_color[o] = vec4<f32>(rgb[r] + t[r] * frame.background.xyz, a);
-            out_depth[o] = select(0.0, depth[r] / a, a > 0.0);
+            finish(py * frame.width + px, rgb[r], t[r], depth[r], sd[r]);
         }
     }
 }

@@ -110,8 +110,12 @@ fn render_draws_a_bake_glbs_base_mesh_unless_told_not_to() {
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.lines().count() == 1 && err.contains("no base mesh"), "{err}");
-    let o = gtex().arg("render").arg(&glb).arg("-o").arg(dir.path().join("y.png")).arg("--gpu").output().unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success() && err.lines().count() == 1 && err.contains("--no-mesh"), "{err}");
-    assert!(!dir.path().join("x.png").exists() && !dir.path().join("y.png").exists());
+    assert!(!dir.path().join("x.png").exists());
+    // The GPU renderer draws the base mesh as well (`--gpu auto`: wgpu where there is an adapter, as
+    // `scripts/test` provides with lavapipe; tests/gpu.rs compares the two in float).
+    let (gpu, ok) = render("gpu.png", &["--gpu", "auto"]);
+    assert!(ok);
+    let g = load(&gpu);
+    let worst = g.pixels().zip(m.pixels()).flat_map(|(a, b)| (0..4).map(move |c| (a[c] as i32 - b[c] as i32).abs())).max();
+    assert!(worst <= Some(1), "the GPU render differs from the CPU's by {worst:?} levels");
 }

@@ -121,6 +121,38 @@ fn a_bake_on_spot_matches_the_cpu_renderer() {
 }
 
 #[test]
+fn a_bake_over_its_base_mesh_matches_the_cpu_renderer() {
+    // The base mesh drawn opaque and the splats depth-tested against it (render::cpu::render_over),
+    // on both renderers: colour, alpha and depth.
+    let (lawn, _) = formats::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
+    let tex = texturize::texturize(&lawn, &TexturizeOptions::default()).unwrap().texture;
+    let (mut m, _) = load(&data().join("meshes/spot.obj")).unwrap();
+    unwrap::unwrap(&mut m, Default::default(), Default::default()).unwrap();
+    let opt = bake::BakeOptions { texel_size: Some(0.03), ..Default::default() };
+    let (s, _) = bake::bake(&m, &tex, &opt).unwrap();
+    let centre = m.positions.iter().fold(DVec3::ZERO, |a, p| a + *p) / m.positions.len() as f64;
+    let cam = Camera::look_at(centre + DVec3::new(1.2, 0.9, 2.2), centre, DVec3::Y, 420.0, 320, 320);
+    let layer = render::mesh::rasterize(&render::mesh::BaseMesh::uniform(m, [0.5, 0.45, 0.4]), &cam, 0.01);
+    assert!(layer.covered() > 5_000, "{} pixels of mesh", layer.covered());
+    let ro = RenderOptions::default();
+    let c = render::cpu::render_over(&s, &cam, &ro, Some(&layer));
+    let g = {
+        let mut g = gpu();
+        let scene = g.upload(&s).unwrap();
+        g.render_over(&scene, &cam, &ro, Some(&layer)).unwrap()
+    };
+    let (p, d) = scores(&c, &g);
+    eprintln!("spot bake over its base mesh ({} splats): PSNR {p:.2} dB, max |Δ| {d:.2e}", s.len());
+    assert!(p >= 90.0 && d < 0.01, "{p} {d}");
+    let depth = c.depth.iter().zip(&g.depth).filter(|(x, _)| **x > 0.0).map(|(x, y)| ((x - y) / x).abs()).fold(0.0, f32::max);
+    assert!(depth < 1e-3, "relative depth difference {depth}");
+    // The mesh matters: it hides splats and fills the gaps (alpha 1 wherever it is).
+    let alone = render::render(&s, &cam, &ro);
+    assert!(psnr(&alone.rgb, &g.rgb) < 40.0);
+    assert!((0..layer.depth.len()).filter(|&i| layer.depth[i].is_finite()).all(|i| g.alpha[i] == 1.0));
+}
+
+#[test]
 fn output_is_deterministic() {
     let (s, _) = formats::read_splats(&splat_file("flowers_scene_lod3_sog2ply.ply")).unwrap();
     let cam = view(&s, "orbit", 256, 192);
@@ -393,8 +425,8 @@ fn cli_render_live_matches_the_baked_glb() {
         .arg(&glb)
         .arg("-o")
         .arg(&cpu)
-        // The live path draws the splats only: so does this reference.
-        .args(["--camera", "orbit:30,35", "--width", "320", "--print-camera", "--no-mesh"])
+        // Both draw the base mesh, the live path on the GPU.
+        .args(["--camera", "orbit:30,35", "--width", "320", "--print-camera"])
         .output()
         .unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));

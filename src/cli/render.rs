@@ -80,8 +80,8 @@ pub struct Args {
     client: render::Client,
     /// Draw only the splats of a glTF input that has a base mesh. By default the mesh is drawn as
     /// three.js, Babylon.js and Blender draw it: opaque and unlit in its material's base colour
-    /// (mid grey without a material), each splat depth-tested against it at its centre (CPU
-    /// renderer; `--gpu auto` renders such a scene on the CPU).
+    /// (mid grey without a material), each splat depth-tested against it at its centre (the CPU
+    /// and the GPU renderer alike).
     #[arg(long)]
     no_mesh: bool,
     /// The base mesh's colour R,G,B in [0, 1] (display values), instead of its materials'.
@@ -149,30 +149,20 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
     let Some((cam, out)) = camera_and_output(ctx, &a, || Ok(a.camera.build(splats, up, a.width, height)))? else { return Ok(()) };
     let splats = &*render::shaded_or(splats, light.as_ref(), &cam);
     let opt = RenderOptions { dilation: a.dilation, background: a.background, near: a.near, client: a.client };
-    if base.is_some() && a.gpu == GpuMode::On {
-        return Err(Error::Usage(format!(
-            "{}: the GPU renderer draws splats only and this file has a base mesh: give --no-mesh, or --gpu auto for the CPU renderer",
-            a.input.display()
-        )));
-    }
     if a.mesh_color.is_some() && base.is_none() {
         return Err(Error::Usage(format!("--mesh-color: {} has no base mesh to draw", a.input.display())));
     }
     let t0 = std::time::Instant::now();
     let (frame, renderer) = {
         let _p = ctx.progress(&format!("rendering {} splats", splats.len()));
-        match &base {
-            Some(b) => {
-                let layer = render::mesh::rasterize(b, &cam, a.near);
-                (render::cpu::render_over(splats, &cam, &opt, Some(&layer)), "cpu (with the base mesh)".to_string())
+        let layer = base.as_ref().map(|b| render::mesh::rasterize(b, &cam, a.near));
+        let (frame, name) = render::render_over_with(a.gpu, splats, &cam, &opt, layer.as_ref()).map_err(|e| match e {
+            Error::Gpu(gtex::error::GpuError::NoAdapter(_)) => {
+                Error::Usage(format!("{e}, or use --gpu auto to fall back to the CPU renderer"))
             }
-            None => render::render_with(a.gpu, splats, &cam, &opt).map_err(|e| match e {
-                Error::Gpu(gtex::error::GpuError::NoAdapter(_)) => {
-                    Error::Usage(format!("{e}, or use --gpu auto to fall back to the CPU renderer"))
-                }
-                e => e,
-            })?,
-        }
+            e => e,
+        })?;
+        (frame, if layer.is_some() { format!("{name}, with the base mesh") } else { name })
     };
     let ms = t0.elapsed().as_secs_f64() * 1e3;
     save(&a, &frame, out)?;
@@ -276,8 +266,12 @@ fn live(ctx: &Ctx, a: &Args) -> gtex::Result<()> {
     };
     let Some((cam, out)) = camera_and_output(ctx, a, framed)? else { return Ok(()) };
     let ropt = RenderOptions { dilation: a.dilation, background: a.background, near: a.near, ..Default::default() };
+    // The bake's base mesh, drawn as `render` draws it (gtex's bakes carry no material: mid grey).
+    let layer = (!a.no_mesh).then(|| {
+        render::mesh::rasterize(&render::mesh::BaseMesh::uniform(input.mesh.clone(), a.mesh_color.unwrap_or([0.5; 3])), &cam, a.near)
+    });
     let t1 = std::time::Instant::now();
-    let frame = gpu.render(&scene, &cam, &ropt)?;
+    let frame = gpu.render_over(&scene, &cam, &ropt, layer.as_ref())?;
     let render_ms = t1.elapsed().as_secs_f64() * 1e3;
     save(a, &frame, out)?;
     let total_ms = t0.elapsed().as_secs_f64() * 1e3;

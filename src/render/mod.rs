@@ -70,9 +70,22 @@ impl std::str::FromStr for GpuMode {
 /// Renders with the renderer `mode` selects. Returns the frame and the name of the renderer
 /// used ("cpu", or the adapter's name).
 pub fn render_with(mode: GpuMode, s: &Splats, cam: &Camera, opt: &RenderOptions) -> Result<(Frame, String)> {
+    render_over_with(mode, s, cam, opt, None)
+}
+
+/// [`render_with`] over an opaque base mesh rasterized with the same camera
+/// ([`mesh::rasterize`]): both renderers composite it alike ([`cpu::render_over`]).
+pub fn render_over_with(
+    mode: GpuMode,
+    s: &Splats,
+    cam: &Camera,
+    opt: &RenderOptions,
+    base: Option<&mesh::MeshLayer>,
+) -> Result<(Frame, String)> {
+    let on_cpu = || (cpu::render_over(s, cam, opt, base), "cpu".to_string());
     // The GPU renderer follows the reference rules only: a client match is the CPU's.
     if mode == GpuMode::Off || (mode == GpuMode::Auto && opt.client != Client::Reference) {
-        return Ok((cpu::render(s, cam, opt), "cpu".into()));
+        return Ok(on_cpu());
     }
     if opt.client != Client::Reference {
         return Err(crate::error::Error::Usage(format!("matching {:?} is the CPU renderer's; leave out --gpu", opt.client).to_lowercase()));
@@ -81,17 +94,17 @@ pub fn render_with(mode: GpuMode, s: &Splats, cam: &Camera, opt: &RenderOptions)
     {
         let mut g = match gpu::Gpu::new() {
             Ok(g) => g,
-            Err(gpu::GpuError::NoAdapter(_)) if mode == GpuMode::Auto => return Ok((cpu::render(s, cam, opt), "cpu".into())),
+            Err(gpu::GpuError::NoAdapter(_)) if mode == GpuMode::Auto => return Ok(on_cpu()),
             Err(e) => return Err(e.into()),
         };
         let scene = g.upload(s)?;
-        let frame = g.render(&scene, cam, opt)?;
+        let frame = g.render_over(&scene, cam, opt, base)?;
         Ok((frame, g.adapter_name()))
     }
     #[cfg(not(feature = "gpu"))]
     {
         if mode == GpuMode::Auto {
-            return Ok((cpu::render(s, cam, opt), "cpu".into()));
+            return Ok(on_cpu());
         }
         Err(crate::error::Error::Usage("this gtex was built without the GPU renderer (feature `gpu`)".into()))
     }

@@ -474,7 +474,19 @@ impl Gpu {
 
     /// Renders `scene` through `cam` and reads the frame back.
     pub fn render(&mut self, scene: &GpuScene, cam: &Camera, opt: &RenderOptions) -> Result<Frame, GpuError> {
-        let img = self.render_to_gpu(scene, cam, opt)?;
+        self.render_over(scene, cam, opt, None)
+    }
+
+    /// [`Gpu::render`] over an opaque base mesh rasterized with the same camera
+    /// ([`crate::render::mesh::rasterize`]), as [`crate::render::cpu::render_over`] composites it.
+    pub fn render_over(
+        &mut self,
+        scene: &GpuScene,
+        cam: &Camera,
+        opt: &RenderOptions,
+        base: Option<&crate::render::mesh::MeshLayer>,
+    ) -> Result<Frame, GpuError> {
+        let img = self.render_to_gpu(scene, cam, opt, base)?;
         let (w, h) = (img.width as usize, img.height as usize);
         let back = self.read_back(&[(&img.color, 0, (w * h * 16) as u64), (&img.depth, 0, (w * h * 4) as u64)])?;
         // Copied into f32 vectors: the byte vectors carry no alignment guarantee for a cast.
@@ -492,16 +504,34 @@ impl Gpu {
     /// Renders and waits for the GPU to finish, leaving the frame on the GPU (what an
     /// interactive frame costs; [`Gpu::render`] adds the read-back).
     pub fn draw(&mut self, scene: &GpuScene, cam: &Camera, opt: &RenderOptions) -> Result<(), GpuError> {
-        self.render_to_gpu(scene, cam, opt)?;
+        self.render_to_gpu(scene, cam, opt, None)?;
         self.wait()
     }
 
     /// Renders into the scratch colour and depth buffers without reading them back.
-    pub(crate) fn render_to_gpu(&mut self, scene: &GpuScene, cam: &Camera, opt: &RenderOptions) -> Result<GpuImage, GpuError> {
+    pub(crate) fn render_to_gpu(
+        &mut self,
+        scene: &GpuScene,
+        cam: &Camera,
+        opt: &RenderOptions,
+        base: Option<&crate::render::mesh::MeshLayer>,
+    ) -> Result<GpuImage, GpuError> {
         cam.validate().map_err(|e| GpuError::Camera(e.to_string()))?;
+        if let Some(l) = base.filter(|l| (l.width, l.height) != (cam.width as usize, cam.height as usize)) {
+            return Err(GpuError::Camera(format!(
+                "the base mesh layer is {}×{} and the camera {}×{}",
+                l.width, l.height, cam.width, cam.height
+            )));
+        }
+        // The surface's colour and depth per pixel (+inf where there is none), or one unused entry.
+        let surface: Vec<[f32; 4]> = match base {
+            Some(l) => l.rgb.iter().zip(&l.depth).map(|(c, &d)| [c[0], c[1], c[2], d]).collect(),
+            None => vec![[0.0; 4]],
+        };
+        let surface = self.storage_buffer("base mesh surface", bytemuck::cast_slice(&surface))?;
         let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let result = self.record_frame(scene, cam, opt);
+        let result = self.record_frame(scene, cam, opt, &surface, base.is_some());
         let oom = pollster::block_on(oom.pop());
         let validation = pollster::block_on(validation.pop());
         if let Some(e) = oom {
@@ -513,7 +543,14 @@ impl Gpu {
         result
     }
 
-    fn record_frame(&mut self, scene: &GpuScene, cam: &Camera, opt: &RenderOptions) -> Result<GpuImage, GpuError> {
+    fn record_frame(
+        &mut self,
+        scene: &GpuScene,
+        cam: &Camera,
+        opt: &RenderOptions,
+        surface: &wgpu::Buffer,
+        has_surface: bool,
+    ) -> Result<GpuImage, GpuError> {
         let (w, h) = (cam.width, cam.height);
         if w > 65535 || h > 65535 {
             // raster.wgsl packs footprint bounds into 16 bits.
@@ -542,7 +579,8 @@ impl Gpu {
             lim_y: (1.3 * 0.5 * h as f64 / cam.fy) as f32,
             near: opt.near as f32,
             dilation: opt.dilation,
-            background: [opt.background[0], opt.background[1], opt.background[2], 0.0],
+            // w = 1: a base mesh's surface is bound (raster.wgsl).
+            background: [opt.background[0], opt.background[1], opt.background[2], if has_surface { 1.0 } else { 0.0 }],
         };
         let fu = self.uniform(&frame);
         let nn = n.max(1) as u64;
@@ -628,7 +666,7 @@ impl Gpu {
         self.dispatch(
             &mut enc,
             &self.pipes.raster,
-            &[(0, &fu), (1, &projected), (2, &tvals[tile_sorted]), (3, &ranges), (4, &color), (5, &depth)],
+            &[(0, &fu), (1, &projected), (2, &tvals[tile_sorted]), (3, &ranges), (4, &color), (5, &depth), (6, surface)],
             (tiles_x, tiles_y),
         );
         self.checkpoint(&mut enc, "raster");

@@ -174,7 +174,7 @@ impl App<'_> {
             _ => return Ok(()),
         };
         let t0 = Instant::now();
-        let img = st.gpu.render_to_gpu(&st.scene, &cam, &self.opt)?;
+        let img = st.gpu.render_to_gpu(&st.scene, &cam, &self.opt, None)?;
         st.gpu.wait()?;
         st.frame_ms = t0.elapsed().as_secs_f64() * 1e3;
         let mut u = BlitUniform {
