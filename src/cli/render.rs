@@ -318,6 +318,10 @@ pub struct ViewArgs {
     /// draws their shading projected onto SH of degree 3 for every view.
     #[arg(long)]
     light: Option<gtex::core::shading::LightSpec>,
+    /// Draw only the splats of a glTF input that has a base mesh (by default the mesh is drawn under
+    /// them, opaque and unlit, as in `gtex render`).
+    #[arg(long)]
+    no_mesh: bool,
 }
 
 pub fn view(ctx: &Ctx, a: ViewArgs) -> gtex::Result<()> {
@@ -332,18 +336,27 @@ pub fn view(ctx: &Ctx, a: ViewArgs) -> gtex::Result<()> {
             framing.opacities = vec![1.0; framing.positions.len()];
             let mut live =
                 gtex::live::LiveView::new(&input.mesh, &input.extension.texture, input.bake_options(), Some(input.extension.resolution));
-            return Ok(gtex::render::gpu::view::run_live(&mut live, &framing, a.up, &format!("gtex view --live {title}"), opt)?);
+            let base = (!a.no_mesh).then(|| render::mesh::BaseMesh::uniform(input.mesh.clone(), [0.5; 3]));
+            return Ok(gtex::render::gpu::view::run_live(
+                &mut live,
+                base.as_ref(),
+                &framing,
+                a.up,
+                &format!("gtex view --live {title}"),
+                opt,
+            )?);
         }
     }
-    let mut scene = read_scene(ctx, &a.input, a.up, false)?;
+    let mut scene = read_scene(ctx, &a.input, a.up, !a.no_mesh)?;
     if let Some(light) = pipeline::scene_light(&scene, &a.input, a.light.as_ref())? {
         pipeline::relight_splats(&mut scene.splats, &light, 3);
     }
+    let base = scene.base.take().map(|s| render::mesh::BaseMesh::from_surface(s, None));
     #[cfg(feature = "view")]
-    return Ok(gtex::render::gpu::view::run(&scene.splats, scene.up, &format!("gtex view {title}"), opt)?);
+    return Ok(gtex::render::gpu::view::run(&scene.splats, base.as_ref(), scene.up, &format!("gtex view {title}"), opt)?);
     #[cfg(not(feature = "view"))]
     {
-        let _ = (scene, title, opt);
+        let _ = (scene, base, title, opt);
         Err(Error::Usage("this gtex was built without the viewer (feature `view`)".into()))
     }
 }

@@ -17,6 +17,7 @@ use crate::core::splats::Splats;
 use crate::frame::{self, PatchFrame, Up};
 use crate::render::camera::{self, Camera, LocalBounds};
 use crate::render::cpu::RenderOptions;
+use crate::render::mesh::BaseMesh;
 use std::sync::Arc;
 use std::time::Instant;
 use wgpu::util::DeviceExt;
@@ -41,23 +42,48 @@ enum Source<'a> {
     Live(&'a mut dyn LiveScene),
 }
 
-/// Opens a window showing `splats` (oriented by `up`) until it is closed.
-pub fn run(splats: &Splats, up: Up, title: &str, opt: RenderOptions) -> Result<(), GpuError> {
-    run_source(Source::Splats(splats), splats, up, title, opt)
+/// Opens a window showing `splats` (oriented by `up`) until it is closed, over `base` (a bake's
+/// base mesh, rasterized on the CPU for every frame) when given.
+pub fn run(splats: &Splats, base: Option<&BaseMesh>, up: Up, title: &str, opt: RenderOptions) -> Result<(), GpuError> {
+    run_source(Source::Splats(splats), base, splats, up, title, opt)
 }
 
 /// Opens a window on a scene the viewer builds with `live` (framed on `framing`, e.g. the base
-/// mesh's vertices), rebuilt whenever [`LiveScene::key`] asks.
-pub fn run_live(live: &mut dyn LiveScene, framing: &Splats, up: Up, title: &str, opt: RenderOptions) -> Result<(), GpuError> {
-    run_source(Source::Live(live), framing, up, title, opt)
+/// mesh's vertices), rebuilt whenever [`LiveScene::key`] asks, over `base` when given.
+pub fn run_live(
+    live: &mut dyn LiveScene,
+    base: Option<&BaseMesh>,
+    framing: &Splats,
+    up: Up,
+    title: &str,
+    opt: RenderOptions,
+) -> Result<(), GpuError> {
+    run_source(Source::Live(live), base, framing, up, title, opt)
 }
 
-fn run_source(source: Source<'_>, framing: &Splats, up: Up, title: &str, opt: RenderOptions) -> Result<(), GpuError> {
+fn run_source<'a>(
+    source: Source<'a>,
+    base: Option<&'a BaseMesh>,
+    framing: &Splats,
+    up: Up,
+    title: &str,
+    opt: RenderOptions,
+) -> Result<(), GpuError> {
     let event_loop = EventLoop::new().map_err(|e| GpuError::Window(format!("cannot open a window: {}", os_message(&e.to_string()))))?;
     let fr = frame::fit(framing, up);
     let bounds = camera::local_bounds(&fr, &framing.positions);
-    let mut app =
-        App { source, title: title.to_string(), fr, bounds, opt, orbit: Orbit::default(), state: None, error: None, status: String::new() };
+    let mut app = App {
+        source,
+        base,
+        title: title.to_string(),
+        fr,
+        bounds,
+        opt,
+        orbit: Orbit::default(),
+        state: None,
+        error: None,
+        status: String::new(),
+    };
     event_loop.run_app(&mut app).map_err(|e| GpuError::Window(e.to_string()))?;
     match app.error {
         Some(e) => Err(e),
@@ -103,6 +129,8 @@ struct State {
 
 struct App<'a> {
     source: Source<'a>,
+    /// A bake's base mesh, drawn under the splats.
+    base: Option<&'a BaseMesh>,
     /// The live source's status line.
     status: String,
     title: String,
@@ -174,7 +202,8 @@ impl App<'_> {
             _ => return Ok(()),
         };
         let t0 = Instant::now();
-        let img = st.gpu.render_to_gpu(&st.scene, &cam, &self.opt, None)?;
+        let layer = self.base.map(|b| crate::render::mesh::rasterize(b, &cam, self.opt.near));
+        let img = st.gpu.render_to_gpu(&st.scene, &cam, &self.opt, layer.as_ref())?;
         st.gpu.wait()?;
         st.frame_ms = t0.elapsed().as_secs_f64() * 1e3;
         let mut u = BlitUniform {
