@@ -233,9 +233,25 @@ fn quantized_export_is_smaller_and_renders_close_to_float() {
     let src = splat_file("lawn_patch_tiny_5cm.ply");
     assert!(gtex().arg("convert").arg(&src).arg(&f).arg("-q").status().unwrap().success());
     assert!(gtex().arg("convert").arg(&src).arg(&q).args(["--quantize", "-q"]).status().unwrap().success());
-    assert!(std::fs::metadata(&q).unwrap().len() < std::fs::metadata(&f).unwrap().len());
+    // SH degree 2 (27 of its 42 floats stay float: the extension allows no other SH type), 0.86×.
+    let ratio = std::fs::metadata(&q).unwrap().len() as f64 / std::fs::metadata(&f).unwrap().len() as f64;
+    assert!(ratio < 0.87, "{ratio}");
     let s = compare_renders(&f, &q, &["--width", "128"], dir.path());
-    assert!(s["psnr"].as_f64().unwrap() > 75.0, "{s} (measured 77.6 dB on these 8-bit PNG renders)");
+    assert!(s["psnr"].as_f64().unwrap() > 55.0, "{s} (measured 65.2 dB on these 8-bit PNG renders)");
+    // KHR_mesh_quantization: required, positions as normalized shorts dequantized by the splat node.
+    let doc = gtex::formats::gltf::Document::from_glb(&std::fs::read(&q).unwrap()).unwrap();
+    assert_eq!(doc.json["extensionsRequired"], serde_json::json!(["KHR_mesh_quantization"]));
+    let node = &doc.json["nodes"][0];
+    assert!(node["scale"][0].as_f64().unwrap() > 0.0 && node["translation"].is_array(), "{node}");
+    let acc = |name: &str| &doc.json["accessors"][doc.json["meshes"][0]["primitives"][0]["attributes"][name].as_u64().unwrap() as usize];
+    assert_eq!((acc("POSITION")["componentType"].as_u64(), acc("POSITION")["normalized"].as_bool()), (Some(5122), Some(true)));
+    assert_eq!(acc("KHR_gaussian_splatting:SCALE")["componentType"].as_u64(), Some(5123));
+    assert_eq!(acc("KHR_gaussian_splatting:SH_DEGREE_1_COEF_0")["componentType"].as_u64(), Some(5126));
+    // Read back in the world: positions within one step of the cube's half side.
+    let ((a, _), (b, _)) = (formats::read_splats(&f).unwrap(), formats::read_splats(&q).unwrap());
+    let step = node["scale"][0].as_f64().unwrap() / 32767.0;
+    let worst = a.positions.iter().zip(&b.positions).map(|(x, y)| (*x - *y).abs().max_element() as f64).fold(0.0, f64::max);
+    assert!(worst <= step, "{worst} > {step}");
 }
 
 #[test]

@@ -83,7 +83,7 @@ fn quick_report_measures_every_stage() {
         let float = by("float d2");
         assert_eq!(f(float, "psnr_min"), 100.0);
         assert!(e.iter().all(|x| x["bytes"].as_u64() <= float["bytes"].as_u64()), "float at full degree is the largest");
-        assert!(f(by("quantized d2"), "psnr_min") > 80.0);
+        assert!(f(by("quantized d2"), "psnr_min") > 50.0);
         assert!(f(by("spz d2"), "bytes") * 4.0 < f(float, "bytes"));
         assert!(f(by("spz d2"), "psnr_min") > 30.0);
         // Dropping bands costs more than SPZ's quantization on these inputs.

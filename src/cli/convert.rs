@@ -31,7 +31,10 @@ pub struct Args {
     /// glTF outputs: frame conversion (as-is, or rdf-to-gltf for right-down-forward captures → glTF's +Y up).
     #[arg(long)]
     axes: Option<Axes>,
-    /// glTF outputs: rotation and opacity as normalized 16-bit integers (lossy).
+    /// glTF outputs: KHR_mesh_quantization where KHR_gaussian_splatting allows it (lossy): positions as normalized
+    /// 16-bit integers over the bounding cube (dequantized by the splat node's transform), scales, rotations,
+    /// opacities and COLOR_0 as normalized 16-bit integers; SH coefficients stay float (the extension allows no
+    /// other type). 0.67× the float GLB at SH degree 0, 0.86× at 2, 0.91× at 3.
     #[arg(long)]
     quantize: bool,
     /// spz: the splats as an SPZ payload inside the glTF (KHR_gaussian_splatting_compression_spz_2, listed in
@@ -177,6 +180,12 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
                 encoding = Some(c);
             }
             let r = formats::write_splats(&a.output, &splats, &opt)?;
+            if r.clamped_scales > 0 {
+                ctx.warn(&format!(
+                    "--quantize: {} splats larger than half the scene's bounding cube were written at that size",
+                    r.clamped_scales
+                ));
+            }
             if r.sh_degree < splats.sh.degree && r.dropped_sh_energy > 0.0 {
                 ctx.warn(&format!("SH degree {} → {} dropped {:.2e} of the SH energy", splats.sh.degree, r.sh_degree, r.dropped_sh_energy));
             }

@@ -428,6 +428,9 @@ pub struct WriteReport {
     pub sh_degree: u8,
     /// Share of the SH energy (DC included) in the bands the policy dropped.
     pub dropped_sh_energy: f64,
+    /// Quantized glTF: scales clamped to the largest the quantization holds
+    /// ([`gltf::ExportReport::clamped_scales`]).
+    pub clamped_scales: usize,
 }
 
 /// Writes `splats` to `path` in the format its extension names (see [`SplatOutput`]),
@@ -461,19 +464,21 @@ pub fn write_splats(path: &Path, splats: &Splats, opt: &WriteOptions) -> Result<
         compress: opt.compress,
         spz_sh_bits: opt.spz.sh_bits,
     };
+    let mut clamped = 0;
     match kind {
         SplatOutput::Gltf => {
             // JSON + a .bin beside it: the buffer is written first, then the JSON that names it.
             let stem = path.file_stem().and_then(|n| n.to_str()).unwrap_or("splats");
             let bin_name = format!("{stem}.bin");
             let mut json = Vec::new();
-            let (_, bin) = gltf::write_gltf(splats, None, &gopt, &bin_name, &mut json).map_err(|e| Error::io(path, e))?;
+            let (rep, bin) = gltf::write_gltf(splats, None, &gopt, &bin_name, &mut json).map_err(|e| Error::io(path, e))?;
+            clamped = rep.clamped_scales;
             let bin_path = path.with_file_name(&bin_name);
             write_atomic(&bin_path, |f| f.write_all(&bin).map_err(|e| Error::io(&bin_path, e)))?;
             write_atomic(path, |f| f.write_all(&json).map_err(|e| Error::io(path, e)))?;
         }
         SplatOutput::Glb => {
-            write_glb(path, splats, None, &gopt)?;
+            clamped = write_glb(path, splats, None, &gopt)?.clamped_scales;
         }
         SplatOutput::Spz => {
             let bytes = spz::encode(splats, &opt.spz).map_err(|m| Error::invalid(path, m.0))?;
@@ -484,7 +489,7 @@ pub fn write_splats(path: &Path, splats: &Splats, opt: &WriteOptions) -> Result<
             ply::write_inria(splats, &mut w).and_then(|_| w.flush()).map_err(|e| Error::io(path, e))
         })?,
     }
-    Ok(WriteReport { splats: splats.len(), sh_degree: degree, dropped_sh_energy: dropped })
+    Ok(WriteReport { splats: splats.len(), sh_degree: degree, dropped_sh_energy: dropped, clamped_scales: clamped })
 }
 
 /// Writes `splats` (and an optional base mesh) as GLB, atomically, after checking their invariants.

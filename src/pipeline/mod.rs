@@ -242,7 +242,12 @@ fn write_bake_parts(
         };
         let eo = gltf::ExportOptions { sh, texture: Some(ext), compress, quantize, spz_sh_bits, ..Default::default() };
         let r = formats::write_glb(path, splats, Some(mesh), &eo)?;
-        return Ok(formats::WriteReport { splats: r.splats, sh_degree: r.sh_degree, dropped_sh_energy: r.dropped_sh_energy });
+        return Ok(formats::WriteReport {
+            splats: r.splats,
+            sh_degree: r.sh_degree,
+            dropped_sh_energy: r.dropped_sh_energy,
+            clamped_scales: r.clamped_scales,
+        });
     }
     if (quantize || compress != gltf::Compression::None) && !matches!(formats::SplatOutput::from_path(path)?, formats::SplatOutput::Gltf) {
         // A non-glTF output keeps its own encoding (what max_loss_db measured was glTF's).

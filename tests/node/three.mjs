@@ -7,6 +7,7 @@ const [nodeDir, ...pairs] = process.argv.slice(2);
 const mod = (p) => import(pathToFileURL(`${nodeDir}/node_modules/three/examples/jsm/${p}`).href);
 const { GLTFLoader } = await mod("loaders/GLTFLoader.js");
 const { GLTFGaussianSplatLoaderExtension } = await mod("loaders/GLTFGaussianSplatLoaderExtension.js");
+const THREE = await import(pathToFileURL(`${nodeDir}/node_modules/three/build/three.module.js`).href);
 
 let bad = 0, good = 0;
 for (let k = 0; k < pairs.length; k += 2) {
@@ -23,7 +24,12 @@ for (let k = 0; k < pairs.length; k += 2) {
     const g = splats[0].splatGeometry;
     const count = g.getAttribute("position").count;
     if (count !== expect.count) throw new Error(`count ${count}, gtex wrote ${expect.count}`);
-    const cov = Array.from(g.getAttribute("covariance").array.slice(0, 6));
+    // A quantized file's splat node scales its positions and Gaussians (KHR_mesh_quantization):
+    // the covariance in the world is the stored one times that scale squared.
+    gltf.scene.updateMatrixWorld(true);
+    const ws = new THREE.Vector3();
+    splats[0].matrixWorld.decompose(new THREE.Vector3(), new THREE.Quaternion(), ws);
+    const cov = Array.from(g.getAttribute("covariance").array.slice(0, 6)).map((v) => v * ws.x * ws.x);
     const want = expect.first_splat.covariance;
     const tol = 1e-5 * Math.max(...want.map(Math.abs)) + 1e-12;
     cov.forEach((v, i) => { if (Math.abs(v - want[i]) > tol) throw new Error(`covariance[${i}] ${v} vs ${want[i]}`); });

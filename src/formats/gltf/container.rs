@@ -100,6 +100,25 @@ impl Builder {
         self.accessors.len() - 1
     }
 
+    /// [`Builder::normalized`] with the accessor's `min`/`max` (glTF requires them on `POSITION`):
+    /// the stored integers' bounds, which the `normalized` flag does not change (glTF 2.0, 3.6.2.5).
+    pub fn normalized_bounded(&mut self, values: &[f32], n: usize, kind: &str, signed: bool) -> usize {
+        let a = self.normalized(values, n, kind, signed);
+        let q = |v: f32| if signed { (v.clamp(-1.0, 1.0) * 32767.0).round() as f64 } else { (v.clamp(0.0, 1.0) * 65535.0).round() as f64 };
+        let (mut lo, mut hi) = (vec![0.0f64; n], vec![0.0f64; n]);
+        for (k, &v) in values.iter().enumerate() {
+            let c = k % n;
+            if k < n {
+                (lo[c], hi[c]) = (q(v), q(v));
+            }
+            lo[c] = lo[c].min(q(v));
+            hi[c] = hi[c].max(q(v));
+        }
+        self.accessors[a]["min"] = json!(lo);
+        self.accessors[a]["max"] = json!(hi);
+        a
+    }
+
     /// Adds a u32 SCALAR accessor that is not a mesh's index buffer (no buffer-view target).
     pub fn uints(&mut self, values: &[u32]) -> usize {
         self.u32_accessor(values, None)

@@ -132,7 +132,11 @@ pub struct ExportOptions<'a> {
     pub sh: ShPolicy,
     /// The unbaked texture behind a bake, written as the `GTEX_gaussian_texture` extension.
     pub texture: Option<TextureExtension<'a>>,
-    /// Rotation as normalized i16 and opacity as normalized u16 instead of f32.
+    /// `KHR_mesh_quantization` where `KHR_gaussian_splatting` allows it: positions as normalized
+    /// i16 over the splats' bounding cube (dequantized by the splat node's translation and uniform
+    /// scale), scales as normalized u16 in that node's units (larger ones clamped: see
+    /// [`ExportReport::clamped_scales`]), rotations as normalized i16, opacities and `COLOR_0` as
+    /// normalized u16. SH coefficients stay float: the extension allows no other type for them.
     pub quantize: bool,
     /// The splats as an SPZ payload ([`SPZ_EXT`]) instead of accessors (`quantize` then does not apply).
     pub compress: Compression,
@@ -149,6 +153,9 @@ pub struct ExportReport {
     pub dropped_sh_energy: f64,
     pub triangles: usize,
     pub bytes: usize,
+    /// With `quantize`: scales beyond the quantization cube's half side (the largest a normalized
+    /// scale holds), written at it.
+    pub clamped_scales: usize,
 }
 
 use crate::core::convention::srgb_to_linear;
@@ -243,16 +250,38 @@ fn build(splats: &Splats, mesh: Option<&Mesh>, opt: &ExportOptions) -> Result<(B
             }
         }
         attrs.insert("COLOR_0".into(), json!(b.placeholder(&colour, 4, "VEC4", false)));
-    } else {
+    } else if !opt.quantize {
         attrs.insert("POSITION".into(), json!(b.floats(&pos, 3, "VEC3", true)));
+    }
+    // KHR_mesh_quantization: positions over the bounding cube, centre `qc` and half side `qs`.
+    let (mut qc, mut qs, mut clamped_scales) = ([0.0f64; 3], 1.0f64, 0);
+    if opt.compress == Compression::None && opt.quantize {
+        let (mut lo, mut hi) = ([f64::MAX; 3], [f64::MIN; 3]);
+        for p in pos.chunks_exact(3) {
+            for c in 0..3 {
+                lo[c] = lo[c].min(p[c] as f64);
+                hi[c] = hi[c].max(p[c] as f64);
+            }
+        }
+        if n > 0 {
+            qc = [0, 1, 2].map(|c| 0.5 * (lo[c] + hi[c]));
+            let half = (0..3).map(|c| 0.5 * (hi[c] - lo[c])).fold(0.0, f64::max);
+            qs = if half > 0.0 && half.is_finite() { half } else { 1.0 };
+        }
+        let q: Vec<f32> = pos.chunks_exact(3).flat_map(|p| [0, 1, 2].map(|c| ((p[c] as f64 - qc[c]) / qs) as f32)).collect();
+        attrs.insert("POSITION".into(), json!(b.normalized_bounded(&q, 3, "VEC3", true)));
+        // At least one step: a flat axis stays a (very) thin one rather than becoming zero.
+        let local: Vec<f32> = scale.iter().map(|&v| ((v as f64 / qs) as f32).max(1.0 / 65535.0)).collect();
+        clamped_scales = local.chunks_exact(3).filter(|v| v.iter().any(|&x| x > 1.0)).count();
+        attrs.insert(format!("{EXT}:SCALE"), json!(b.normalized(&local, 3, "VEC3", false)));
     }
     if opt.compress == Compression::None {
         if opt.quantize {
             attrs.insert(format!("{EXT}:ROTATION"), json!(b.normalized(&quat, 4, "VEC4", true)));
         } else {
             attrs.insert(format!("{EXT}:ROTATION"), json!(b.floats(&quat, 4, "VEC4", false)));
+            attrs.insert(format!("{EXT}:SCALE"), json!(b.floats(&scale, 3, "VEC3", false)));
         }
-        attrs.insert(format!("{EXT}:SCALE"), json!(b.floats(&scale, 3, "VEC3", false)));
         if opt.quantize {
             attrs.insert(format!("{EXT}:OPACITY"), json!(b.normalized(&opac, 1, "SCALAR", false)));
         } else {
@@ -264,14 +293,24 @@ fn build(splats: &Splats, mesh: Option<&Mesh>, opt: &ExportOptions) -> Result<(B
                 attrs.insert(format!("{EXT}:SH_DEGREE_{l}_COEF_{m}"), json!(b.floats(&coeffs[k], 3, "VEC3", false)));
             }
         }
-        attrs.insert("COLOR_0".into(), json!(b.floats(&colour, 4, "VEC4", false)));
+        if opt.quantize {
+            attrs.insert("COLOR_0".into(), json!(b.normalized(&colour, 4, "VEC4", false)));
+        } else {
+            attrs.insert("COLOR_0".into(), json!(b.floats(&colour, 4, "VEC4", false)));
+        }
     }
     let splat_mesh = json!({"name": "gaussian splats", "primitives": [{
         "attributes": attrs, "mode": 0,
         "extensions": {EXT: prim_ext}
     }]});
     let mut meshes = vec![splat_mesh];
-    let mut nodes = vec![json!({"name": "splats", "mesh": 0})];
+    let quantized = opt.compress == Compression::None && opt.quantize;
+    let mut nodes = vec![if quantized {
+        // The node dequantizes the positions (and holds the scales' unit).
+        json!({"name": "splats", "mesh": 0, "translation": qc, "scale": [qs, qs, qs]})
+    } else {
+        json!({"name": "splats", "mesh": 0})
+    }];
     let mut triangles = 0;
     if let Some(m) = mesh {
         meshes.push(base_mesh(m, opt.texture.as_ref().and_then(|t| t.synthesis_uvs), &mut b));
@@ -291,6 +330,13 @@ fn build(splats: &Splats, mesh: Option<&Mesh>, opt: &ExportOptions) -> Result<(B
             json!({extension::NAME: extension::write(t, &mut b, (opt.compress == Compression::Spz).then_some(opt.spz_sh_bits))});
         doc["extensionsUsed"] = json!([EXT, extension::NAME]);
     }
+    if quantized {
+        // Integer positions are not glTF 2.0 without it.
+        if let Some(u) = doc["extensionsUsed"].as_array_mut() {
+            u.push(json!("KHR_mesh_quantization"));
+        }
+        doc["extensionsRequired"] = json!(["KHR_mesh_quantization"]);
+    }
     if opt.compress == Compression::Spz {
         // Without the extension a reader finds accessors without data: nothing to fall back to.
         if let Some(u) = doc["extensionsUsed"].as_array_mut() {
@@ -298,7 +344,14 @@ fn build(splats: &Splats, mesh: Option<&Mesh>, opt: &ExportOptions) -> Result<(B
         }
         doc["extensionsRequired"] = json!([EXT, SPZ_EXT]);
     }
-    let rep = ExportReport { splats: n, sh_degree: degree, dropped_sh_energy: splats.sh.dropped_energy(degree), triangles, bytes: 0 };
+    let rep = ExportReport {
+        splats: n,
+        sh_degree: degree,
+        dropped_sh_energy: splats.sh.dropped_energy(degree),
+        triangles,
+        bytes: 0,
+        clamped_scales,
+    };
     Ok((b, doc, rep))
 }
 
@@ -368,9 +421,12 @@ pub(crate) type Attributes = (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>, Vec<Vec<f3
 /// A primitive's splat attributes read from its accessors.
 fn accessor_attributes(doc: &Document, a: &Value) -> Result<Attributes, ParseError> {
     let get = |name: &str, comps: usize, kind: Components| doc.read_f32(&a[name], comps, kind).map_err(|e| format!("{name}: {e}"));
-    let pos = get("POSITION", 3, Components::Float)?;
+    // KHR_mesh_quantization lets positions be normalized integers (dequantized by the node);
+    // KHR_gaussian_splatting lets scales be normalized unsigned bytes or shorts.
+    let quantization = doc.json["extensionsUsed"].as_array().is_some_and(|u| u.iter().any(|e| e == "KHR_mesh_quantization"));
+    let pos = get("POSITION", 3, if quantization { Components::FloatOrNormalized } else { Components::Float })?;
     let rot = get(&format!("{EXT}:ROTATION"), 4, Components::FloatOrNormalized)?;
-    let scl = get(&format!("{EXT}:SCALE"), 3, Components::Float)?;
+    let scl = get(&format!("{EXT}:SCALE"), 3, Components::FloatOrUnsignedNormalized)?;
     let opa = get(&format!("{EXT}:OPACITY"), 1, Components::FloatOrNormalized)?;
     let mut degree = 0u8;
     while degree < 3 && a.get(format!("{EXT}:SH_DEGREE_{}_COEF_0", degree + 1)).is_some() {

@@ -234,7 +234,16 @@ fn check_values(doc: &Document, a: &Value, values: &Values, sh_vals: &[Vec<f64>]
             v("position-finite", m);
         }
         let acc = a.get("POSITION").and_then(Value::as_u64).and_then(|i| doc.json["accessors"].get(i as usize));
-        let bound = |k: &str| acc.and_then(|x| x[k].as_array()).map(|b| b.iter().filter_map(Value::as_f64).collect::<Vec<f64>>());
+        // Bounds are of the stored values: integers for a quantized accessor, which `p` holds normalized.
+        let unit = match acc.map(|x| (x["normalized"].as_bool().unwrap_or(false), x["componentType"].as_u64())) {
+            Some((true, Some(5120))) => 127.0,
+            Some((true, Some(5121))) => 255.0,
+            Some((true, Some(5122))) => 32767.0,
+            Some((true, Some(5123))) => 65535.0,
+            _ => 1.0,
+        };
+        let bound =
+            |k: &str| acc.and_then(|x| x[k].as_array()).map(|b| b.iter().filter_map(Value::as_f64).map(|v| v / unit).collect::<Vec<f64>>());
         match (bound("min"), bound("max")) {
             (Some(lo), Some(hi)) if lo.len() == 3 && hi.len() == 3 => {
                 // Bounds are stored as decimal text: a little slack for their rounding.
