@@ -189,15 +189,7 @@ pub(crate) fn project(s: &Splats, i: usize, cam: &Camera, opt: &RenderOptions, c
     if !(rx.is_finite() && ry.is_finite() && mx.is_finite() && my.is_finite()) {
         return None;
     }
-    // Pixels whose centre (px + 0.5) lies within the ellipse's bounding box.
-    let (wf, hf) = (cam.width as f64, cam.height as f64);
-    let x0 = (mx - rx - 0.5).ceil().clamp(0.0, wf);
-    let x1 = (mx + rx - 0.5).floor().clamp(-1.0, wf - 1.0) + 1.0;
-    let y0 = (my - ry - 0.5).ceil().clamp(0.0, hf);
-    let y1 = (my + ry - 0.5).floor().clamp(-1.0, hf - 1.0) + 1.0;
-    if x1 <= x0 || y1 <= y0 {
-        return None;
-    }
+    let rect = pixel_box(mx, my, rx, ry, cam)?;
     let dir = (p - centre).normalize_or_zero().as_vec3();
     let color = crate::core::sh::eval(s.sh.of(i), dir.to_array());
     Some(Projected {
@@ -207,9 +199,20 @@ pub(crate) fn project(s: &Splats, i: usize, cam: &Camera, opt: &RenderOptions, c
         opacity: o,
         min_power: -(k as f32) / 2.0,
         depth: z as f32,
-        rect: [x0 as u32, y0 as u32, x1 as u32, y1 as u32],
+        rect,
         max_alpha: 0.99,
     })
+}
+
+/// The pixels whose centre (px + 0.5) lies within the box of half-extents (`rx`, `ry`) around
+/// (`mx`, `my`), clamped to the image: x0, y0, x1, y1 (exclusive); `None` when there are none.
+fn pixel_box(mx: f64, my: f64, rx: f64, ry: f64, cam: &Camera) -> Option<[u32; 4]> {
+    let (wf, hf) = (cam.width as f64, cam.height as f64);
+    let x0 = (mx - rx - 0.5).ceil().clamp(0.0, wf);
+    let x1 = (mx + rx - 0.5).floor().clamp(-1.0, wf - 1.0) + 1.0;
+    let y0 = (my - ry - 0.5).ceil().clamp(0.0, hf);
+    let y1 = (my + ry - 0.5).floor().clamp(-1.0, hf - 1.0) + 1.0;
+    (x1 > x0 && y1 > y0).then_some([x0 as u32, y0 as u32, x1 as u32, y1 as u32])
 }
 
 /// [`project`] by three.js r187's rules ([`Client::Three`]).
@@ -249,13 +252,7 @@ fn project_three(s: &Splats, i: usize, cam: &Camera, opt: &RenderOptions, centre
     if !(rx.is_finite() && ry.is_finite() && mx.is_finite() && my.is_finite()) {
         return None;
     }
-    let x0 = (mx - rx - 0.5).ceil().clamp(0.0, wf);
-    let x1 = (mx + rx - 0.5).floor().clamp(-1.0, wf - 1.0) + 1.0;
-    let y0 = (my - ry - 0.5).ceil().clamp(0.0, hf);
-    let y1 = (my + ry - 0.5).floor().clamp(-1.0, hf - 1.0) + 1.0;
-    if x1 <= x0 || y1 <= y0 {
-        return None;
-    }
+    let rect = pixel_box(mx, my, rx, ry, cam)?;
     let dir = (p - centre).normalize_or_zero().as_vec3();
     Some(Projected {
         mean: [mx as f32, my as f32],
@@ -264,7 +261,7 @@ fn project_three(s: &Splats, i: usize, cam: &Camera, opt: &RenderOptions, centre
         opacity,
         min_power: -2.0,
         depth: z as f32,
-        rect: [x0 as u32, y0 as u32, x1 as u32, y1 as u32],
+        rect,
         max_alpha: 1.0,
     })
 }

@@ -742,6 +742,17 @@ def test_a_follower_whose_mesh_lost_its_vertices_stops_with_one_message(addon, g
     assert follow.FOLLOW_KEY not in splat and "vertex" in splat["gtex_follow_error"], dict(splat)
 
 
+def bake_spot_with_scene_lighting(gtex, out_dir, texel_size):
+    """The bake operator on spot.obj with the tiny lawn's phong texture, lit by the scene."""
+    phong = os.path.join(out_dir, "lawn_tiny_phong.gtex.exr")
+    if not os.path.exists(phong):
+        subprocess.run([gtex, "texturize", os.path.join(DATA, "splats", "lawn_patch_tiny_5cm.ply"), "-o", phong,
+                        "--appearance", "phong", "--no-eval", "-q"], check=True)
+    bpy.ops.wm.obj_import(filepath=SPOT)
+    bpy.context.view_layer.objects.active = bpy.context.selected_objects[0]
+    return bpy.ops.object.gtex_bake(texture=phong, texel_size=texel_size, scene_lighting=True, follow_mesh=False)
+
+
 def test_bake_with_scene_lighting(addon, gtex, out_dir):
     """The scene's sun lamps and world colour reach `gtex bake --light` (issue 15): the spec names the
     sun's direction towards it (its world +Z) and irradiance, and the world as ambient; a relightable
@@ -773,13 +784,7 @@ def test_bake_with_scene_lighting(addon, gtex, out_dir):
     assert np.allclose(v, [0, -1, 0, 2.0, 1.0, 0.5], atol=1e-5), spec
     assert np.allclose([float(x) for x in terms[1][8:].split(",")], [0.1, 0.1, 0.15], atol=1e-5), spec
 
-    phong = os.path.join(out_dir, "lawn_tiny_phong.gtex.exr")
-    subprocess.run([gtex, "texturize", os.path.join(DATA, "splats", "lawn_patch_tiny_5cm.ply"), "-o", phong,
-                    "--appearance", "phong", "--no-eval", "-q"], check=True)
-    bpy.ops.wm.obj_import(filepath=SPOT)
-    bpy.context.view_layer.objects.active = bpy.context.selected_objects[0]
-    r = bpy.ops.object.gtex_bake(texture=phong, texel_size=0.03, scene_lighting=True, follow_mesh=False)
-    assert r == {"FINISHED"}
+    assert bake_spot_with_scene_lighting(gtex, out_dir, 0.03) == {"FINISHED"}
     sh_tex = os.path.join(out_dir, "lawn_tiny_sh.gtex.exr")
     subprocess.run([gtex, "texturize", os.path.join(DATA, "splats", "lawn_patch_tiny_5cm.ply"), "-o", sh_tex, "--no-eval", "-q"], check=True)
     with pytest.raises(RuntimeError) as e:
@@ -850,10 +855,4 @@ def test_hdri_world_reaches_the_bake_in_blender_axes(addon, gtex, out_dir):
     assert seen["+z"][2] > 1.0 and seen["+z"][0] < 0.5, seen  # the top row: blue, up (+Z)
     bpy.data.objects.remove(cam)
     # The operator passes it to gtex, which reads and turns it.
-    phong = os.path.join(out_dir, "lawn_tiny_phong_hdri.gtex.exr")
-    subprocess.run([gtex, "texturize", os.path.join(DATA, "splats", "lawn_patch_tiny_5cm.ply"), "-o", phong,
-                    "--appearance", "phong", "--no-eval", "-q"], check=True)
-    bpy.ops.wm.obj_import(filepath=SPOT)
-    bpy.context.view_layer.objects.active = bpy.context.selected_objects[0]
-    r = bpy.ops.object.gtex_bake(texture=phong, texel_size=0.05, scene_lighting=True, follow_mesh=False)
-    assert r == {"FINISHED"}
+    assert bake_spot_with_scene_lighting(gtex, out_dir, 0.05) == {"FINISHED"}
