@@ -106,17 +106,24 @@ fn without_dilation_too() {
     assert!(worst < 1e-3, "relative depth difference {worst}");
 }
 
-#[test]
-fn a_bake_on_spot_matches_the_cpu_renderer() {
+/// The tiny lawn's default texture baked on spot (re-unwrapped) at `texel_size`, with spot's mesh
+/// and a 320² camera on it.
+fn spot_bake(texel_size: f64) -> (Splats, gtex::core::mesh::Mesh, Camera) {
     let (lawn, _) = formats::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
     let tex = texturize::texturize(&lawn, &TexturizeOptions::default()).unwrap().texture;
     let (mut m, _) = load(&data().join("meshes/spot.obj")).unwrap();
     unwrap::unwrap(&mut m, Default::default(), Default::default()).unwrap();
-    let opt = bake::BakeOptions { texel_size: Some(0.02), ..Default::default() };
+    let opt = bake::BakeOptions { texel_size: Some(texel_size), ..Default::default() };
     let (s, _) = bake::bake(&m, &tex, &opt).unwrap();
-    assert!(s.len() > 10_000, "{} splats", s.len());
     let centre = m.positions.iter().fold(DVec3::ZERO, |a, p| a + *p) / m.positions.len() as f64;
     let cam = Camera::look_at(centre + DVec3::new(1.2, 0.9, 2.2), centre, DVec3::Y, 420.0, 320, 320);
+    (s, m, cam)
+}
+
+#[test]
+fn a_bake_on_spot_matches_the_cpu_renderer() {
+    let (s, _, cam) = spot_bake(0.02);
+    assert!(s.len() > 10_000, "{} splats", s.len());
     assert_matches(&format!("spot bake ({} splats)", s.len()), &s, &cam, &RenderOptions::default(), 0.05);
 }
 
@@ -124,14 +131,7 @@ fn a_bake_on_spot_matches_the_cpu_renderer() {
 fn a_bake_over_its_base_mesh_matches_the_cpu_renderer() {
     // The base mesh drawn opaque and the splats depth-tested against it (render::cpu::render_over),
     // on both renderers: colour, alpha and depth.
-    let (lawn, _) = formats::read_splats(&splat_file("lawn_patch_tiny_5cm.ply")).unwrap();
-    let tex = texturize::texturize(&lawn, &TexturizeOptions::default()).unwrap().texture;
-    let (mut m, _) = load(&data().join("meshes/spot.obj")).unwrap();
-    unwrap::unwrap(&mut m, Default::default(), Default::default()).unwrap();
-    let opt = bake::BakeOptions { texel_size: Some(0.03), ..Default::default() };
-    let (s, _) = bake::bake(&m, &tex, &opt).unwrap();
-    let centre = m.positions.iter().fold(DVec3::ZERO, |a, p| a + *p) / m.positions.len() as f64;
-    let cam = Camera::look_at(centre + DVec3::new(1.2, 0.9, 2.2), centre, DVec3::Y, 420.0, 320, 320);
+    let (s, m, cam) = spot_bake(0.03);
     let layer = render::mesh::rasterize(&render::mesh::BaseMesh::uniform(m, [0.5, 0.45, 0.4]), &cam, 0.01);
     assert!(layer.covered() > 5_000, "{} pixels of mesh", layer.covered());
     let ro = RenderOptions::default();

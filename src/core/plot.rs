@@ -50,30 +50,16 @@ impl Canvas {
 
     /// `s` with its top-left corner at (x, y); characters the font lacks are drawn as '?'.
     fn text(&mut self, x: i64, y: i64, s: &str, c: [f32; 3]) {
-        for (k, ch) in s.chars().enumerate() {
-            let g = font8x8::BASIC_FONTS.get(ch).or_else(|| font8x8::BASIC_FONTS.get('?')).unwrap_or([0; 8]);
-            for (row, bits) in g.iter().enumerate() {
-                for col in 0..GLYPH {
-                    if bits >> col & 1 == 1 {
-                        self.put(x + (k * GLYPH + col) as i64, y + row as i64, c);
-                    }
-                }
-            }
+        for (along, row) in glyph_pixels(s) {
+            self.put(x + along, y + row, c);
         }
     }
 
     /// `s` turned 90° anticlockwise (read bottom to top), its glyphs' tops facing left, with the
     /// bottom-left of the first glyph at (x, y).
     fn text_up(&mut self, x: i64, y: i64, s: &str, c: [f32; 3]) {
-        for (k, ch) in s.chars().enumerate() {
-            let g = font8x8::BASIC_FONTS.get(ch).or_else(|| font8x8::BASIC_FONTS.get('?')).unwrap_or([0; 8]);
-            for (row, bits) in g.iter().enumerate() {
-                for col in 0..GLYPH {
-                    if bits >> col & 1 == 1 {
-                        self.put(x + row as i64, y - (k * GLYPH + col) as i64, c);
-                    }
-                }
-            }
+        for (along, row) in glyph_pixels(s) {
+            self.put(x + row, y - along, c);
         }
     }
 
@@ -84,6 +70,17 @@ impl Canvas {
             self.put((a.0 + (b.0 - a.0) * t).round() as i64, (a.1 + (b.1 - a.1) * t).round() as i64, c);
         }
     }
+}
+
+/// The set pixels of `s` in the 8×8 font as (offset along the text, row within the glyph);
+/// characters the font lacks are drawn as '?'.
+fn glyph_pixels(s: &str) -> impl Iterator<Item = (i64, i64)> + '_ {
+    s.chars().enumerate().flat_map(|(k, ch)| {
+        let g = font8x8::BASIC_FONTS.get(ch).or_else(|| font8x8::BASIC_FONTS.get('?')).unwrap_or([0; 8]);
+        (0..GLYPH).flat_map(move |row| {
+            (0..GLYPH).filter(move |&col| g[row] >> col & 1 == 1).map(move |col| ((k * GLYPH + col) as i64, row as i64))
+        })
+    })
 }
 
 /// A tick value as text: few characters, SI suffixes for large values.

@@ -10,7 +10,7 @@
 //! same cameras for B, CPU renderer, PSNR per view.
 
 use crate::core::splats::Splats;
-use crate::render::{self, CameraSpec, RenderOptions};
+use crate::render::{self, RenderOptions};
 use serde::Serialize;
 
 /// The views renders are compared from: a budget's ([`super::BUDGET_VIEWS`]), straight down and
@@ -127,16 +127,10 @@ pub fn diff(a: &Splats, b: &Splats, opt: &DiffOptions) -> Diff {
     }
     let (views, psnr) = if opt.render_size > 0 && !a.is_empty() {
         let ro = RenderOptions::default();
-        let ps: Vec<f64> = DIFF_VIEWS
+        let ps: Vec<f64> = super::view_cameras(a, crate::frame::Up::Auto, opt.render_size)
             .iter()
-            .map(|&(_, az, el)| {
-                let cam = CameraSpec::Orbit { azimuth: az, elevation: el, distance: None }.build(
-                    a,
-                    crate::frame::Up::Auto,
-                    opt.render_size,
-                    opt.render_size,
-                );
-                let (fa, fb) = (render::render(a, &cam, &ro), render::render(b, &cam, &ro));
+            .map(|cam| {
+                let (fa, fb) = (render::render(a, cam, &ro), render::render(b, cam, &ro));
                 render::compare::psnr(&fa.rgb, &fb.rgb)
             })
             .collect();

@@ -558,6 +558,16 @@ pub struct BudgetChoice {
 pub const BUDGET_VIEWS: [(&str, f64, f64); 4] =
     [("top", 0.0, 89.0), ("oblique_0", 0.0, 30.0), ("oblique_120", 120.0, 30.0), ("oblique_240", 240.0, 30.0)];
 
+/// The cameras of [`BUDGET_VIEWS`] around `framing`'s bounding box (`up` its up axis) at `size`²
+/// pixels: the fixed views every measured comparison renders (budgets, `diff`, encodings, reports,
+/// `--viewer-safe`).
+pub fn view_cameras(framing: &Splats, up: Up, size: u32) -> Vec<Camera> {
+    BUDGET_VIEWS
+        .iter()
+        .map(|&(_, az, el)| crate::render::CameraSpec::Orbit { azimuth: az, elevation: el, distance: None }.build(framing, up, size, size))
+        .collect()
+}
+
 /// Opacity cuts a budget tries (with the bake's own, the lowest).
 const BUDGET_CUTS: [f32; 7] = [0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5];
 
@@ -578,17 +588,12 @@ pub fn bake_to_budget<'a>(
     up: glam::Vec3,
     progress: &dyn Fn(u64, u64),
 ) -> Result<(BakeOutput<'a>, BudgetChoice)> {
-    use crate::render::{self, CameraSpec, RenderOptions};
+    use crate::render::{self, RenderOptions};
     if !(budget_db.is_finite() && budget_db > 0.0) {
         return Err(Error::Usage(format!("an error budget must be a positive number of dB, not {budget_db}")));
     }
     let full = bake(mesh, mesh_path, tex, &crate::bake::BakeOptions { lod: 0, ..opt.clone() })?;
-    let cams: Vec<render::Camera> = BUDGET_VIEWS
-        .iter()
-        .map(|&(_, az, el)| {
-            CameraSpec::Orbit { azimuth: az, elevation: el, distance: None }.build(&full.splats, crate::frame::Up::Axis(up), size, size)
-        })
-        .collect();
+    let cams = view_cameras(&full.splats, Up::Axis(up), size);
     let ro = RenderOptions::default();
     let shoot = |s: &Splats| -> Vec<render::Frame> { cams.iter().map(|c| render::render(s, c, &ro)).collect() };
     let reference = shoot(&full.splats);

@@ -148,11 +148,8 @@ fn texture_bytes(t: &GaussianTexture, dir: &Path) -> Result<u64> {
 /// starts (`done` settings finished of `total`).
 pub fn run(opt: &ReportOptions, progress: &dyn Fn(&str, u64, u64)) -> Result<Report> {
     let t_all = Instant::now();
-    let mut factors = opt.texel_factors.clone();
-    factors.push(1.0);
-    factors.sort_by(|a, b| a.total_cmp(b));
-    factors.dedup();
-    let total = (opt.captures.len() * opt.res.len() * opt.layers.len() + opt.methods.len() + factors.len() + opt.lods.len() + 2) as u64;
+    let total =
+        (opt.captures.len() * opt.res.len() * opt.layers.len() + opt.methods.len() + texel_factors(opt).len() + opt.lods.len() + 2) as u64;
     let done = std::cell::Cell::new(0u64);
     let progress = &|step: &str| {
         progress(step, done.get(), total);
@@ -257,6 +254,15 @@ fn export_row(input: &str, t: &EncodingTrial, n: usize) -> Row {
     }
 }
 
+/// The texel-size factors baked: the options' and 1 (the default), largest first, once each.
+fn texel_factors(opt: &ReportOptions) -> Vec<f64> {
+    let mut factors = opt.texel_factors.clone();
+    factors.push(1.0);
+    factors.sort_by(|a, b| b.total_cmp(a));
+    factors.dedup();
+    factors
+}
+
 /// The bake rows; returns the default bake's splats (for the export rows).
 fn bake_rows(
     opt: &ReportOptions,
@@ -266,7 +272,7 @@ fn bake_rows(
     rows: &mut Vec<Row>,
     progress: &dyn Fn(&str),
 ) -> Result<crate::core::splats::Splats> {
-    use crate::render::{self, CameraSpec, RenderOptions};
+    use crate::render::{self, RenderOptions};
     let (mesh, _) = crate::mesh::load(&opt.mesh)?;
     let mesh_name = file_name(&opt.mesh);
     let bake = |texel: Option<f64>, lod: u32| -> Result<(super::Baked, f64, u64)> {
@@ -291,17 +297,7 @@ fn bake_rows(
     // level-0 bake at the same texel size. Another texel size is another scale of the texture on
     // the surface (other blades, not fewer samples of the same ones): its renders have no
     // reference, and its rows give the cost only.
-    let cams: Vec<render::Camera> = super::BUDGET_VIEWS
-        .iter()
-        .map(|&(_, az, el)| {
-            CameraSpec::Orbit { azimuth: az, elevation: el, distance: None }.build(
-                &default.splats,
-                crate::frame::Up::Axis(glam::Vec3::Y),
-                opt.eval_size,
-                opt.eval_size,
-            )
-        })
-        .collect();
+    let cams = super::view_cameras(&default.splats, crate::frame::Up::Axis(glam::Vec3::Y), opt.eval_size);
     let ro = RenderOptions::default();
     let shots = |s: &crate::core::splats::Splats| -> Vec<render::Frame> { cams.iter().map(|c| render::render(s, c, &ro)).collect() };
     let ref_frames = shots(&default.splats);
@@ -320,11 +316,7 @@ fn bake_rows(
         against: if measured { "level 0 at the same texel size" } else { "" },
         metrics: None,
     };
-    let mut factors = opt.texel_factors.clone();
-    factors.push(1.0);
-    factors.sort_by(|a, b| b.total_cmp(a));
-    factors.dedup();
-    for f in factors {
+    for f in texel_factors(opt) {
         let setting = format!("texel {:.4} ({f}x default)", texel * f);
         if f == 1.0 {
             rows.push(row(setting, &default.splats, default_s, default_bytes, false));

@@ -18,7 +18,7 @@
 
 use crate::core::convention::{color_to_dc, dc_to_color};
 use crate::core::splats::Splats;
-use crate::render::{self, CameraSpec, Client, RenderOptions};
+use crate::render::{self, Client, RenderOptions};
 use serde::Serialize;
 
 /// The side of the renders [`viewer_safe`] compares, in pixels.
@@ -89,14 +89,11 @@ pub fn make_viewer_safe(s: &mut Splats, strength: f64) -> Changed {
 }
 
 /// The viewer-safe splats of `s` at the strength that measures best (module docs), with the
-/// report; renders are `size`² from [`super::diff::DIFF_VIEWS`].
+/// report; renders are `size`² from [`super::view_cameras`].
 pub fn viewer_safe(s: &Splats, size: u32) -> (Splats, ViewerSafeReport) {
     let three = RenderOptions { client: Client::Three, ..Default::default() };
     let unclamped = RenderOptions { client: Client::ThreeUnclamped, ..Default::default() };
-    let cams: Vec<render::Camera> = super::diff::DIFF_VIEWS
-        .iter()
-        .map(|&(_, az, el)| CameraSpec::Orbit { azimuth: az, elevation: el, distance: None }.build(s, crate::frame::Up::Auto, size, size))
-        .collect();
+    let cams = super::view_cameras(s, crate::frame::Up::Auto, size);
     let want: Vec<render::Frame> = cams.iter().map(|c| render::render(s, c, &unclamped)).collect();
     let psnr = |x: &Splats| -> f64 {
         cams.iter()

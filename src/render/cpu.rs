@@ -158,23 +158,15 @@ pub(crate) fn project(s: &Splats, i: usize, cam: &Camera, opt: &RenderOptions, c
     if !(t.z > opt.near) || !t.is_finite() {
         return None;
     }
-    // Σ = R S Sᵀ Rᵀ, so J W Σ Wᵀ Jᵀ = (J M)(J M)ᵀ with M = W R S: two dot-product rows
-    // instead of four 3×3 products, and positive semi-definite by construction.
-    let m = DMat3::from_mat4(w2c) * DMat3::from_quat(s.rotations[i].as_dquat()) * DMat3::from_diagonal(s.scales[i]);
-    let mt = m.transpose();
     let (fx, fy) = (cam.fx, cam.fy);
     let limx = 1.3 * 0.5 * cam.width as f64 / fx;
     let limy = 1.3 * 0.5 * cam.height as f64 / fy;
     let tx = (t.x / t.z).clamp(-limx, limx) * t.z;
     let ty = (t.y / t.z).clamp(-limy, limy) * t.z;
-    let (z, z2) = (t.z, t.z * t.z);
-    // J (2×3): rows (fx/z, 0, -fx tx/z²), (0, fy/z, -fy ty/z²).
-    let j0 = DVec3::new(fx / z, 0.0, -fx * tx / z2);
-    let j1 = DVec3::new(0.0, fy / z, -fy * ty / z2);
-    let (t0, t1) = (mt * j0, mt * j1);
-    let a = t0.dot(t0) + opt.dilation as f64;
-    let b = t0.dot(t1);
-    let c = t1.dot(t1) + opt.dilation as f64;
+    let z = t.z;
+    let (a0, b, c0) = cov2d(s, i, cam, z, tx, ty);
+    let a = a0 + opt.dilation as f64;
+    let c = c0 + opt.dilation as f64;
     let det = a * c - b * b;
     if !(det > 1e-30) || !det.is_finite() {
         return None;
@@ -204,6 +196,21 @@ pub(crate) fn project(s: &Splats, i: usize, cam: &Camera, opt: &RenderOptions, c
     })
 }
 
+/// The EWA 2-D covariance (a, b, c) of splat `i` at camera depth `z`, undilated, the Jacobian
+/// taken at (`tx`, `ty`, z) (the clamped or the true camera-space x, y). Σ = R S Sᵀ Rᵀ, so
+/// J W Σ Wᵀ Jᵀ = (J M)(J M)ᵀ with M = W R S: two dot-product rows instead of four 3×3 products, and
+/// positive semi-definite by construction.
+fn cov2d(s: &Splats, i: usize, cam: &Camera, z: f64, tx: f64, ty: f64) -> (f64, f64, f64) {
+    let m = DMat3::from_mat4(cam.world_to_camera) * DMat3::from_quat(s.rotations[i].as_dquat()) * DMat3::from_diagonal(s.scales[i]);
+    let mt = m.transpose();
+    let (fx, fy, z2) = (cam.fx, cam.fy, z * z);
+    // J (2×3): rows (fx/z, 0, -fx tx/z²), (0, fy/z, -fy ty/z²).
+    let j0 = DVec3::new(fx / z, 0.0, -fx * tx / z2);
+    let j1 = DVec3::new(0.0, fy / z, -fy * ty / z2);
+    let (t0, t1) = (mt * j0, mt * j1);
+    (t0.dot(t0), t0.dot(t1), t1.dot(t1))
+}
+
 /// The pixels whose centre (px + 0.5) lies within the box of half-extents (`rx`, `ry`) around
 /// (`mx`, `my`), clamped to the image: x0, y0, x1, y1 (exclusive); `None` when there are none.
 fn pixel_box(mx: f64, my: f64, rx: f64, ry: f64, cam: &Camera) -> Option<[u32; 4]> {
@@ -231,13 +238,9 @@ fn project_three(s: &Splats, i: usize, cam: &Camera, opt: &RenderOptions, centre
     if !((2.0 * mx / wf - 1.0).abs() <= 1.4 && (2.0 * my / hf - 1.0).abs() <= 1.4) {
         return None;
     }
-    let m = DMat3::from_mat4(cam.world_to_camera) * DMat3::from_quat(s.rotations[i].as_dquat()) * DMat3::from_diagonal(s.scales[i]);
-    let mt = m.transpose();
-    let (z, z2) = (t.z, t.z * t.z);
-    let j0 = DVec3::new(fx / z, 0.0, -fx * t.x / z2);
-    let j1 = DVec3::new(0.0, fy / z, -fy * t.y / z2);
-    let (t0, t1) = (mt * j0, mt * j1);
-    let (a0, b, c0) = (t0.dot(t0), t0.dot(t1), t1.dot(t1));
+    // No Jacobian clamp in three.js.
+    let z = t.z;
+    let (a0, b, c0) = cov2d(s, i, cam, z, t.x, t.y);
     let (a, c) = (a0 + THREE_DILATION, c0 + THREE_DILATION);
     let det = a * c - b * b;
     if !(det > 1e-30) || !det.is_finite() {

@@ -768,11 +768,7 @@ def test_bake_with_scene_lighting(addon, gtex, out_dir):
     sun.rotation_euler = (np.radians(90.0), 0.0, 0.0)  # +Z turned to -Y: the sun lies towards -Y
     scene.collection.objects.link(sun)
     world = bpy.data.worlds.new("gtex_test_world")
-    try:
-        world.use_nodes = True
-    except (AttributeError, TypeError):
-        pass
-    bg = next(n for n in world.node_tree.nodes if n.type == "BACKGROUND")
+    bg = next(n for n in addon.imp.render_setup.ensure_node_tree(world).nodes if n.type == "BACKGROUND")
     bg.inputs["Color"].default_value = (0.2, 0.2, 0.3, 1.0)
     bg.inputs["Strength"].default_value = 0.5
     scene.world = world
@@ -818,11 +814,7 @@ def test_hdri_world_reaches_the_bake_in_blender_axes(addon, gtex, out_dir):
     img.save()
     bpy.data.images.remove(img)
     world = bpy.data.worlds.new("gtex_test_hdri_world")
-    try:
-        world.use_nodes = True
-    except (AttributeError, TypeError):
-        pass
-    nt = world.node_tree
+    nt = addon.imp.render_setup.ensure_node_tree(world)
     bg = next(n for n in nt.nodes if n.type == "BACKGROUND")
     env = nt.nodes.new("ShaderNodeTexEnvironment")
     env.image = bpy.data.images.load(hdri)

@@ -250,12 +250,12 @@ fn build(splats: &Splats, mesh: Option<&Mesh>, opt: &ExportOptions) -> Result<(B
             }
         }
         attrs.insert("COLOR_0".into(), json!(b.placeholder(&colour, 4, "VEC4", false)));
-    } else if !opt.quantize {
-        attrs.insert("POSITION".into(), json!(b.floats(&pos, 3, "VEC3", true)));
     }
-    // KHR_mesh_quantization: positions over the bounding cube, centre `qc` and half side `qs`.
-    let (mut qc, mut qs, mut clamped_scales) = ([0.0f64; 3], 1.0f64, 0);
-    if opt.compress == Compression::None && opt.quantize {
+    // KHR_mesh_quantization: positions over the bounding cube, centre `qc` and half side `qs`;
+    // scales in that cube's units, at least one step (a flat axis stays a very thin one).
+    let quantized = opt.compress == Compression::None && opt.quantize;
+    let (mut qc, mut qs) = ([0.0f64; 3], 1.0f64);
+    if quantized && n > 0 {
         let (mut lo, mut hi) = ([f64::MAX; 3], [f64::MIN; 3]);
         for p in pos.chunks_exact(3) {
             for c in 0..3 {
@@ -263,48 +263,42 @@ fn build(splats: &Splats, mesh: Option<&Mesh>, opt: &ExportOptions) -> Result<(B
                 hi[c] = hi[c].max(p[c] as f64);
             }
         }
-        if n > 0 {
-            qc = [0, 1, 2].map(|c| 0.5 * (lo[c] + hi[c]));
-            let half = (0..3).map(|c| 0.5 * (hi[c] - lo[c])).fold(0.0, f64::max);
-            qs = if half > 0.0 && half.is_finite() { half } else { 1.0 };
-        }
-        let q: Vec<f32> = pos.chunks_exact(3).flat_map(|p| [0, 1, 2].map(|c| ((p[c] as f64 - qc[c]) / qs) as f32)).collect();
-        attrs.insert("POSITION".into(), json!(b.normalized_bounded(&q, 3, "VEC3", true)));
-        // At least one step: a flat axis stays a (very) thin one rather than becoming zero.
-        let local: Vec<f32> = scale.iter().map(|&v| ((v as f64 / qs) as f32).max(1.0 / 65535.0)).collect();
-        clamped_scales = local.chunks_exact(3).filter(|v| v.iter().any(|&x| x > 1.0)).count();
-        attrs.insert(format!("{EXT}:SCALE"), json!(b.normalized(&local, 3, "VEC3", false)));
+        qc = [0, 1, 2].map(|c| 0.5 * (lo[c] + hi[c]));
+        let half = (0..3).map(|c| 0.5 * (hi[c] - lo[c])).fold(0.0, f64::max);
+        qs = if half > 0.0 && half.is_finite() { half } else { 1.0 };
     }
+    let local_scale: Vec<f32> =
+        if quantized { scale.iter().map(|&v| ((v as f64 / qs) as f32).max(1.0 / 65535.0)).collect() } else { Vec::new() };
+    let clamped_scales = local_scale.chunks_exact(3).filter(|v| v.iter().any(|&x| x > 1.0)).count();
     if opt.compress == Compression::None {
-        if opt.quantize {
-            attrs.insert(format!("{EXT}:ROTATION"), json!(b.normalized(&quat, 4, "VEC4", true)));
+        let position = if quantized {
+            let q: Vec<f32> = pos.chunks_exact(3).flat_map(|p| [0, 1, 2].map(|c| ((p[c] as f64 - qc[c]) / qs) as f32)).collect();
+            b.normalized_bounded(&q, 3, "VEC3", true)
         } else {
-            attrs.insert(format!("{EXT}:ROTATION"), json!(b.floats(&quat, 4, "VEC4", false)));
-            attrs.insert(format!("{EXT}:SCALE"), json!(b.floats(&scale, 3, "VEC3", false)));
-        }
-        if opt.quantize {
-            attrs.insert(format!("{EXT}:OPACITY"), json!(b.normalized(&opac, 1, "SCALAR", false)));
-        } else {
-            attrs.insert(format!("{EXT}:OPACITY"), json!(b.floats(&opac, 1, "SCALAR", false)));
-        }
+            b.floats(&pos, 3, "VEC3", true)
+        };
+        attrs.insert("POSITION".into(), json!(position));
+        let rotation = if quantized { b.normalized(&quat, 4, "VEC4", true) } else { b.floats(&quat, 4, "VEC4", false) };
+        attrs.insert(format!("{EXT}:ROTATION"), json!(rotation));
+        let scales = if quantized { b.normalized(&local_scale, 3, "VEC3", false) } else { b.floats(&scale, 3, "VEC3", false) };
+        attrs.insert(format!("{EXT}:SCALE"), json!(scales));
+        let opacity = if quantized { b.normalized(&opac, 1, "SCALAR", false) } else { b.floats(&opac, 1, "SCALAR", false) };
+        attrs.insert(format!("{EXT}:OPACITY"), json!(opacity));
+        // SH stays float either way: the extension allows no other type.
         for l in 0..=degree as usize {
             for m in 0..(2 * l + 1) {
                 let k = l * l + m;
                 attrs.insert(format!("{EXT}:SH_DEGREE_{l}_COEF_{m}"), json!(b.floats(&coeffs[k], 3, "VEC3", false)));
             }
         }
-        if opt.quantize {
-            attrs.insert("COLOR_0".into(), json!(b.normalized(&colour, 4, "VEC4", false)));
-        } else {
-            attrs.insert("COLOR_0".into(), json!(b.floats(&colour, 4, "VEC4", false)));
-        }
+        let fallback = if quantized { b.normalized(&colour, 4, "VEC4", false) } else { b.floats(&colour, 4, "VEC4", false) };
+        attrs.insert("COLOR_0".into(), json!(fallback));
     }
     let splat_mesh = json!({"name": "gaussian splats", "primitives": [{
         "attributes": attrs, "mode": 0,
         "extensions": {EXT: prim_ext}
     }]});
     let mut meshes = vec![splat_mesh];
-    let quantized = opt.compress == Compression::None && opt.quantize;
     let mut nodes = vec![if quantized {
         // The node dequantizes the positions (and holds the scales' unit).
         json!({"name": "splats", "mesh": 0, "translation": qc, "scale": [qs, qs, qs]})
