@@ -39,7 +39,8 @@ fn a_rigidly_moved_mesh_moves_the_bake_exactly() {
     let (s, rep) = bake::bake(&m, &lawn(), &BakeOptions { texel_size: Some(0.012), bind: true, ..Default::default() }).unwrap();
     assert!(s.len() > 50_000 && s.sh.degree >= 1, "{} Gaussians, degree {}", s.len(), s.sh.degree);
     let names: Vec<&str> = s.extra.iter().map(|c| c.name.as_str()).collect();
-    assert_eq!(names, bake::bind::COLUMNS);
+    assert_eq!(names[..8], bake::bind::COLUMNS);
+    assert_eq!(names[8..], [bake::bind::PERIMETER_COLUMN]);
     // Through a PLY file, as a pipeline or the Blender add-on reads it.
     let dir = tempfile::tempdir().unwrap();
     let ply = dir.path().join("bound.ply");
@@ -68,7 +69,7 @@ fn a_rigidly_moved_mesh_moves_the_bake_exactly() {
     sh.chunks_mut(per).for_each(|c| shr.apply(c));
     let dsh = sh_diff(&out.sh.coeffs, &sh);
     eprintln!("rigid motion: {} Gaussians, max |Δ position| {dp:.2e}, rotation {dq:.2e}, SH {dsh:.2e}", out.len());
-    assert!(dp < 1e-5 && dq < 1e-6 && ds < 1e-12 && dsh < 1e-4, "position {dp:.2e}, rotation {dq:.2e}, scale {ds:.2e}, SH {dsh:.2e}");
+    assert!(dp < 1e-5 && dq < 1e-6 && ds < 1e-6 && dsh < 1e-4, "position {dp:.2e}, rotation {dq:.2e}, scale {ds:.2e}, SH {dsh:.2e}");
     assert!(out.opacities == back.opacities, "opacities differ");
     assert!(rep.max_height > 0.0);
 }
@@ -122,33 +123,57 @@ fn point_triangle(p: DVec3, v: [DVec3; 3]) -> f64 {
 }
 
 #[test]
-fn a_bent_cylinder_keeps_every_mean_within_the_bakes_height_of_its_surface() {
+fn a_bent_cylinder_is_its_own_fresh_bake_and_keeps_every_mean_within_the_bakes_height() {
     let m = cylinder(0.2, 2.0, 40, 24);
     let (s, rep) = bound_bake(&m, 0.01);
     let b = Binding::from_splats(&s).unwrap();
-    // Bend the axis into an arc of radius 1.5 about z (76° over the cylinder's length).
+    // Bend the axis into an arc of radius 1.5 about z (76° over the cylinder's length): the outer
+    // side stretches by up to 13 %, the inner one shrinks as much.
     let rb = 1.5;
     let bent = posed(&m, |p| {
         let th = p.x / rb;
         DVec3::new((rb - p.y) * th.sin(), rb - (rb - p.y) * th.cos(), p.z)
     });
+    // The distance of each mean to its own triangle bounds its distance to the surface.
+    let worst = |out: &gtex::Splats| {
+        (0..out.len())
+            .map(|i| {
+                let t = b.triangles[i] as usize;
+                point_triangle(out.positions[i].as_dvec3(), bent.triangles[t].map(|k| bent.positions[k as usize]))
+            })
+            .fold(0.0, f64::max)
+    };
+    // Eq. 3 on the bent triangles: what a fresh bake of the bent mesh makes of the same texels.
     let (out, r) = bake::remap(&b, &bent).unwrap();
     assert_eq!((r.gaussians, r.degenerate_triangles), (s.len(), 0));
-    // The distance to the Gaussian's own triangle bounds its distance to the surface.
-    let worst = (0..out.len())
-        .map(|i| {
-            let t = b.triangles[i] as usize;
-            point_triangle(out.positions[i].as_dvec3(), bent.triangles[t].map(|k| bent.positions[k as usize]))
-        })
-        .fold(0.0, f64::max);
+    // At the texel size that lays the bent mesh out on the rest bake's texels: the bend moves the
+    // mesh's UV scale (an area-weighted median) by 2 %, which a texel size of 0.01 rounds to 102
+    // texels per UV unit instead of 100.
+    let k_bent = bake::layout(&bent, &grass(), Some(0.01)).unwrap().uv_scale;
+    let (fresh, frep) = bound_bake(&bent, k_bent / rep.resolution as f64);
+    assert_eq!((fresh.len(), frep.resolution), (out.len(), rep.resolution));
+    let dp = out.positions.iter().zip(&fresh.positions).map(|(a, b)| (*a - *b).length()).fold(0.0, f32::max);
+    let ds = out.scales.iter().zip(&fresh.scales).map(|(a, b)| ((*a - *b) / b.max_element()).abs().max_element()).fold(0.0, f64::max);
+    let dq = out.rotations.iter().zip(&fresh.rotations).map(|(a, q)| 1.0 - a.dot(*q).abs()).fold(0.0, f32::max);
     let moved = out.positions.iter().zip(&s.positions).map(|(a, b)| (*a - *b).length()).fold(0.0, f32::max);
+    let w = worst(&out);
     eprintln!(
-        "bent cylinder: {} Gaussians, largest distance to the surface {worst:.4} (max_height {:.4}), moved up to {moved:.2}",
+        "bent cylinder: {} Gaussians moved up to {moved:.2}; against a fresh bake of the bent mesh: position {dp:.2e}, \
+         scale {ds:.2e}, rotation {dq:.2e}; largest distance to the surface {w:.4} (the fresh bake's max_height {:.4}, \
+         the rest bake's {:.4})",
         out.len(),
+        frep.max_height,
         rep.max_height
     );
-    assert!(worst <= rep.max_height * (1.0 + 1e-4), "{worst} > {}", rep.max_height);
+    assert!(dp < 1e-5 && ds < 1e-5 && dq < 1e-5, "position {dp:.2e}, scale {ds:.2e}, rotation {dq:.2e}");
+    assert!(w <= frep.max_height * (1.0 + 1e-4), "{w} > {}", frep.max_height);
     assert!(moved > 0.3, "the bend moved the far end by {moved}");
+    // Keeping the rest sizes keeps every mean within the rest bake's largest height.
+    let (kept, _) = bake::remap_with(&b, &bent, bake::Scaling::World).unwrap();
+    let w = worst(&kept);
+    eprintln!("bent cylinder, sizes kept: largest distance to the surface {w:.4} (max_height {:.4})", rep.max_height);
+    assert!(w <= rep.max_height * (1.0 + 1e-4), "{w} > {}", rep.max_height);
+    assert!(kept.scales == b.scales);
 }
 
 #[test]

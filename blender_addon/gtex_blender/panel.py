@@ -22,6 +22,12 @@ class GTEX_PG_bake(bpy.types.PropertyGroup):
     seed: bpy.props.IntProperty(name="Seed", min=0, default=1)
     follow_mesh: bpy.props.BoolProperty(name="Follow the mesh", default=True,
                                         description="Bind the splats to the mesh so they follow its deformation")
+    keep_size: bpy.props.BoolProperty(name="Keep Gaussian size", default=False,
+                                      description="While following, keep each Gaussian's baked size where the surface "
+                                                  "stretches (off: they stretch with it, as a bake of the posed mesh would)")
+    scene_lighting: bpy.props.BoolProperty(name="Scene lighting", default=False,
+                                           description="Relight a relightable texture with the scene's sun lamps and world "
+                                                       "(gtex bake --light)")
     estimate_gaussians: bpy.props.FloatProperty(name="Estimated Gaussians", default=-1.0)
     estimate_bytes: bpy.props.FloatProperty(name="Estimated bytes", default=-1.0)
     estimate_for: bpy.props.StringProperty(name="Estimate of", default="")
@@ -102,13 +108,18 @@ class GTEX_PT_bake(bpy.types.Panel):
         col = self.layout.column()
         for p in ("texture", "texel_size", "method", "seed", "follow_mesh"):
             col.prop(s, p)
+        sub = col.row()
+        sub.enabled = s.follow_mesh
+        sub.prop(s, "keep_size")
+        col.prop(s, "scene_lighting")
         row = col.row()
         row.operator(GTEX_OT_estimate.bl_idname)
         obj = context.active_object
         if obj is not None and s.estimate_gaussians >= 0 and s.estimate_for == _key(obj, s):
             row.label(text=f"≈ {s.estimate_gaussians:,.0f} Gaussians, {s.estimate_bytes / 1e6:,.0f} MB")
         op = col.operator(bake.GTEX_OT_bake.bl_idname)
-        op.texture, op.texel_size, op.method, op.seed, op.follow_mesh = s.texture, s.texel_size, s.method, s.seed, s.follow_mesh
+        for p in ("texture", "texel_size", "method", "seed", "follow_mesh", "keep_size", "scene_lighting"):
+            setattr(op, p, getattr(s, p))
         col.separator()
         col.operator("import_scene.gtex_splats", text="Import splats…")
 

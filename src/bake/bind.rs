@@ -6,11 +6,15 @@
 //! barycentrics, its height along the triangle's normal and its rotation in the triangle's
 //! surface frame `[ê, n × ê, n]` (ê the first world edge, n the unit normal,
 //! [`crate::core::geometry::surface_frame`]). [`remap`] re-applies eq. 3 to the same mesh with
-//! moved vertices: the mean at the same barycentrics plus the same height along the new normal,
-//! the rotation carried by the new frame, SH bands 1–3 rotated with it. Heights and scales keep
-//! their world size — grass does not grow when the skin under it stretches — so a rigid motion
-//! moves the bake exactly and any motion keeps every mean within the bake's largest height of the
-//! surface; a surface stretched far beyond its rest shape thins out between its Gaussians.
+//! moved vertices: the mean at the same barycentrics plus the height along the new normal, the
+//! rotation carried by the new frame, SH bands 1–3 rotated with it, and heights and scales times
+//! the triangle's change of S^t (its world perimeter over its rest perimeter, since S^t is the
+//! world perimeter over the fixed UV perimeter) — [`Scaling::Surface`], what a fresh bake of the
+//! moved mesh does with the same texels, so following a pose and baking the posed mesh agree.
+//! [`Scaling::World`] keeps heights and scales at their world size instead (grass that does not
+//! grow where the skin under it stretches, and thins out between its Gaussians there; every mean
+//! stays within the rest bake's largest height of the surface). Both move a bake exactly under a
+//! rigid motion.
 //!
 //! **In files** the binding travels as extra float columns beside the splats (PLY):
 //! `gtex_triangle` (the triangle's index, exact as a float below 2²⁴), `gtex_bary_1`,
@@ -20,7 +24,10 @@
 //! frame of a Gaussian's rest triangle is its world rotation times the inverse of its frame
 //! rotation, which turns the file's world SH back into the frame ([`Binding::from_splats`]).
 //! `gtex bake --bind` also writes `gtex_vertex_0..2` ([`corner_columns`]): the triangle's corners
-//! as indices of the mesh file's own vertices, for tools that deform the file's mesh.
+//! as indices of the mesh file's own vertices, for tools that deform the file's mesh, and
+//! `gtex_perimeter` ([`PERIMETER_COLUMN`]): the rest triangle's world perimeter, what
+//! [`Scaling::Surface`] measures the stretch of a moved triangle against (a binding without it is
+//! remapped as [`Scaling::World`]).
 
 use crate::core::geometry::surface_frame;
 use crate::core::mesh::Mesh;
@@ -36,6 +43,20 @@ use crate::core::splats::BINDING_COLUMNS as B;
 
 /// Largest triangle index a binding holds (its column is a float).
 pub const MAX_TRIANGLES: usize = 1 << 24;
+
+/// Name of the column holding each bound Gaussian's rest triangle's world perimeter.
+pub const PERIMETER_COLUMN: &str = B[8];
+
+/// How [`remap`] sizes a moved Gaussian.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Scaling {
+    /// Eq. 3 on the moved triangle: heights and scales follow its S^t (stretch with the surface),
+    /// as a fresh bake of the moved mesh lays the same texels out.
+    #[default]
+    Surface,
+    /// Heights and scales keep their rest world size.
+    World,
+}
 
 /// Per Gaussian of a bake, where it sits on the mesh and what it carries (struct of arrays,
 /// indexed like the bake's splats).
@@ -57,6 +78,8 @@ pub struct Binding {
     /// The triangle's corners as indices of the mesh file's own vertices ([`corner_columns`]),
     /// where the binding has them: what [`remap_source`] follows.
     pub corners: Option<Vec<[u32; 3]>>,
+    /// The world perimeter of its rest triangle ([`PERIMETER_COLUMN`]), where the binding has it.
+    pub perimeters: Option<Vec<f32>>,
 }
 
 /// An index stored in a float column: exact below 2²⁴, so anything else is no index.
@@ -66,9 +89,15 @@ fn index(v: f32) -> Option<u32> {
 
 /// The binding columns ([`COLUMNS`]) of per-Gaussian triangles, barycentrics, heights and frame
 /// rotations: the one statement of their layout, for the bake and for [`Binding::columns`].
-fn to_columns(triangles: &[u32], barycentrics: &[[f32; 2]], heights: Vec<f32>, rotations: &[Quat]) -> Vec<Column> {
+fn to_columns(
+    triangles: &[u32],
+    barycentrics: &[[f32; 2]],
+    heights: Vec<f32>,
+    rotations: &[Quat],
+    perimeters: Option<Vec<f32>>,
+) -> Vec<Column> {
     let column = |k: usize, values: Vec<f32>| Column { name: COLUMNS[k].to_string(), values };
-    vec![
+    let mut out = vec![
         column(0, triangles.iter().map(|&t| t as f32).collect()),
         column(1, barycentrics.iter().map(|b| b[0]).collect()),
         column(2, barycentrics.iter().map(|b| b[1]).collect()),
@@ -77,7 +106,15 @@ fn to_columns(triangles: &[u32], barycentrics: &[[f32; 2]], heights: Vec<f32>, r
         column(5, rotations.iter().map(|q| q.x).collect()),
         column(6, rotations.iter().map(|q| q.y).collect()),
         column(7, rotations.iter().map(|q| q.z).collect()),
-    ]
+    ];
+    out.extend(perimeters.map(|values| Column { name: PERIMETER_COLUMN.to_string(), values }));
+    out
+}
+
+/// World perimeter of triangle `t` of `mesh`: S^t's numerator (`TriangleMap::st`).
+fn perimeter(mesh: &Mesh, t: usize) -> f64 {
+    let v = mesh.triangles[t].map(|i| mesh.positions[i as usize]);
+    (v[1] - v[0]).length() + (v[2] - v[1]).length() + (v[0] - v[2]).length()
 }
 
 /// A triangle's surface frame as a unit quaternion, or `None` for a degenerate triangle.
@@ -162,6 +199,15 @@ impl Binding {
             }
             _ => None,
         };
+        let perimeters = match s.column(PERIMETER_COLUMN) {
+            Some(p) => {
+                if let Some(i) = p.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
+                    return Err(BindError::BadValue { column: PERIMETER_COLUMN, index: i, value: p[i] });
+                }
+                Some(p.to_vec())
+            }
+            None => None,
+        };
         Ok(Binding {
             triangles,
             barycentrics,
@@ -171,12 +217,13 @@ impl Binding {
             opacities: s.opacities.clone(),
             sh: Sh { degree: s.sh.degree, coeffs },
             corners,
+            perimeters,
         })
     }
 
     /// The binding's columns, to write beside the splats it was made with.
     pub fn columns(&self) -> Vec<Column> {
-        to_columns(&self.triangles, &self.barycentrics, self.heights.clone(), &self.rotations)
+        to_columns(&self.triangles, &self.barycentrics, self.heights.clone(), &self.rotations, self.perimeters.clone())
     }
 }
 
@@ -197,7 +244,8 @@ pub(crate) fn columns(mesh: &Mesh, splats: &Splats, triangles: &[u32], barycentr
             (h as f32, (fq.inverse() * splats.rotations[i].as_dquat()).normalize().as_quat())
         })
         .unzip();
-    to_columns(triangles, barycentrics, heights, &rotations)
+    let perimeters = triangles.par_iter().map(|&t| perimeter(mesh, t as usize) as f32).collect();
+    to_columns(triangles, barycentrics, heights, &rotations, Some(perimeters))
 }
 
 /// Rotates every Gaussian's SH bands 1–3 by its triangle's `rotation` (per triangle, `None`:
@@ -231,7 +279,7 @@ fn rotate_sh(coeffs: &mut [[f32; 3]], per: usize, triangles: &[u32], rotation: &
 
 /// Names of the columns [`corner_columns`] adds: the corners of each Gaussian's triangle as indices
 /// of the mesh file's own vertices.
-pub const CORNER_COLUMNS: [&str; 3] = [B[8], B[9], B[10]];
+pub const CORNER_COLUMNS: [&str; 3] = [B[9], B[10], B[11]];
 
 /// The corners of each bound Gaussian's triangle (of `mesh`, the mesh the bake ran on) as indices
 /// of `source` — the vertices of the file `mesh` was loaded from, before welding and cleaning —
@@ -280,8 +328,15 @@ pub struct RemapReport {
 }
 
 /// Re-applies eq. 3 to `mesh` — the bake's mesh with the same triangles and moved vertices — for
-/// every Gaussian of `binding`: the world splats of the new pose, in the binding's order.
+/// every Gaussian of `binding`: the world splats of the new pose, in the binding's order
+/// ([`Scaling::Surface`]; [`remap_with`] chooses).
 pub fn remap(binding: &Binding, mesh: &Mesh) -> Result<(Splats, RemapReport), BindError> {
+    remap_with(binding, mesh, Scaling::Surface)
+}
+
+/// [`remap`] with heights and scales sized by `scaling` ([`Scaling::World`] for a binding without
+/// rest perimeters, whatever is asked).
+pub fn remap_with(binding: &Binding, mesh: &Mesh, scaling: Scaling) -> Result<(Splats, RemapReport), BindError> {
     let nt = mesh.triangles.len();
     if let Some(i) = binding.triangles.iter().position(|&t| t as usize >= nt) {
         return Err(BindError::Topology(format!("Gaussian {i} is bound to triangle {} of a mesh with {nt}", binding.triangles[i])));
@@ -295,18 +350,26 @@ pub fn remap(binding: &Binding, mesh: &Mesh) -> Result<(Splats, RemapReport), Bi
     }
     let frames: Vec<Option<(DQuat, DVec3)>> = (0..nt).into_par_iter().map(|t| frame_of(mesh, t)).collect();
     let n = binding.len();
-    let (positions, rotations): (Vec<Vec3>, Vec<Quat>) = (0..n)
+    let rest = binding.perimeters.as_deref().filter(|_| scaling == Scaling::Surface);
+    // Per Gaussian, its triangle's change of S^t (1 when sizes stay, or its triangle collapsed).
+    let stretch = |i: usize, t: usize| match (rest, frames[t]) {
+        (Some(p), Some(_)) => perimeter(mesh, t) / p[i] as f64,
+        _ => 1.0,
+    };
+    let (positions, (rotations, scales)): (Vec<Vec3>, (Vec<Quat>, Vec<DVec3>)) = (0..n)
         .into_par_iter()
         .map(|i| {
             let t = binding.triangles[i] as usize;
             let v = mesh.triangles[t].map(|k| mesh.positions[k as usize]);
             let [b1, b2] = binding.barycentrics[i].map(f64::from);
             let foot = v[0] * (1.0 - b1 - b2) + v[1] * b1 + v[2] * b2;
+            let k = stretch(i, t);
             match frames[t] {
-                Some((fq, nrm)) => {
-                    ((foot + nrm * binding.heights[i] as f64).as_vec3(), (fq * binding.rotations[i].as_dquat()).normalize().as_quat())
-                }
-                None => (foot.as_vec3(), binding.rotations[i]),
+                Some((fq, nrm)) => (
+                    (foot + nrm * (binding.heights[i] as f64 * k)).as_vec3(),
+                    ((fq * binding.rotations[i].as_dquat()).normalize().as_quat(), binding.scales[i] * k),
+                ),
+                None => (foot.as_vec3(), (binding.rotations[i], binding.scales[i])),
             }
         })
         .unzip();
@@ -314,7 +377,7 @@ pub fn remap(binding: &Binding, mesh: &Mesh) -> Result<(Splats, RemapReport), Bi
     rotate_sh(&mut coeffs, binding.sh.per_splat(), &binding.triangles, &|t| frames[t as usize].map(|(fq, _)| glam::DMat3::from_quat(fq)));
     let out = Splats {
         positions,
-        scales: binding.scales.clone(),
+        scales,
         rotations,
         opacities: binding.opacities.clone(),
         sh: Sh { degree: binding.sh.degree, coeffs },
@@ -331,7 +394,7 @@ pub fn remap(binding: &Binding, mesh: &Mesh) -> Result<(Splats, RemapReport), Bi
 /// file's order, before any cleaning), moved: through the binding's [`Binding::corners`]. What a
 /// posed export of the same mesh (an armature's frame written from Blender) is remapped with,
 /// whatever cleaning would drop from the posed mesh.
-pub fn remap_source(binding: &Binding, positions: &[DVec3]) -> Result<(Splats, RemapReport), BindError> {
+pub fn remap_source(binding: &Binding, positions: &[DVec3], scaling: Scaling) -> Result<(Splats, RemapReport), BindError> {
     let corners = binding.corners.as_ref().ok_or_else(|| BindError::MissingColumn(CORNER_COLUMNS[0].to_string()))?;
     let nt = binding.triangles.iter().max().map_or(0, |&t| t as usize + 1);
     let mut triangles = vec![[0u32; 3]; nt];
@@ -346,5 +409,5 @@ pub fn remap_source(binding: &Binding, positions: &[DVec3]) -> Result<(Splats, R
         )));
     }
     let mesh = Mesh { positions: positions.to_vec(), triangles, uvs: Vec::new(), uv_triangles: None };
-    remap(binding, &mesh)
+    remap_with(binding, &mesh, scaling)
 }

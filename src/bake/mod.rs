@@ -35,7 +35,7 @@ pub mod bind;
 pub mod charts;
 pub mod seams;
 
-pub use bind::{remap, Binding, RemapReport};
+pub use bind::{remap, remap_with, Binding, RemapReport, Scaling};
 
 use crate::core::budget::MemoryBudget;
 use crate::core::geometry::raster;

@@ -56,6 +56,10 @@ pub struct RemapArgs {
     /// The moved bake: .ply, .spz, .gltf or .glb.
     #[arg(short, long)]
     output: PathBuf,
+    /// Keep every Gaussian's height and scale at its rest world size, instead of following its
+    /// triangle's stretch as a fresh bake of the moved mesh would (eq. 3).
+    #[arg(long)]
+    keep_size: bool,
     #[arg(long)]
     json: bool,
 }
@@ -69,7 +73,8 @@ pub fn remap_cmd(ctx: &Ctx, a: RemapArgs) -> gtex::Result<()> {
     if let Some(p) = posed.iter().find(|p| !p.is_finite()) {
         return Err(Error::invalid(&a.mesh, format!("a vertex is not finite ({p})")));
     }
-    let (out, rep) = gtex::bake::bind::remap_source(&binding, &posed).map_err(|e| Error::bake(&a.mesh, e.into()))?;
+    let scaling = if a.keep_size { gtex::bake::Scaling::World } else { gtex::bake::Scaling::Surface };
+    let (out, rep) = gtex::bake::bind::remap_source(&binding, &posed, scaling).map_err(|e| Error::bake(&a.mesh, e.into()))?;
     formats::write_splats(&a.output, &out, &Default::default())?;
     let v = json!({"output": a.output.display().to_string(), "gaussians": rep.gaussians,
         "degenerate_triangles": rep.degenerate_triangles, "seconds": t0.elapsed().as_secs_f64()});

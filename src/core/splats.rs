@@ -135,7 +135,7 @@ impl std::str::FromStr for ShPolicy {
 
 /// The extra columns a bound bake carries (`bake::bind`), in the order a bake writes them: what a
 /// GLB keeps in `GTEX_gaussian_texture` so the binding survives every format that can hold it.
-pub const BINDING_COLUMNS: [&str; 11] = [
+pub const BINDING_COLUMNS: [&str; 12] = [
     "gtex_triangle",
     "gtex_bary_1",
     "gtex_bary_2",
@@ -144,6 +144,7 @@ pub const BINDING_COLUMNS: [&str; 11] = [
     "gtex_rot_1",
     "gtex_rot_2",
     "gtex_rot_3",
+    "gtex_perimeter",
     "gtex_vertex_0",
     "gtex_vertex_1",
     "gtex_vertex_2",

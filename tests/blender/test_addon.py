@@ -542,8 +542,10 @@ def _point_triangle_distance(p, a, b, c):
 
 def test_bound_bake_follows_an_armature(addon, gtex, lawn_texture, out_dir):
     """The bake operator binds the splats to the mesh (``--bind``); posing a bone 45° at frame 10 moves every
-    splat with the evaluated surface: each centre within the bake's largest height of its triangle there, and
-    positions, rotations and SH equal to ``gtex remap`` of the bake onto the posed mesh exported from Blender."""
+    splat with the evaluated surface: each centre within the largest height of the bake of that pose, positions,
+    rotations and SH equal to ``gtex remap`` of the bake onto the posed mesh exported from Blender, and EEVEE's
+    frame 10 within 45 dB of gtex's render of a fresh ``gtex bake`` of that posed mesh. With ``gtex_keep_size``
+    the splats keep their rest sizes and stay within the rest bake's largest height."""
     obj, rig = _arm_cylinder()
     for o in bpy.context.selected_objects:
         o.select_set(False)
@@ -578,10 +580,21 @@ def test_bound_bake_follows_an_armature(addon, gtex, lawn_texture, out_dir):
     verts = follow.world_vertices(obj, bpy.context.evaluated_depsgraph_get())
     c = np.stack([attr(splat, f"gtex_vertex_{k}") for k in range(3)], axis=1).astype(np.int64)
     d = _point_triangle_distance(pos, verts[c[:, 0]], verts[c[:, 1]], verts[c[:, 2]])
-    assert d.max() <= heights.max() * (1 + 1e-3) + 1e-5, (d.max(), heights.max())
-    # The same as gtex's own remap of the bake onto the posed mesh, as the bake operator exports it.
+    # A fresh bake of the posed mesh (exported as the bake operator exports it), with the operator's settings.
     posed = os.path.join(out_dir, "arm_posed.obj")
     addon.exp.bake.export_mesh_obj(obj, posed)
+    # Faces as they are (ARCHITECTURE.md: the export triangulates nothing), so the posed export has the rest's triangles.
+    with open(posed) as f:
+        assert {len(line.split()) - 1 for line in f if line.startswith("f ")} == {4}
+    fresh = os.path.join(out_dir, "arm_posed_bake.ply")
+    fresh_rep = gtex_json(gtex, "bake", "--texture", lawn_texture, "--mesh", posed, "-o", fresh, "--texel-size", "0.01",
+                          "--method", "full", "--seed", "1", "--json")
+    # Each centre within the largest height of the posed bake (the stretched skin carries taller Gaussians).
+    posed_height = fresh_rep["max_height"]
+    record(out_dir, "follow_max_distance", {"distance": float(d.max()), "posed_bake_max_height": posed_height,
+                                            "rest_max_height": float(heights.max())})
+    assert d.max() <= posed_height * (1 + 1e-3) + 1e-5, (d.max(), posed_height)
+    # The same as gtex's own remap of the bake onto the posed mesh.
     remapped = os.path.join(out_dir, "arm_posed.ply")
     subprocess.run([gtex, "remap", splat["gtex_source"], "--mesh", posed, "-o", remapped, "-q"], check=True)
     # Read as the bake operator reads a bake (Blender's PLY importer, the file's order).
@@ -605,17 +618,24 @@ def test_bound_bake_follows_an_armature(addon, gtex, lawn_texture, out_dir):
     record(out_dir, "psnr_follow_frame10_ewa", res["psnr"])
     print(f"follow: EEVEE at frame 10 against gtex render of gtex remap: {res['psnr']:.2f} dB")
     assert res["psnr"] >= 45.0, res
-    # For the record (not asserted): against a fresh bake of the posed mesh, which re-synthesizes where the
-    # pose stretches or turns the triangles and their charts.
-    fresh = os.path.join(out_dir, "arm_posed_bake.ply")
-    subprocess.run([gtex, "bake", "--texture", lawn_texture, "--mesh", posed, "-o", fresh, "--texel-size", "0.01", "--seed", "1", "-q"],
-                   check=True)
+    # Against gtex's render of the fresh bake of the posed mesh.
     fresh_exr = os.path.join(out_dir, "follow", "fresh_bake.exr")
     subprocess.run([gtex, "render", fresh, "--camera-json", os.path.join(out_dir, "follow", "camera.json"), "--dilation", "0",
                     "-o", fresh_exr, "-q"], check=True)
     fresh_psnr = gtex_json(gtex, "compare", fresh_exr, os.path.join(out_dir, "follow", "eevee.exr"), "--json")["psnr"]
     record(out_dir, "psnr_follow_vs_fresh_posed_bake", fresh_psnr)
     print(f"follow: EEVEE at frame 10 against gtex render of a fresh bake of the posed mesh: {fresh_psnr:.2f} dB")
+    assert fresh_psnr >= 45.0, fresh_psnr
+    # Keeping the rest sizes: every centre within the rest bake's largest height, scales as baked.
+    splat[follow.KEEP_SIZE_KEY] = True
+    scene.frame_set(1)
+    scene.frame_set(10)
+    kept = attr(splat, "position", 3).astype(np.float64)
+    d = _point_triangle_distance(kept, verts[c[:, 0]], verts[c[:, 1]], verts[c[:, 2]])
+    print(f"follow, sizes kept: largest distance {d.max():.4f} (rest max height {heights.max():.4f}, "
+          f"posed bake's {posed_height:.4f})")
+    assert d.max() <= heights.max() * (1 + 1e-3) + 1e-5, (d.max(), heights.max())
+    np.testing.assert_allclose(attr(splat, "scale", 3), attr(splat, "gtex_rest_scale", 3), rtol=1e-6)
 
 
 def _quad_facing(obj, eye):

@@ -27,7 +27,10 @@ METHODS = (
 
 
 def export_mesh_obj(obj, path):
-    """Write ``obj`` (modifiers applied, world transform, Blender axes, UVs) as OBJ."""
+    """Write ``obj`` (modifiers applied, world transform, Blender axes, UVs) as OBJ. Faces are written as they
+    are, not triangulated: gtex splits each the same way whatever the pose (a convex face by its corners' order),
+    while Blender's triangulation picks a quad's diagonal by its shape, so a posed export would have other
+    triangles than the rest pose's and a bake of it other Gaussians."""
     view_layer = bpy.context.view_layer
     selected = [o for o in view_layer.objects if o.select_get()]
     active = view_layer.objects.active
@@ -38,7 +41,7 @@ def export_mesh_obj(obj, path):
         view_layer.objects.active = obj
         bpy.ops.wm.obj_export(
             filepath=path, export_selected_objects=True, apply_modifiers=True, export_uv=True,
-            export_normals=False, export_materials=False, export_triangulated_mesh=True,
+            export_normals=False, export_materials=False, export_triangulated_mesh=False,
             forward_axis="Y", up_axis="Z",
         )
     finally:
@@ -64,9 +67,10 @@ def final_path(obj_name):
     return os.path.join(preferences.output_dir(), f"{safe}_gtex_bake.ply")
 
 
-def finish_bake(job_dir, result, obj_name, setup_render=True, follow_mesh=False):
+def finish_bake(job_dir, result, obj_name, setup_render=True, follow_mesh=False, keep_size=False):
     """Move the bake out of the job folder and import it; returns the splat object. With ``follow_mesh`` (a
-    bake made with ``--bind``) the splats follow the mesh object ``obj_name`` as it deforms."""
+    bake made with ``--bind``) the splats follow the mesh object ``obj_name`` as it deforms, stretching with
+    its surface or, with ``keep_size``, at their rest size."""
     dst = final_path(obj_name)
     os.replace(result, dst)
     shutil.rmtree(job_dir, ignore_errors=True)
@@ -79,6 +83,7 @@ def finish_bake(job_dir, result, obj_name, setup_render=True, follow_mesh=False)
         render_setup.add_splat_modifier(s)
     source = bpy.data.objects.get(obj_name)
     if follow_mesh and source is not None:
+        s[follow.KEEP_SIZE_KEY] = bool(keep_size)
         try:
             follow.attach(s, source)
         except RuntimeError as e:
@@ -102,6 +107,10 @@ class GTEX_OT_bake(bpy.types.Operator):
         name="Follow the mesh", default=True,
         description="Bind each Gaussian to its triangle (gtex bake --bind) so the splats follow the mesh as it deforms "
                     "(armature, shape keys), re-mapped on every frame change")
+    keep_size: bpy.props.BoolProperty(
+        name="Keep Gaussian size", default=False,
+        description="While following the mesh, keep each Gaussian's height and size as baked where the surface "
+                    "stretches or shrinks (off: they stretch with it, as a bake of the posed mesh would)")
 
     scene_lighting: bpy.props.BoolProperty(
         name="Scene lighting", default=False,
@@ -162,7 +171,8 @@ class GTEX_OT_bake(bpy.types.Operator):
         wm.progress_begin(0, 100)
         try:
             binary.run(gtex, args, on_progress=lambda f, s: wm.progress_update(int(100 * f)))
-            obj = finish_bake(self._job_dir, self._result, self._obj_name, self.setup_render, self.follow_mesh)
+            obj = finish_bake(self._job_dir, self._result, self._obj_name, self.setup_render, self.follow_mesh,
+                              self.keep_size)
         except binary.GtexError as e:
             return self._fail(str(e))
         finally:
@@ -204,7 +214,8 @@ class GTEX_OT_bake(bpy.types.Operator):
         self._end_modal(context)
         try:
             self._job.finish()
-            obj = finish_bake(self._job_dir, self._result, self._obj_name, self.setup_render, self.follow_mesh)
+            obj = finish_bake(self._job_dir, self._result, self._obj_name, self.setup_render, self.follow_mesh,
+                              self.keep_size)
         except binary.GtexError as e:
             return self._fail(str(e))
         self.report({"INFO"}, f"baked {obj['gtex_splats']} Gaussians")

@@ -6,8 +6,11 @@ normal (``gtex_height``) and rotation in the triangle's surface frame (``gtex_ro
 PLY importer keeps them as point attributes. ``attach`` ties the splat object to its source mesh object and
 keeps the rest pose's frames and SH; on every frame change the handler re-applies eq. 3 to the *evaluated*
 source mesh with numpy — the same mapping as gtex's ``bake::remap``: means at the same barycentrics plus the
-same height along the new normal, rotations carried by the new frame, SH bands rotated with it per triangle,
-scales kept. No per-splat Python loop; one least-squares fit per triangle for the SH bands.
+height along the new normal, rotations carried by the new frame, SH bands rotated with it per triangle, and
+heights and scales times the triangle's stretch (its perimeter over the rest perimeter ``gtex_perimeter``: the
+change of eq. 3's S^t, so a posed frame is what ``gtex bake`` makes of the posed mesh), or kept at their rest
+size when the splat object's ``gtex_keep_size`` is set (or the bake has no ``gtex_perimeter``). No per-splat
+Python loop; one least-squares fit per triangle for the SH bands.
 """
 
 import bpy
@@ -18,6 +21,8 @@ from .splats import read_attribute
 
 #: On a splat object: the name of the mesh object it follows.
 FOLLOW_KEY = "gtex_follow"
+#: On a splat object: keep heights and scales at their rest world size instead of stretching with the surface.
+KEEP_SIZE_KEY = "gtex_keep_size"
 BIND_ATTRS = ("gtex_triangle", "gtex_vertex_0", "gtex_vertex_1", "gtex_vertex_2", "gtex_bary_1", "gtex_bary_2",
               "gtex_height", "gtex_rot_0", "gtex_rot_1", "gtex_rot_2", "gtex_rot_3")
 
@@ -63,10 +68,13 @@ def _binding(obj):
         "corners": np.stack([g(f"gtex_vertex_{i}") for i in range(3)], axis=1).astype(np.int64),
         "bary": np.stack([g("gtex_bary_1"), g("gtex_bary_2")], axis=1).astype(np.float64),
         "height": g("gtex_height").astype(np.float64),
+        "perimeter": g("gtex_perimeter").astype(np.float64) if "gtex_perimeter" in mesh.attributes else None,
         "local": cv.normalize_quat_wxyz(np.stack([g(f"gtex_rot_{i}") for i in range(4)], axis=1)),
         "group": group.reshape(-1),
         "first": first,
-        "scale": read_attribute(mesh, "scale", n, 3, "vector").astype(np.float64),
+        # The rest sizes: ``update`` writes each frame's sizes into ``scale``.
+        "scale": read_attribute(mesh, "gtex_rest_scale" if "gtex_rest_scale" in mesh.attributes else "scale", n, 3,
+                                "vector").astype(np.float64),
         "rest_frame": cv.normalize_quat_wxyz(read_attribute(mesh, "gtex_rest_frame", n, 4)) if "gtex_rest_frame" in mesh.attributes else None,
         "rest_sh": np.stack([read_attribute(mesh, f"gtex_rest_sh_{j}", n, 3, "vector") for j in range(k)], axis=1).astype(np.float64) if k else None,
     }
@@ -74,9 +82,10 @@ def _binding(obj):
     return b
 
 
-def remap(b, verts):
-    """Positions (n, 3), rotations (n, 4, w x y z), per-triangle frames (T, 3, 3) and each splat's triangle
-    group of a binding ``b`` on world vertices ``verts``; the numpy statement of gtex's ``bake::remap``."""
+def remap(b, verts, keep_size=False):
+    """Positions (n, 3), rotations (n, 4, w x y z), scales (n, 3), per-triangle frames (T, 3, 3) and each
+    splat's triangle group of a binding ``b`` on world vertices ``verts``; the numpy statement of gtex's
+    ``bake::remap`` (``keep_size``: its ``Scaling::World``)."""
     c = b["corners"]
     if c.size and c.max() >= len(verts):
         raise RuntimeError(f"the splats are bound to vertex {int(c.max())}, the mesh has {len(verts)}")
@@ -84,10 +93,17 @@ def remap(b, verts):
     frames, normals, _ = cv.surface_frames(verts[cf[:, 0]], verts[cf[:, 1]], verts[cf[:, 2]])
     g = b["group"]
     b1, b2 = b["bary"][:, 0:1], b["bary"][:, 1:2]
-    foot = verts[c[:, 0]] * (1.0 - b1 - b2) + verts[c[:, 1]] * b1 + verts[c[:, 2]] * b2
-    pos = foot + normals[g] * b["height"][:, None]
+    v0, v1, v2 = verts[c[:, 0]], verts[c[:, 1]], verts[c[:, 2]]
+    foot = v0 * (1.0 - b1 - b2) + v1 * b1 + v2 * b2
+    if keep_size or b["perimeter"] is None:
+        k = np.ones(len(c))
+    else:
+        per = (np.linalg.norm(v1 - v0, axis=1) + np.linalg.norm(v2 - v1, axis=1) + np.linalg.norm(v0 - v2, axis=1))
+        # A triangle collapsed in this pose keeps its sizes (as gtex's remap does).
+        k = np.where(per > 0, per / b["perimeter"], 1.0)
+    pos = foot + normals[g] * (b["height"] * k)[:, None]
     rot = cv.normalize_quat_wxyz(cv.quat_multiply_wxyz(cv.matrix_to_quat_wxyz(frames)[g], b["local"]))
-    return pos, rot, frames, g
+    return pos, rot, b["scale"] * k[:, None], frames, g
 
 
 def attach(obj, source, depsgraph=None):
@@ -102,8 +118,9 @@ def attach(obj, source, depsgraph=None):
     for a in [a.name for a in mesh.attributes if a.name.startswith("gtex_rest_")]:
         mesh.attributes.remove(mesh.attributes[a])
     b = _binding(obj)
-    _, _, frames, g = remap(b, world_vertices(source, depsgraph))
+    _, _, _, frames, g = remap(b, world_vertices(source, depsgraph))
     _put(mesh, "gtex_rest_frame", "QUATERNION", cv.matrix_to_quat_wxyz(frames)[g])
+    _put(mesh, "gtex_rest_scale", "FLOAT_VECTOR", read_attribute(mesh, "scale", n, 3, "vector"), "vector")
     k = sum(1 for a in mesh.attributes if a.name.startswith("radiance:sh_"))
     for j in range(k):
         _put(mesh, f"gtex_rest_sh_{j}", "FLOAT_VECTOR", read_attribute(mesh, f"radiance:sh_{j}", n, 3, "vector"), "vector")
@@ -119,13 +136,13 @@ def update(obj, depsgraph):
     if source is None or source.type != "MESH":
         return
     b = _binding(obj)
-    pos, rot, frames, g = remap(b, world_vertices(source, depsgraph))
+    pos, rot, scale, frames, g = remap(b, world_vertices(source, depsgraph), bool(obj.get(KEEP_SIZE_KEY, False)))
     mesh = obj.data
     inv = np.linalg.inv(np.array(obj.matrix_world, dtype=np.float64))
     local = pos @ inv[:3, :3].T + inv[:3, 3]
     mesh.attributes["position"].data.foreach_set("vector", local.astype(np.float32).reshape(-1))
     _put(mesh, "rotation", "QUATERNION", rot)
-    scale = b["scale"]
+    _put(mesh, "scale", "FLOAT_VECTOR", scale, "vector")
     cov = cv.covariance(rot, scale)
     _put(mesh, "gtex_cov_diag", "FLOAT_VECTOR", np.stack([cov[:, 0, 0], cov[:, 1, 1], cov[:, 2, 2]], 1), "vector")
     _put(mesh, "gtex_cov_off", "FLOAT_VECTOR", np.stack([cov[:, 0, 1], cov[:, 0, 2], cov[:, 1, 2]], 1), "vector")
