@@ -538,27 +538,98 @@ fn the_live_path_rotates_sh_band_3_like_the_cpu() {
     assert!(worst >= 45.0, "{worst:.2} dB");
 }
 
+/// A sun and a sky, the light the relit tests shade under.
+fn relit_light() -> gtex::core::splats::Sh {
+    gtex::core::shading::add(
+        &gtex::core::shading::sun(glam::Vec3::new(0.5, -0.2, 0.8), glam::Vec3::new(1.0, 0.9, 0.8)),
+        &gtex::core::shading::ambient(glam::Vec3::splat(0.15)),
+    )
+}
+
+/// The CPU and GPU renders of `splats` with materials `m` shaded under `light`, two views, each
+/// renderer shading on its own (the GPU in `shaders/shade.wgsl`).
+fn relit_psnrs(splats: &Splats, m: &gtex::core::shading::Materials, light: &gtex::core::splats::Sh, what: &str) -> Vec<f64> {
+    let opt = RenderOptions::default();
+    ["top", "orbit"]
+        .iter()
+        .map(|spec| {
+            let cam = view_up(splats, spec, 256, 256, Up::Axis(glam::Vec3::Z));
+            let (c, _) = render::render_lit_over_with(render::GpuMode::Off, splats, Some((m, light)), &cam, &opt, None).unwrap();
+            let (g, name) = render::render_lit_over_with(render::GpuMode::On, splats, Some((m, light)), &cam, &opt, None).unwrap();
+            assert_ne!(name, "cpu");
+            let (p, _) = scores(&c, &g);
+            // Not a blank or flat image: the shading varies across the lawn.
+            let lum: Vec<f64> =
+                c.rgb.iter().zip(&c.alpha).filter(|(_, &a)| a > 0.5).map(|(v, _)| (v[0] + v[1] + v[2]) as f64 / 3.0).collect();
+            let mean = lum.iter().sum::<f64>() / lum.len().max(1) as f64;
+            let sd = (lum.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / lum.len().max(1) as f64).sqrt();
+            eprintln!("{what}, {spec}: GPU (shaded in WGSL) vs CPU {p:.2} dB (covered mean {mean:.3}, sd {sd:.3})");
+            assert!(lum.len() > 1000 && mean > 0.02 && sd > 0.01, "{what}: {} covered pixels, mean {mean}, sd {sd}", lum.len());
+            p
+        })
+        .collect()
+}
+
 #[test]
 fn relit_materials_match_the_cpu_renderer() {
     // A decomposed lawn shaded per splat towards each camera under a new light (issue 15): the
-    // GPU draws what the CPU draws (≥ 45 dB asked; the shading is one CPU pass both share).
+    // GPU shades and draws what the CPU shades and draws (≥ 45 dB).
     let (s, _) = gtex::formats::read_splats(&splat_file("lawn_patch_A_15cm.ply")).unwrap();
     let t = gtex::texturize::texturize(&s, &Default::default()).unwrap();
     let (phong, _) = gtex::texturize::decompose::decompose(&t.texture).unwrap();
     let splats = phong.to_splats();
-    let light = gtex::core::shading::add(
-        &gtex::core::shading::sun(glam::Vec3::new(0.5, -0.2, 0.8), glam::Vec3::new(1.0, 0.9, 0.8)),
-        &gtex::core::shading::ambient(glam::Vec3::splat(0.15)),
-    );
-    let opt = RenderOptions::default();
-    for spec in ["top", "orbit"] {
-        let cam = view_up(&splats, spec, 256, 256, Up::Axis(glam::Vec3::Z));
-        let shaded = render::shaded(&splats, &light, &cam).unwrap();
-        let (p, _) = {
-            let (c, g) = both(&shaded, &cam, &opt);
-            scores(&c, &g)
-        };
-        eprintln!("relit lawn, {spec}: GPU vs CPU {p:.2} dB");
-        assert!(p >= 45.0, "{spec}: {p}");
+    let m = phong.materials().unwrap();
+    for p in relit_psnrs(&splats, &m, &relit_light(), "relit lawn (phong)") {
+        assert!(p >= 45.0, "{p}");
+    }
+}
+
+/// A decoder of tiny-cuda-nn's padded layout (W0 32×16, W1 32×32, W2 16×32) with weights from a
+/// fixed integer hash, of a scale that keeps every layer's outputs of order one.
+fn hashed_decoder() -> gtex::core::texture::Decoder {
+    use gtex::core::texture::{Decoder, DenseLayer};
+    let mut k = 0u32;
+    let mut next = |scale: f32| {
+        k = k.wrapping_mul(747_796_405).wrapping_add(2_891_336_453);
+        let h = ((k >> ((k >> 28) + 4)) ^ k).wrapping_mul(277_803_737);
+        ((h >> 8) as f32 / (1u32 << 24) as f32 - 0.5) * scale
+    };
+    let layer = |rows: usize, cols: usize, used: usize, next: &mut dyn FnMut(f32) -> f32| DenseLayer {
+        rows,
+        cols,
+        weights: (0..rows * cols).map(|i| if i % cols < used { next(2.0 / (used as f32).sqrt()) } else { 0.0 }).collect(),
+    };
+    Decoder { layers: vec![layer(32, 16, 8, &mut next), layer(32, 32, 32, &mut next), layer(16, 32, 32, &mut next)] }
+}
+
+#[test]
+fn the_latent_decoder_in_wgsl_matches_the_cpu_and_relit_latents_render_alike() {
+    use gtex::core::shading::{decode, Materials};
+    use gtex::core::texture::MaterialModel;
+    let decoder = hashed_decoder();
+    // Lawn A's splats with latents from a hash: every decoder path (ReLU on and off, signs of the
+    // normal, glossiness) is reached.
+    let (s, _) = gtex::formats::read_splats(&splat_file("lawn_patch_A_15cm.ply")).unwrap();
+    let t = gtex::texturize::texturize(&s, &Default::default()).unwrap();
+    let splats = t.texture.to_splats();
+    let latents: Vec<[f32; 8]> =
+        (0..splats.len()).map(|i| std::array::from_fn(|k| ((i * 8 + k) as f32 * 0.618_034).fract() * 6.0 - 3.0)).collect();
+    let m = Materials { values: latents, model: MaterialModel::Latent(decoder.clone()) };
+    let on_gpu = {
+        let mut g = gpu();
+        let mats = g.upload_materials(&m).unwrap();
+        g.decode(&mats).unwrap()
+    };
+    let mut worst = 0.0f32;
+    for (v, got) in m.values.iter().zip(&on_gpu) {
+        let want = decode(&decoder, v);
+        for k in 0..8 {
+            worst = worst.max((want[k] - got[k]).abs());
+        }
+    }
+    eprintln!("decoder: {} latents, GPU vs CPU largest difference {worst:.2e}", on_gpu.len());
+    assert!(worst <= 1e-5, "{worst:.2e}");
+    for p in relit_psnrs(&splats, &m, &relit_light(), "relit lawn (latent)") {
+        assert!(p >= 45.0, "{p}");
     }
 }

@@ -395,6 +395,7 @@ fn live_bench(_ctx: &Ctx, _a: LiveArgs) -> gtex::Result<()> {
     Err(Error::Usage("this gtex was built without the GPU renderer (feature `gpu`)".into()))
 }
 
+#[cfg(feature = "gpu")]
 fn best_ms(frames: usize, f: impl FnMut()) -> f64 {
     frame_ms(frames, f).0
 }

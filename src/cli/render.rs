@@ -147,7 +147,8 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
     let (splats, up) = (&scene.splats, scene.up);
     let height = a.height.unwrap_or(a.width);
     let Some((cam, out)) = camera_and_output(ctx, &a, || Ok(a.camera.build(splats, up, a.width, height)))? else { return Ok(()) };
-    let splats = &*render::shaded_or(splats, light.as_ref(), &cam);
+    // Materials shaded under the light by the renderer that draws them (the GPU decodes latents itself).
+    let lit = light.as_ref().and_then(|l| scene.materials.as_ref().map(|m| (m, l)));
     let opt = RenderOptions { dilation: a.dilation, background: a.background, near: a.near, client: a.client };
     if a.mesh_color.is_some() && base.is_none() {
         return Err(Error::Usage(format!("--mesh-color: {} has no base mesh to draw", a.input.display())));
@@ -156,7 +157,7 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
     let (frame, renderer) = {
         let _p = ctx.progress(&format!("rendering {} splats", splats.len()));
         let layer = base.as_ref().map(|b| render::mesh::rasterize(b, &cam, a.near));
-        let (frame, name) = render::render_over_with(a.gpu, splats, &cam, &opt, layer.as_ref()).map_err(|e| match e {
+        let (frame, name) = render::render_lit_over_with(a.gpu, splats, lit, &cam, &opt, layer.as_ref()).map_err(|e| match e {
             Error::Gpu(gtex::error::GpuError::NoAdapter(_)) => {
                 Error::Usage(format!("{e}, or use --gpu auto to fall back to the CPU renderer"))
             }
@@ -315,7 +316,8 @@ pub struct ViewArgs {
     #[arg(long)]
     live: bool,
     /// Relight a relightable texture's materials (as for `gtex render --light`); the viewer
-    /// draws their shading projected onto SH of degree 3 for every view.
+    /// shades them on the GPU for every frame, at each splat's own view direction (latents decoded
+    /// there).
     #[arg(long)]
     light: Option<gtex::core::shading::LightSpec>,
     /// Draw only the splats of a glTF input that has a base mesh (by default the mesh is drawn under
@@ -348,15 +350,20 @@ pub fn view(ctx: &Ctx, a: ViewArgs) -> gtex::Result<()> {
         }
     }
     let mut scene = read_scene(ctx, &a.input, a.up, !a.no_mesh)?;
-    if let Some(light) = pipeline::scene_light(&scene, &a.input, a.light.as_ref())? {
-        pipeline::relight_splats(&mut scene.splats, &light, 3);
-    }
+    let light = pipeline::scene_light(&scene, &a.input, a.light.as_ref())?;
     let base = scene.base.take().map(|s| render::mesh::BaseMesh::from_surface(s, None));
     #[cfg(feature = "view")]
-    return Ok(gtex::render::gpu::view::run(&scene.splats, base.as_ref(), scene.up, &format!("gtex view {title}"), opt)?);
+    {
+        let title = format!("gtex view {title}");
+        match (light.as_ref(), scene.materials.as_ref()) {
+            (Some(l), Some(m)) => gtex::render::gpu::view::run_lit(&scene.splats, m, l, base.as_ref(), scene.up, &title, opt)?,
+            _ => gtex::render::gpu::view::run(&scene.splats, base.as_ref(), scene.up, &title, opt)?,
+        }
+        Ok(())
+    }
     #[cfg(not(feature = "view"))]
     {
-        let _ = (scene, base, title, opt);
+        let _ = (scene, base, title, opt, light);
         Err(Error::Usage("this gtex was built without the viewer (feature `view`)".into()))
     }
 }

@@ -95,6 +95,31 @@ pub fn decode(decoder: &Decoder, latent: &[f32; LATENT_DIM]) -> [f32; LATENT_DIM
     [sigmoid(x[0]), sigmoid(x[1]), sigmoid(x[2]), sigmoid(x[3]), softplus(x[4]) + 1.0, n.x, n.y, n.z]
 }
 
+/// Per-splat materials as a renderer shades them: Phong values, or latents with the decoder that
+/// turns them into Phong values (what the GPU's shading pass decodes itself, `render::gpu`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Materials {
+    /// One row of 8 values per splat, in the splats' order.
+    pub values: Vec<[f32; LATENT_DIM]>,
+    pub model: MaterialModel,
+}
+
+impl Materials {
+    /// Each splat's Phong values (decoded on the CPU for latents).
+    pub fn phong(&self) -> Vec<[f32; LATENT_DIM]> {
+        use rayon::prelude::*;
+        match &self.model {
+            MaterialModel::Phong => self.values.clone(),
+            MaterialModel::Latent(d) => self.values.par_iter().map(|v| decode(d, v)).collect(),
+        }
+    }
+
+    /// The Phong columns of splats that carry them ([`PHONG`]).
+    pub fn of_splats(s: &Splats) -> Option<Materials> {
+        phong_columns(s).map(|values| Materials { values, model: MaterialModel::Phong })
+    }
+}
+
 /// A material texel's Phong values: itself for Phong, decoded for latents.
 pub fn phong_values(model: &MaterialModel, v: &[f32; LATENT_DIM]) -> [f32; LATENT_DIM] {
     match model {

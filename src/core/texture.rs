@@ -580,6 +580,14 @@ impl GaussianTexture {
         Ok(v)
     }
 
+    /// A material texture's materials as stored (latents undecoded), one row per splat of
+    /// [`GaussianTexture::to_splats`] in its order; `None` for SH textures.
+    pub fn materials(&self) -> Option<crate::core::shading::Materials> {
+        let Appearance::Material(m) = &self.appearance else { return None };
+        let values = (0..self.texel_count()).filter(|&i| self.opacities[i] > 0.0).map(|i| m.values[i]).collect();
+        Some(crate::core::shading::Materials { values, model: m.model.clone() })
+    }
+
     /// The texture as splats on the flat patch \[0, 1\]² × \[0, L\] (texture units, z up), one splat
     /// per texel with non-zero opacity. A material texture's splats carry their Phong parameters
     /// (decoded, for latents) as the [`crate::core::shading::PHONG`] columns and, as SH colour,

@@ -39,6 +39,9 @@ pub struct Scene {
     /// A glTF input's triangle surface beside its splats (a bake's base mesh), when asked for
     /// ([`read_scene_with_base`]).
     pub base: Option<formats::BaseSurface>,
+    /// The splats' materials as stored (a latent texture's latents undecoded, with its decoder;
+    /// Phong columns otherwise), one row per splat: what a renderer relights them from.
+    pub materials: Option<crate::core::shading::Materials>,
 }
 
 /// Reads a capture or a texture as a scene to render.
@@ -51,8 +54,17 @@ pub fn read_scene(path: &Path, up: Up) -> Result<Scene> {
 pub fn read_scene_with_base(path: &Path, up: Up, base: bool) -> Result<Scene> {
     let (asset, surface) = formats::read_with_base(path, base)?;
     Ok(match asset {
-        Asset::Splats(splats, report) => Scene { splats, up, report, from_texture: false, light: None, base: surface },
+        Asset::Splats(splats, report) => Scene {
+            materials: crate::core::shading::Materials::of_splats(&splats),
+            splats,
+            up,
+            report,
+            from_texture: false,
+            light: None,
+            base: surface,
+        },
         Asset::Texture(t) => Scene {
+            materials: t.materials(),
             light: t.appearance.light().cloned(),
             splats: t.to_splats(),
             up: if up == Up::Auto { Up::Axis(glam::Vec3::Z) } else { up },

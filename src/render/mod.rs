@@ -19,6 +19,7 @@ pub mod mesh;
 pub use camera::{Camera, CameraSpec};
 pub use cpu::{render, Client, Frame, RenderOptions};
 
+use crate::core::shading::Materials;
 use crate::core::splats::{Sh, Splats};
 use crate::error::Result;
 
@@ -27,11 +28,16 @@ use crate::error::Result;
 /// both renderers draw relightable splats (one shading pass per view, then the usual forward
 /// pass). `None` when the splats carry no materials.
 pub fn shaded(s: &Splats, light: &Sh, cam: &Camera) -> Option<Splats> {
-    let values = crate::core::shading::phong_columns(s)?;
+    Materials::of_splats(s).map(|m| shaded_with(s, &m, light, cam))
+}
+
+/// `s` with materials `m` (one row per splat; latents decoded on the CPU) shaded under `light`
+/// towards `cam`'s centre, exactly, as degree-0 SH: the CPU's half of [`render_lit_over_with`].
+pub fn shaded_with(s: &Splats, m: &Materials, light: &Sh, cam: &Camera) -> Splats {
     let eye = cam.center().as_vec3();
     let mut out = s.clone();
-    out.sh = crate::core::shading::relight_towards(&s.positions, &values, light, eye);
-    Some(out)
+    out.sh = crate::core::shading::relight_towards(&s.positions, &m.phong(), light, eye);
+    out
 }
 
 /// [`shaded`] under `light` when there is one and the splats carry materials, else `s` as it is:
@@ -82,7 +88,32 @@ pub fn render_over_with(
     opt: &RenderOptions,
     base: Option<&mesh::MeshLayer>,
 ) -> Result<(Frame, String)> {
-    let on_cpu = || (cpu::render_over(s, cam, opt, base), "cpu".to_string());
+    render_lit_over_with(mode, s, None, cam, opt, base)
+}
+
+/// [`render_over_with`] of splats whose colour is their materials shaded under a light (`lit`:
+/// one material row per splat, and the light): on the CPU through [`shaded_with`], on the GPU by
+/// its shading pass (`shaders/shade.wgsl`: latents decoded there) before the same forward pass.
+pub fn render_lit_over_with(
+    mode: GpuMode,
+    s: &Splats,
+    lit: Option<(&Materials, &Sh)>,
+    cam: &Camera,
+    opt: &RenderOptions,
+    base: Option<&mesh::MeshLayer>,
+) -> Result<(Frame, String)> {
+    if let Some((m, _)) = lit {
+        if m.values.len() != s.len() {
+            return Err(crate::error::Error::Usage(format!("{} materials for {} splats", m.values.len(), s.len())));
+        }
+    }
+    let on_cpu = || {
+        let frame = match lit {
+            Some((m, light)) => cpu::render_over(&shaded_with(s, m, light, cam), cam, opt, base),
+            None => cpu::render_over(s, cam, opt, base),
+        };
+        (frame, "cpu".to_string())
+    };
     // The GPU renderer follows the reference rules only: a client match is the CPU's.
     if mode == GpuMode::Off || (mode == GpuMode::Auto && opt.client != Client::Reference) {
         return Ok(on_cpu());
@@ -97,7 +128,17 @@ pub fn render_over_with(
             Err(gpu::GpuError::NoAdapter(_)) if mode == GpuMode::Auto => return Ok(on_cpu()),
             Err(e) => return Err(e.into()),
         };
-        let scene = g.upload(s)?;
+        let scene = match lit {
+            Some((m, light)) => {
+                // Degree-0 colour: the shading pass writes it.
+                let flat = Splats { sh: Sh { degree: 0, coeffs: vec![[0.0; 3]; s.len()] }, extra: Vec::new(), ..s.clone() };
+                let scene = g.upload(&flat)?;
+                let mats = g.upload_materials(m)?;
+                g.shade(&scene, &mats, light, cam.center())?;
+                scene
+            }
+            None => g.upload(s)?,
+        };
         let frame = g.render_over(&scene, cam, opt, base)?;
         Ok((frame, g.adapter_name()))
     }

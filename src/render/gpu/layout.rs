@@ -1,4 +1,4 @@
-//! Rust twins of the structs in `shaders/common.wgsl`, `shaders/blit.wgsl` and `shaders/live.wgsl`: the one
+//! Rust twins of the structs in `shaders/common.wgsl`, `shaders/blit.wgsl`, `shaders/live.wgsl` and `shaders/shade.wgsl`: the one
 //! description of what the host uploads. `#[repr(C)]` with only 4-byte scalars and 16-byte
 //! aligned groups, so the C layout equals WGSL's uniform/storage layout; the test
 //! `wgsl_layouts_match` parses the shaders with naga and compares every member offset and size.
@@ -132,6 +132,23 @@ impl BlitUniform {
     }
 }
 
+/// The shading pass's settings (`Shade` in `shaders/shade.wgsl`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct ShadeUniform {
+    /// Camera centre in the scene's shifted frame (w unused).
+    pub eye: [f32; 4],
+    pub count: u32,
+    /// 1: the values are latents to decode.
+    pub latent: u32,
+    pub sh_dim: u32,
+    pub layers: u32,
+    /// Per decoder layer: rows, columns, first weight's offset, unused.
+    pub dims: [[u32; 4]; 4],
+    /// The light's 9 RGB coefficients (w unused).
+    pub light: [[f32; 4]; 9],
+}
+
 /// A struct's WGSL name, size in bytes, and (member name, offset) in order.
 pub type StructLayout = (&'static str, usize, Vec<(&'static str, usize)>);
 
@@ -150,6 +167,7 @@ pub fn described() -> Vec<StructLayout> {
         ),
         ("Projected", size_of::<ProjectedGpu>(), members!(ProjectedGpu; mean, opacity, min_power, conic_depth, color, rect)),
         ("Pass", size_of::<PassUniform>(), members!(PassUniform; n, shift, blocks, _pad)),
+        ("Shade", size_of::<ShadeUniform>(), members!(ShadeUniform; eye, count, latent, sh_dim, layers, dims, light)),
         ("Blit", size_of::<BlitUniform>(), members!(BlitUniform; width, height, srgb_surface, text_len, text)),
         (
             "Live",

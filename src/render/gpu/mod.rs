@@ -36,7 +36,7 @@ pub mod shaders;
 #[cfg(feature = "view")]
 pub mod view;
 
-use self::layout::{FrameUniform, PassUniform, ProjectedGpu};
+use self::layout::{FrameUniform, PassUniform, ProjectedGpu, ShadeUniform};
 use self::shaders::Shader;
 use super::camera::Camera;
 use super::cpu::{Frame, RenderOptions, TILE};
@@ -111,6 +111,21 @@ impl GpuScene {
         self.count == 0
     }
 }
+
+/// Relightable materials resident on the GPU ([`Gpu::upload_materials`]), shaded into a scene's
+/// colour per frame by [`Gpu::shade`].
+pub struct GpuMaterials {
+    count: u32,
+    latent: bool,
+    dims: [[u32; 4]; 4],
+    layers: u32,
+    values: wgpu::Buffer,
+    weights: wgpu::Buffer,
+}
+
+/// Widest decoder layer and most layers `shaders/shade.wgsl` takes (`MAX_WIDTH`, `dims`).
+const SHADE_MAX_WIDTH: usize = 64;
+const SHADE_MAX_LAYERS: usize = 4;
 
 /// The rasterizer's output, still on the GPU (for the viewer's presentation pass).
 pub(crate) struct GpuImage {
@@ -279,6 +294,105 @@ impl Gpu {
             scale: self.storage_buffer("scales", bytemuck::cast_slice(&scale))?,
             sh: self.storage_buffer("sh", bytemuck::cast_slice(sh))?,
         })
+    }
+
+    /// Uploads per-splat materials (Phong values, or latents with their decoder's weights) for
+    /// [`Gpu::shade`]. A decoder wider than 64 or deeper than 4 layers is refused.
+    pub fn upload_materials(&self, m: &crate::core::shading::Materials) -> Result<GpuMaterials, GpuError> {
+        use crate::core::texture::MaterialModel;
+        let count = u32::try_from(m.values.len()).map_err(|_| GpuError::TooLarge(format!("{} materials", m.values.len())))?;
+        let mut dims = [[0u32; 4]; 4];
+        let mut weights: Vec<f32> = Vec::new();
+        let layers = match &m.model {
+            MaterialModel::Phong => 0,
+            MaterialModel::Latent(d) => {
+                if d.layers.len() > SHADE_MAX_LAYERS || d.layers.iter().any(|l| l.rows > SHADE_MAX_WIDTH) {
+                    return Err(GpuError::TooLarge(format!(
+                        "a decoder of {} layers up to {} wide (the GPU's shading takes {SHADE_MAX_LAYERS} layers of {SHADE_MAX_WIDTH})",
+                        d.layers.len(),
+                        d.layers.iter().map(|l| l.rows).max().unwrap_or(0)
+                    )));
+                }
+                for (k, l) in d.layers.iter().enumerate() {
+                    dims[k] = [l.rows as u32, l.cols as u32, weights.len() as u32, 0];
+                    weights.extend_from_slice(&l.weights);
+                }
+                d.layers.len() as u32
+            }
+        };
+        Ok(GpuMaterials {
+            count,
+            latent: matches!(m.model, MaterialModel::Latent(_)),
+            dims,
+            layers,
+            values: self.storage_buffer("materials", bytemuck::cast_slice(&m.values))?,
+            weights: self.storage_buffer("decoder weights", bytemuck::cast_slice(&weights))?,
+        })
+    }
+
+    fn shade_uniform(&self, scene: &GpuScene, m: &GpuMaterials, light: &crate::core::splats::Sh, eye: DVec3) -> ShadeUniform {
+        let mut l = [[0.0f32; 4]; 9];
+        for (k, c) in light.coeffs.iter().take(9).enumerate() {
+            l[k] = [c[0], c[1], c[2], 0.0];
+        }
+        let e = eye - scene.origin;
+        ShadeUniform {
+            eye: [e.x as f32, e.y as f32, e.z as f32, 0.0],
+            count: m.count,
+            latent: m.latent as u32,
+            sh_dim: scene.sh_dim,
+            layers: m.layers,
+            dims: m.dims,
+            light: l,
+        }
+    }
+
+    /// Shades `m` under `light` (RGB SH, degree ≤ 2) towards the camera centre `eye` (world) into
+    /// `scene`'s colour, as degree-0 SH per splat (its higher coefficients zeroed): the decoder for
+    /// latents, then `core::shading::shade` at each splat's own view direction — what
+    /// [`crate::render::shaded`] does on the CPU. Run it whenever the camera or the light moves.
+    pub fn shade(&mut self, scene: &GpuScene, m: &GpuMaterials, light: &crate::core::splats::Sh, eye: DVec3) -> Result<(), GpuError> {
+        if m.count != scene.count {
+            return Err(GpuError::Camera(format!("{} materials for {} splats", m.count, scene.count)));
+        }
+        let pipe = self.pipeline(Shader::Shade, "main")?;
+        let u = self.uniform(&self.shade_uniform(scene, m, light, eye));
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let mut enc = self.device.create_command_encoder(&Default::default());
+        let groups = grid(m.count.div_ceil(WG));
+        self.dispatch(&mut enc, &pipe, &[(0, &u), (1, &scene.pos_opacity), (2, &m.values), (3, &m.weights), (4, &scene.sh)], groups);
+        self.queue.submit([enc.finish()]);
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(GpuError::Wgpu(e.to_string()));
+        }
+        Ok(())
+    }
+
+    /// Each material's Phong values as the shading pass sees them (latents decoded on the GPU).
+    pub fn decode(&mut self, m: &GpuMaterials) -> Result<Vec<[f32; crate::core::texture::LATENT_DIM]>, GpuError> {
+        use crate::core::texture::LATENT_DIM;
+        if m.count == 0 {
+            return Ok(Vec::new());
+        }
+        let pipe = self.pipeline(Shader::Shade, "decode")?;
+        let empty = GpuScene {
+            count: m.count,
+            sh_dim: 1,
+            origin: DVec3::ZERO,
+            pos_opacity: self.storage_buffer("unused", &[])?,
+            rotation: self.storage_buffer("unused", &[])?,
+            scale: self.storage_buffer("unused", &[])?,
+            sh: self.storage_buffer("unused", &[])?,
+        };
+        let u = self.uniform(&self.shade_uniform(&empty, m, &crate::core::splats::Sh { degree: 0, coeffs: Vec::new() }, DVec3::ZERO));
+        let bytes = m.count as u64 * (LATENT_DIM * 4) as u64;
+        let out = self.storage_buffer_sized("decoded", bytes)?;
+        let mut enc = self.device.create_command_encoder(&Default::default());
+        self.dispatch(&mut enc, &pipe, &[(0, &u), (2, &m.values), (3, &m.weights), (5, &out)], grid(m.count.div_ceil(WG)));
+        self.queue.submit([enc.finish()]);
+        let back = self.read_back(&[(&out, 0, bytes)])?;
+        let v: Vec<f32> = bytemuck::pod_collect_to_vec(&back[0]);
+        Ok(v.chunks_exact(LATENT_DIM).map(|c| std::array::from_fn(|k| c[k])).collect())
     }
 
     /// A storage buffer holding `bytes` (one unused element when empty: zero-sized bindings are
@@ -684,7 +798,7 @@ mod tests {
     #[test]
     fn wgsl_layouts_match() {
         let mut found = std::collections::HashSet::new();
-        for shader in [Shader::Preprocess, Shader::Blit, Shader::Live] {
+        for shader in [Shader::Preprocess, Shader::Blit, Shader::Live, Shader::Shade] {
             let module = naga::front::wgsl::parse_str(&shader.source()).expect("WGSL parses");
             let mut layouter = naga::proc::Layouter::default();
             layouter.update(module.to_ctx()).expect("layout");

@@ -14,11 +14,21 @@ pub enum Shader {
     Raster,
     Blit,
     Live,
+    Shade,
 }
 
 impl Shader {
-    pub const ALL: [Shader; 8] =
-        [Shader::Preprocess, Shader::Scan, Shader::Radix, Shader::Tiles, Shader::Ranges, Shader::Raster, Shader::Blit, Shader::Live];
+    pub const ALL: [Shader; 9] = [
+        Shader::Preprocess,
+        Shader::Scan,
+        Shader::Radix,
+        Shader::Tiles,
+        Shader::Ranges,
+        Shader::Raster,
+        Shader::Blit,
+        Shader::Live,
+        Shader::Shade,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -30,6 +40,7 @@ impl Shader {
             Shader::Raster => "raster.wgsl",
             Shader::Blit => "blit.wgsl",
             Shader::Live => "live.wgsl",
+            Shader::Shade => "shade.wgsl",
         }
     }
 
@@ -43,6 +54,7 @@ impl Shader {
             Shader::Raster => include_str!("../../../shaders/raster.wgsl"),
             Shader::Blit => include_str!("../../../shaders/blit.wgsl"),
             Shader::Live => include_str!("../../../shaders/live.wgsl"),
+            Shader::Shade => include_str!("../../../shaders/shade.wgsl"),
         }
     }
 

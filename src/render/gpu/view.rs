@@ -12,8 +12,9 @@
 
 use super::layout::BlitUniform;
 use super::shaders::Shader;
-use super::{Gpu, GpuError, GpuScene};
-use crate::core::splats::Splats;
+use super::{Gpu, GpuError, GpuMaterials, GpuScene};
+use crate::core::shading::Materials;
+use crate::core::splats::{Sh, Splats};
 use crate::frame::{self, PatchFrame, Up};
 use crate::render::camera::{self, Camera, LocalBounds};
 use crate::render::cpu::RenderOptions;
@@ -38,14 +39,33 @@ pub trait LiveScene {
 
 /// What the window shows.
 enum Source<'a> {
-    Splats(&'a Splats),
+    /// Splats, and materials to shade under a light for every frame (one row per splat).
+    Splats(&'a Splats, Option<(&'a Materials, &'a Sh)>),
     Live(&'a mut dyn LiveScene),
 }
 
 /// Opens a window showing `splats` (oriented by `up`) until it is closed, over `base` (a bake's
 /// base mesh, rasterized on the CPU for every frame) when given.
 pub fn run(splats: &Splats, base: Option<&BaseMesh>, up: Up, title: &str, opt: RenderOptions) -> Result<(), GpuError> {
-    run_source(Source::Splats(splats), base, splats, up, title, opt)
+    run_source(Source::Splats(splats, None), base, splats, up, title, opt)
+}
+
+/// [`run`] of relightable splats: their materials `m` (one row per splat; latents are decoded on
+/// the GPU) shaded under `light` at every splat's own view direction for every frame
+/// ([`Gpu::shade`], `shaders/shade.wgsl`), as `gtex render --light` shades them for one camera.
+pub fn run_lit(
+    splats: &Splats,
+    m: &Materials,
+    light: &Sh,
+    base: Option<&BaseMesh>,
+    up: Up,
+    title: &str,
+    opt: RenderOptions,
+) -> Result<(), GpuError> {
+    if m.values.len() != splats.len() {
+        return Err(GpuError::Camera(format!("{} materials for {} splats", m.values.len(), splats.len())));
+    }
+    run_source(Source::Splats(splats, Some((m, light))), base, splats, up, title, opt)
 }
 
 /// Opens a window on a scene the viewer builds with `live` (framed on `framing`, e.g. the base
@@ -123,6 +143,8 @@ struct State {
     config: wgpu::SurfaceConfiguration,
     gpu: Gpu,
     scene: GpuScene,
+    /// Materials shaded into `scene`'s colour before each frame, with their light.
+    lit: Option<(GpuMaterials, Sh)>,
     blit: wgpu::RenderPipeline,
     frame_ms: f64,
 }
@@ -179,15 +201,22 @@ impl App<'_> {
             cache: None,
         });
         let mut gpu = gpu;
+        let mut lit = None;
         let scene = match &mut self.source {
-            Source::Splats(s) => gpu.upload(s)?,
+            Source::Splats(s, None) => gpu.upload(s)?,
+            Source::Splats(s, Some((m, light))) => {
+                // Degree-0 colour: the shading pass writes it for every frame.
+                let flat = Splats { sh: Sh { degree: 0, coeffs: vec![[0.0; 3]; s.len()] }, extra: Vec::new(), ..(*s).clone() };
+                lit = Some((gpu.upload_materials(m)?, (*light).clone()));
+                gpu.upload(&flat)?
+            }
             Source::Live(l) => {
                 let (scene, status) = l.build(&mut gpu)?;
                 self.status = status;
                 scene
             }
         };
-        Ok(State { window, surface, config, gpu, scene, blit, frame_ms: 0.0 })
+        Ok(State { window, surface, config, gpu, scene, lit, blit, frame_ms: 0.0 })
     }
 
     fn redraw(&mut self) -> Result<(), GpuError> {
@@ -203,6 +232,9 @@ impl App<'_> {
         };
         let t0 = Instant::now();
         let layer = self.base.map(|b| crate::render::mesh::rasterize(b, &cam, self.opt.near));
+        if let Some((m, light)) = &st.lit {
+            st.gpu.shade(&st.scene, m, light, cam.center())?;
+        }
         let img = st.gpu.render_to_gpu(&st.scene, &cam, &self.opt, layer.as_ref())?;
         st.gpu.wait()?;
         st.frame_ms = t0.elapsed().as_secs_f64() * 1e3;
