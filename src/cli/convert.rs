@@ -215,10 +215,9 @@ pub struct ImportArgs {
     /// Its light.npy ((1, 16) grey SH; the first 9 coefficients are used).
     #[arg(long)]
     light: PathBuf,
-    /// The decoder's parameters, 2,048 values (tiny-cuda-nn layout: W0 32×16, W1 32×32, W2 16×32, row-major), as
-    /// a .npy or a .safetensors (its only tensor, or the one named `params`; F32, F16, BF16 or F64), e.g.
-    /// `np.save("decoder.npy", torch.load("decoder_params.pth")[...].cpu().numpy())` or
-    /// `safetensors.torch.save_file({"params": ...}, "decoder.safetensors")` (a .pth pickle is not read).
+    /// The decoder's parameters, 2,048 values (tiny-cuda-nn layout: W0 32×16, W1 32×32, W2 16×32, row-major): the
+    /// reference code's decoder_params.pth itself (read without PyTorch; its pickle is parsed, never run), a
+    /// .safetensors (for either: its only tensor, or the one named `params`; F32, F16, BF16 or F64) or a .npy.
     #[arg(long)]
     decoder: PathBuf,
     /// The texture to write (.gtex.exr).

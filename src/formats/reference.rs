@@ -1,12 +1,12 @@
 //! The reference implementation's outputs (REFERENCES §2): a texture-space PLY of a fixed
 //! Gaussian grid with `latent_0..7`, `light.npy` (shape (1, 16), one grey channel of degree-3 SH,
-//! the first 9 used) and the decoder's parameters as a `.npy` or a `.safetensors` of the
-//! tiny-cuda-nn layout (2,048 values: W0 32 × 16, W1 32 × 32, W2 16 × 32, each row-major, input and
-//! output padded to 16; the padded inputs are taken as 0 — REFERENCES marks 1.0 against 0.0
-//! unverified). A `.safetensors` file holds the flat parameter tensor (F32, F16, BF16 or F64):
+//! the first 9 used) and the decoder's parameters as a `.npy`, a `.safetensors` or PyTorch's own
+//! `decoder_params.pth` of the tiny-cuda-nn layout (2,048 values: W0 32 × 16, W1 32 × 32, W2 16 × 32,
+//! each row-major, input and output padded to 16; the padded inputs are taken as 0 — REFERENCES marks
+//! 1.0 against 0.0 unverified). A `.safetensors` or `.pth` file (what the reference code writes with
+//! `torch.save`: a zip of a pickle and its storages, read by the `pytorch-reader` crate, which
+//! parses the pickle without executing it) holds the flat parameter tensor (F32, F16, BF16 or F64):
 //! its only tensor, or the one named `params` (or ending in `.params`, as a state dict names it).
-//! PyTorch's own `decoder_params.pth` is a pickle, which gtex does not execute or parse: convert it
-//! with `safetensors.torch.save_file` or `np.save`.
 //!
 //! Grid: Gaussian g = (i·res + j)·layers + l at x = (j + ½)·2/res − 1, y = (i + ½)·2/res − 1,
 //! z = (l + ½)·2/layers − 1; texture coordinates are 0.5·(x, y, z) + ½ (so the thickness is 1
@@ -39,35 +39,82 @@ pub fn tcnn_decoder(params: &[f32]) -> Result<Decoder, ParseError> {
     Ok(Decoder { layers })
 }
 
-/// The decoder's flat parameters from the bytes of a `.npy` or `.safetensors` file (module docs).
+/// Of a file's named tensors, the decoder's: the only one, or the one named `params` (or ending in
+/// `.params`); `what` names the format in errors.
+fn pick_params<T>(mut tensors: Vec<(String, T)>, what: &str) -> Result<T, ParseError> {
+    tensors.sort_by(|a, b| a.0.cmp(&b.0));
+    if tensors.len() == 1 {
+        return Ok(tensors.remove(0).1);
+    }
+    match tensors.iter().position(|(n, _)| n == "params" || n.ends_with(".params")) {
+        Some(i) => Ok(tensors.swap_remove(i).1),
+        None => {
+            let names: Vec<&str> = tensors.iter().map(|(n, _)| n.as_str()).collect();
+            bad(format!("{what}: {} tensors ({}) and none named `params`", names.len(), names.join(", ")))
+        }
+    }
+}
+
+/// Element types a decoder's parameters may have.
+#[derive(Clone, Copy)]
+enum Float {
+    F32,
+    F64,
+    F16,
+    BF16,
+}
+
+/// Little-endian values of type `t` in `d`, as f32.
+fn floats(t: Float, d: &[u8]) -> Vec<f32> {
+    match t {
+        Float::F32 => d.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect(),
+        Float::F64 => d.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])) as f32).collect(),
+        Float::F16 => d.chunks_exact(2).map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32()).collect(),
+        Float::BF16 => d.chunks_exact(2).map(|c| half::bf16::from_le_bytes([c[0], c[1]]).to_f32()).collect(),
+    }
+}
+
+/// The decoder's flat parameters from the bytes of a `.npy` or `.safetensors` file (module docs;
+/// a PyTorch file is [`decoder_params_pytorch`]'s).
 pub fn decoder_params(bytes: &[u8]) -> Result<Vec<f32>, ParseError> {
     if bytes.starts_with(b"\x93NUMPY") {
         return Ok(super::npy::parse(bytes)?.values);
     }
     let st = safetensors::SafeTensors::deserialize(bytes)
-        .map_err(|e| ParseError(format!("neither a .npy nor a readable .safetensors file ({e})")))?;
-    let mut tensors = st.tensors();
-    tensors.sort_by(|a, b| a.0.cmp(&b.0));
-    let view = match tensors.as_slice() {
-        [(_, v)] => v,
-        many => match many.iter().find(|(n, _)| n == "params" || n.ends_with(".params")) {
-            Some((_, v)) => v,
-            None => {
-                let names: Vec<&str> = many.iter().map(|(n, _)| n.as_str()).collect();
-                return bad(format!("safetensors: {} tensors ({}) and none named `params`", names.len(), names.join(", ")));
-            }
-        },
-    };
+        .map_err(|e| ParseError(format!("neither a .npy, a .safetensors nor a PyTorch file ({e})")))?;
+    let view = pick_params(st.tensors(), "safetensors")?;
     use safetensors::Dtype;
-    let d = view.data();
-    let values: Vec<f32> = match view.dtype() {
-        Dtype::F32 => d.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect(),
-        Dtype::F64 => d.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])) as f32).collect(),
-        Dtype::F16 => d.chunks_exact(2).map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32()).collect(),
-        Dtype::BF16 => d.chunks_exact(2).map(|c| half::bf16::from_le_bytes([c[0], c[1]]).to_f32()).collect(),
+    let t = match view.dtype() {
+        Dtype::F32 => Float::F32,
+        Dtype::F64 => Float::F64,
+        Dtype::F16 => Float::F16,
+        Dtype::BF16 => Float::BF16,
         other => return bad(format!("safetensors: the parameters are {other:?}; expected F32, F16, BF16 or F64")),
     };
-    Ok(values)
+    Ok(floats(t, view.data()))
+}
+
+/// Whether `bytes` begin like a PyTorch checkpoint: `torch.save`'s zip archive, or a bare pickle
+/// (its legacy format).
+pub fn is_pytorch(bytes: &[u8]) -> bool {
+    bytes.starts_with(b"PK\x03\x04") || bytes.first() == Some(&0x80)
+}
+
+/// The decoder's flat parameters from the PyTorch checkpoint at `path` (`decoder_params.pth`;
+/// module docs).
+pub fn decoder_params_pytorch(path: &std::path::Path) -> Result<Vec<f32>, ParseError> {
+    use pytorch_reader::{DType, PytorchReader};
+    let r = PytorchReader::new(path).map_err(|e| ParseError(format!("PyTorch file: {e}")))?;
+    let tensor = pick_params(r.tensors().iter().map(|(n, t)| (n.clone(), t)).collect(), "PyTorch file")?;
+    let t = match tensor.dtype() {
+        DType::F32 => Float::F32,
+        DType::F64 => Float::F64,
+        DType::F16 => Float::F16,
+        DType::BF16 => Float::BF16,
+        other => return bad(format!("PyTorch file: the parameters are {other:?}; expected float32, float64, float16 or bfloat16")),
+    };
+    let bytes = tensor.read().map_err(|e| ParseError(format!("PyTorch file: {e}")))?;
+    Ok(floats(t, &bytes))
 }
 
 /// The light of a `light.npy` (1 × 16 or 16 grey coefficients; the first 9 used), as RGB.

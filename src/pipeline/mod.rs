@@ -680,7 +680,8 @@ pub fn bake_to_budget<'a>(
 }
 
 /// Reads the reference implementation's outputs (`formats::reference`): its texture-space PLY,
-/// `light.npy` and decoder parameters (`.npy`), each error naming its file. Returns the texture
+/// `light.npy` and decoder parameters (`.npy`, `.safetensors` or `decoder_params.pth`), each error
+/// naming its file. Returns the texture
 /// and how many Gaussians were clamped into their texel.
 pub fn read_reference(ply: &Path, light: &Path, decoder: &Path) -> Result<(GaussianTexture, usize)> {
     let npy = |p: &Path| -> Result<formats::npy::Array> {
@@ -688,7 +689,12 @@ pub fn read_reference(ply: &Path, light: &Path, decoder: &Path) -> Result<(Gauss
         formats::npy::parse(&bytes).map_err(|e| Error::format(p, e.0))
     };
     let dec_bytes = std::fs::read(decoder).map_err(|e| Error::io(decoder, e))?;
-    let params = formats::reference::decoder_params(&dec_bytes).map_err(|e| Error::format(decoder, e.0))?;
+    let params = if formats::reference::is_pytorch(&dec_bytes) {
+        formats::reference::decoder_params_pytorch(decoder)
+    } else {
+        formats::reference::decoder_params(&dec_bytes)
+    }
+    .map_err(|e| Error::format(decoder, e.0))?;
     let dec = formats::reference::tcnn_decoder(&params).map_err(|e| Error::format(decoder, e.0))?;
     let l = formats::reference::grey_light(&npy(light)?.values).map_err(|e| Error::format(light, e.0))?;
     let (s, _) = formats::read_splats(ply)?;

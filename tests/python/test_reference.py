@@ -134,6 +134,112 @@ def test_safetensors_decoder_imports_as_the_npy_one(tmp_path):
     assert not (tmp_path / "x.gtex.exr").exists()
 
 
+def write_torch_pth(path, tensors, parameter=False):
+    """A PyTorch checkpoint as ``torch.save(state_dict, path)`` writes it, from the format alone (no torch): a
+    zip holding ``<name>/data.pkl`` (protocol-2 pickle of an OrderedDict whose tensors reduce to
+    ``torch._utils._rebuild_tensor_v2(storage, offset, size, stride, requires_grad, hooks)``, each storage a
+    persistent id ``("storage", torch.<Type>Storage, key, "cpu", numel)``), the storages' bytes under
+    ``<name>/data/<key>``, ``<name>/byteorder`` and ``<name>/version``. With ``parameter`` each tensor is wrapped
+    as ``torch._utils._rebuild_parameter`` wraps an ``nn.Parameter`` (a whole-module save)."""
+    import collections
+    import io
+    import pickle
+    import sys
+    import types
+    import zipfile
+
+    torch, utils = types.ModuleType("torch"), types.ModuleType("torch._utils")
+
+    def named(obj, module, name):
+        obj.__module__, obj.__qualname__, obj.__name__ = module, name, name
+        setattr(sys.modules[module], name, obj)
+        return obj
+
+    saved = {k: sys.modules.get(k) for k in ("torch", "torch._utils")}
+    sys.modules["torch"], sys.modules["torch._utils"] = torch, utils
+    try:
+        rebuild = named(lambda *a: None, "torch._utils", "_rebuild_tensor_v2")
+        rebuild_param = named(lambda *a: None, "torch._utils", "_rebuild_parameter")
+        kinds = {"float16": named(type("HalfStorage", (), {}), "torch", "HalfStorage"),
+                 "float32": named(type("FloatStorage", (), {}), "torch", "FloatStorage"),
+                 "float64": named(type("DoubleStorage", (), {}), "torch", "DoubleStorage")}
+
+        class Storage:
+            def __init__(self, key, arr):
+                self.key, self.arr = key, arr
+
+        class Tensor:
+            def __init__(self, storage):
+                self.storage = storage
+
+            def __reduce__(self):
+                a = self.storage.arr
+                return rebuild, (self.storage, 0, tuple(a.shape), tuple(s // a.itemsize for s in a.strides), False,
+                                 collections.OrderedDict())
+
+        class Param:
+            def __init__(self, t):
+                self.t = t
+
+            def __reduce__(self):
+                return rebuild_param, (self.t, True, collections.OrderedDict())
+
+        class Pickler(pickle.Pickler):
+            def persistent_id(self, obj):
+                if isinstance(obj, Storage):
+                    return ("storage", kinds[obj.arr.dtype.name], obj.key, "cpu", obj.arr.size)
+                return None
+
+        storages = {str(k): Storage(str(k), np.ascontiguousarray(a)) for k, a in enumerate(tensors.values())}
+        state = collections.OrderedDict()
+        for (name, _), st in zip(tensors.items(), storages.values()):
+            state[name] = Param(Tensor(st)) if parameter else Tensor(st)
+        buf = io.BytesIO()
+        Pickler(buf, protocol=2).dump(state)
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                sys.modules.pop(k, None)
+            else:
+                sys.modules[k] = v
+    stem = Path(path).stem
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_STORED) as z:
+        z.writestr(f"{stem}/data.pkl", buf.getvalue())
+        z.writestr(f"{stem}/byteorder", "little")
+        for key, st in storages.items():
+            z.writestr(f"{stem}/data/{key}", st.arr.astype(st.arr.dtype.newbyteorder("<")).tobytes())
+        z.writestr(f"{stem}/version", "3\n")
+
+
+def test_pytorch_decoder_params_import_as_the_npy_one(tmp_path):
+    """The reference code's own ``decoder_params.pth`` (tiny-cuda-nn's flat ``params`` tensor in a state dict),
+    read without PyTorch: the same texture as the ``.npy`` of the same values, fp16 and fp32, a plain state dict
+    and a parameter-wrapped one."""
+    rng = np.random.default_rng(6)
+    res, layers = 4, 2
+    latents = rng.normal(0, 1.5, (res * res * layers, 8)).astype(np.float32)
+    params = rng.normal(0, 0.35, 2048).astype(np.float16)
+    write_reference_ply(tmp_path / "p.ply", res, layers, latents, rng)
+    np.save(tmp_path / "light.npy", np.array([[1.0] + [0.05] * 15], dtype=np.float32))
+    np.save(tmp_path / "decoder.npy", params)
+    write_torch_pth(tmp_path / "decoder_params.pth", {"params": params})
+    write_torch_pth(tmp_path / "decoder_f32.pth", {"params": params.astype(np.float32)}, parameter=True)
+    write_torch_pth(tmp_path / "state.pth", {"step": np.array([3.0]), "mlp.params": params})
+    outs = {}
+    for name in ("decoder.npy", "decoder_params.pth", "decoder_f32.pth", "state.pth"):
+        out = tmp_path / (name + ".gtex.exr")
+        gtex("import-reference", tmp_path / "p.ply", "--light", tmp_path / "light.npy", "--decoder", tmp_path / name, "-o", out, "-q")
+        gtex("convert", out, tmp_path / (name + ".ply"), "-q")
+        outs[name] = (tmp_path / (name + ".ply")).read_bytes()
+    assert outs["decoder.npy"] == outs["decoder_params.pth"] == outs["decoder_f32.pth"] == outs["state.pth"]
+    # A truncated checkpoint: one line naming the file, no output.
+    (tmp_path / "cut.pth").write_bytes((tmp_path / "decoder_params.pth").read_bytes()[:300])
+    r = subprocess.run([GTEX, "import-reference", tmp_path / "p.ply", "--light", tmp_path / "light.npy",
+                        "--decoder", tmp_path / "cut.pth", "-o", tmp_path / "x.gtex.exr"], capture_output=True, text=True)
+    assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1 and "cut.pth" in r.stderr, r.stderr
+    assert not (tmp_path / "x.gtex.exr").exists()
+
+
 def test_bad_reference_files_fail_in_one_line(tmp_path):
     rng = np.random.default_rng(4)
     write_reference_ply(tmp_path / "p.ply", 4, 2, rng.normal(size=(32, 8)).astype(np.float32), rng)
