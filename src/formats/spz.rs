@@ -468,7 +468,7 @@ mod tests {
             let step = 1u32 << (8 - bits);
             for k in -100..=100 {
                 let b = sh_byte(k as f32 / 100.0, bits) as u32;
-                assert!(b % step == 0 || b == 255, "{bits} bits: {b}");
+                assert!(b.is_multiple_of(step) || b == 255, "{bits} bits: {b}");
             }
         }
     }

@@ -34,7 +34,7 @@ pub const ELEMENT_ARRAY_BUFFER: u32 = 34963;
 impl Builder {
     /// Adds a view of `bytes`; returns its index.
     pub fn view(&mut self, bytes: &[u8], target: Option<u32>) -> usize {
-        while self.bin.len() % 4 != 0 {
+        while !self.bin.len().is_multiple_of(4) {
             self.bin.push(0);
         }
         let mut v = json!({"buffer": 0, "byteOffset": self.bin.len(), "byteLength": bytes.len()});
@@ -138,7 +138,7 @@ impl Builder {
 
     /// Writes the GLB: `doc` gets the accessors, views and the buffer.
     pub fn finish(mut self, mut doc: Value, w: &mut dyn std::io::Write) -> std::io::Result<()> {
-        while self.bin.len() % 4 != 0 {
+        while !self.bin.len().is_multiple_of(4) {
             self.bin.push(0);
         }
         doc["accessors"] = Value::Array(self.accessors);
@@ -165,7 +165,7 @@ impl Builder {
     /// Writes JSON glTF to `json` with the buffer in a separate file named `bin_name` (written by
     /// the caller from the returned bytes, beside the JSON).
     pub fn finish_gltf(mut self, mut doc: Value, bin_name: &str, json: &mut dyn std::io::Write) -> std::io::Result<Vec<u8>> {
-        while self.bin.len() % 4 != 0 {
+        while !self.bin.len().is_multiple_of(4) {
             self.bin.push(0);
         }
         doc["accessors"] = Value::Array(self.accessors);
