@@ -1,17 +1,17 @@
 """gtex Gaussian splats: import splat files and bake Gaussian textures onto meshes by driving the gtex
 binary. Modules: ``preferences`` (binary path, output folder), ``binary`` (find and run gtex, progress
 protocol, cancel), ``imp`` (import operator, splat object, EEVEE render setup), ``exp`` (bake operator,
-mesh export), ``panel`` (the sidebar: bake settings, estimate, bake and import; the binary check), ``imp.follow`` (bound splats that follow their deforming mesh), ``com.conversions`` (the only place for axes, quaternion orders, activations and cameras).
+mesh export), ``panel`` (the sidebar: bake settings, estimate, bake and import; the binary check), ``imp.follow`` (bound splats that follow their deforming mesh), ``imp.relight`` (relightable splats relit with the scene's lights), ``com.conversions`` (the only place for axes, quaternion orders, activations and cameras).
 """
 
 import bpy
 
 from . import panel, preferences
 from .exp import bake
-from .imp import follow, view
+from .imp import follow, relight, view
 from .imp import operator as imp_operator
 
-CLASSES = (preferences.GTEX_AddonPreferences, imp_operator.GTEX_OT_import_splats, bake.GTEX_OT_bake)
+CLASSES = (preferences.GTEX_AddonPreferences, imp_operator.GTEX_OT_import_splats, bake.GTEX_OT_bake, relight.GTEX_OT_relight)
 
 
 def register():

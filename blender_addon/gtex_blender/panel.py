@@ -1,6 +1,6 @@
 """The sidebar panel (3D viewport › N › gtex): bake settings kept with the scene, an estimate of the bake's
-Gaussian count before baking (``gtex bake --estimate``), the bake and import buttons; and the preferences'
-binary check.
+Gaussian count before baking (``gtex bake --estimate``), the bake, import and relight buttons; and the
+preferences' binary check.
 """
 
 import json
@@ -122,6 +122,7 @@ class GTEX_PT_bake(bpy.types.Panel):
             setattr(op, p, getattr(s, p))
         col.separator()
         col.operator("import_scene.gtex_splats", text="Import splats…")
+        col.operator("object.gtex_relight")
 
 
 CLASSES = (GTEX_PG_bake, GTEX_OT_estimate, GTEX_OT_check_binary, GTEX_PT_bake)

@@ -809,6 +809,73 @@ def test_bake_with_scene_lighting(addon, gtex, out_dir):
     bpy.data.objects.remove(sun)
 
 
+def test_imported_relightable_splats_relight_from_the_panel(addon, gtex, out_dir):
+    """*Relight with the scene* (the panel's button, ``object.gtex_relight``) on an imported phong texture: its
+    colour becomes exactly what ``gtex convert --light`` makes of the same file under the scene's sun, and a sun
+    from below darkens the (upward-facing) lawn; splats without materials are refused in one line."""
+    scene = bpy.context.scene
+    for o in [o for o in scene.objects if o.type == "LIGHT"]:
+        bpy.data.objects.remove(o)
+    scene.world = None
+    phong = os.path.join(out_dir, "lawn_tiny_phong.gtex.exr")
+    subprocess.run([gtex, "texturize", os.path.join(DATA, "splats", "lawn_patch_tiny_5cm.ply"), "-o", phong,
+                    "--appearance", "phong", "--no-eval", "-q"], check=True)
+    obj, _, _ = addon.imp.operator.import_file(phong, gtex=gtex)
+    n, degree = obj["gtex_splats"], obj["gtex_sh_degree"]
+    own = attr(obj, "radiance:base", 4)
+    ld = bpy.data.lights.new("gtex_relight_sun", "SUN")
+    ld.energy = 1.5
+    sun = bpy.data.objects.new("gtex_relight_sun", ld)
+    scene.collection.objects.link(sun)  # unturned: it shines down, towards the light is +Z
+    bpy.context.view_layer.objects.active = obj
+    bpy.context.view_layer.update()
+    assert bpy.ops.object.gtex_relight() == {"FINISHED"}
+    assert obj["gtex_light"].startswith("sun:"), obj["gtex_light"]
+    want_ply = os.path.join(out_dir, "relit_want.ply")
+    subprocess.run([gtex, "convert", phong, want_ply, "--light", obj["gtex_light"], "--sh-degree", str(degree), "-q"],
+                   check=True)
+    want = addon.imp.splats.import_ply(want_ply, "relit want", axes="NONE")
+    for name, width in [("radiance:base", 4)] + [(f"radiance:sh_{k}", 3) for k in range(degree * (degree + 2))]:
+        np.testing.assert_allclose(attr(obj, name, width), attr(want, name, width), atol=1e-6, err_msg=name)
+    np.testing.assert_array_equal(attr(obj, "radiance:base", 4)[:, 3], own[:, 3])
+    bpy.data.objects.remove(want, do_unlink=True)
+    lum = lambda o: float(np.mean(attr(o, "radiance:base", 4)[:, :3]))  # noqa: E731
+    from_above = lum(obj)
+    sun.rotation_euler = (np.radians(180.0), 0.0, 0.0)  # now towards the light is -Z
+    bpy.context.view_layer.objects.active = obj
+    bpy.context.view_layer.update()
+    assert bpy.ops.object.gtex_relight() == {"FINISHED"}
+    from_below = lum(obj)
+    print(f"relight: mean SH DC {from_above:.3f} under a sun from above, {from_below:.3f} from below ({n} splats)")
+    assert from_below < from_above - 0.5, (from_above, from_below)
+    # A bake of the texture that follows its mesh: relit in its rest pose, rest copies included.
+    bpy.ops.mesh.primitive_plane_add(size=1.0)
+    plane = bpy.context.active_object
+    assert bpy.ops.object.gtex_bake(texture=phong, texel_size=0.02, method="full", seed=1, follow_mesh=True) == {"FINISHED"}
+    baked = next(o for o in bpy.data.objects if o.get("gtex_follow") == plane.name)
+    bpy.context.view_layer.objects.active = baked
+    assert bpy.ops.object.gtex_relight() == {"FINISHED"}
+    want_ply = os.path.join(out_dir, "relit_bake_want.ply")
+    subprocess.run([gtex, "convert", baked["gtex_source"], want_ply, "--light", baked["gtex_light"], "--sh-degree",
+                    str(baked["gtex_sh_degree"]), "-q"], check=True)
+    want = addon.imp.splats.import_ply(want_ply, "relit bake want", axes="NONE")
+    np.testing.assert_allclose(attr(baked, "radiance:base", 4)[:, :3], attr(want, "radiance:base", 4)[:, :3], atol=1e-6)
+    if baked["gtex_sh_degree"]:
+        np.testing.assert_allclose(attr(baked, "gtex_rest_sh_0", 3), attr(want, "radiance:sh_0", 3), atol=1e-6)
+    for o in (want, baked, plane):
+        bpy.data.objects.remove(o, do_unlink=True)
+    # An SH capture has no materials: one line from gtex, nothing changed.
+    plain, _, _ = addon.imp.operator.import_file(os.path.join(DATA, "splats", "lawn_patch_tiny_5cm.ply"), gtex=gtex)
+    before = attr(plain, "radiance:base", 4)
+    bpy.context.view_layer.objects.active = plain
+    with pytest.raises(RuntimeError) as e:
+        bpy.ops.object.gtex_relight()
+    assert "no materials" in str(e.value) and "\n" not in str(e.value).strip(), e.value
+    np.testing.assert_array_equal(attr(plain, "radiance:base", 4), before)
+    for o in (obj, plain, sun):
+        bpy.data.objects.remove(o, do_unlink=True)
+
+
 def test_hdri_world_reaches_the_bake_in_blender_axes(addon, gtex, out_dir):
     """A world lit by an equirectangular Environment Texture becomes ``world:FILE,STRENGTH`` (gtex reads the
     map as Blender maps it: +Z up, the image's centre towards +X, a quarter in towards +Y; the Rust test

@@ -90,6 +90,8 @@ def import_file(path, axes="AUTO", max_splats=0, setup_render=True, configure_sc
         if configure_scene:
             render_setup.configure_scene(bpy.context.scene)
     obj["gtex_source"] = path
+    obj["gtex_axes"] = axes
+    obj["gtex_max_splats"] = int(max_splats)
     t3 = time.perf_counter()
     return obj, meshes, {"convert_s": t1 - t0, "attributes_s": t2 - t1, "total_s": t3 - t0}
 
