@@ -107,23 +107,36 @@ def write_safetensors(path, tensors):
         f.write(struct.pack("<Q", len(h)) + h + b"".join(blobs))
 
 
-def test_safetensors_decoder_imports_as_the_npy_one(tmp_path):
-    rng = np.random.default_rng(5)
+def small_reference(tmp_path, seed):
+    """A 4 × 4 × 2 reference texture-space PLY (``p.ply``), its ``light.npy`` and fp16 decoder parameters, also
+    saved as ``decoder.npy``; returns the parameters."""
+    rng = np.random.default_rng(seed)
     res, layers = 4, 2
     latents = rng.normal(0, 1.5, (res * res * layers, 8)).astype(np.float32)
     params = rng.normal(0, 0.35, 2048).astype(np.float16)
     write_reference_ply(tmp_path / "p.ply", res, layers, latents, rng)
     np.save(tmp_path / "light.npy", np.array([[1.0] + [0.05] * 15], dtype=np.float32))
     np.save(tmp_path / "decoder.npy", params)
-    # A state dict's name for it, beside another tensor; and an F32 file with the only tensor.
-    write_safetensors(tmp_path / "state.safetensors", {"mlp.params": params, "step": np.array([7.0], dtype=np.float32)})
-    write_safetensors(tmp_path / "only.safetensors", {"w": params.astype(np.float32)})
+    return params
+
+
+def imported_with(tmp_path, names):
+    """The decoded splats (PLY bytes) of ``p.ply`` imported with each decoder file of ``names``."""
     outs = {}
-    for name in ("decoder.npy", "state.safetensors", "only.safetensors"):
+    for name in names:
         out = tmp_path / (name + ".gtex.exr")
         gtex("import-reference", tmp_path / "p.ply", "--light", tmp_path / "light.npy", "--decoder", tmp_path / name, "-o", out, "-q")
         gtex("convert", out, tmp_path / (name + ".ply"), "-q")
         outs[name] = (tmp_path / (name + ".ply")).read_bytes()
+    return outs
+
+
+def test_safetensors_decoder_imports_as_the_npy_one(tmp_path):
+    params = small_reference(tmp_path, 5)
+    # A state dict's name for it, beside another tensor; and an F32 file with the only tensor.
+    write_safetensors(tmp_path / "state.safetensors", {"mlp.params": params, "step": np.array([7.0], dtype=np.float32)})
+    write_safetensors(tmp_path / "only.safetensors", {"w": params.astype(np.float32)})
+    outs = imported_with(tmp_path, ("decoder.npy", "state.safetensors", "only.safetensors"))
     assert outs["decoder.npy"] == outs["state.safetensors"] == outs["only.safetensors"]
     # Two tensors and neither is `params`: one line naming the file.
     write_safetensors(tmp_path / "two.safetensors", {"a": params, "b": params})
@@ -215,22 +228,11 @@ def test_pytorch_decoder_params_import_as_the_npy_one(tmp_path):
     """The reference code's own ``decoder_params.pth`` (tiny-cuda-nn's flat ``params`` tensor in a state dict),
     read without PyTorch: the same texture as the ``.npy`` of the same values, fp16 and fp32, a plain state dict
     and a parameter-wrapped one."""
-    rng = np.random.default_rng(6)
-    res, layers = 4, 2
-    latents = rng.normal(0, 1.5, (res * res * layers, 8)).astype(np.float32)
-    params = rng.normal(0, 0.35, 2048).astype(np.float16)
-    write_reference_ply(tmp_path / "p.ply", res, layers, latents, rng)
-    np.save(tmp_path / "light.npy", np.array([[1.0] + [0.05] * 15], dtype=np.float32))
-    np.save(tmp_path / "decoder.npy", params)
+    params = small_reference(tmp_path, 6)
     write_torch_pth(tmp_path / "decoder_params.pth", {"params": params})
     write_torch_pth(tmp_path / "decoder_f32.pth", {"params": params.astype(np.float32)}, parameter=True)
     write_torch_pth(tmp_path / "state.pth", {"step": np.array([3.0]), "mlp.params": params})
-    outs = {}
-    for name in ("decoder.npy", "decoder_params.pth", "decoder_f32.pth", "state.pth"):
-        out = tmp_path / (name + ".gtex.exr")
-        gtex("import-reference", tmp_path / "p.ply", "--light", tmp_path / "light.npy", "--decoder", tmp_path / name, "-o", out, "-q")
-        gtex("convert", out, tmp_path / (name + ".ply"), "-q")
-        outs[name] = (tmp_path / (name + ".ply")).read_bytes()
+    outs = imported_with(tmp_path, ("decoder.npy", "decoder_params.pth", "decoder_f32.pth", "state.pth"))
     assert outs["decoder.npy"] == outs["decoder_params.pth"] == outs["decoder_f32.pth"] == outs["state.pth"]
     # A truncated checkpoint: one line naming the file, no output.
     (tmp_path / "cut.pth").write_bytes((tmp_path / "decoder_params.pth").read_bytes()[:300])
