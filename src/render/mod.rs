@@ -130,10 +130,7 @@ pub fn render_lit_over_with(
         };
         let scene = match lit {
             Some((m, light)) => {
-                // Degree-0 colour: the shading pass writes it.
-                let flat = Splats { sh: Sh { degree: 0, coeffs: vec![[0.0; 3]; s.len()] }, extra: Vec::new(), ..s.clone() };
-                let scene = g.upload(&flat)?;
-                let mats = g.upload_materials(m)?;
+                let (scene, mats) = g.upload_lit(s, m)?;
                 g.shade(&scene, &mats, light, cam.center())?;
                 scene
             }

@@ -330,6 +330,24 @@ impl Gpu {
         })
     }
 
+    /// Uploads relightable splats for [`Gpu::shade`]: `s` with degree-0 colour (the shading pass writes
+    /// it) and its materials `m`, one row per splat.
+    pub fn upload_lit(&self, s: &Splats, m: &crate::core::shading::Materials) -> Result<(GpuScene, GpuMaterials), GpuError> {
+        if m.values.len() != s.len() {
+            return Err(GpuError::Camera(format!("{} materials for {} splats", m.values.len(), s.len())));
+        }
+        let flat = Splats {
+            positions: s.positions.clone(),
+            scales: s.scales.clone(),
+            rotations: s.rotations.clone(),
+            opacities: s.opacities.clone(),
+            sh: crate::core::splats::Sh { degree: 0, coeffs: vec![[0.0; 3]; s.len()] },
+            normals: None,
+            extra: Vec::new(),
+        };
+        Ok((self.upload(&flat)?, self.upload_materials(m)?))
+    }
+
     fn shade_uniform(&self, scene: &GpuScene, m: &GpuMaterials, light: &crate::core::splats::Sh, eye: DVec3) -> ShadeUniform {
         let mut l = [[0.0f32; 4]; 9];
         for (k, c) in light.coeffs.iter().take(9).enumerate() {

@@ -62,9 +62,6 @@ pub fn run_lit(
     title: &str,
     opt: RenderOptions,
 ) -> Result<(), GpuError> {
-    if m.values.len() != splats.len() {
-        return Err(GpuError::Camera(format!("{} materials for {} splats", m.values.len(), splats.len())));
-    }
     run_source(Source::Splats(splats, Some((m, light))), base, splats, up, title, opt)
 }
 
@@ -205,10 +202,9 @@ impl App<'_> {
         let scene = match &mut self.source {
             Source::Splats(s, None) => gpu.upload(s)?,
             Source::Splats(s, Some((m, light))) => {
-                // Degree-0 colour: the shading pass writes it for every frame.
-                let flat = Splats { sh: Sh { degree: 0, coeffs: vec![[0.0; 3]; s.len()] }, extra: Vec::new(), ..(*s).clone() };
-                lit = Some((gpu.upload_materials(m)?, (*light).clone()));
-                gpu.upload(&flat)?
+                let (scene, mats) = gpu.upload_lit(s, m)?;
+                lit = Some((mats, (*light).clone()));
+                scene
             }
             Source::Live(l) => {
                 let (scene, status) = l.build(&mut gpu)?;
