@@ -158,6 +158,12 @@ def update(obj, depsgraph):
     mesh.update()
 
 
+def refresh(obj, depsgraph):
+    """Re-read ``obj``'s binding and rest copies (after something rewrote them, as relighting does) and pose it."""
+    _cache.pop(obj.name, None)
+    update(obj, depsgraph)
+
+
 @bpy.app.handlers.persistent
 def _on_frame_change(scene, depsgraph=None):
     # A render's frame change comes with the render's depsgraph, in which the source mesh is not evaluated

@@ -73,8 +73,7 @@ def relight(obj, scene, gtex=None, depsgraph=None):
         shutil.rmtree(job, ignore_errors=True)
     obj["gtex_light"] = spec
     if follow.FOLLOW_KEY in obj:
-        follow._cache.pop(obj.name, None)
-        follow.update(obj, depsgraph or bpy.context.evaluated_depsgraph_get())
+        follow.refresh(obj, depsgraph or bpy.context.evaluated_depsgraph_get())
     mesh.update()
     return spec
 
