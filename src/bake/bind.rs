@@ -351,9 +351,14 @@ pub fn remap_with(binding: &Binding, mesh: &Mesh, scaling: Scaling) -> Result<(S
     let frames: Vec<Option<(DQuat, DVec3)>> = (0..nt).into_par_iter().map(|t| frame_of(mesh, t)).collect();
     let n = binding.len();
     let rest = binding.perimeters.as_deref().filter(|_| scaling == Scaling::Surface);
+    // The moved triangles' perimeters, once per triangle (only when sizes follow them).
+    let moved: Vec<f64> = match rest {
+        Some(_) => (0..nt).into_par_iter().map(|t| perimeter(mesh, t)).collect(),
+        None => Vec::new(),
+    };
     // Per Gaussian, its triangle's change of S^t (1 when sizes stay, or its triangle collapsed).
     let stretch = |i: usize, t: usize| match (rest, frames[t]) {
-        (Some(p), Some(_)) => perimeter(mesh, t) / p[i] as f64,
+        (Some(p), Some(_)) => moved[t] / p[i] as f64,
         _ => 1.0,
     };
     let (positions, (rotations, scales)): (Vec<Vec3>, (Vec<Quat>, Vec<DVec3>)) = (0..n)

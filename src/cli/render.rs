@@ -148,7 +148,8 @@ pub fn run(ctx: &Ctx, a: Args) -> gtex::Result<()> {
     let height = a.height.unwrap_or(a.width);
     let Some((cam, out)) = camera_and_output(ctx, &a, || Ok(a.camera.build(splats, up, a.width, height)))? else { return Ok(()) };
     // Materials shaded under the light by the renderer that draws them (the GPU decodes latents itself).
-    let lit = light.as_ref().and_then(|l| scene.materials.as_ref().map(|m| (m, l)));
+    let materials = light.as_ref().and_then(|_| scene.materials());
+    let lit = light.as_ref().zip(materials.as_deref()).map(|(l, m)| (m, l));
     let opt = RenderOptions { dilation: a.dilation, background: a.background, near: a.near, client: a.client };
     if a.mesh_color.is_some() && base.is_none() {
         return Err(Error::Usage(format!("--mesh-color: {} has no base mesh to draw", a.input.display())));
@@ -355,8 +356,8 @@ pub fn view(ctx: &Ctx, a: ViewArgs) -> gtex::Result<()> {
     #[cfg(feature = "view")]
     {
         let title = format!("gtex view {title}");
-        match (light.as_ref(), scene.materials.as_ref()) {
-            (Some(l), Some(m)) => gtex::render::gpu::view::run_lit(&scene.splats, m, l, base.as_ref(), scene.up, &title, opt)?,
+        match (light.as_ref(), light.as_ref().and_then(|_| scene.materials())) {
+            (Some(l), Some(m)) => gtex::render::gpu::view::run_lit(&scene.splats, &m, l, base.as_ref(), scene.up, &title, opt)?,
             _ => gtex::render::gpu::view::run(&scene.splats, base.as_ref(), scene.up, &title, opt)?,
         }
         Ok(())

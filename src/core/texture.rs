@@ -584,8 +584,14 @@ impl GaussianTexture {
     /// [`GaussianTexture::to_splats`] in its order; `None` for SH textures.
     pub fn materials(&self) -> Option<crate::core::shading::Materials> {
         let Appearance::Material(m) = &self.appearance else { return None };
-        let values = (0..self.texel_count()).filter(|&i| self.opacities[i] > 0.0).map(|i| m.values[i]).collect();
+        let values = self.splat_texels().map(|i| m.values[i]).collect();
         Some(crate::core::shading::Materials { values, model: m.model.clone() })
+    }
+
+    /// The texels that become splats ([`GaussianTexture::to_splats`]): all but those of opacity
+    /// ≤ 0, in texel order.
+    fn splat_texels(&self) -> impl Iterator<Item = usize> + '_ {
+        (0..self.texel_count()).filter(|&i| !(self.opacities[i] <= 0.0))
     }
 
     /// The texture as splats on the flat patch \[0, 1\]² × \[0, L\] (texture units, z up), one splat
@@ -599,10 +605,7 @@ impl GaussianTexture {
         };
         let mut s = Splats::with_capacity(self.texel_count(), degree);
         let mut values = Vec::new();
-        for idx in 0..self.texel_count() {
-            if self.opacities[idx] <= 0.0 {
-                continue;
-            }
+        for idx in self.splat_texels() {
             s.positions.push(self.position(idx));
             s.scales.push(self.scales[idx].as_dvec3());
             s.rotations.push(self.rotations[idx]);

@@ -39,9 +39,20 @@ pub struct Scene {
     /// A glTF input's triangle surface beside its splats (a bake's base mesh), when asked for
     /// ([`read_scene_with_base`]).
     pub base: Option<formats::BaseSurface>,
-    /// The splats' materials as stored (a latent texture's latents undecoded, with its decoder;
-    /// Phong columns otherwise), one row per splat: what a renderer relights them from.
-    pub materials: Option<crate::core::shading::Materials>,
+    /// A material texture's materials as stored (latents undecoded, with their decoder), one row
+    /// per splat; splats read from a file carry theirs as Phong columns ([`Scene::materials`]).
+    pub texture_materials: Option<crate::core::shading::Materials>,
+}
+
+impl Scene {
+    /// What a renderer relights the splats from: a texture's stored materials, or the splats'
+    /// Phong columns (made on demand); `None` without materials.
+    pub fn materials(&self) -> Option<std::borrow::Cow<'_, crate::core::shading::Materials>> {
+        match &self.texture_materials {
+            Some(m) => Some(std::borrow::Cow::Borrowed(m)),
+            None => crate::core::shading::Materials::of_splats(&self.splats).map(std::borrow::Cow::Owned),
+        }
+    }
 }
 
 /// Reads a capture or a texture as a scene to render.
@@ -54,17 +65,11 @@ pub fn read_scene(path: &Path, up: Up) -> Result<Scene> {
 pub fn read_scene_with_base(path: &Path, up: Up, base: bool) -> Result<Scene> {
     let (asset, surface) = formats::read_with_base(path, base)?;
     Ok(match asset {
-        Asset::Splats(splats, report) => Scene {
-            materials: crate::core::shading::Materials::of_splats(&splats),
-            splats,
-            up,
-            report,
-            from_texture: false,
-            light: None,
-            base: surface,
-        },
+        Asset::Splats(splats, report) => {
+            Scene { splats, up, report, from_texture: false, light: None, base: surface, texture_materials: None }
+        }
         Asset::Texture(t) => Scene {
-            materials: t.materials(),
+            texture_materials: t.materials(),
             light: t.appearance.light().cloned(),
             splats: t.to_splats(),
             up: if up == Up::Auto { Up::Axis(glam::Vec3::Z) } else { up },

@@ -93,12 +93,13 @@ def remap(b, verts, keep_size=False):
     frames, normals, _ = cv.surface_frames(verts[cf[:, 0]], verts[cf[:, 1]], verts[cf[:, 2]])
     g = b["group"]
     b1, b2 = b["bary"][:, 0:1], b["bary"][:, 1:2]
-    v0, v1, v2 = verts[c[:, 0]], verts[c[:, 1]], verts[c[:, 2]]
-    foot = v0 * (1.0 - b1 - b2) + v1 * b1 + v2 * b2
+    foot = verts[c[:, 0]] * (1.0 - b1 - b2) + verts[c[:, 1]] * b1 + verts[c[:, 2]] * b2
     if keep_size or b["perimeter"] is None:
         k = np.ones(len(c))
     else:
-        per = (np.linalg.norm(v1 - v0, axis=1) + np.linalg.norm(v2 - v1, axis=1) + np.linalg.norm(v0 - v2, axis=1))
+        # Once per triangle, as the frames are.
+        t0, t1, t2 = verts[cf[:, 0]], verts[cf[:, 1]], verts[cf[:, 2]]
+        per = (np.linalg.norm(t1 - t0, axis=1) + np.linalg.norm(t2 - t1, axis=1) + np.linalg.norm(t0 - t2, axis=1))[g]
         # A triangle collapsed in this pose keeps its sizes (as gtex's remap does).
         k = np.where(per > 0, per / b["perimeter"], 1.0)
     pos = foot + normals[g] * (b["height"] * k)[:, None]

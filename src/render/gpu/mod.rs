@@ -348,17 +348,19 @@ impl Gpu {
         Ok((self.upload(&flat)?, self.upload_materials(m)?))
     }
 
-    fn shade_uniform(&self, scene: &GpuScene, m: &GpuMaterials, light: &crate::core::splats::Sh, eye: DVec3) -> ShadeUniform {
+    /// The shading pass's uniform for `m`: the light's coefficients and the eye `eye_shifted` (in the
+    /// scene's shifted frame), writing `sh_dim` coefficients per splat.
+    fn shade_uniform(m: &GpuMaterials, light: &[[f32; 3]], eye_shifted: DVec3, sh_dim: u32) -> ShadeUniform {
         let mut l = [[0.0f32; 4]; 9];
-        for (k, c) in light.coeffs.iter().take(9).enumerate() {
+        for (k, c) in light.iter().take(9).enumerate() {
             l[k] = [c[0], c[1], c[2], 0.0];
         }
-        let e = eye - scene.origin;
+        let e = eye_shifted;
         ShadeUniform {
             eye: [e.x as f32, e.y as f32, e.z as f32, 0.0],
             count: m.count,
             latent: m.latent as u32,
-            sh_dim: scene.sh_dim,
+            sh_dim,
             layers: m.layers,
             dims: m.dims,
             light: l,
@@ -374,7 +376,7 @@ impl Gpu {
             return Err(GpuError::Camera(format!("{} materials for {} splats", m.count, scene.count)));
         }
         let pipe = self.pipeline(Shader::Shade, "main")?;
-        let u = self.uniform(&self.shade_uniform(scene, m, light, eye));
+        let u = self.uniform(&Self::shade_uniform(m, &light.coeffs, eye - scene.origin, scene.sh_dim));
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let mut enc = self.device.create_command_encoder(&Default::default());
         let groups = grid(m.count.div_ceil(WG));
@@ -393,16 +395,8 @@ impl Gpu {
             return Ok(Vec::new());
         }
         let pipe = self.pipeline(Shader::Shade, "decode")?;
-        let empty = GpuScene {
-            count: m.count,
-            sh_dim: 1,
-            origin: DVec3::ZERO,
-            pos_opacity: self.storage_buffer("unused", &[])?,
-            rotation: self.storage_buffer("unused", &[])?,
-            scale: self.storage_buffer("unused", &[])?,
-            sh: self.storage_buffer("unused", &[])?,
-        };
-        let u = self.uniform(&self.shade_uniform(&empty, m, &crate::core::splats::Sh { degree: 0, coeffs: Vec::new() }, DVec3::ZERO));
+        // Decoding reads neither positions nor the light.
+        let u = self.uniform(&Self::shade_uniform(m, &[], DVec3::ZERO, 1));
         let bytes = m.count as u64 * (LATENT_DIM * 4) as u64;
         let out = self.storage_buffer_sized("decoded", bytes)?;
         let mut enc = self.device.create_command_encoder(&Default::default());
