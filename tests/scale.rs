@@ -148,8 +148,9 @@ fn sizes_beyond_the_limits_are_refused_up_front() {
     assert!(std::fs::read_dir(dir.path()).unwrap().next().is_none());
 }
 
-/// A level-k bake has about 4^-k of the Gaussians; the screen size picks the level whose texel is
-/// no wider than a pixel.
+/// A level-k bake has about 4^-k of the Gaussians (more where the height window leaves some
+/// unpaired, and `--estimate` says how many); the screen size picks the level whose texel is no
+/// wider than a pixel.
 #[test]
 fn level_of_detail_bakes_have_about_a_quarter_per_level() {
     let dir = tempfile::tempdir().unwrap();
@@ -158,11 +159,17 @@ fn level_of_detail_bakes_have_about_a_quarter_per_level() {
         let v = bake_spot(&dir.path().join(format!("l{k}.ply")), &["--lod", &k.to_string()]);
         assert_eq!(v["lod"], k);
         counts.push(v["gaussians"].as_f64().unwrap());
+        let e = bake_spot(&dir.path().join("e.ply"), &["--lod", &k.to_string(), "--estimate"]);
+        let est = e["gaussians"].as_f64().unwrap();
+        eprintln!("level {k}: {} Gaussians, estimated {est:.0}", counts[k]);
+        assert!((est / counts[k] - 1.0).abs() < 0.15, "level {k}: estimated {est}, baked {}", counts[k]);
     }
     for k in 1..3 {
         let ratio = counts[k] / counts[0] * 4f64.powi(k as i32);
-        eprintln!("level {k}: {} Gaussians, {ratio:.2} × 4^-{k} of level 0's {}", counts[k], counts[0]);
-        assert!((0.8..=1.6).contains(&ratio), "level {k}: {ratio}");
+        let step = counts[k] / counts[k - 1];
+        eprintln!("level {k}: {ratio:.2} × 4^-{k} of level 0's {}; {step:.3} of level {}", counts[0], k - 1);
+        assert!((0.8..=2.0).contains(&ratio), "level {k}: {ratio}");
+        assert!(step < 0.4, "level {k}: {step} of the level below");
     }
     let level = |args: &[&str]| {
         let mut a = vec!["--estimate"];
@@ -172,7 +179,61 @@ fn level_of_detail_bakes_have_about_a_quarter_per_level() {
     assert_eq!(level(&["--screen-size", "100000"]), 0);
     let (big, small) = (level(&["--screen-size", "200"]), level(&["--screen-size", "25"]));
     assert!(small > big, "{small} ≤ {big}");
-    assert_eq!(level(&["--max-gaussians", &format!("{}", counts[0] / 3.0)]), 1);
+    // The lowest level expected to fit: level 1's own count fits, a little less does not.
+    assert_eq!(level(&["--max-gaussians", &format!("{}", counts[1] * 1.1)]), 1);
+    assert_eq!(level(&["--max-gaussians", &format!("{}", counts[1] * 0.9)]), 2);
+    assert_eq!(level(&["--max-gaussians", &format!("{}", counts[0] * 1.1)]), 0);
+}
+
+/// Each level, rendered at the screen size `--screen-size` picks it for, stays within 30 dB of the
+/// full bake rendered the same way: lawn A's texture (real capture) on spot, the four budget views,
+/// three.js's rasterization (the screen's low-pass filter with opacity compensation, which keeps
+/// a sub-pixel Gaussian's alpha mass: what the merges keep).
+#[test]
+fn level_of_detail_renders_hold_30_db_at_their_screen_size() {
+    use gtex::render::{self, Client, RenderOptions};
+    let dir = tempfile::tempdir().unwrap();
+    let tex = dir.path().join("lawn_a.gtex.exr");
+    let o = gtex()
+        .arg("texturize")
+        .arg(data().join("splats/lawn_patch_A_15cm.ply"))
+        .arg("-o")
+        .arg(&tex)
+        .args(["--no-eval", "-q"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let bake = |out: &std::path::Path, extra: &[&str]| -> serde_json::Value {
+        let o = gtex()
+            .args(["bake", "--texture"])
+            .arg(&tex)
+            .arg("--mesh")
+            .arg(data().join("meshes/spot.obj"))
+            .arg("-o")
+            .arg(out)
+            .args(["--json", "-q"])
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice(&o.stdout).unwrap()
+    };
+    let full_path = dir.path().join("full.ply");
+    bake(&full_path, &[]);
+    let full = formats::read_splats(&full_path).unwrap().0;
+    let ro = RenderOptions { client: Client::ThreeUnclamped, ..Default::default() };
+    for (pixels, level) in [(96u32, 1u64), (48, 2)] {
+        let path = dir.path().join(format!("s{pixels}.ply"));
+        let v = bake(&path, &["--screen-size", &pixels.to_string()]);
+        assert_eq!(v["lod"], level);
+        let lod = formats::read_splats(&path).unwrap().0;
+        let cams = pipeline::view_cameras(&full, gtex::frame::Up::Axis(glam::Vec3::Y), pixels);
+        for (cam, view) in cams.iter().zip(pipeline::BUDGET_VIEWS) {
+            let p = gtex::render::compare::psnr(&render::render(&lod, cam, &ro).rgb, &render::render(&full, cam, &ro).rgb);
+            eprintln!("level {level} at {pixels} px, {}: {p:.2} dB", view.0);
+            assert!(p >= 30.0, "level {level} at {pixels} px, {}: {p:.2} dB", view.0);
+        }
+    }
 }
 
 /// `--budget-db 35` on spot: the chosen bake has no more Gaussians than the full one and renders,

@@ -65,7 +65,9 @@ pub struct BakeOptions {
     /// ([`bind::COLUMNS`]), what [`remap`] re-applies to a moved or deformed pose.
     pub bind: bool,
     /// Level of detail: 0 bakes every texel; level k merges level k − 1's Gaussians of each 2×2
-    /// block in runs of 4 ([`crate::synth::lod`]), so about 4^-k of the Gaussians.
+    /// block in groups of up to 4 within one level-k texel in height ([`crate::synth::lod`]), so
+    /// about 4^-k of the Gaussians (1.3–1.9 × 4^-k on the real lawns, where the height window
+    /// leaves some unpaired).
     pub lod: u32,
     /// The light a material (phong or latent) texture's bake is shaded under, world frame;
     /// `None`: the texture's own light, turned so that its up (+z) is the world's +y
@@ -388,14 +390,16 @@ pub struct Estimate {
     pub resolution: usize,
     /// The world length per texel asked for (the default when none was).
     pub texel_size: f64,
-    /// The level of detail (the Gaussians divided by 4^lod).
+    /// The level of detail (the Gaussians times the share the level keeps on the exemplar,
+    /// [`crate::synth::lod::level_share`]).
     pub lod: u32,
 }
 
 fn estimate_on(lay: &Layout, tex: &GaussianTexture, opt: &BakeOptions) -> Estimate {
     let rf = lay.resolution as f64;
     let kept = tex.opacities.iter().filter(|&&o| o >= opt.min_opacity).count() as f64 / tex.texel_count().max(1) as f64;
-    let gaussians = lay.uv_area * rf * rf * kept * tex.layers as f64 / 4f64.powi(opt.lod.min(MAX_LOD) as i32);
+    let gaussians =
+        lay.uv_area * rf * rf * kept * tex.layers as f64 * crate::synth::lod::level_share(tex, opt.lod.min(MAX_LOD), opt.min_opacity);
     // The output, and the first pass's list of covered texels (24 bytes each).
     let bytes = gaussians * crate::core::budget::splat_bytes(tex.appearance.sh_degree()) + lay.uv_area * rf * rf * 24.0;
     Estimate { gaussians, bytes, resolution: lay.resolution, texel_size: lay.texel_size, lod: opt.lod }
@@ -430,8 +434,7 @@ pub fn choose_lod(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions, target:
     Ok(match target {
         LodTarget::Level(k) => k,
         LodTarget::MaxGaussians(n) => {
-            let full = estimate_on(&lay, tex, &BakeOptions { lod: 0, ..opt.clone() }).gaussians;
-            (0..=MAX_LOD).find(|&k| full / 4f64.powi(k as i32) <= n).unwrap_or(MAX_LOD)
+            (0..=MAX_LOD).find(|&k| estimate_on(&lay, tex, &BakeOptions { lod: k, ..opt.clone() }).gaussians <= n).unwrap_or(MAX_LOD)
         }
         LodTarget::ScreenSize(pixels) => {
             let (lo, hi) = mesh.bounds();

@@ -167,7 +167,8 @@ pub struct BakeArgs {
     #[arg(long)]
     bind: bool,
     /// Level of detail: about 4^-K of the Gaussians, level k merging level k−1's Gaussians of each 2×2
-    /// block of texels in runs of 4 by moment matching (0 = every texel).
+    /// block of texels in groups of up to 4 within one level-k texel in height, keeping their alpha
+    /// mass (0 = every texel; --estimate gives the count).
     #[arg(long, conflicts_with_all = ["max_gaussians", "screen_size"])]
     lod: Option<u32>,
     /// Choose the lowest level of detail whose expected Gaussians are at most N.

@@ -1,24 +1,34 @@
 //! Level of detail: the prefiltered texels of a synthesized texture, like the levels of a mipmap.
 //!
-//! Level `k` merges level k − 1's Gaussians of each 2×2 block, in runs of 4 ([`merged_block`]
-//! says which and why runs, not layers): each run becomes its moment-matched merge, the
-//! mixture's mean and covariance, with the colour (SH or latent) averaged with the same weights.
-//! A level-k bake therefore has about 4^-k of the Gaussians, each standing for what its run showed.
+//! Level `k` merges level k − 1's Gaussians of each 2×2 block, in groups of up to 4 (two rounds of
+//! pairing, [`merged_block`] says which and why): each group becomes one Gaussian with the group's
+//! mean and covariance (moment matching), its alpha mass and its mass-weighted colour (SH or
+//! latent). Like a mipmap level, a level-k Gaussian stands for one level-k texel: the merges of a
+//! block stay within it across the plane and within one level-k texel in height.
 //!
-//! **Weights and opacity.** What a Gaussian contributes to an image is its optical depth τ =
-//! −ln(1 − o) spread over its footprint a, here its 1-σ ellipse seen from above (on the texture
-//! plane, how a surface texture is mostly seen). So each child weighs w = τ·a, and the merge gets
-//! τ = Σ w / a' over its own footprint a': the run's alpha mass is kept, whether the children
-//! overlap (τ adds) or sit side by side (it spreads). The colour is what the run shows from above:
-//! each child's mass times the chance its higher neighbours leave it open.
+//! **Why mass.** Where a level is used (its texels no wider than a pixel) a Gaussian is smaller
+//! than the screen's filter, and what it adds to a pixel is its alpha mass, opacity times
+//! footprint (the screen's low-pass filter with opacity compensation, as three.js and
+//! Mip-Splatting render, keeps exactly that): so a merge keeps the sum of its children's mass seen
+//! from above (widened across the plane where one Gaussian would need an opacity above 0.99), and
+//! each child's colour counts with its mass.
 //!
-//! **What it costs in accuracy (measured, lawn A on spot, renders 4× supersampled at the screen
-//! size `--screen-size` picks the level for):** level 1 (96 px) 25.2–27.1 dB against the full
-//! bake, level 2 (48 px) 23.5–24.4 dB. Level 1's colour matches (mean within 2 %); level 2's
-//! merges still cover less (alpha 0.80 against 0.93 on a flat patch seen from above). Tried and
-//! measured worse: one merge per layer, runs by height across the block, runs in 3-D Morton
-//! order, the footprint averaged over view directions, and opacity matched to the children's
-//! coverage.
+//! **Why a height window.** Merging Gaussians of different heights changes what hides what: a
+//! blade's tip merged with the stem below it shows the stem's colour from above and a column from
+//! the side. Restricting each pair to one level-k texel in height kept lawn A's level 1 at
+//! 31.7–32.6 dB where the same pairing across heights gave 27.4–28.3 (measured as below), at the
+//! price of more Gaussians where the layers are sparse: 1.3–1.6 × 4^-k at level 1 and 1.5–1.9 ×
+//! at level 2 on the real lawns (the sample grass: 1.50, 1.74), against 1.14 and 1.26 before.
+//!
+//! **What it costs in accuracy** (spot, views top and three obliques 30° up, each level rendered
+//! at the screen size `--screen-size` picks it for, three.js's rasterization `--match
+//! three-unclamped`, against the full bake rendered the same way; measured 2026-12-22): lawn A
+//! level 1 at 96 px 31.7–32.6 dB, level 2 at 48 px 32.5–32.9 dB; lawn D 33.1–34.8 / 30.9–34.1;
+//! lawn E 30.8–32.5 / 30.8–32.1; the sunflower tile 35.9–37.3 / 33.8–36.0; the sample grass
+//! 37.6–39.0 / 32.0–33.1; lawn F 29.6–31.8 / 29.3–31.2 and lawn G 30.8–31.4 / 29.2–30.8 (one or
+//! two views below 30). The reference renderer's image at these
+//! sizes is dominated by its aliasing (the full bake's own render is 14–20 dB from its 8×
+//! supersampled one), so per-pixel comparisons there measure the sampling, not the merge.
 //!
 //! The texels are a pure function of (synthesizer, level, block), so a bake can make only the
 //! blocks its triangles cover, in any order, in parallel: the level is made on demand, never
@@ -55,6 +65,7 @@ fn top_area(c: &DMat3) -> f64 {
 }
 
 /// One child of a merge: weight, position, covariance, colour.
+#[derive(Clone)]
 struct Child {
     layer: usize,
     w: f64,
@@ -72,16 +83,9 @@ struct Child {
 /// `min_opacity`.
 ///
 /// **How.** Level k merges level k − 1 (level 0 being the texels): the Gaussians of the block's
-/// four sub-blocks, sub-block by sub-block (Morton order) and each bottom to top, in runs of 4.
-/// So a merge stays within one sub-block or two neighbouring ones, and a block's merges spread
-/// over it as their children did (children of different layers tile the plane between them;
-/// merging across the block at one height would stack the merges near its centre and leave its
-/// corners open), and the column's height profile (what side views see) is kept.
-///
-/// **Why runs rather than one merge per layer.** Real textures are sparse (10–20 % of
-/// texel-layers hold a Gaussian, a grass blade crossing the layers at different texels), so a
-/// 2×2 block of one layer mostly holds a single Gaussian, and merging per layer keeps 68 % of
-/// them at level 1 (measured, lawn A on spot), not 25 %; runs of 4 give about 1/4 at any sparsity.
+/// four sub-blocks are paired twice ([`pairs`]), so each merge holds at most 4, stays within the
+/// block and spans at most one level-k texel in height; a Gaussian with no partner in its height
+/// window is kept as it is. Each merge is [`merge`]d.
 pub fn merged_block(syn: &Synthesizer, k: u32, bi: usize, bj: usize, min_opacity: f32, out: &mut Vec<MergedTexel>) {
     for c in merged_children(syn, k, bi, bj) {
         if c.o >= min_opacity as f64 {
@@ -105,54 +109,167 @@ fn merged_children(syn: &Synthesizer, k: u32, bi: usize, bj: usize) -> Vec<Child
         texel_children(syn, bi, bj, &mut kids);
         return kids;
     }
-    // Sub-block by sub-block in Morton order, each bottom to top (a stable sort: ties keep the
-    // enumeration order, so the result is a pure function of the block).
+    // Sub-block by sub-block in Morton order (the order only breaks ties, so the result is a
+    // pure function of the block).
     for (a, b) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
-        let mut sub = merged_children(syn, k - 1, 2 * bi + a, 2 * bj + b);
-        sub.sort_by(|p, q| p.x.z.total_cmp(&q.x.z));
-        kids.append(&mut sub);
+        kids.append(&mut merged_children(syn, k - 1, 2 * bi + a, 2 * bj + b));
     }
     let per = syn.coeffs_per_texel();
-    let size = syn.size();
-    let side = 1usize << k;
-    let mut merged = Vec::with_capacity(kids.len().div_ceil(4));
-    for run in kids.chunks(4) {
-        let w: f64 = run.iter().map(|c| c.w).sum();
-        if !(w > 0.0) {
+    // One level-k texel, in the positions' units (UV, height included).
+    let window = (1u64 << k) as f64 / syn.size() as f64;
+    let mut groups: Vec<Vec<Child>> = kids.into_iter().map(|c| vec![c]).collect();
+    for _ in 0..2 {
+        groups = pairs(groups, window);
+    }
+    groups.iter().filter_map(|g| merge(g, per)).collect()
+}
+
+/// A group's weight (Σ w) and centroid.
+fn centroid(g: &[Child]) -> (f64, DVec3) {
+    let w: f64 = g.iter().map(|c| c.w).sum();
+    let x = if w > 0.0 { g.iter().fold(DVec3::ZERO, |m, c| m + c.x * c.w) / w } else { g[0].x };
+    (w, x)
+}
+
+/// How much more a height difference counts than the same distance across the plane when
+/// choosing partners (within the window, the nearest in height first; lawn A measured the same
+/// from 3 to 30, worse at 1).
+const HEIGHT_WEIGHT: f64 = 3.0;
+
+/// One round of pairing: groups taken bottom to top, each joined with the unpaired group above it,
+/// within `window` in height, that is closest by Ward's cost (`w_a·w_b/(w_a + w_b)·|Δx|²`, height
+/// weighted by [`HEIGHT_WEIGHT`]), the first on ties. Taking the groups in height order pairs
+/// nearly all that can be paired (for a pure height window it is the maximum matching).
+fn pairs(groups: Vec<Vec<Child>>, window: f64) -> Vec<Vec<Child>> {
+    let n = groups.len();
+    let cent: Vec<(f64, DVec3)> = groups.iter().map(|g| centroid(g)).collect();
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&a, &b| cent[a].1.z.total_cmp(&cent[b].1.z).then(a.cmp(&b)));
+    let mut partner = vec![usize::MAX; n];
+    for (at, &i) in order.iter().enumerate() {
+        if partner[i] != usize::MAX {
             continue;
         }
-        let mean = run.iter().fold(DVec3::ZERO, |m, c| m + c.x * c.w) / w;
-        let cov = run.iter().fold(DMat3::ZERO, |m, c| {
-            let d = c.x - mean;
-            m + (c.cov + DMat3::from_cols(d * d.x, d * d.y, d * d.z)) * (c.w / w)
-        });
-        let top = top_area(&cov);
-        let opacity = if top > 0.0 { 1.0 - (-w / top).exp() } else { 0.0 };
-        let heaviest = run.iter().fold(&run[0], |h, c| if c.w > h.w { c } else { h });
-        // The colour is what the run shows from above, not its mass average: each child weighs
-        // its mass times the chance that the run's higher children leave it uncovered, each
-        // covering the share of the block its footprint takes (placed independently).
-        let block = (side as f64 / size as f64).powi(2);
-        let mut open = 1.0;
-        let mut cw = vec![0.0; run.len()];
-        for (q, c) in run.iter().enumerate().rev() {
-            cw[q] = c.w * open;
-            open *= 1.0 - c.o * (c.top / block).min(1.0);
-        }
-        let wc: f64 = cw.iter().sum::<f64>().max(1e-300);
-        // Its mass is what it was made of (τ·a = w): merged again, it weighs the same.
-        let mut t = Child { layer: heaviest.layer, w, o: opacity, top, x: mean, cov, colour: [[0.0; 3]; 16], latent: [0.0; LATENT_DIM] };
-        for q in 0..per {
-            for ch in 0..3 {
-                t.colour[q][ch] = (run.iter().zip(&cw).map(|(c, v)| c.colour[q][ch] as f64 * v).sum::<f64>() / wc) as f32;
+        let mut best: Option<(f64, usize)> = None;
+        for &j in &order[at + 1..] {
+            if cent[j].1.z - cent[i].1.z > window {
+                break;
+            }
+            if partner[j] != usize::MAX {
+                continue;
+            }
+            let (wi, wj) = (cent[i].0.max(1e-300), cent[j].0.max(1e-300));
+            let d = (cent[i].1 - cent[j].1) * DVec3::new(1.0, 1.0, HEIGHT_WEIGHT);
+            let cost = wi * wj / (wi + wj) * d.length_squared();
+            if best.is_none_or(|b| cost < b.0) {
+                best = Some((cost, j));
             }
         }
-        for f in 0..LATENT_DIM {
-            t.latent[f] = (run.iter().zip(&cw).map(|(c, v)| c.latent[f] as f64 * v).sum::<f64>() / wc) as f32;
+        if let Some((_, j)) = best {
+            partner[i] = j;
+            partner[j] = i;
         }
-        merged.push(t);
     }
-    merged
+    let mut slots: Vec<Option<Vec<Child>>> = groups.into_iter().map(Some).collect();
+    let mut out = Vec::with_capacity(n.div_ceil(2));
+    for i in 0..n {
+        let Some(mut g) = slots[i].take() else { continue };
+        if partner[i] != usize::MAX {
+            if let Some(h) = slots[partner[i]].take() {
+                g.extend(h);
+            }
+        }
+        out.push(g);
+    }
+    out
+}
+
+/// The most opacity a merge takes: beyond it, the merge widens across the plane instead.
+const MAX_MERGED_OPACITY: f64 = 0.99;
+
+/// One Gaussian for `run`: its moment-matched mean and covariance (weights `w`), its alpha mass
+/// seen from above (Σ o·a, a the footprint), the colour weighted by that mass. `None` for a run
+/// of no weight.
+fn merge(run: &[Child], per: usize) -> Option<Child> {
+    if run.len() == 1 {
+        return Some(run[0].clone());
+    }
+    let (w, mean) = centroid(run);
+    if !(w > 0.0) {
+        return None;
+    }
+    let mut cov = run.iter().fold(DMat3::ZERO, |m, c| {
+        let d = c.x - mean;
+        m + (c.cov + DMat3::from_cols(d * d.x, d * d.y, d * d.z)) * (c.w / w)
+    });
+    let mass: Vec<f64> = run.iter().map(|c| c.o * c.top).collect();
+    let total: f64 = mass.iter().sum();
+    let mut top = top_area(&cov);
+    let mut o = if top > 0.0 { total / top } else { 0.0 };
+    if o > MAX_MERGED_OPACITY {
+        // Widened across the plane (texture x, y) until the mass fits under the cap.
+        let s = (o / MAX_MERGED_OPACITY).sqrt();
+        let m = DMat3::from_diagonal(DVec3::new(s, s, 1.0));
+        cov = m * cov * m;
+        top *= s * s;
+        o = MAX_MERGED_OPACITY;
+    }
+    let heaviest = run.iter().fold(&run[0], |h, c| if c.w > h.w { c } else { h });
+    let wc = total.max(1e-300);
+    // Its weight for the next level's moments: optical depth times footprint, as the texels'.
+    let mut t = Child {
+        layer: heaviest.layer,
+        w: -(1.0 - o.min(0.999)).ln() * top.max(1e-300),
+        o,
+        top,
+        x: mean,
+        cov,
+        colour: [[0.0; 3]; 16],
+        latent: [0.0; LATENT_DIM],
+    };
+    for q in 0..per {
+        for ch in 0..3 {
+            t.colour[q][ch] = (run.iter().zip(&mass).map(|(c, v)| c.colour[q][ch] as f64 * v).sum::<f64>() / wc) as f32;
+        }
+    }
+    for f in 0..LATENT_DIM {
+        t.latent[f] = (run.iter().zip(&mass).map(|(c, v)| c.latent[f] as f64 * v).sum::<f64>() / wc) as f32;
+    }
+    Some(t)
+}
+
+/// The share of the full-detail Gaussians (opacity at least `min_opacity`) that level `k` keeps,
+/// measured on the exemplar itself (tiled once, every block merged): what estimates of a level's
+/// count use instead of 4^-k, since merges stay within a height window and leave Gaussians
+/// unpaired where the layers are sparse. 4^-k where it cannot be measured.
+pub fn level_share(tex: &crate::core::texture::GaussianTexture, k: u32, min_opacity: f32) -> f64 {
+    let fallback = 0.25f64.powi(k as i32);
+    if k == 0 {
+        return 1.0;
+    }
+    let params = super::SynthParams { method: super::Method::Repeat, ..Default::default() };
+    let side = 1usize << k;
+    let size = tex.width - tex.width % side;
+    let Ok(syn) = super::Synthesizer::new(tex, params, size) else { return fallback };
+    if size == 0 {
+        return fallback;
+    }
+    let full =
+        tex.opacities.iter().filter(|&&o| o >= min_opacity).count() as f64 * (size * size) as f64 / (tex.width * tex.height).max(1) as f64;
+    let mut out = Vec::new();
+    let mut kept = 0usize;
+    for bi in 0..size / side {
+        for bj in 0..size / side {
+            out.clear();
+            merged_block(&syn, k, bi, bj, min_opacity, &mut out);
+            kept += out.len();
+        }
+    }
+    if full > 0.0 {
+        kept as f64 / full
+    } else {
+        fallback
+    }
 }
 
 /// The full-detail texels of block (`bi`, `bj`) at level 0 — one texel, every layer — as merge
@@ -188,7 +305,7 @@ mod tests {
     use crate::synth::SynthParams;
 
     /// A level-1 merge of a run holding one Gaussian is that Gaussian; the mean of a block's
-    /// children stays inside the block; runs are at most 4 Gaussians.
+    /// children stays inside the block; merges hold at most 4 Gaussians.
     #[test]
     fn merges_keep_a_lone_gaussian_and_stay_in_their_block() {
         let mut t = GaussianTexture::empty(2, 8, 8, 0.1, 0);
@@ -221,5 +338,45 @@ mod tests {
                 }
             }
         }
+    }
+    /// Merges keep the alpha mass seen from above, and never join Gaussians further apart in
+    /// height than one level-k texel: with only the bottom and the top layer filled, every merge
+    /// sits at one of the two heights.
+    #[test]
+    fn merges_keep_the_mass_and_stay_within_their_height_window() {
+        let (layers, side) = (8, 4);
+        let mut t = GaussianTexture::empty(layers, side, side, 2.0, 0);
+        let mut mass_in = 0.0;
+        for l in [0, layers - 1] {
+            for i in 0..side {
+                for j in 0..side {
+                    let idx = t.index(l, i, j);
+                    t.opacities[idx] = 0.3 + 0.1 * ((i + j) % 3) as f32;
+                    t.scales[idx] = glam::Vec3::new(0.05, 0.03, 0.02);
+                    t.rotations[idx] = Quat::IDENTITY;
+                    mass_in += t.opacities[idx] as f64 * std::f64::consts::PI * 0.05 * 0.03;
+                }
+            }
+        }
+        let p = SynthParams { method: crate::synth::Method::Repeat, ..Default::default() };
+        let syn = Synthesizer::new(&t, p, side).unwrap();
+        let grid = t.grid();
+        let (low, high) = (grid.uv_center(0, 0, 0, side).z, grid.uv_center(layers - 1, 0, 0, side).z);
+        assert!(high - low > 2.0 / side as f64, "the layers must be further apart than level 1's window");
+        let mut out = Vec::new();
+        for bi in 0..side / 2 {
+            for bj in 0..side / 2 {
+                merged_block(&syn, 1, bi, bj, 1e-3, &mut out);
+            }
+        }
+        // 4 Gaussians per layer in a block, paired twice within their layer: one per layer.
+        assert_eq!(out.len(), 4 * 2);
+        let mut mass_out = 0.0;
+        for m in &out {
+            let near = (m.position.z - low).abs().min((m.position.z - high).abs());
+            assert!(near < 1e-9, "a merge at height {} between the layers", m.position.z);
+            mass_out += m.opacity as f64 * top_area(&covariance(m.rotation, m.scale));
+        }
+        assert!((mass_out / mass_in - 1.0).abs() < 1e-5, "mass {mass_out} against {mass_in}");
     }
 }
