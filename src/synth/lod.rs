@@ -83,9 +83,9 @@ struct Child {
 /// `min_opacity`.
 ///
 /// **How.** Level k merges level k − 1 (level 0 being the texels): the Gaussians of the block's
-/// four sub-blocks are paired twice ([`pairs`]), so each merge holds at most 4, stays within the
+/// four sub-blocks are paired twice (`pairs`), so each merge holds at most 4, stays within the
 /// block and spans at most one level-k texel in height; a Gaussian with no partner in its height
-/// window is kept as it is. Each merge is [`merge`]d.
+/// window is kept as it is. Each group is merged by `merge`.
 pub fn merged_block(syn: &Synthesizer, k: u32, bi: usize, bj: usize, min_opacity: f32, out: &mut Vec<MergedTexel>) {
     for c in merged_children(syn, k, bi, bj) {
         if c.o >= min_opacity as f64 {
