@@ -134,6 +134,8 @@ pub struct BakeReport {
     pub texels_covered: usize,
     /// Texel layers synthesized (covered texels × layers).
     pub texel_layers: usize,
+    /// Texel layers that became no Gaussian of their own: transparent (below the opacity cut) or,
+    /// at a level of detail above 0, merged with others.
     pub dropped_transparent: usize,
     pub gaussians: usize,
     /// Largest ratio of a baked Gaussian's largest to smallest scale (inherited from the
@@ -706,8 +708,10 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
         ..Default::default()
     };
     for (p, st) in plans.iter().zip(&stats) {
-        rep.texels_covered += p.cells.len();
-        rep.dropped_transparent += p.cells.len() * layers - p.kept + st.dropped;
+        // At a level of detail above 0 each cell is a block of 4^lod texels.
+        let texels = p.cells.len() << (2 * lod);
+        rep.texels_covered += texels;
+        rep.dropped_transparent += (texels * layers).saturating_sub(p.kept) + st.dropped;
         match &p.map {
             None => rep.degenerate_triangles += 1,
             Some(m) => {
