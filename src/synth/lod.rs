@@ -238,8 +238,12 @@ fn merge(run: &[Child], per: usize) -> Option<Child> {
     Some(t)
 }
 
+/// The side of the exemplar window [`level_share`] merges (texels).
+const LEVEL_SHARE_WINDOW: usize = 256;
+
 /// The share of the full-detail Gaussians (opacity at least `min_opacity`) that level `k` keeps,
-/// measured on the exemplar itself (tiled once, every block merged): what estimates of a level's
+/// measured on the exemplar itself (every block of its top-left window of up to
+/// 256² texels merged): what estimates of a level's
 /// count use instead of 4^-k, since merges stay within a height window and leave Gaussians
 /// unpaired where the layers are sparse. 4^-k where it cannot be measured.
 pub fn level_share(tex: &crate::core::texture::GaussianTexture, k: u32, min_opacity: f32) -> f64 {
@@ -249,13 +253,13 @@ pub fn level_share(tex: &crate::core::texture::GaussianTexture, k: u32, min_opac
     }
     let params = super::SynthParams { method: super::Method::Repeat, ..Default::default() };
     let side = 1usize << k;
-    let size = tex.width - tex.width % side;
+    // A window of the exemplar bounds the cost on large exemplars.
+    let size = tex.width.min(LEVEL_SHARE_WINDOW);
+    let size = size - size % side;
     let Ok(syn) = super::Synthesizer::new(tex, params, size) else { return fallback };
-    if size == 0 {
-        return fallback;
-    }
-    let full =
-        tex.opacities.iter().filter(|&&o| o >= min_opacity).count() as f64 * (size * size) as f64 / (tex.width * tex.height).max(1) as f64;
+    let full = (0..tex.layers)
+        .map(|l| (0..size).map(|i| (0..size).filter(|&j| tex.opacities[tex.index(l, i, j)] >= min_opacity).count()).sum::<usize>())
+        .sum::<usize>() as f64;
     let mut out = Vec::new();
     let mut kept = 0usize;
     for bi in 0..size / side {
