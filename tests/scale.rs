@@ -9,22 +9,12 @@ use gtex::{formats, pipeline, GaussianTexture};
 
 /// `gtex bake` of the sample texture on spot to `out` with `extra` flags: its JSON report.
 fn bake_spot(out: &std::path::Path, extra: &[&str]) -> serde_json::Value {
-    bake_on_spot(&sample_texture(), out, extra)
+    bake_json(&sample_texture(), out, extra)
 }
 
-/// `gtex bake` of `texture` on spot to `out` with `extra` flags: its JSON report.
-fn bake_on_spot(texture: &std::path::Path, out: &std::path::Path, extra: &[&str]) -> serde_json::Value {
-    let o = gtex()
-        .args(["bake", "--texture"])
-        .arg(texture)
-        .arg("--mesh")
-        .arg(data().join("meshes/spot.obj"))
-        .arg("-o")
-        .arg(out)
-        .args(["--json", "-q"])
-        .args(extra)
-        .output()
-        .unwrap();
+/// `gtex bake` of `texture` on spot to `out` with `extra` flags ([`bake_on_spot`]): its JSON report.
+fn bake_json(texture: &std::path::Path, out: &std::path::Path, extra: &[&str]) -> serde_json::Value {
+    let o = bake_on_spot(texture, out).args(["--json", "-q"]).args(extra).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     serde_json::from_slice(&o.stdout).unwrap()
 }
@@ -199,16 +189,10 @@ fn level_of_detail_renders_hold_30_db_at_their_screen_size() {
     use gtex::render::{self, Client, RenderOptions};
     let dir = tempfile::tempdir().unwrap();
     let tex = dir.path().join("lawn_a.gtex.exr");
-    let o = gtex()
-        .arg("texturize")
-        .arg(data().join("splats/lawn_patch_A_15cm.ply"))
-        .arg("-o")
-        .arg(&tex)
-        .args(["--no-eval", "-q"])
-        .output()
-        .unwrap();
+    let o =
+        gtex().arg("texturize").arg(splat_file("lawn_patch_A_15cm.ply")).arg("-o").arg(&tex).args(["--no-eval", "-q"]).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let bake = |out: &std::path::Path, extra: &[&str]| bake_on_spot(&tex, out, extra);
+    let bake = |out: &std::path::Path, extra: &[&str]| bake_json(&tex, out, extra);
     let full_path = dir.path().join("full.ply");
     bake(&full_path, &[]);
     let full = formats::read_splats(&full_path).unwrap().0;

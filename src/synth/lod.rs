@@ -184,6 +184,12 @@ fn pairs(groups: Vec<Vec<Child>>, window: f64) -> Vec<Vec<Child>> {
     out
 }
 
+/// A Gaussian's weight in the moments of the merges it joins (texels and merges alike): its
+/// optical depth −ln(1 − o) times its footprint seen from above.
+fn moment_weight(o: f64, top: f64) -> f64 {
+    -(1.0 - o.min(0.999)).ln() * top.max(1e-300)
+}
+
 /// The most opacity a merge takes: beyond it, the merge widens across the plane instead.
 const MAX_MERGED_OPACITY: f64 = 0.99;
 
@@ -216,17 +222,8 @@ fn merge(run: &[Child], per: usize) -> Option<Child> {
     }
     let heaviest = run.iter().fold(&run[0], |h, c| if c.w > h.w { c } else { h });
     let wc = total.max(1e-300);
-    // Its weight for the next level's moments: optical depth times footprint, as the texels'.
-    let mut t = Child {
-        layer: heaviest.layer,
-        w: -(1.0 - o.min(0.999)).ln() * top.max(1e-300),
-        o,
-        top,
-        x: mean,
-        cov,
-        colour: [[0.0; 3]; 16],
-        latent: [0.0; LATENT_DIM],
-    };
+    let mut t =
+        Child { layer: heaviest.layer, w: moment_weight(o, top), o, top, x: mean, cov, colour: [[0.0; 3]; 16], latent: [0.0; LATENT_DIM] };
     for q in 0..per {
         for ch in 0..3 {
             t.colour[q][ch] = (run.iter().zip(&mass).map(|(c, v)| c.colour[q][ch] as f64 * v).sum::<f64>() / wc) as f32;
@@ -296,9 +293,8 @@ fn texel_children(syn: &Synthesizer, i: usize, j: usize, kids: &mut Vec<Child>) 
         };
         let cov = covariance(rot, sc.as_dvec3());
         let top = top_area(&cov);
-        let tau = -(1.0 - (o as f64).min(0.999)).ln();
         let x = grid.uv_center(l, i, j, size) + off.as_dvec3();
-        kids.push(Child { layer: l, w: tau * top.max(1e-300), o: o as f64, top, x, cov, colour, latent: lat });
+        kids.push(Child { layer: l, w: moment_weight(o as f64, top), o: o as f64, top, x, cov, colour, latent: lat });
     }
 }
 
