@@ -145,7 +145,7 @@ fn sizes_beyond_the_limits_are_refused_up_front() {
 
 /// A level-k bake has about 4^-k of the Gaussians (more where the height window leaves some
 /// unpaired, and `--estimate` says how many); the screen size picks the level whose texel is no
-/// wider than a pixel.
+/// wider than half a pixel.
 #[test]
 fn level_of_detail_bakes_have_about_a_quarter_per_level() {
     let dir = tempfile::tempdir().unwrap();
@@ -180,10 +180,10 @@ fn level_of_detail_bakes_have_about_a_quarter_per_level() {
     assert_eq!(level(&["--max-gaussians", &format!("{}", counts[0] * 1.1)]), 0);
 }
 
-/// Each level, rendered at the screen size `--screen-size` picks it for, stays within 30 dB of the
-/// full bake rendered the same way: lawn A's texture (real capture) on spot, the four budget views,
-/// three.js's rasterization (the screen's low-pass filter with opacity compensation, which keeps
-/// a sub-pixel Gaussian's alpha mass: what the merges keep).
+/// Each level, rendered at the screen sizes `--screen-size` picks it for (the top and the bottom of
+/// its range), stays within 30 dB of the full bake rendered the same way, with about 4^-k of its
+/// Gaussians: lawn A's texture (real capture) on spot, the four budget views, three.js's rasterization (the screen's low-pass filter
+/// with opacity compensation, which keeps a sub-pixel Gaussian's alpha mass: what the merges keep).
 #[test]
 fn level_of_detail_renders_hold_30_db_at_their_screen_size() {
     use gtex::render::{self, Client, RenderOptions};
@@ -194,19 +194,28 @@ fn level_of_detail_renders_hold_30_db_at_their_screen_size() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let bake = |out: &std::path::Path, extra: &[&str]| bake_json(&tex, out, extra);
     let full_path = dir.path().join("full.ply");
-    bake(&full_path, &[]);
+    let full_count = bake(&full_path, &[])["gaussians"].as_f64().unwrap();
     let full = formats::read_splats(&full_path).unwrap().0;
     let ro = RenderOptions { client: Client::ThreeUnclamped, ..Default::default() };
-    for (pixels, level) in [(96u32, 1u64), (48, 2)] {
-        let path = dir.path().join(format!("s{pixels}.ply"));
-        let v = bake(&path, &["--screen-size", &pixels.to_string()]);
+    // Spot at the default texel size: level 1 from 35 to 69 px, level 2 from 18 to 34.
+    for (top, bottom, level) in [(69u32, 35u32, 1u64), (34, 18, 2)] {
+        let path = dir.path().join(format!("s{top}.ply"));
+        let v = bake(&path, &["--screen-size", &top.to_string()]);
         assert_eq!(v["lod"], level);
+        // The real lawn keeps closer to a mipmap's 4^-k than the sample grass's two dense layers.
+        let ratio = v["gaussians"].as_f64().unwrap() / full_count * 4f64.powi(level as i32);
+        eprintln!("level {level}: {ratio:.2} × 4^-{level}");
+        assert!((0.8..=1.5).contains(&ratio), "level {level}: {ratio} × 4^-{level}");
+        assert_eq!(bake(&dir.path().join("e.ply"), &["--screen-size", &bottom.to_string(), "--estimate"])["lod"], level);
+        assert_eq!(bake(&dir.path().join("e.ply"), &["--screen-size", &(top + 1).to_string(), "--estimate"])["lod"], level - 1);
         let lod = formats::read_splats(&path).unwrap().0;
-        let cams = pipeline::view_cameras(&full, gtex::frame::Up::Axis(glam::Vec3::Y), pixels);
-        for (cam, view) in cams.iter().zip(pipeline::BUDGET_VIEWS) {
-            let p = gtex::render::compare::psnr(&render::render(&lod, cam, &ro).rgb, &render::render(&full, cam, &ro).rgb);
-            eprintln!("level {level} at {pixels} px, {}: {p:.2} dB", view.0);
-            assert!(p >= 30.0, "level {level} at {pixels} px, {}: {p:.2} dB", view.0);
+        for pixels in [top, bottom] {
+            let cams = pipeline::view_cameras(&full, gtex::frame::Up::Axis(glam::Vec3::Y), pixels);
+            for (cam, view) in cams.iter().zip(pipeline::BUDGET_VIEWS) {
+                let p = gtex::render::compare::psnr(&render::render(&lod, cam, &ro).rgb, &render::render(&full, cam, &ro).rgb);
+                eprintln!("level {level} at {pixels} px, {}: {p:.2} dB", view.0);
+                assert!(p >= 30.0, "level {level} at {pixels} px, {}: {p:.2} dB", view.0);
+            }
         }
     }
 }

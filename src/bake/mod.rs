@@ -65,9 +65,9 @@ pub struct BakeOptions {
     /// ([`bind::COLUMNS`]), what [`remap`] re-applies to a moved or deformed pose.
     pub bind: bool,
     /// Level of detail: 0 bakes every texel; level k merges level k − 1's Gaussians of each 2×2
-    /// block in groups of up to 4 within one level-k texel in height ([`crate::synth::lod`]), so
-    /// about 4^-k of the Gaussians (1.3–1.9 × 4^-k on the real lawns, where the height window
-    /// leaves some unpaired).
+    /// block in groups of up to 8 within one level-k texel in height ([`crate::synth::lod`]), so
+    /// about 4^-k of the Gaussians (1.13–1.48 × 4^-k on the real captures, where the height
+    /// window leaves some unpaired).
     pub lod: u32,
     /// The light a material (phong or latent) texture's bake is shaded under, world frame;
     /// `None`: the texture's own light, turned so that its up (+z) is the world's +y
@@ -415,6 +415,13 @@ pub fn estimate(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result
     Ok(estimate_on(&layout(&mesh, tex, opt.texel_size)?, tex, opt))
 }
 
+/// The widest a level's texel may be on screen, in pixels, for `--screen-size` to choose that
+/// level. Half a pixel, not one: at one pixel the merges still show (at the top of the ranges a
+/// one-pixel rule gives, lawn G's level 1 at 128 px measured 29.2 dB and its level 2 at 64 px 28.0
+/// against the full bake, where half a pixel keeps every level 1 and 2 of the real captures at
+/// 30.2 dB or more; the figures are in `synth::lod`).
+pub const LOD_TEXEL_PIXELS: f64 = 0.5;
+
 /// What a bake's level of detail is chosen for ([`choose_lod`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum LodTarget {
@@ -423,8 +430,7 @@ pub enum LodTarget {
     /// The lowest level whose expected Gaussians are at most this many.
     MaxGaussians(f64),
     /// The object's size on screen, in pixels along its bounding box's diagonal: the highest
-    /// level whose texel is no wider than a pixel there (so the merge happens below what the
-    /// screen resolves).
+    /// level whose texel is no wider than [`LOD_TEXEL_PIXELS`] of a pixel there.
     ScreenSize(f64),
 }
 
@@ -442,7 +448,7 @@ pub fn choose_lod(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions, target:
             let (lo, hi) = mesh.bounds();
             let pixel = (hi - lo).length() / pixels.max(1.0);
             let texel = lay.uv_scale / lay.resolution as f64;
-            let k = (pixel / texel).log2().floor();
+            let k = (pixel * LOD_TEXEL_PIXELS / texel).log2().floor();
             if k.is_finite() {
                 k.clamp(0.0, MAX_LOD as f64) as u32
             } else {

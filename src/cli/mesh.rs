@@ -167,7 +167,7 @@ pub struct BakeArgs {
     #[arg(long)]
     bind: bool,
     /// Level of detail: about 4^-K of the Gaussians, level k merging level k−1's Gaussians of each 2×2
-    /// block of texels in groups of up to 4 within one level-k texel in height, keeping their alpha
+    /// block of texels in groups of up to 8 within one level-k texel in height, keeping their alpha
     /// mass (0 = every texel; --estimate gives the count).
     #[arg(long, conflicts_with_all = ["max_gaussians", "screen_size"])]
     lod: Option<u32>,
@@ -175,7 +175,7 @@ pub struct BakeArgs {
     #[arg(long, value_name = "N", conflicts_with = "screen_size")]
     max_gaussians: Option<f64>,
     /// Choose the level of detail for the object's size on screen: PIXELS along its bounding box's
-    /// diagonal (the highest level whose texel is no wider than a pixel there).
+    /// diagonal (the highest level whose texel is no wider than half a pixel there).
     #[arg(long, value_name = "PIXELS")]
     screen_size: Option<f64>,
     /// Choose the level of detail, opacity cut and SH degree with the fewest Gaussians whose CPU renders

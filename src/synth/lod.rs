@@ -1,34 +1,59 @@
 //! Level of detail: the prefiltered texels of a synthesized texture, like the levels of a mipmap.
 //!
-//! Level `k` merges level k − 1's Gaussians of each 2×2 block, in groups of up to 4 (two rounds of
+//! Level `k` merges level k − 1's Gaussians of each 2×2 block, in groups of up to 8 (rounds of
 //! pairing, [`merged_block`] says which and why): each group becomes one Gaussian with the group's
-//! mean and covariance (moment matching), its alpha mass and its mass-weighted colour (SH or
-//! latent). Like a mipmap level, a level-k Gaussian stands for one level-k texel: the merges of a
-//! block stay within it across the plane and within one level-k texel in height.
+//! mean and covariance (moment matching), its alpha mass and its colour (SH or latent) weighted by
+//! the mass seen from above. Like a level of a 3D mipmap, a level-k Gaussian stands for a 2×2×2
+//! cell: the merges of a block stay within it across the plane and pair within one level-k texel
+//! in height.
 //!
-//! **Why mass.** Where a level is used (its texels no wider than a pixel) a Gaussian is smaller
-//! than the screen's filter, and what it adds to a pixel is its alpha mass, opacity times
+//! **Why mass.** Where a level is used (its texels no wider than half a pixel) a Gaussian is
+//! smaller than the screen's filter, and what it adds to a pixel is its alpha mass, opacity times
 //! footprint (the screen's low-pass filter with opacity compensation, as three.js and
 //! Mip-Splatting render, keeps exactly that): so a merge keeps the sum of its children's mass seen
-//! from above (widened across the plane where one Gaussian would need an opacity above 0.99), and
-//! each child's colour counts with its mass.
+//! from above (widened across the plane where one Gaussian would need an opacity above 0.99).
+//! Keeping the mass seen from the side too (stretching each merge in height until its mass summed
+//! over 40 oblique directions is its children's) was measured and left out: it recovered the sample
+//! grass's two dense layers (level 2 at 34 px 32.4 → 42.1 dB, level 3 at 17 px 28.1 → 38.7), but
+//! children behind one another from the side do not add up, and lawn E's level 2 fell to 29.3 dB
+//! and lawns A, E and F's level 3 by 1.6–2.3 dB.
+//!
+//! **Why colour by the mass seen.** A pixel shows each Gaussian by its mass times what the ones in
+//! front leave through. Colour changes with height in a lawn (tips lit, the bottom shaded), so
+//! weighting a merge's colours by mass alone gives the hidden lower parts too much: lawn G's level
+//! 3 came out 11–17 % darker than the full bake (colour over alpha, top and oblique views) and
+//! measured 28.6 dB. Weighting by the mass each child shows from above through the block's
+//! Gaussians over it (`visibility`) brought it to 31.7 dB.
 //!
 //! **Why a height window.** Merging Gaussians of different heights changes what hides what: a
 //! blade's tip merged with the stem below it shows the stem's colour from above and a column from
 //! the side. Restricting each pair to one level-k texel in height kept lawn A's level 1 at
-//! 31.7–32.6 dB where the same pairing across heights gave 27.4–28.3 (measured as below), at the
-//! price of more Gaussians where the layers are sparse: 1.3–1.6 × 4^-k at level 1 and 1.5–1.9 ×
-//! at level 2 on the real lawns (the sample grass: 1.50, 1.74), against 1.14 and 1.26 before.
+//! 31.7–32.6 dB at 96 px where the same pairing across heights gave 27.4–28.3, at the price of more
+//! Gaussians where the layers are sparse. A third round of pairing (while the block holds more than
+//! a quarter of its children) brings the counts to 1.13–1.41 × 4^-k at level 1 and 1.16–1.48 × at
+//! level 2 on lawns A and D–G and the sunflower tile (the sample grass: 1.50, 1.74).
 //!
-//! **What it costs in accuracy** (spot, views top and three obliques 30° up, each level rendered
-//! at the screen size `--screen-size` picks it for, three.js's rasterization `--match
-//! three-unclamped`, against the full bake rendered the same way; measured 2026-12-22): lawn A
-//! level 1 at 96 px 31.7–32.6 dB, level 2 at 48 px 32.5–32.9 dB; lawn D 33.1–34.8 / 30.9–34.1;
-//! lawn E 30.8–32.5 / 30.8–32.1; the sunflower tile 35.9–37.3 / 33.8–36.0; the sample grass
-//! 37.6–39.0 / 32.0–33.1; lawn F 29.6–31.8 / 29.3–31.2 and lawn G 30.8–31.4 / 29.2–30.8 (one or
-//! two views below 30). The reference renderer's image at these
-//! sizes is dominated by its aliasing (the full bake's own render is 14–20 dB from its 8×
-//! supersampled one), so per-pixel comparisons there measure the sampling, not the merge.
+//! **What it costs in accuracy** (spot at the default texel size, views top and three obliques
+//! 30° up, each level rendered at the top of the range of screen sizes `--screen-size` picks it
+//! for, where it is closest to the level below: level 1 at 69 px, level 2 at 34, level 3 at 17;
+//! three.js's rasterization `--match three-unclamped`, against the full bake rendered the same
+//! way; measured 2026-12-22):
+//!
+//! | texture | level 1 (× 4^-1) | dB | level 2 (× 4^-2) | dB | level 3 dB |
+//! |---|---|---|---|---|---|
+//! | lawn A | 1.14 | 32.1–32.7 | 1.23 | 31.6–32.7 | 31.3–34.2 |
+//! | lawn D | 1.40 | 33.3–35.4 | 1.48 | 31.7–36.3 | 31.6–37.3 |
+//! | lawn E | 1.16 | 30.4–32.2 | 1.22 | 30.2–32.3 | 33.1–35.4 |
+//! | lawn F | 1.41 | 30.2–31.9 | 1.46 | 30.2–31.9 | 30.4–31.8 |
+//! | lawn G | 1.32 | 31.7–32.2 | 1.38 | 31.8–32.2 | 31.7–33.8 |
+//! | sunflower tile | 1.13 | 34.0–35.3 | 1.16 | 33.2–34.2 | 29.9–31.4 |
+//! | sample grass | 1.50 | 38.8–40.0 | 1.74 | 32.4–33.5 | 28.1–28.9 |
+//!
+//! At the bottom of each range (35, 18 and 9 px) the figures are higher, except the sample grass
+//! (two dense layers, whose merges lose coverage: level 3 at 8 px 25.9–27.1). The reference
+//! renderer's image at these sizes is dominated by its aliasing (the full bake's own render is
+//! 14–20 dB from its 8× supersampled one), so per-pixel comparisons there measure the sampling,
+//! not the merge.
 //!
 //! The texels are a pure function of (synthesizer, level, block), so a bake can make only the
 //! blocks its triangles cover, in any order, in parallel: the level is made on demand, never
@@ -72,6 +97,9 @@ struct Child {
     /// Opacity, and the area its 1-σ ellipse covers seen from above (on the texture plane).
     o: f64,
     top: f64,
+    /// How much of it the block's Gaussians above it leave visible from above (1 until a merge
+    /// sets it): what its colour counts for in its merge.
+    vis: f64,
     x: DVec3,
     cov: DMat3,
     colour: [[f32; 3]; 16],
@@ -83,9 +111,10 @@ struct Child {
 /// `min_opacity`.
 ///
 /// **How.** Level k merges level k − 1 (level 0 being the texels): the Gaussians of the block's
-/// four sub-blocks are paired twice (`pairs`), so each merge holds at most 4, stays within the
-/// block and spans at most one level-k texel in height; a Gaussian with no partner in its height
-/// window is kept as it is. Each group is merged by `merge`.
+/// four sub-blocks are paired twice (`pairs`), and a third time while more than a quarter of them
+/// remain, so each merge holds at most 8, stays within the block and pairs only groups within one
+/// level-k texel in height; a Gaussian with no partner in its height window is kept as it is.
+/// Each group is merged by `merge`.
 pub fn merged_block(syn: &Synthesizer, k: u32, bi: usize, bj: usize, min_opacity: f32, out: &mut Vec<MergedTexel>) {
     for c in merged_children(syn, k, bi, bj) {
         if c.o >= min_opacity as f64 {
@@ -117,11 +146,42 @@ fn merged_children(syn: &Synthesizer, k: u32, bi: usize, bj: usize) -> Vec<Child
     let per = syn.coeffs_per_texel();
     // One level-k texel, in the positions' units (UV, height included).
     let window = (1u64 << k) as f64 / syn.size() as f64;
+    // The block's area is one level-k texel's, `window` on a side.
+    visibility(&mut kids, window * window);
     let mut groups: Vec<Vec<Child>> = kids.into_iter().map(|c| vec![c]).collect();
-    for _ in 0..2 {
+    // A mipmap's quarter: the third round only runs while the block holds more.
+    let quarter = groups.len().div_ceil(4);
+    for round in 0..PAIRING_ROUNDS {
+        if round >= 2 && groups.len() <= quarter {
+            break;
+        }
+        let before = groups.len();
         groups = pairs(groups, window);
+        if groups.len() == before {
+            break;
+        }
     }
     groups.iter().filter_map(|g| merge(g, per)).collect()
+}
+
+/// Sets each child's `vis`: the transmittance from above through the block's children higher up
+/// (and half its own), each covering the block's `area` by its integrated alpha (2·o·footprint
+/// for a 1-σ footprint), at most its opacity. Children at the same height do not hide each other.
+fn visibility(kids: &mut [Child], area: f64) {
+    let alpha = |c: &Child| (2.0 * c.o * c.top / area).min(c.o).clamp(0.0, 0.999);
+    let mut order: Vec<usize> = (0..kids.len()).collect();
+    order.sort_by(|&a, &b| kids[b].x.z.total_cmp(&kids[a].x.z).then(a.cmp(&b)));
+    let z: Vec<f64> = kids.iter().map(|c| c.x.z).collect();
+    let mut t = 1.0f64;
+    for same in order.chunk_by(|&a, &b| z[a] == z[b]) {
+        let mut through = t;
+        for &i in same {
+            let a = alpha(&kids[i]);
+            kids[i].vis = t * (1.0 - 0.5 * a);
+            through *= 1.0 - a;
+        }
+        t = through;
+    }
 }
 
 /// A group's weight (Σ w) and centroid.
@@ -130,6 +190,12 @@ fn centroid(g: &[Child]) -> (f64, DVec3) {
     let x = if w > 0.0 { g.iter().fold(DVec3::ZERO, |m, c| m + c.x * c.w) / w } else { g[0].x };
     (w, x)
 }
+
+/// At most this many rounds of pairing per level, so a group holds at most 2³ Gaussians, a 2×2×2
+/// cell of a 3D mipmap (2×2 across, two in height). A third round brought lawn A's level 1 from
+/// 1.31 to 1.14 × 4^-k, and a fourth (up to 16) brought little more (lawn G: 1.32 to 1.30 ×) at
+/// a loss (0.2–0.3 dB).
+const PAIRING_ROUNDS: usize = 3;
 
 /// How much more a height difference counts than the same distance across the plane when
 /// choosing partners (within the window, the nearest in height first; lawn A measured the same
@@ -210,6 +276,8 @@ fn merge(run: &[Child], per: usize) -> Option<Child> {
     });
     let mass: Vec<f64> = run.iter().map(|c| c.o * c.top).collect();
     let total: f64 = mass.iter().sum();
+    let seen: Vec<f64> = run.iter().zip(&mass).map(|(c, m)| m * c.vis).collect();
+    let seen_total: f64 = seen.iter().sum();
     let mut top = top_area(&cov);
     let mut o = if top > 0.0 { total / top } else { 0.0 };
     if o > MAX_MERGED_OPACITY {
@@ -221,9 +289,18 @@ fn merge(run: &[Child], per: usize) -> Option<Child> {
         o = MAX_MERGED_OPACITY;
     }
     let heaviest = run.iter().fold(&run[0], |h, c| if c.w > h.w { c } else { h });
-    let wc = total.max(1e-300);
-    let mut t =
-        Child { layer: heaviest.layer, w: moment_weight(o, top), o, top, x: mean, cov, colour: [[0.0; 3]; 16], latent: [0.0; LATENT_DIM] };
+    let (mass, wc) = if seen_total > 1e-12 * total { (seen, seen_total) } else { (mass, total.max(1e-300)) };
+    let mut t = Child {
+        layer: heaviest.layer,
+        w: moment_weight(o, top),
+        o,
+        top,
+        vis: 1.0,
+        x: mean,
+        cov,
+        colour: [[0.0; 3]; 16],
+        latent: [0.0; LATENT_DIM],
+    };
     for q in 0..per {
         for ch in 0..3 {
             t.colour[q][ch] = (run.iter().zip(&mass).map(|(c, v)| c.colour[q][ch] as f64 * v).sum::<f64>() / wc) as f32;
@@ -294,18 +371,19 @@ fn texel_children(syn: &Synthesizer, i: usize, j: usize, kids: &mut Vec<Child>) 
         let cov = covariance(rot, sc.as_dvec3());
         let top = top_area(&cov);
         let x = grid.uv_center(l, i, j, size) + off.as_dvec3();
-        kids.push(Child { layer: l, w: moment_weight(o as f64, top), o: o as f64, top, x, cov, colour, latent: lat });
+        kids.push(Child { layer: l, w: moment_weight(o as f64, top), o: o as f64, top, vis: 1.0, x, cov, colour, latent: lat });
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::core::texture::GaussianTexture;
+    use crate::core::texture::{Appearance, GaussianTexture};
     use crate::synth::SynthParams;
 
     /// A level-1 merge of a run holding one Gaussian is that Gaussian; the mean of a block's
-    /// children stays inside the block; merges hold at most 4 Gaussians.
+    /// children stays inside the block; a block of up to 8 Gaussians at one height
+    /// merges to a quarter of them.
     #[test]
     fn merges_keep_a_lone_gaussian_and_stay_in_their_block() {
         let mut t = GaussianTexture::empty(2, 8, 8, 0.1, 0);
@@ -378,5 +456,36 @@ mod tests {
             mass_out += m.opacity as f64 * top_area(&covariance(m.rotation, m.scale));
         }
         assert!((mass_out / mass_in - 1.0).abs() < 1e-5, "mass {mass_out} against {mass_in}");
+    }
+
+    /// A merge's colour counts each child by the mass it shows from above: an opaque bright layer
+    /// over a dark one (both within level 1's height window) merges to nearly the bright colour,
+    /// where mass alone would give the mean.
+    #[test]
+    fn merged_colour_counts_what_shows_from_above() {
+        let side = 2;
+        let mut t = GaussianTexture::empty(2, side, side, 0.1, 0);
+        for l in 0..2 {
+            for i in 0..side {
+                for j in 0..side {
+                    let idx = t.index(l, i, j);
+                    t.opacities[idx] = 0.95;
+                    t.scales[idx] = glam::Vec3::new(0.4, 0.4, 0.01);
+                    let Appearance::Sh(sh) = &mut t.appearance else { unreachable!() };
+                    sh.coeffs[idx] = if l == 1 { [1.0; 3] } else { [-1.0; 3] };
+                }
+            }
+        }
+        let p = SynthParams { method: crate::synth::Method::Repeat, ..Default::default() };
+        let syn = Synthesizer::new(&t, p, side).unwrap();
+        let grid = t.grid();
+        assert!(grid.uv_center(1, 0, 0, side).z > grid.uv_center(0, 0, 0, side).z, "layer 1 must be the top");
+        let mut out = Vec::new();
+        merged_block(&syn, 1, 0, 0, 1e-3, &mut out);
+        // 8 Gaussians at two heights within the window: a quarter of them, each holding both.
+        assert_eq!(out.len(), 2);
+        for m in &out {
+            assert!(m.colour[0][0] > 0.8, "colour {:?}: the hidden dark layer counts too much", m.colour[0]);
+        }
     }
 }
