@@ -194,7 +194,7 @@ fn centroid(g: &[Child]) -> (f64, DVec3) {
 /// At most this many rounds of pairing per level, so a group holds at most 2³ Gaussians, a 2×2×2
 /// cell of a 3D mipmap (2×2 across, two in height). A third round brought lawn A's level 1 from
 /// 1.31 to 1.14 × 4^-k, and a fourth (up to 16) brought little more (lawn G: 1.32 to 1.30 ×) at
-/// a loss (0.2–0.3 dB).
+/// a loss (lawn G: 0.2–0.3 dB at levels 1 and 2).
 const PAIRING_ROUNDS: usize = 3;
 
 /// How much more a height difference counts than the same distance across the plane when
