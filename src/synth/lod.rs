@@ -12,11 +12,15 @@
 //! footprint (the screen's low-pass filter with opacity compensation, as three.js and
 //! Mip-Splatting render, keeps exactly that): so a merge keeps the sum of its children's mass seen
 //! from above (widened across the plane where one Gaussian would need an opacity above 0.99).
-//! Keeping the mass seen from the side too (stretching each merge in height until its mass summed
-//! over 40 oblique directions is its children's) was measured and left out: it recovered the sample
-//! grass's two dense layers (level 2 at 34 px 32.4 → 42.1 dB, level 3 at 17 px 28.1 → 38.7), but
-//! children behind one another from the side do not add up, and lawn E's level 2 fell to 29.3 dB
-//! and lawns A, E and F's level 3 by 1.6–2.3 dB.
+//!
+//! **Why the side too, within a layer.** A merge of Gaussians side by side in one layer is as tall
+//! as one of them and as wide as all, so from the side it shows less than they did: the sample
+//! grass (two dense layers) lost 15–30 % of its coverage from 30° up and measured 28.1 dB at level
+//! 3. Such merges are scaled in height until their mass seen over 40 directions (15°–75° up) is
+//! their children's (`keep_side_mass`), which leaves the view from above as it is: the grass's
+//! level 2 went from 32.4 to 41.9 dB and level 3 from 28.1 to 39.4. A merge across layers already
+//! holds their spread in height; scaling those too lost up to 2.3 dB on lawns A, E and F (their
+//! children hide one another from the side, so their side masses do not add up).
 //!
 //! **Why colour by the mass seen.** A pixel shows each Gaussian by its mass times what the ones in
 //! front leave through. Colour changes with height in a lawn (tips lit, the bottom shaded), so
@@ -41,16 +45,15 @@
 //!
 //! | texture | level 1 (× 4^-1) | dB | level 2 (× 4^-2) | dB | level 3 dB |
 //! |---|---|---|---|---|---|
-//! | lawn A | 1.14 | 32.1–32.7 | 1.23 | 31.6–32.7 | 31.3–34.2 |
-//! | lawn D | 1.40 | 33.3–35.4 | 1.48 | 31.7–36.3 | 31.6–37.3 |
+//! | lawn A | 1.14 | 32.1–32.8 | 1.23 | 31.8–32.9 | 31.5–34.4 |
+//! | lawn D | 1.40 | 33.3–35.4 | 1.48 | 31.7–36.2 | 31.6–37.3 |
 //! | lawn E | 1.16 | 30.4–32.2 | 1.22 | 30.2–32.3 | 33.1–35.4 |
-//! | lawn F | 1.41 | 30.2–31.9 | 1.46 | 30.2–31.9 | 30.4–31.8 |
-//! | lawn G | 1.32 | 31.7–32.2 | 1.38 | 31.8–32.2 | 31.7–33.8 |
-//! | sunflower tile | 1.13 | 34.0–35.3 | 1.16 | 33.2–34.2 | 29.9–31.4 |
-//! | sample grass | 1.50 | 38.8–40.0 | 1.74 | 32.4–33.5 | 28.1–28.9 |
+//! | lawn F | 1.41 | 30.2–31.9 | 1.46 | 30.2–31.9 | 30.5–32.0 |
+//! | lawn G | 1.32 | 31.7–32.3 | 1.38 | 31.8–32.2 | 31.8–33.8 |
+//! | sunflower tile | 1.13 | 34.0–35.3 | 1.16 | 33.1–34.2 | **29.8**–31.3 |
+//! | sample grass | 1.50 | 41.7–45.4 | 1.74 | 41.9–43.6 | 39.4–41.6 |
 //!
-//! At the bottom of each range (35, 18 and 9 px) the figures are higher, except the sample grass
-//! (two dense layers, whose merges lose coverage: level 3 at 8 px 25.9–27.1). The reference
+//! At the bottom of each range (35, 18 and 8 px) every figure is higher. The reference
 //! renderer's image at these sizes is dominated by its aliasing (the full bake's own render is
 //! 14–20 dB from its 8× supersampled one), so per-pixel comparisons there measure the sampling,
 //! not the merge.
@@ -288,6 +291,10 @@ fn merge(run: &[Child], per: usize) -> Option<Child> {
         top *= s * s;
         o = MAX_MERGED_OPACITY;
     }
+    if run.iter().all(|c| c.layer == run[0].layer) {
+        // Side by side in one layer: as tall as one of them, as wide as all.
+        cov = keep_side_mass(run, o, cov);
+    }
     let heaviest = run.iter().fold(&run[0], |h, c| if c.w > h.w { c } else { h });
     let (mass, wc) = if seen_total > 1e-12 * total { (seen, seen_total) } else { (mass, total.max(1e-300)) };
     let mut t = Child {
@@ -310,6 +317,67 @@ fn merge(run: &[Child], per: usize) -> Option<Child> {
         t.latent[f] = (run.iter().zip(&mass).map(|(c, v)| c.latent[f] as f64 * v).sum::<f64>() / wc) as f32;
     }
     Some(t)
+}
+
+/// The directions over the upper hemisphere (elevations 15°–75°, 8 azimuths each) whose seen
+/// mass, summed, [`keep_side_mass`] keeps.
+fn side_directions() -> impl Iterator<Item = DVec3> {
+    (1..=5).flat_map(|e| {
+        let el = (15.0 * e as f64).to_radians();
+        (0..8).map(move |a| {
+            let az = (45.0 * a as f64).to_radians();
+            DVec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin())
+        })
+    })
+}
+/// The adjugate of a symmetric matrix (its rows the cross products of its columns):
+/// dᵀ·adj(Σ)·d = det Σ · dᵀΣ⁻¹d, the squared area (over π) of Σ's 1-σ ellipse seen along a unit
+/// d, defined for flat Gaussians too.
+fn adjugate(c: &DMat3) -> DMat3 {
+    DMat3::from_cols(c.y_axis.cross(c.z_axis), c.z_axis.cross(c.x_axis), c.x_axis.cross(c.y_axis)).transpose()
+}
+/// The area (over π) of `c`'s 1-σ ellipse seen along unit `d`.
+fn seen_area(c: &DMat3, d: DVec3) -> f64 {
+    d.dot(adjugate(c) * d).max(0.0).sqrt()
+}
+/// `cov`, the merge of `run` at opacity `o` (its mass from above already `run`'s), scaled in
+/// height (by 1/4 to 4) until its mass seen over [`side_directions`], summed, is `run`'s. The view
+/// from above stays as it is.
+fn keep_side_mass(run: &[Child], o: f64, cov: DMat3) -> DMat3 {
+    let dirs: Vec<DVec3> = side_directions().collect();
+    let target: f64 = dirs.iter().map(|&d| run.iter().map(|c| c.o * seen_area(&c.cov, d)).sum::<f64>()).sum();
+    // With S = diag(1, 1, s), adj(S·Σ·S) = D·adj(Σ)·D for D = diag(s, s, 1): each direction's
+    // squared area is a quadratic in s.
+    let adj = adjugate(&cov);
+    let quads: Vec<(f64, f64, f64)> = dirs
+        .iter()
+        .map(|d| {
+            let xy = DVec3::new(d.x, d.y, 0.0);
+            let z = DVec3::new(0.0, 0.0, d.z);
+            (xy.dot(adj * xy), xy.dot(adj * z), z.dot(adj * z))
+        })
+        .collect();
+    let seen = |s: f64| o * quads.iter().map(|&(a, b, c)| (s * s * a + 2.0 * s * b + c).max(0.0).sqrt()).sum::<f64>();
+    if !(target > 0.0) {
+        return cov;
+    }
+    let (mut lo, mut hi) = (0.25f64, 4.0f64);
+    if seen(lo) >= target {
+        hi = lo;
+    } else if seen(hi) <= target {
+        lo = hi;
+    } else {
+        for _ in 0..30 {
+            let mid = (lo * hi).sqrt();
+            if seen(mid) < target {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+    }
+    let m = DMat3::from_diagonal(DVec3::new(1.0, 1.0, if hi == lo { lo } else { (lo * hi).sqrt() }));
+    m * cov * m
 }
 
 /// The side of the exemplar window [`level_share`] merges (texels).
@@ -487,5 +555,36 @@ mod tests {
         for m in &out {
             assert!(m.colour[0][0] > 0.8, "colour {:?}: the hidden dark layer counts too much", m.colour[0]);
         }
+    }
+
+    /// A merge of Gaussians side by side in one layer keeps their mass seen from the side (summed
+    /// over the side directions) as well as from above; tall, thin children make it taller.
+    #[test]
+    fn a_merge_within_a_layer_keeps_its_side_mass() {
+        let side = 2;
+        let mut t = GaussianTexture::empty(1, side, side, 0.1, 0);
+        let child = glam::Vec3::new(0.3, 0.2, 0.4);
+        for idx in 0..t.texel_count() {
+            t.opacities[idx] = 0.3;
+            t.scales[idx] = child;
+        }
+        let p = SynthParams { method: crate::synth::Method::Repeat, ..Default::default() };
+        let syn = Synthesizer::new(&t, p, side).unwrap();
+        let mut out = Vec::new();
+        merged_block(&syn, 1, 0, 0, 1e-3, &mut out);
+        assert_eq!(out.len(), 1);
+        let mut kids = Vec::new();
+        for (i, j) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+            merged_block(&syn, 0, i, j, 1e-3, &mut kids);
+        }
+        let cov = |m: &MergedTexel| covariance(m.rotation, m.scale);
+        let seen = |m: &MergedTexel| side_directions().map(|d| m.opacity as f64 * seen_area(&cov(m), d)).sum::<f64>();
+        let from_above = |m: &MergedTexel| m.opacity as f64 * top_area(&cov(m));
+        let (merged, children) = (seen(&out[0]), kids.iter().map(seen).sum::<f64>());
+        assert!((merged / children - 1.0).abs() < 1e-3, "side mass {merged} against {children}");
+        let top = from_above(&out[0]) / kids.iter().map(from_above).sum::<f64>();
+        assert!((top - 1.0).abs() < 1e-4, "mass from above {top}");
+        let height = |m: &MergedTexel| cov(m).z_axis.z;
+        assert!(height(&out[0]) > height(&kids[0]), "the merge of tall children grows taller");
     }
 }
