@@ -263,8 +263,9 @@ fn moment_weight(o: f64, top: f64) -> f64 {
 const MAX_MERGED_OPACITY: f64 = 0.99;
 
 /// One Gaussian for `run`: its moment-matched mean and covariance (weights `w`), its alpha mass
-/// seen from above (Σ o·a, a the footprint), the colour weighted by that mass. `None` for a run
-/// of no weight.
+/// seen from above (Σ o·a, a the footprint) and, for a run within one layer, from the side
+/// ([`keep_side_mass`]), its colour weighted by the mass each child shows from above (`vis`).
+/// `None` for a run of no weight.
 fn merge(run: &[Child], per: usize) -> Option<Child> {
     if run.len() == 1 {
         return Some(run[0].clone());
