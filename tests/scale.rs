@@ -182,8 +182,9 @@ fn level_of_detail_bakes_have_about_a_quarter_per_level() {
 
 /// Each level, rendered at the screen sizes `--screen-size` picks it for (the top and the bottom of
 /// its range), stays within 30 dB of the full bake rendered the same way, with about 4^-k of its
-/// Gaussians: lawn A's texture (real capture) on spot, the four budget views, three.js's rasterization (the screen's low-pass filter
-/// with opacity compensation, which keeps a sub-pixel Gaussian's alpha mass: what the merges keep).
+/// Gaussians: lawn A's texture (real capture) on spot, the four budget views, three.js's
+/// rasterization (the screen's low-pass filter with opacity compensation, which keeps a sub-pixel
+/// Gaussian's alpha mass: what the merges keep).
 #[test]
 fn level_of_detail_renders_hold_30_db_at_their_screen_size() {
     use gtex::render::{self, Client, RenderOptions};

@@ -172,9 +172,9 @@ fn merged_children(syn: &Synthesizer, k: u32, bi: usize, bj: usize) -> Vec<Child
 /// for a 1-σ footprint), at most its opacity. Children at the same height do not hide each other.
 fn visibility(kids: &mut [Child], area: f64) {
     let alpha = |c: &Child| (2.0 * c.o * c.top / area).min(c.o).clamp(0.0, 0.999);
-    let mut order: Vec<usize> = (0..kids.len()).collect();
-    order.sort_by(|&a, &b| kids[b].x.z.total_cmp(&kids[a].x.z).then(a.cmp(&b)));
     let z: Vec<f64> = kids.iter().map(|c| c.x.z).collect();
+    let mut order: Vec<usize> = (0..kids.len()).collect();
+    order.sort_by(|&a, &b| z[b].total_cmp(&z[a]).then(a.cmp(&b)));
     let mut t = 1.0f64;
     for same in order.chunk_by(|&a, &b| z[a] == z[b]) {
         let mut through = t;
@@ -337,16 +337,21 @@ fn side_directions() -> impl Iterator<Item = DVec3> {
 fn adjugate(c: &DMat3) -> DMat3 {
     DMat3::from_cols(c.y_axis.cross(c.z_axis), c.z_axis.cross(c.x_axis), c.x_axis.cross(c.y_axis)).transpose()
 }
-/// The area (over π) of `c`'s 1-σ ellipse seen along unit `d`.
-fn seen_area(c: &DMat3, d: DVec3) -> f64 {
-    d.dot(adjugate(c) * d).max(0.0).sqrt()
+/// The area (over π) seen along unit `d` of the 1-σ ellipse of the covariance whose adjugate is
+/// `adj` ([`adjugate`], computed once for every direction).
+fn seen_area(adj: &DMat3, d: DVec3) -> f64 {
+    d.dot(*adj * d).max(0.0).sqrt()
 }
 /// `cov`, the merge of `run` at opacity `o` (its mass from above already `run`'s), scaled in
 /// height (by 1/4 to 4) until its mass seen over [`side_directions`], summed, is `run`'s. The view
 /// from above stays as it is.
 fn keep_side_mass(run: &[Child], o: f64, cov: DMat3) -> DMat3 {
     let dirs: Vec<DVec3> = side_directions().collect();
-    let target: f64 = dirs.iter().map(|&d| run.iter().map(|c| c.o * seen_area(&c.cov, d)).sum::<f64>()).sum();
+    let children: Vec<(f64, DMat3)> = run.iter().map(|c| (c.o, adjugate(&c.cov))).collect();
+    let target: f64 = dirs.iter().map(|&d| children.iter().map(|(o, adj)| o * seen_area(adj, d)).sum::<f64>()).sum();
+    if !(target > 0.0) {
+        return cov;
+    }
     // With S = diag(1, 1, s), adj(S·Σ·S) = D·adj(Σ)·D for D = diag(s, s, 1): each direction's
     // squared area is a quadratic in s.
     let adj = adjugate(&cov);
@@ -359,14 +364,11 @@ fn keep_side_mass(run: &[Child], o: f64, cov: DMat3) -> DMat3 {
         })
         .collect();
     let seen = |s: f64| o * quads.iter().map(|&(a, b, c)| (s * s * a + 2.0 * s * b + c).max(0.0).sqrt()).sum::<f64>();
-    if !(target > 0.0) {
-        return cov;
-    }
     let (mut lo, mut hi) = (0.25f64, 4.0f64);
-    if seen(lo) >= target {
-        hi = lo;
+    let s = if seen(lo) >= target {
+        lo
     } else if seen(hi) <= target {
-        lo = hi;
+        hi
     } else {
         for _ in 0..30 {
             let mid = (lo * hi).sqrt();
@@ -376,8 +378,9 @@ fn keep_side_mass(run: &[Child], o: f64, cov: DMat3) -> DMat3 {
                 hi = mid;
             }
         }
-    }
-    let m = DMat3::from_diagonal(DVec3::new(1.0, 1.0, if hi == lo { lo } else { (lo * hi).sqrt() }));
+        (lo * hi).sqrt()
+    };
+    let m = DMat3::from_diagonal(DVec3::new(1.0, 1.0, s));
     m * cov * m
 }
 
@@ -450,6 +453,11 @@ mod tests {
     use crate::core::texture::{Appearance, GaussianTexture};
     use crate::synth::SynthParams;
 
+    /// `t` tiled (no synthesis) at `size` texels: the merges see its texels as they are.
+    fn tiled(t: &GaussianTexture, size: usize) -> Synthesizer<'_> {
+        Synthesizer::new(t, SynthParams { method: crate::synth::Method::Repeat, ..Default::default() }, size).unwrap()
+    }
+
     /// A level-1 merge of a run holding one Gaussian is that Gaussian; the mean of a block's
     /// children stays inside the block; a block of up to 8 Gaussians at one height
     /// merges to a quarter of them.
@@ -461,8 +469,7 @@ mod tests {
             t.scales[idx] = glam::Vec3::new(0.02, 0.01, 0.005);
             t.rotations[idx] = Quat::from_rotation_z(0.3);
         }
-        let p = SynthParams { method: crate::synth::Method::Repeat, ..Default::default() };
-        let syn = Synthesizer::new(&t, p, 8).unwrap();
+        let syn = tiled(&t, 8);
         let mut out = Vec::new();
         for bi in 0..4 {
             for bj in 0..4 {
@@ -505,8 +512,7 @@ mod tests {
                 }
             }
         }
-        let p = SynthParams { method: crate::synth::Method::Repeat, ..Default::default() };
-        let syn = Synthesizer::new(&t, p, side).unwrap();
+        let syn = tiled(&t, side);
         let grid = t.grid();
         let (low, high) = (grid.uv_center(0, 0, 0, side).z, grid.uv_center(layers - 1, 0, 0, side).z);
         assert!(high - low > 2.0 / side as f64, "the layers must be further apart than level 1's window");
@@ -545,8 +551,7 @@ mod tests {
                 }
             }
         }
-        let p = SynthParams { method: crate::synth::Method::Repeat, ..Default::default() };
-        let syn = Synthesizer::new(&t, p, side).unwrap();
+        let syn = tiled(&t, side);
         let grid = t.grid();
         assert!(grid.uv_center(1, 0, 0, side).z > grid.uv_center(0, 0, 0, side).z, "layer 1 must be the top");
         let mut out = Vec::new();
@@ -569,8 +574,7 @@ mod tests {
             t.opacities[idx] = 0.3;
             t.scales[idx] = child;
         }
-        let p = SynthParams { method: crate::synth::Method::Repeat, ..Default::default() };
-        let syn = Synthesizer::new(&t, p, side).unwrap();
+        let syn = tiled(&t, side);
         let mut out = Vec::new();
         merged_block(&syn, 1, 0, 0, 1e-3, &mut out);
         assert_eq!(out.len(), 1);
@@ -579,7 +583,7 @@ mod tests {
             merged_block(&syn, 0, i, j, 1e-3, &mut kids);
         }
         let cov = |m: &MergedTexel| covariance(m.rotation, m.scale);
-        let seen = |m: &MergedTexel| side_directions().map(|d| m.opacity as f64 * seen_area(&cov(m), d)).sum::<f64>();
+        let seen = |m: &MergedTexel| side_directions().map(|d| m.opacity as f64 * seen_area(&adjugate(&cov(m)), d)).sum::<f64>();
         let from_above = |m: &MergedTexel| m.opacity as f64 * top_area(&cov(m));
         let (merged, children) = (seen(&out[0]), kids.iter().map(seen).sum::<f64>());
         assert!((merged / children - 1.0).abs() < 1e-3, "side mass {merged} against {children}");
