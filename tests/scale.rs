@@ -187,26 +187,38 @@ fn level_of_detail_bakes_have_about_a_quarter_per_level() {
 /// Gaussian's alpha mass: what the merges keep).
 #[test]
 fn level_of_detail_renders_hold_30_db_at_their_screen_size() {
+    // Spot at the default texel size: level 1 from 35 to 69 px, level 2 from 18 to 34, level 3
+    // from 9 to 17.
+    levels_hold_30_db("lawn_patch_A_15cm.ply", &[(69, 35, 1), (34, 18, 2), (17, 9, 3)]);
+}
+
+/// The same at level 3 for the sunflower tile, whose tall, sparse plants once measured 29.8 dB
+/// there (colour weighted by alpha mass, not optical depth).
+#[test]
+fn level_three_holds_30_db_on_the_sunflower_tile() {
+    levels_hold_30_db("lod2_tile_0.ply", &[(17, 9, 3)]);
+}
+
+/// Texturizes `capture`, bakes it on spot and checks each (top px, bottom px, level) of `levels`.
+fn levels_hold_30_db(capture: &str, levels: &[(u32, u32, u64)]) {
     use gtex::render::{self, Client, RenderOptions};
     let dir = tempfile::tempdir().unwrap();
-    let tex = dir.path().join("lawn_a.gtex.exr");
-    let o =
-        gtex().arg("texturize").arg(splat_file("lawn_patch_A_15cm.ply")).arg("-o").arg(&tex).args(["--no-eval", "-q"]).output().unwrap();
+    let tex = dir.path().join("t.gtex.exr");
+    let o = gtex().arg("texturize").arg(splat_file(capture)).arg("-o").arg(&tex).args(["--no-eval", "-q"]).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let bake = |out: &std::path::Path, extra: &[&str]| bake_json(&tex, out, extra);
     let full_path = dir.path().join("full.ply");
     let full_count = bake(&full_path, &[])["gaussians"].as_f64().unwrap();
     let full = formats::read_splats(&full_path).unwrap().0;
     let ro = RenderOptions { client: Client::ThreeUnclamped, ..Default::default() };
-    // Spot at the default texel size: level 1 from 35 to 69 px, level 2 from 18 to 34.
-    for (top, bottom, level) in [(69u32, 35u32, 1u64), (34, 18, 2)] {
+    for &(top, bottom, level) in levels {
         let path = dir.path().join(format!("s{top}.ply"));
         let v = bake(&path, &["--screen-size", &top.to_string()]);
         assert_eq!(v["lod"], level);
-        // The real lawn keeps closer to a mipmap's 4^-k than the sample grass's two dense layers.
+        // The real captures keep closer to a mipmap's 4^-k than the sample grass's two dense layers.
         let ratio = v["gaussians"].as_f64().unwrap() / full_count * 4f64.powi(level as i32);
-        eprintln!("level {level}: {ratio:.2} × 4^-{level}");
-        assert!((0.8..=1.5).contains(&ratio), "level {level}: {ratio} × 4^-{level}");
+        eprintln!("{capture} level {level}: {ratio:.2} × 4^-{level}");
+        assert!((0.8..=1.5).contains(&ratio), "{capture} level {level}: {ratio} × 4^-{level}");
         assert_eq!(bake(&dir.path().join("e.ply"), &["--screen-size", &bottom.to_string(), "--estimate"])["lod"], level);
         assert_eq!(bake(&dir.path().join("e.ply"), &["--screen-size", &(top + 1).to_string(), "--estimate"])["lod"], level - 1);
         let lod = formats::read_splats(&path).unwrap().0;
@@ -214,8 +226,8 @@ fn level_of_detail_renders_hold_30_db_at_their_screen_size() {
             let cams = pipeline::view_cameras(&full, gtex::frame::Up::Axis(glam::Vec3::Y), pixels);
             for (cam, view) in cams.iter().zip(pipeline::BUDGET_VIEWS) {
                 let p = gtex::render::compare::psnr(&render::render(&lod, cam, &ro).rgb, &render::render(&full, cam, &ro).rgb);
-                eprintln!("level {level} at {pixels} px, {}: {p:.2} dB", view.0);
-                assert!(p >= 30.0, "level {level} at {pixels} px, {}: {p:.2} dB", view.0);
+                eprintln!("{capture} level {level} at {pixels} px, {}: {p:.2} dB", view.0);
+                assert!(p >= 30.0, "{capture} level {level} at {pixels} px, {}: {p:.2} dB", view.0);
             }
         }
     }
