@@ -110,6 +110,57 @@ fn baked_centres_lie_within_the_height_bound_of_the_surface() {
     }
 }
 
+/// A level of detail merges each block chart by chart, only the texels the chart covers: two
+/// squares 2 apart whose UV charts touch (a tight atlas, kept as it is) bake at levels 2 and 3
+/// with every merge on its own square (none between them, where a merge of both charts' texels
+/// would land) and every texel the full bake covers.
+#[test]
+fn level_of_detail_merges_stay_on_their_chart() {
+    use glam::DVec2;
+    let mut m = Mesh::default();
+    for (x0, u0) in [(0.0, 0.06), (3.0, 0.505)] {
+        let base = m.positions.len() as u32;
+        for (a, b) in [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)] {
+            m.positions.push(DVec3::new(x0 + a, b, 0.0));
+            m.uvs.push(DVec2::new(u0 + a * 0.445, 0.06 + b * 0.445));
+        }
+        m.triangles.push([base, base + 1, base + 2]);
+        m.triangles.push([base, base + 2, base + 3]);
+    }
+    m.uv_triangles = Some(m.triangles.clone());
+    let opt = |lod| BakeOptions { texel_size: Some(1.0 / 60.0), align_charts: false, lod, ..Default::default() };
+    // Each square's alpha mass seen from above (Σ opacity × 1-σ footprint).
+    let masses = |s: &gtex::Splats| {
+        let mut m = [0.0f64; 2];
+        for i in 0..s.len() {
+            let r = glam::DMat3::from_quat(s.rotations[i].as_dquat());
+            let c = r * glam::DMat3::from_diagonal(s.scales[i] * s.scales[i]) * r.transpose();
+            let top = std::f64::consts::PI * (c.x_axis.x * c.y_axis.y - c.y_axis.x * c.y_axis.x).max(0.0).sqrt();
+            m[usize::from(s.positions[i].x > 2.0)] += s.opacities[i] * top;
+        }
+        m
+    };
+    let (full, full_rep) = bake::bake(&m, grass(), &opt(0)).unwrap();
+    let full_mass = masses(&full);
+    for lod in [2, 3] {
+        let (s, rep) = bake::bake(&m, grass(), &opt(lod)).unwrap();
+        assert_eq!(rep.texels_covered, full_rep.texels_covered, "level {lod}: the texels the full bake covers");
+        let mass = masses(&s);
+        for q in 0..2 {
+            let r = mass[q] / full_mass[q];
+            assert!((r - 1.0).abs() < 0.01, "level {lod}: square {q} holds {r} of its full bake's mass");
+        }
+        let margin = rep.texel_size;
+        for p in &s.positions {
+            let x = p.x as f64;
+            assert!(
+                (-margin..=1.0 + margin).contains(&x) || (3.0 - margin..=4.0 + margin).contains(&x),
+                "level {lod}: a merge at x = {x}, off both squares"
+            );
+        }
+    }
+}
+
 #[test]
 fn far_from_the_origin_bakes_the_same_shape() {
     let m = prepared("spot.obj");

@@ -65,9 +65,10 @@ pub struct BakeOptions {
     /// ([`bind::COLUMNS`]), what [`remap`] re-applies to a moved or deformed pose.
     pub bind: bool,
     /// Level of detail: 0 bakes every texel; level k merges level k − 1's Gaussians of each 2×2
-    /// block in groups of up to 8 within one level-k texel in height ([`crate::synth::lod`]), so
-    /// about 4^-k of the Gaussians (1.13–1.48 × 4^-k on the real captures, where the height
-    /// window leaves some unpaired).
+    /// block in groups of up to 8 within one level-k texel in height ([`crate::synth::lod`]),
+    /// chart by chart over the texels each chart covers, so about 4^-k of the Gaussians
+    /// (1.15–1.73 × 4^-k at levels 1–3 on the real captures, where the height window and the
+    /// charts' borders leave some unpaired).
     pub lod: u32,
     /// The light a material (phong or latent) texture's bake is shaded under, world frame;
     /// `None`: the texture's own light, turned so that its up (+z) is the world's +y
@@ -458,6 +459,29 @@ pub fn choose_lod(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions, target:
     })
 }
 
+/// Each triangle's UV chart: the connected parts of `neighbours` ([`charts::uv_neighbours`]), each
+/// named by its lowest-numbered triangle.
+fn uv_components(neighbours: &[[u32; 3]]) -> Vec<u32> {
+    let mut chart = vec![u32::MAX; neighbours.len()];
+    let mut stack = Vec::new();
+    for start in 0..neighbours.len() {
+        if chart[start] != u32::MAX {
+            continue;
+        }
+        chart[start] = start as u32;
+        stack.push(start);
+        while let Some(t) = stack.pop() {
+            for &n in &neighbours[t] {
+                if (n as usize) < neighbours.len() && chart[n as usize] == u32::MAX {
+                    chart[n as usize] = start as u32;
+                    stack.push(n as usize);
+                }
+            }
+        }
+    }
+    chart
+}
+
 /// Bakes `tex` onto `mesh` (which must have UVs).
 pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Splats, BakeReport), BakeError> {
     let t0 = std::time::Instant::now();
@@ -500,29 +524,25 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
         /// Covered texels (row, column), the layers kept there (bit l; layers past 64 are
         /// decided again in the second pass) and their patch (computed once).
         cells: Vec<(usize, usize, u64, Patch)>,
-        /// At a level of detail above 0: the merged texels of the covered blocks, made once.
+        /// At a level of detail above 0: the merges this triangle places (those of the blocks
+        /// where it is its chart's lowest-numbered covering triangle).
         merged: Vec<crate::synth::lod::MergedTexel>,
         kept: usize,
     }
-    let plans: Vec<Plan> = (0..mesh.triangles.len())
+    let mut plans: Vec<Plan> = (0..mesh.triangles.len())
         .into_par_iter()
         .map(|ti| {
             let Some(map) = TriangleMap::new(mesh, &lay, ti) else {
                 return Plan { index: ti, map: None, cells: Vec::new(), merged: Vec::new(), kept: 0 };
             };
             let mut raw = Vec::new();
+            raster(map.t.map(|p| p * rf), &mut raw);
             if lod > 0 {
-                // The blocks of 2^lod × 2^lod texels whose centre the triangle covers.
-                raster(map.t.map(|p| p * (rf / (1u64 << lod) as f64)), &mut raw);
-                let mut merged = Vec::new();
-                for &(bi, bj) in raw.iter().filter(|&&(i, j)| i >= 0 && j >= 0) {
-                    crate::synth::lod::merged_block(&syn, lod, bi as usize, bj as usize, opt.min_opacity, &mut merged);
-                }
+                // The texels it covers; the merges are made below, block by block.
                 let cells =
                     raw.iter().filter(|&&(i, j)| i >= 0 && j >= 0).map(|&(i, j)| (i as usize, j as usize, 0, Patch::EMPTY)).collect();
-                return Plan { index: ti, map: Some(map), cells, kept: merged.len(), merged };
+                return Plan { index: ti, map: Some(map), cells, merged: Vec::new(), kept: 0 };
             }
-            raster(map.t.map(|p| p * rf), &mut raw);
             let mut cells: Vec<(usize, usize, u64, Patch)> = raw
                 .into_iter()
                 .filter(|&(i, j)| i >= 0 && j >= 0)
@@ -543,8 +563,46 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
             Plan { index: ti, map: Some(map), cells, merged: Vec::new(), kept }
         })
         .collect();
-    let total: usize = plans.iter().map(|p| p.kept).sum();
     let neighbours = charts::uv_neighbours(mesh);
+    if lod > 0 {
+        // Each block merges, chart by chart, the texels that chart's triangles cover there (what
+        // the full bake keeps): a block across a chart's border or two charts' gutter keeps only
+        // its covered texels and never joins two charts (nor the two halves of a mirrored one).
+        // The lowest-numbered covering triangle of the chart places the merges.
+        let chart = uv_components(&neighbours);
+        // (block row, block column, chart, row, column, triangle), sorted: groups and their
+        // order do not depend on the thread count.
+        type Key = (usize, usize, u64, usize, usize, usize);
+        let mut keys: Vec<Key> = plans
+            .iter()
+            .flat_map(|p| {
+                // Mirrored halves share their UVs: each UV winding is its own sheet.
+                let c = 2 * chart[p.index] as u64 + p.map.as_ref().is_some_and(|m| m.inv_cross < 0.0) as u64;
+                p.cells.iter().map(move |&(i, j, _, _)| (i >> lod, j >> lod, c, i, j, p.index))
+            })
+            .collect();
+        keys.par_sort_unstable();
+        let groups: Vec<&[Key]> = keys.chunk_by(|a, b| (a.0, a.1, a.2) == (b.0, b.1, b.2)).collect();
+        let merged: Vec<(usize, Vec<crate::synth::lod::MergedTexel>)> = groups
+            .par_iter()
+            .map(|g| {
+                let owner = g.iter().map(|t| t.5).min().unwrap_or(g[0].5);
+                let mut texels: Vec<(usize, usize)> = g.iter().map(|t| (t.3, t.4)).collect();
+                texels.dedup();
+                let mut out = Vec::new();
+                crate::synth::lod::merged_block_of(&syn, lod, g[0].0, g[0].1, Some(&texels), opt.min_opacity, &mut out);
+                (owner, out)
+            })
+            .collect();
+        for (owner, m) in merged {
+            // `plans` is in triangle order.
+            plans[owner].merged.extend(m);
+        }
+        for p in &mut plans {
+            p.kept = p.merged.len();
+        }
+    }
+    let total: usize = plans.iter().map(|p| p.kept).sum();
     let maps = |t: usize| plans[t].map.as_ref();
     laps.lap("plan");
     let degree = tex.appearance.sh_degree();
@@ -714,8 +772,7 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
         ..Default::default()
     };
     for (p, st) in plans.iter().zip(&stats) {
-        // At a level of detail above 0 each cell is a block of 4^lod texels.
-        let texels = p.cells.len() << (2 * lod);
+        let texels = p.cells.len();
         rep.texels_covered += texels;
         rep.dropped_transparent += (texels * layers).saturating_sub(p.kept) + st.dropped;
         match &p.map {

@@ -5,7 +5,8 @@
 //! mean and covariance (moment matching), its alpha mass and its colour (SH or latent) weighted by
 //! the optical depth seen from above. Like a level of a 3D mipmap, a level-k Gaussian stands for a 2×2×2
 //! cell: the merges of a block stay within it across the plane and pair within one level-k texel
-//! in height.
+//! in height. A bake merges each block chart by chart, only the texels the chart covers
+//! ([`merged_block_of`]).
 //!
 //! **Why mass.** Where a level is used (its texels no wider than half a pixel) a Gaussian is
 //! smaller than the screen's filter, and what it adds to a pixel is its alpha mass, opacity times
@@ -40,8 +41,17 @@
 //! the side. Restricting each pair to one level-k texel in height kept lawn A's level 1 at
 //! 31.7–32.6 dB at 96 px where the same pairing across heights gave 27.4–28.3, at the price of more
 //! Gaussians where the layers are sparse. A third round of pairing (while the block holds more than
-//! a quarter of its children) brings the counts to 1.13–1.41 × 4^-k at level 1 and 1.16–1.48 × at
-//! level 2 on lawns A and D–G and the sunflower tile (the sample grass: 1.50, 1.74).
+//! a quarter of its children) brings the counts on spot to 1.15–1.43 × 4^-k at level 1, 1.21–1.54 ×
+//! at level 2 and 1.36–1.73 × at level 3 on lawns A and D–G and the sunflower tile (the sample
+//! grass: 1.53, 1.82, 2.18; blocks a chart covers in part merge fewer texels and pair less).
+//!
+//! **Why chart by chart.** A block on a chart's border, or across the gutter between two charts,
+//! holds texels the full bake does not keep and texels of charts that lie apart on the mesh. Merged
+//! whole, it put gutter texels and a neighbour chart's texels on the mesh (on two squares whose
+//! charts touch in UV, 6.4 % of one square's mass moved onto the other at level 3) and measured
+//! 27.7 dB at level 4 on the Duck (lawn G, 7 px). Merging only the texels each chart covers keeps
+//! every texel the full bake keeps, where it keeps it: the Duck's level 4 went to 29.4 dB and its
+//! level 2 (lawn F, 30 px) from 29.6 to 30.5, for 6–9 % more Gaussians on spot at level 3.
 //!
 //! **What it costs in accuracy** (spot at the default texel size, views top and three obliques
 //! 30° up, each level rendered at the top of the range of screen sizes `--screen-size` picks it
@@ -51,22 +61,30 @@
 //!
 //! | texture | level 1 (× 4^-1) | dB | level 2 (× 4^-2) | dB | level 3 dB |
 //! |---|---|---|---|---|---|
-//! | lawn A | 1.14 | 33.3–34.3 | 1.23 | 33.1–34.6 | 34.4–36.5 |
-//! | lawn D | 1.40 | 33.3–35.6 | 1.48 | 31.8–36.4 | 31.9–38.1 |
-//! | lawn E | 1.16 | 31.0–33.0 | 1.22 | 30.6–32.7 | 32.3–34.0 |
-//! | lawn F | 1.41 | 30.1–32.0 | 1.46 | 30.1–31.9 | 30.5–31.6 |
-//! | lawn G | 1.32 | 31.7–32.4 | 1.38 | 31.1–32.8 | 31.6–33.9 |
-//! | sunflower tile | 1.13 | 34.6–36.1 | 1.16 | 34.2–35.5 | 31.4–33.3 |
-//! | sample grass | 1.50 | 41.7–45.4 | 1.74 | 41.8–43.5 | 38.9–41.0 |
+//! | lawn A | 1.15 | 33.3–34.3 | 1.26 | 33.2–34.6 | 33.6–36.1 |
+//! | lawn D | 1.42 | 33.9–35.7 | 1.54 | 32.4–36.8 | 31.8–37.7 |
+//! | lawn E | 1.17 | 31.4–33.2 | 1.27 | 31.4–32.8 | 32.3–34.6 |
+//! | lawn F | 1.43 | 30.9–32.5 | 1.53 | **29.9**–31.5 | **29.7**–31.4 |
+//! | lawn G | 1.34 | 31.7–32.8 | 1.44 | 31.4–33.1 | 31.6–33.9 |
+//! | sunflower tile | 1.15 | 34.8–36.3 | 1.21 | 33.7–35.7 | 32.0–33.4 |
+//! | sample grass | 1.53 | 42.9–46.1 | 1.82 | 42.2–44.3 | 39.3–41.6 |
 //!
-//! At the bottom of each range (35, 18 and 8 px) every figure is higher. The reference
+//! Lawn F's levels 2 and 3 fall short on one view each (29.86 and 29.72 dB), where whole blocks
+//! measured 30.1 and 30.5: its merges come out about 5 % brighter than the full bake (colour over
+//! alpha, at every screen size), which no weighting tried removes. On the Duck (level 1 at 61 px,
+//! 2 at 30, 3 at 15, 4 at 7) every texture holds 30.4 dB or more but lawn G at levels 3 and 4
+//! (29.7 and 29.4, from azimuth 0). On spot, level 4 at 8 px measures 30.0 dB or more but on the
+//! sunflower tile (29.75), and level 5 at 4 px (the whole cow in 4 pixels) 28.2–33.0 dB, where
+//! whole blocks gave 25.5–31.5.
+//!
+//! Near the bottom of each range (measured at 35, 17 and 8 px) every figure is higher. The reference
 //! renderer's image at these sizes is dominated by its aliasing (the full bake's own render is
 //! 14–20 dB from its 8× supersampled one), so per-pixel comparisons there measure the sampling,
 //! not the merge.
 //!
-//! The texels are a pure function of (synthesizer, level, block), so a bake can make only the
-//! blocks its triangles cover, in any order, in parallel: the level is made on demand, never
-//! stored.
+//! The texels are a pure function of (synthesizer, level, block, the block's texels merged), so a
+//! bake can make only the blocks its triangles cover, in any order, in parallel: the level is made
+//! on demand, never stored.
 
 use super::Synthesizer;
 use crate::core::splats::{covariance, decompose_covariance};
@@ -125,7 +143,23 @@ struct Child {
 /// level-k texel in height; a Gaussian with no partner in its height window is kept as it is.
 /// Each group is merged by `merge`.
 pub fn merged_block(syn: &Synthesizer, k: u32, bi: usize, bj: usize, min_opacity: f32, out: &mut Vec<MergedTexel>) {
-    for c in merged_children(syn, k, bi, bj) {
+    merged_block_of(syn, k, bi, bj, None, min_opacity, out)
+}
+
+/// [`merged_block`] of only the block's texels in `covered` (rows and columns, sorted), all of
+/// them where `None`: what a bake merges where one chart covers the block, so that a level
+/// keeps the texels the full bake keeps there and never joins two charts' texels (which lie
+/// apart on the mesh) into one Gaussian.
+pub fn merged_block_of(
+    syn: &Synthesizer,
+    k: u32,
+    bi: usize,
+    bj: usize,
+    covered: Option<&[(usize, usize)]>,
+    min_opacity: f32,
+    out: &mut Vec<MergedTexel>,
+) {
+    for c in merged_children(syn, k, bi, bj, covered) {
         if c.o >= min_opacity as f64 {
             out.push(MergedTexel {
                 layer: c.layer,
@@ -140,17 +174,20 @@ pub fn merged_block(syn: &Synthesizer, k: u32, bi: usize, bj: usize, min_opacity
     }
 }
 
-/// Level `k`'s Gaussians of block (`bi`, `bj`), every one (no opacity cut), as merge inputs.
-fn merged_children(syn: &Synthesizer, k: u32, bi: usize, bj: usize) -> Vec<Child> {
+/// Level `k`'s Gaussians of block (`bi`, `bj`) (of its texels in `covered`), every one (no
+/// opacity cut), as merge inputs.
+fn merged_children(syn: &Synthesizer, k: u32, bi: usize, bj: usize, covered: Option<&[(usize, usize)]>) -> Vec<Child> {
     let mut kids: Vec<Child> = Vec::new();
     if k == 0 {
-        texel_children(syn, bi, bj, &mut kids);
+        if covered.is_none_or(|c| c.binary_search(&(bi, bj)).is_ok()) {
+            texel_children(syn, bi, bj, &mut kids);
+        }
         return kids;
     }
     // Sub-block by sub-block in Morton order (the order only breaks ties, so the result is a
     // pure function of the block).
     for (a, b) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
-        kids.append(&mut merged_children(syn, k - 1, 2 * bi + a, 2 * bj + b));
+        kids.append(&mut merged_children(syn, k - 1, 2 * bi + a, 2 * bj + b, covered));
     }
     let per = syn.coeffs_per_texel();
     // One level-k texel, in the positions' units (UV, height included).
