@@ -133,8 +133,7 @@ fn level_of_detail_merges_stay_on_their_chart() {
     let masses = |s: &gtex::Splats| {
         let mut m = [0.0f64; 2];
         for i in 0..s.len() {
-            let r = glam::DMat3::from_quat(s.rotations[i].as_dquat());
-            let c = r * glam::DMat3::from_diagonal(s.scales[i] * s.scales[i]) * r.transpose();
+            let c = gtex::core::splats::covariance(s.rotations[i], s.scales[i]);
             let top = std::f64::consts::PI * (c.x_axis.x * c.y_axis.y - c.y_axis.x * c.y_axis.x).max(0.0).sqrt();
             m[usize::from(s.positions[i].x > 2.0)] += s.opacities[i] * top;
         }

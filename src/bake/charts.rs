@@ -187,6 +187,19 @@ pub fn uv_neighbours(mesh: &Mesh) -> Vec<[u32; 3]> {
     nb
 }
 
+/// Each triangle's UV chart: the connected parts of `neighbours` ([`uv_neighbours`]), each named
+/// by its lowest-numbered triangle (the root the union-find keeps).
+pub fn uv_charts(neighbours: &[[u32; 3]]) -> Vec<u32> {
+    let n = neighbours.len();
+    let mut uf = UnionFind((0..n as u32).collect());
+    for (t, nb) in neighbours.iter().enumerate() {
+        for &o in nb.iter().filter(|&&o| (o as usize) < n) {
+            uf.union(t as u32, o);
+        }
+    }
+    (0..n as u32).map(|t| uf.find(t)).collect()
+}
+
 struct UnionFind(Vec<u32>);
 
 impl UnionFind {

@@ -459,29 +459,6 @@ pub fn choose_lod(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions, target:
     })
 }
 
-/// Each triangle's UV chart: the connected parts of `neighbours` ([`charts::uv_neighbours`]), each
-/// named by its lowest-numbered triangle.
-fn uv_components(neighbours: &[[u32; 3]]) -> Vec<u32> {
-    let mut chart = vec![u32::MAX; neighbours.len()];
-    let mut stack = Vec::new();
-    for start in 0..neighbours.len() {
-        if chart[start] != u32::MAX {
-            continue;
-        }
-        chart[start] = start as u32;
-        stack.push(start);
-        while let Some(t) = stack.pop() {
-            for &n in &neighbours[t] {
-                if (n as usize) < neighbours.len() && chart[n as usize] == u32::MAX {
-                    chart[n as usize] = start as u32;
-                    stack.push(n as usize);
-                }
-            }
-        }
-    }
-    chart
-}
-
 /// Bakes `tex` onto `mesh` (which must have UVs).
 pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Splats, BakeReport), BakeError> {
     let t0 = std::time::Instant::now();
@@ -569,7 +546,7 @@ pub fn bake(mesh: &Mesh, tex: &GaussianTexture, opt: &BakeOptions) -> Result<(Sp
         // the full bake keeps): a block across a chart's border or two charts' gutter keeps only
         // its covered texels and never joins two charts (nor the two halves of a mirrored one).
         // The lowest-numbered covering triangle of the chart places the merges.
-        let chart = uv_components(&neighbours);
+        let chart = charts::uv_charts(&neighbours);
         // (block row, block column, chart, row, column, triangle), sorted: groups and their
         // order do not depend on the thread count.
         type Key = (usize, usize, u64, usize, usize, usize);

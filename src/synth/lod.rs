@@ -161,11 +161,12 @@ pub fn merged_block_of(
 ) {
     for c in merged_children(syn, k, bi, bj, covered) {
         if c.o >= min_opacity as f64 {
+            let (rotation, scale) = decompose_covariance(c.cov);
             out.push(MergedTexel {
                 layer: c.layer,
                 position: c.x,
-                scale: decompose_covariance(c.cov).1,
-                rotation: decompose_covariance(c.cov).0,
+                scale,
+                rotation,
                 opacity: c.o as f32,
                 colour: c.colour,
                 latent: c.latent,
