@@ -75,7 +75,11 @@
 //! 2 at 30, 3 at 15, 4 at 7) every texture holds 30.4 dB or more but lawn G at levels 3 and 4
 //! (29.7 and 29.4, from azimuth 0). On spot, level 4 at 8 px measures 30.0 dB or more but on the
 //! sunflower tile (29.75), and level 5 at 4 px (the whole cow in 4 pixels) 28.2–33.0 dB, where
-//! whole blocks gave 25.5–31.5.
+//! whole blocks gave 25.5–31.5. The 5 cm lawn holds 32.0 dB or more at levels 1–3, the sunflower
+//! tile lod4 33.2 or more; lod5 holds 32.1 at levels 1–2 but measures 27.6 at level 3 (17 px),
+//! 16 % darker than the full bake: its exemplar is 8 texels wide, one level-3 block. Weighting by
+//! alpha mass gives 32.5 there but 27.7–28.3 at lod4's levels 2–3 and lod5's level 2, and 29.8 on
+//! the lod2 tile's level 3, so optical depth stays.
 //!
 //! Near the bottom of each range (measured at 35, 17 and 8 px) every figure is higher. The reference
 //! renderer's image at these sizes is dominated by its aliasing (the full bake's own render is
